@@ -1,0 +1,26 @@
+"""jaxgen: DeepGen (GA waypoints + Double DQN) multi-agent coverage in JAX."""
+
+__version__ = "0.1.0"
+
+from jaxgen.env import (  # noqa: E402
+    AutoReset,
+    EnvParams,
+    EnvState,
+    GridCoverage,
+    GridMap,
+    Observation,
+    coverage,
+    from_ascii,
+)
+
+__all__ = [
+    "AutoReset",
+    "EnvParams",
+    "EnvState",
+    "GridCoverage",
+    "GridMap",
+    "Observation",
+    "__version__",
+    "coverage",
+    "from_ascii",
+]

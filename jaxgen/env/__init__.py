@@ -1,0 +1,26 @@
+"""The grid-coverage environment: ``GridCoverage``, its types, map generators and wrappers."""
+
+from jaxgen.env import constants
+from jaxgen.env.env import GridCoverage
+from jaxgen.env.maps import FixedMaps, Maze, RandomObstacles, Rooms, from_ascii, make_generator, to_ascii
+from jaxgen.env.types import EnvParams, EnvState, GridMap, Observation, coverage
+from jaxgen.env.wrappers import AutoReset, ResetPool
+
+__all__ = [
+    "AutoReset",
+    "EnvParams",
+    "EnvState",
+    "FixedMaps",
+    "GridCoverage",
+    "GridMap",
+    "Maze",
+    "Observation",
+    "RandomObstacles",
+    "ResetPool",
+    "Rooms",
+    "constants",
+    "coverage",
+    "from_ascii",
+    "make_generator",
+    "to_ascii",
+]

@@ -1,0 +1,38 @@
+"""Action, channel and feature layout of the grid-coverage environment."""
+
+import numpy as np
+
+# Actions: index -> (row delta, column delta). Row 0 is the top of the grid.
+UP, DOWN, LEFT, RIGHT = 0, 1, 2, 3
+NUM_ACTIONS = 4
+MOVES = np.array([[-1, 0], [1, 0], [0, -1], [0, 1]], dtype=np.int32)  # (4, 2)
+ACTION_NAMES = ("up", "down", "left", "right")
+
+# Observation grid channels.
+CHANNELS = ("obstacle", "covered", "unknown", "agent", "waypoint")
+CH_OBSTACLE, CH_COVERED, CH_UNKNOWN, CH_AGENT, CH_WAYPOINT = range(len(CHANNELS))
+
+# Observation feature vector layout.
+FEATURES = (
+    # For each move: 0 if the neighbour lies on a shortest known path to the nearest cell the agent
+    # does not know to be covered, 0.5 if one step longer, 1 if two or more, blocked or no such cell.
+    "frontier_up",
+    "frontier_down",
+    "frontier_left",
+    "frontier_right",
+    # The same towards the nearest waypoint the agent does not know to be reached.
+    "waypoint_up",
+    "waypoint_down",
+    "waypoint_left",
+    "waypoint_right",
+    "frontier_distance",  # BFS distance to the nearest such cell / (H + W), clipped to 1
+    "waypoint_distance",  # same for waypoints (1 when none is left)
+    "row",  # row / (H - 1)
+    "col",  # column / (W - 1)
+    "time",  # time / max_steps
+    "known_covered_fraction",  # cells known covered / cells not known to be obstacles
+)
+NUM_FEATURES = len(FEATURES)
+
+KNOWLEDGE_MODES = ("private", "shared")
+START_MODES = ("corner", "random")

@@ -1,0 +1,461 @@
+"""The multi-agent grid-coverage environment of DeepGen, as pure jittable functions."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxgen.env import constants, grid
+from jaxgen.env.maps import MapGenerator, RandomObstacles, corner_mask
+from jaxgen.env.types import EnvParams, EnvState, GridMap, Observation, coverage
+
+
+def _is_concrete(*xs: Any) -> bool:
+    """True when no argument is being traced, i.e. we are on a non-jitted entry point."""
+    return not any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves(xs))
+
+
+def _int_at_least(name: str, value: Any, low: int, high: int | None = None) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise ValueError(f"{name} must be an integer, got {value!r}")
+    if value < low or (high is not None and value > high):
+        allowed = f">= {low}" if high is None else f"in [{low}, {high}]"
+        raise ValueError(f"{name} must be {allowed}, got {value!r}")
+    return int(value)
+
+
+class GridCoverage:
+    """Multi-agent coverage of an unknown grid world (DeepGen's environment).
+
+    ``n`` agents move synchronously on an ``H x W`` grid with obstacles. A cell is covered once any
+    agent has stood on it; start cells are covered at t = 0. The map is unknown: each agent senses
+    the cells within Chebyshev distance ``view_radius`` of itself (obstacle or free, covered or not,
+    agents there, waypoints there), at reset and after every step, and remembers what it sensed
+    (``knowledge="private"``) or pools it into one team map (``knowledge="shared"``). Sensing is not
+    occluded by obstacles. Agents know the waypoint positions from the start (they are the plan
+    handed to them) but learn that one was reached only by sensing it (or by reaching it).
+
+    Maps: ``map_generator(key, params)`` draws obstacles (default: the paper family, i.i.d. with
+    ``params.obstacle_density``). Start cells are the ``n`` free cells nearest the bottom-left corner
+    by BFS distance from the corner, ties broken row-major (``start="corner"``), or ``n`` distinct
+    random free cells (``start="random"``); if the map marks start cells (``S``), only those are
+    candidates. Cells not reachable from the start cells then become obstacles, so every free cell
+    is coverable; F = ``state.num_coverable``.
+
+    Actions: ``int32[n]``, 0 up, 1 down, 2 left, 3 right (row 0 is the top). All agents move at once.
+    A move is blocked (the agent stays and one collision is counted) when
+      1. it leaves the grid or enters an obstacle;
+      2. a lower-index agent proposes the same target cell (vertex conflict);
+      3. two agents would swap cells (edge conflict; both are blocked);
+      4. the target's current occupant does not leave it. Rule 4 is applied repeatedly until
+         nothing changes, so a chain of agents moving in line all move, and a blocked agent at the
+         head of a chain blocks the whole chain. Cycles of three or more agents rotate.
+    Inside jit, an action outside 0..3 is a blocked move (the agent stays, a collision is counted);
+    the non-jitted ``step`` raises ``ValueError`` for it.
+
+    Observation (per agent, built from that agent's knowledge only; see ``Observation``):
+      ``grid``: bool[S, S, 5], S = 2 * obs_radius + 1, egocentric window: known obstacle (off-grid
+      counts as obstacle), known covered, unknown, other agent in view, known unreached waypoint.
+      ``features``: float32[14], ``constants.FEATURES``: per move, whether it lies on a shortest path
+      (through cells not known to be obstacles) to the nearest cell not known to be covered, and to
+      the nearest waypoint not known to be reached; those distances; position; time; share known.
+      ``action_mask``: bool[4], moves not known to be blocked.
+      Size per agent: S*S*5 + 14*4 + 4 bytes, independent of the grid: 465 bytes for obs_radius=4.
+
+    Reward (per agent, float32[n]; the team reward is the sum):
+      ``waypoint_reward * (waypoints it newly reached) + coverage_reward * (new cells it covered)
+      - step_cost - collision_penalty * (its move was blocked)
+      - revisit_penalty * (it ended on an already covered cell)``.
+
+    Termination: ``terminated`` when every coverable cell is covered; ``truncated`` when
+    ``time >= params.max_steps`` and not terminated. The episode does not stop by itself: use
+    ``jaxgen.env.AutoReset`` (or ignore steps after the end).
+    """
+
+    def __init__(
+        self,
+        height: int,
+        width: int,
+        num_agents: int,
+        num_waypoints: int = 0,
+        view_radius: int = 1,
+        max_steps: int = 100,
+        knowledge: str = "private",
+        map_generator: MapGenerator | None = None,
+        start: str = "corner",
+        obs_radius: int = 4,
+    ):
+        self.height = _int_at_least("height", height, 2)
+        self.width = _int_at_least("width", width, 2)
+        cells = self.height * self.width
+        self.num_agents = _int_at_least("num_agents", num_agents, 1, cells)
+        self.num_waypoints = _int_at_least("num_waypoints", num_waypoints, 0, cells)
+        self.view_radius = _int_at_least("view_radius", view_radius, 0)
+        self.max_steps = _int_at_least("max_steps", max_steps, 1)
+        self.obs_radius = _int_at_least("obs_radius", obs_radius, 1)
+        if knowledge not in constants.KNOWLEDGE_MODES:
+            raise ValueError(
+                f"knowledge must be one of {constants.KNOWLEDGE_MODES}, got {knowledge!r}"
+            )
+        if start not in constants.START_MODES:
+            raise ValueError(f"start must be one of {constants.START_MODES}, got {start!r}")
+        self.knowledge, self.start = knowledge, start
+        if map_generator is None:
+            map_generator = RandomObstacles(
+                self.height, self.width, min_reachable_cells=self.num_agents
+            )
+        shape = (getattr(map_generator, "height", None), getattr(map_generator, "width", None))
+        if shape != (self.height, self.width):
+            raise ValueError(
+                f"map_generator makes {shape[0]}x{shape[1]} maps, env is {self.height}x{self.width}"
+            )
+        self.map_generator = map_generator
+
+    def __repr__(self) -> str:
+        return (
+            f"GridCoverage(height={self.height}, width={self.width}, num_agents={self.num_agents},"
+            f" num_waypoints={self.num_waypoints}, view_radius={self.view_radius},"
+            f" knowledge={self.knowledge!r}, start={self.start!r}, obs_radius={self.obs_radius})"
+        )
+
+    # ------------------------------------------------------------------ public API
+
+    @property
+    def default_params(self) -> EnvParams:
+        return EnvParams(max_steps=self.max_steps)
+
+    @property
+    def num_actions(self) -> int:
+        return constants.NUM_ACTIONS
+
+    @property
+    def obs_side(self) -> int:
+        return 2 * self.obs_radius + 1
+
+    def validate_params(self, params: EnvParams) -> None:
+        """Raises ``ValueError`` for out-of-range concrete parameters (traced ones are skipped)."""
+        if not _is_concrete(params):
+            return
+        density = np.asarray(params.obstacle_density)
+        if np.any((density < 0) | (density >= 1)):
+            raise ValueError(f"obstacle_density must be in [0, 1), got {density}")
+        max_steps = np.asarray(params.max_steps)
+        if np.any(max_steps < 1):
+            raise ValueError(f"max_steps must be >= 1, got {max_steps}")
+
+    def reset(
+        self, key: jax.Array, params: EnvParams, waypoints: jax.Array | None = None
+    ) -> tuple[Observation, EnvState]:
+        """Draws a map from the generator and starts an episode on it."""
+        self.validate_params(params)
+        key_map, key_reset = jax.random.split(key)
+        grid_map = self.map_generator(key_map, params)
+        return self.reset_to(key_reset, grid_map, params, waypoints)
+
+    def reset_to(
+        self,
+        key: jax.Array,
+        grid_map: GridMap,
+        params: EnvParams,
+        waypoints: jax.Array | None = None,
+    ) -> tuple[Observation, EnvState]:
+        """Starts an episode on a given map.
+
+        Args:
+          key: used for random start cells and random waypoints.
+          grid_map: the map; see ``GridMap``.
+          params: environment parameters.
+          waypoints: int32[k, 2] (row, column), or None for k distinct random coverable cells.
+            A waypoint on an obstacle can never be reached; agents drop it once they sense it.
+        """
+        self._validate_map(grid_map, waypoints)
+        self.validate_params(params)
+        state = self._initial_state(key, grid_map, waypoints)
+        return self.observe(state, params), state
+
+    def step(
+        self, key: jax.Array, state: EnvState, actions: jax.Array, params: EnvParams
+    ) -> tuple[Observation, EnvState, jax.Array, jax.Array, jax.Array, dict[str, jax.Array]]:
+        """One synchronous move of all agents; returns (obs, state, reward, terminated, truncated, info)."""
+        state, reward, terminated, truncated, info = self.step_core(key, state, actions, params)
+        return self.observe(state, params), state, reward, terminated, truncated, info
+
+    def step_core(
+        self, key: jax.Array, state: EnvState, actions: jax.Array, params: EnvParams
+    ) -> tuple[EnvState, jax.Array, jax.Array, jax.Array, dict[str, jax.Array]]:
+        """``step`` without building the observation: moves, collisions, coverage, sensing."""
+        del key  # the dynamics are deterministic; the key is kept for the gymnax signature
+        actions = jnp.asarray(actions)
+        self._validate_actions(actions)
+        positions, moved = self._resolve_moves(state.obstacles, state.positions, actions)
+        rows, cols = positions[:, 0], positions[:, 1]
+        was_covered = state.covered[rows, cols]
+        new_cell = ~was_covered
+        agent_ids = jnp.arange(self.num_agents, dtype=jnp.int8)
+        covered = state.covered.at[rows, cols].set(True)
+        covered_by = state.covered_by.at[rows, cols].set(
+            jnp.where(was_covered, state.covered_by[rows, cols], agent_ids)
+        )
+        at_waypoint = jnp.all(positions[:, None, :] == state.waypoints[None, :, :], axis=-1)
+        newly_reached = at_waypoint & ~state.waypoint_reached[None, :]  # (n, k)
+        blocked = ~moved
+        reward = (
+            params.waypoint_reward * jnp.sum(newly_reached, axis=1)
+            + params.coverage_reward * new_cell
+            - params.step_cost
+            - params.collision_penalty * blocked
+            - params.revisit_penalty * was_covered
+        ).astype(jnp.float32)
+        state = state.replace(
+            covered=covered,
+            covered_by=covered_by,
+            positions=positions,
+            waypoint_reached=state.waypoint_reached | jnp.any(newly_reached, axis=0),
+            time=state.time + 1,
+            collisions=state.collisions + blocked,
+            overlap=state.overlap + was_covered,
+        )
+        state = self._sense(state)
+        terminated = jnp.all(state.covered | state.obstacles)
+        truncated = (state.time >= params.max_steps) & ~terminated
+        info = {
+            "coverage": coverage(state),
+            "new_cells": new_cell,
+            "blocked": blocked,
+            "waypoints_reached": jnp.sum(newly_reached, axis=1),
+        }
+        return state, reward, terminated, truncated, info
+
+    def observe(self, state: EnvState, params: EnvParams) -> Observation:
+        """Builds every agent's observation from its own knowledge."""
+        in_view = self._in_view(state.positions)  # (n, H, W)
+        rows, cols = state.positions[:, 0], state.positions[:, 1]
+        others = ~jnp.eye(self.num_agents, dtype=bool)
+        sees_agent = in_view[:, rows, cols] & others  # (n, n): agent i sees agent j now
+        return jax.vmap(self._observe_agent, in_axes=(None, None, 0, 0, 0, 0, 0))(
+            state,
+            params,
+            state.positions,
+            state.seen,
+            state.known_covered,
+            state.known_reached,
+            sees_agent,
+        )
+
+    # ------------------------------------------------------------------ dynamics
+
+    def _resolve_moves(
+        self, obstacles: jax.Array, positions: jax.Array, actions: jax.Array
+    ) -> tuple[jax.Array, jax.Array]:
+        """Applies the blocking rules of the class docstring; returns (new positions, moved)."""
+        n = self.num_agents
+        valid_action = (actions >= 0) & (actions < constants.NUM_ACTIONS)
+        moves = jnp.asarray(constants.MOVES)[jnp.clip(actions, 0, constants.NUM_ACTIONS - 1)]
+        target = positions + moves  # (n, 2)
+        inside = (
+            (target[:, 0] >= 0)
+            & (target[:, 0] < self.height)
+            & (target[:, 1] >= 0)
+            & (target[:, 1] < self.width)
+        )
+        # Clipping only keeps the gather in bounds; out-of-grid targets are already `~inside`.
+        safe = jnp.clip(target, 0, jnp.array([self.height - 1, self.width - 1]))
+        proposes = valid_action & inside & ~obstacles[safe[:, 0], safe[:, 1]]  # rule 1
+        same_target = jnp.all(target[:, None, :] == target[None, :, :], axis=-1)  # (n, n)
+        lower = jnp.tril(jnp.ones((n, n), bool), k=-1)  # [i, j]: j < i
+        vertex_lost = jnp.any(same_target & lower & proposes[None, :], axis=1)  # rule 2
+        enters = jnp.all(target[:, None, :] == positions[None, :, :], axis=-1)  # target_i == pos_j
+        swap = enters & enters.T & proposes[None, :]
+        moving = proposes & ~vertex_lost & ~jnp.any(swap, axis=1)  # rule 3
+
+        def stay_blocks(_, moving):  # rule 4, to a fixed point (at most n rounds change anything)
+            return moving & ~jnp.any(enters & ~moving[None, :], axis=1)
+
+        moving = jax.lax.fori_loop(0, n, stay_blocks, moving)
+        return jnp.where(moving[:, None], target, positions), moving
+
+    def _in_view(self, positions: jax.Array) -> jax.Array:
+        """bool[n, H, W]: cells each agent senses now (pooled over the team if shared)."""
+        rows = jnp.arange(self.height)[None, :, None]
+        cols = jnp.arange(self.width)[None, None, :]
+        v = self.view_radius
+        in_view = (jnp.abs(rows - positions[:, 0, None, None]) <= v) & (
+            jnp.abs(cols - positions[:, 1, None, None]) <= v
+        )
+        if self.knowledge == "shared":
+            in_view = jnp.broadcast_to(jnp.any(in_view, axis=0, keepdims=True), in_view.shape)
+        return in_view
+
+    def _sense(self, state: EnvState) -> EnvState:
+        in_view = self._in_view(state.positions)
+        wp_rows, wp_cols = state.waypoints[:, 0], state.waypoints[:, 1]
+        wp_in_view = in_view[:, wp_rows, wp_cols]  # (n, k)
+        wp_done = state.waypoint_reached | state.obstacles[wp_rows, wp_cols]  # (k,)
+        return state.replace(
+            seen=state.seen | in_view,
+            known_covered=jnp.where(in_view, state.covered[None], state.known_covered),
+            known_reached=jnp.where(wp_in_view, wp_done[None], state.known_reached),
+        )
+
+    def _initial_state(
+        self, key: jax.Array, grid_map: GridMap, waypoints: jax.Array | None
+    ) -> EnvState:
+        h, w, n, k = self.height, self.width, self.num_agents, self.num_waypoints
+        key_start, key_wp = jax.random.split(key)
+        free = ~grid_map.obstacles
+        marked = grid_map.starts & free
+        candidates = jnp.where(jnp.any(marked), marked, free).reshape(-1)
+        if self.start == "corner":
+            dist = grid.distance_field(free, corner_mask(h, w)).reshape(-1)
+            # A stable sort over row-major cells breaks distance ties row-major, as the protocol says.
+            order_key = jnp.where(candidates, jnp.minimum(dist, h * w), h * w + 1)
+            start_index = jnp.argsort(order_key, stable=True)[:n]
+        else:
+            scores = jnp.where(candidates, jax.random.uniform(key_start, (h * w,)), -1.0)
+            start_index = jax.lax.top_k(scores, n)[1]
+        positions = jnp.stack([start_index // w, start_index % w], axis=1).astype(jnp.int32)
+        start_cells = jnp.zeros((h * w,), bool).at[start_index].set(True).reshape(h, w)
+        obstacles = ~grid.reachable(free, start_cells)  # repair: unreachable cells are obstacles
+        if waypoints is None:
+            scores = jnp.where(~obstacles.reshape(-1), jax.random.uniform(key_wp, (h * w,)), -1.0)
+            wp_index = jax.lax.top_k(scores, k)[1] if k > 0 else jnp.zeros((0,), jnp.int32)
+            waypoints = jnp.stack([wp_index // w, wp_index % w], axis=1)
+        waypoints = jnp.asarray(waypoints, jnp.int32).reshape(k, 2)
+        agent_ids = jnp.arange(n, dtype=jnp.int8)
+        covered_by = jnp.full((h, w), -1, jnp.int8).at[positions[:, 0], positions[:, 1]].set(agent_ids)
+        at_waypoint = jnp.all(positions[:, None, :] == waypoints[None, :, :], axis=-1)
+        state = EnvState(
+            obstacles=obstacles,
+            covered=start_cells,
+            covered_by=covered_by,
+            positions=positions,
+            start_positions=positions,
+            seen=jnp.zeros((n, h, w), bool),
+            known_covered=jnp.zeros((n, h, w), bool),
+            waypoints=waypoints,
+            waypoint_reached=jnp.any(at_waypoint, axis=0),
+            known_reached=jnp.zeros((n, k), bool),
+            time=jnp.int32(0),
+            collisions=jnp.zeros((n,), jnp.int32),
+            overlap=jnp.zeros((n,), jnp.int32),
+            num_coverable=jnp.sum(~obstacles).astype(jnp.int32),
+        )
+        return self._sense(state)
+
+    # ------------------------------------------------------------------ observation
+
+    def _observe_agent(
+        self,
+        state: EnvState,
+        params: EnvParams,
+        position: jax.Array,  # (2,)
+        seen: jax.Array,  # (H, W)
+        known_covered: jax.Array,  # (H, W)
+        known_reached: jax.Array,  # (k,)
+        sees_agent: jax.Array,  # (n,)
+    ) -> Observation:
+        h, w, r = self.height, self.width, self.obs_radius
+        known_obstacle = seen & state.obstacles
+        others = jnp.zeros((h, w), bool).at[state.positions[:, 0], state.positions[:, 1]].max(
+            sees_agent
+        )
+        wp_open = ~known_reached
+        wp_map = jnp.zeros((h, w), bool).at[state.waypoints[:, 0], state.waypoints[:, 1]].max(
+            wp_open
+        )
+        channels = jnp.stack(
+            [known_obstacle, known_covered & seen, ~seen, others, wp_map & ~known_obstacle], axis=-1
+        )  # (H, W, C)
+        # Off-grid cells read as known obstacles, nothing else.
+        pad_value = jnp.zeros((len(constants.CHANNELS),), bool).at[constants.CH_OBSTACLE].set(True)
+        padded = jnp.pad(channels, ((r, r), (r, r), (0, 0)))
+        border = jnp.pad(jnp.zeros((h, w), bool), r, constant_values=True)
+        padded = jnp.where(border[..., None], pad_value, padded)
+        window = jax.lax.dynamic_slice(
+            padded, (position[0], position[1], 0), (2 * r + 1, 2 * r + 1, padded.shape[-1])
+        )
+
+        nbr = position[None, :] + jnp.asarray(constants.MOVES)  # (4, 2)
+        inside = (nbr[:, 0] >= 0) & (nbr[:, 0] < h) & (nbr[:, 1] >= 0) & (nbr[:, 1] < w)
+        safe = jnp.clip(nbr, 0, jnp.array([h - 1, w - 1]))
+        passable = ~known_obstacle
+        nbr_open = inside & passable[safe[:, 0], safe[:, 1]]
+        nbr_mask = jnp.zeros((h, w), bool).at[safe[:, 0], safe[:, 1]].max(nbr_open)
+        action_mask = nbr_open & ~others[safe[:, 0], safe[:, 1]]
+
+        def towards(targets):  # per move: 0 on a shortest path, 0.5 one longer, 1 otherwise
+            dist = grid.distance_field(passable, targets, stop_when_reached=nbr_mask)
+            d = jnp.where(nbr_open, dist[safe[:, 0], safe[:, 1]], grid.UNREACHED)
+            best = jnp.min(d)
+            step = jnp.where(d >= grid.UNREACHED, 1.0, jnp.clip(d - best, 0, 2) / 2.0)
+            distance = jnp.where(best >= grid.UNREACHED, 1.0, (best + 1.0) / (h + w))
+            return step, jnp.minimum(distance, 1.0)
+
+        frontier = ~(known_covered & seen) & passable
+        frontier_step, frontier_dist = towards(frontier)
+        if self.num_waypoints > 0:
+            wp_step, wp_dist = towards(wp_map & passable)
+        else:
+            wp_step, wp_dist = jnp.ones((4,)), jnp.float32(1.0)
+        known_cov_fraction = jnp.sum(known_covered & seen) / jnp.maximum(jnp.sum(passable), 1)
+        features = jnp.concatenate(
+            [
+                frontier_step,
+                wp_step,
+                jnp.stack(
+                    [
+                        frontier_dist,
+                        wp_dist,
+                        position[0] / (h - 1),
+                        position[1] / (w - 1),
+                        state.time / params.max_steps,
+                        known_cov_fraction,
+                    ]
+                ),
+            ]
+        ).astype(jnp.float32)
+        return Observation(grid=window, features=features, action_mask=action_mask)
+
+    # ------------------------------------------------------------------ validation
+
+    def _validate_actions(self, actions: jax.Array) -> None:
+        if not _is_concrete(actions):
+            return
+        if actions.shape != (self.num_agents,):
+            raise ValueError(f"actions must have shape ({self.num_agents},), got {actions.shape}")
+        values = np.asarray(actions)
+        bad = values[(values < 0) | (values >= constants.NUM_ACTIONS)]
+        if bad.size:
+            raise ValueError(f"actions must be in 0..3 (up, down, left, right), got {bad.tolist()}")
+
+    def _validate_map(self, grid_map: GridMap, waypoints: jax.Array | None) -> None:
+        if not _is_concrete(grid_map, waypoints):
+            return
+        shape = tuple(np.shape(grid_map.obstacles))
+        if shape != (self.height, self.width) or np.shape(grid_map.starts) != shape:
+            raise ValueError(
+                f"map must be {self.height}x{self.width} (obstacles and starts), got {shape}"
+            )
+        free = ~np.asarray(grid_map.obstacles)
+        marked = np.asarray(grid_map.starts) & free
+        available = int(marked.sum()) if marked.any() else int(free.sum())
+        kind = "start cells 'S'" if marked.any() else "free cells"
+        if available < self.num_agents:
+            raise ValueError(
+                f"map has {available} {kind}, fewer than num_agents={self.num_agents}"
+            )
+        if waypoints is not None:
+            wp = np.asarray(waypoints)
+            if wp.shape != (self.num_waypoints, 2):
+                raise ValueError(
+                    f"waypoints must have shape ({self.num_waypoints}, 2), got {wp.shape}"
+                )
+            bad = (wp[:, 0] < 0) | (wp[:, 0] >= self.height) | (wp[:, 1] < 0) | (wp[:, 1] >= self.width)
+            if bad.any():
+                raise ValueError(
+                    f"waypoints {wp[bad].tolist()} lie outside the {self.height}x{self.width} grid"
+                )
+

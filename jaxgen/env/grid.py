@@ -1,0 +1,72 @@
+"""Vectorised grid primitives: 4-neighbour dilation and BFS distance fields.
+
+Everything here works on a single ``(H, W)`` grid; callers ``vmap`` over agents, maps or
+environments. BFS is repeated dilation inside ``lax.while_loop`` (one array op per BFS
+layer), never a Python loop over cells.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+# Larger than any distance on a grid that fits in memory, small enough that `UNREACHED + 1`
+# does not overflow int32.
+UNREACHED = jnp.iinfo(jnp.int32).max // 2
+
+
+def dilate(mask: jax.Array) -> jax.Array:
+    """Cells that are in ``mask`` or 4-adjacent to a cell in it. ``mask``: bool[H, W]."""
+    padded = jnp.pad(mask, 1)
+    return (
+        mask
+        | padded[:-2, 1:-1]  # neighbour above
+        | padded[2:, 1:-1]  # neighbour below
+        | padded[1:-1, :-2]  # neighbour left
+        | padded[1:-1, 2:]  # neighbour right
+    )
+
+
+def distance_field(
+    passable: jax.Array,
+    sources: jax.Array,
+    stop_when_reached: jax.Array | None = None,
+) -> jax.Array:
+    """Multi-source BFS distance (4-neighbour moves) through ``passable`` cells.
+
+    Args:
+      passable: bool[H, W], cells a path may enter.
+      sources: bool[H, W], cells at distance 0. A source need not be passable (the distance
+        is defined from it; paths leave it through passable cells).
+      stop_when_reached: optional bool[H, W]; the search stops early once every cell of this
+        mask has a distance (or nothing new is reached). Distances farther than the stopping
+        layer are then reported as ``UNREACHED``.
+
+    Returns:
+      int32[H, W]: the number of moves from the nearest source, ``UNREACHED`` where no path
+      exists (or the search stopped before reaching the cell).
+    """
+    sources = sources.astype(bool)
+    passable = passable.astype(bool)
+
+    def cond(carry):
+        _, reached, changed, _ = carry
+        if stop_when_reached is None:
+            return changed
+        return changed & ~jnp.all(reached | ~stop_when_reached)
+
+    def body(carry):
+        dist, reached, _, layer = carry
+        grown = dilate(reached) & passable & ~reached
+        dist = jnp.where(grown, layer + 1, dist)
+        return dist, reached | grown, jnp.any(grown), layer + 1
+
+    dist0 = jnp.where(sources, 0, UNREACHED).astype(jnp.int32)
+    init = (dist0, sources, jnp.array(True), jnp.int32(0))
+    dist, _, _, _ = jax.lax.while_loop(cond, body, init)
+    return dist
+
+
+def reachable(passable: jax.Array, sources: jax.Array) -> jax.Array:
+    """bool[H, W]: passable cells connected to ``sources`` (sources included)."""
+    return distance_field(passable, sources) < UNREACHED

@@ -1,0 +1,106 @@
+"""Data types of the grid-coverage environment (all ``flax.struct`` dataclasses, i.e. pytrees)."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+
+@struct.dataclass
+class GridMap:
+    """A map before agents are placed.
+
+    Attributes:
+      obstacles: bool[H, W], True where a cell is blocked.
+      starts: bool[H, W], cells marked as allowed start cells (``S`` in ASCII maps). All False
+        means "no preference": start cells then follow the protocol (nearest the bottom-left
+        corner, or random free cells).
+    """
+
+    obstacles: jax.Array  # (H, W) bool
+    starts: jax.Array  # (H, W) bool
+
+
+@struct.dataclass
+class EnvParams:
+    """Tunable numbers of the environment. All fields are traced: a sweep is a ``vmap``.
+
+    Attributes:
+      obstacle_density: probability that a cell is an obstacle in the random map family, [0, 1).
+      waypoint_reward: alpha, reward per waypoint an agent newly reaches.
+      coverage_reward: beta, reward per new cell an agent covers.
+      step_cost: subtracted from every agent's reward every step.
+      collision_penalty: subtracted when an agent's move is blocked.
+      revisit_penalty: subtracted when an agent ends its step on an already covered cell.
+      max_steps: T, steps per agent before the episode is truncated.
+    """
+
+    obstacle_density: float | jax.Array = 0.2
+    waypoint_reward: float | jax.Array = 1.0
+    coverage_reward: float | jax.Array = 1.0
+    step_cost: float | jax.Array = 0.0
+    collision_penalty: float | jax.Array = 0.1
+    revisit_penalty: float | jax.Array = 0.05
+    max_steps: int | jax.Array = 100
+
+
+@struct.dataclass
+class EnvState:
+    """Full state of one episode. n = num_agents, k = num_waypoints.
+
+    Attributes:
+      obstacles: true map after reachability repair; every free cell is coverable.
+      covered: cells some agent has stood on.
+      covered_by: index of the agent that covered each cell first, -1 if uncovered (rendering).
+      positions: row, column of each agent.
+      start_positions: where each agent started.
+      seen: per-agent knowledge, cells the agent has sensed (pooled over agents in "shared").
+      known_covered: per-agent knowledge, cells the agent believes covered (as last sensed).
+      waypoints: row, column of each waypoint.
+      waypoint_reached: whether some agent has stood on the waypoint.
+      known_reached: per-agent knowledge of ``waypoint_reached`` (as last sensed).
+      time: steps taken so far.
+      collisions: blocked moves per agent so far.
+      overlap: per agent, steps that ended on an already covered cell.
+      num_coverable: F, free reachable cells (start cells included).
+    """
+
+    obstacles: jax.Array  # (H, W) bool
+    covered: jax.Array  # (H, W) bool
+    covered_by: jax.Array  # (H, W) int8
+    positions: jax.Array  # (n, 2) int32
+    start_positions: jax.Array  # (n, 2) int32
+    seen: jax.Array  # (n, H, W) bool
+    known_covered: jax.Array  # (n, H, W) bool
+    waypoints: jax.Array  # (k, 2) int32
+    waypoint_reached: jax.Array  # (k,) bool
+    known_reached: jax.Array  # (n, k) bool
+    time: jax.Array  # () int32
+    collisions: jax.Array  # (n,) int32
+    overlap: jax.Array  # (n,) int32
+    num_coverable: jax.Array  # () int32
+
+
+@struct.dataclass
+class Observation:
+    """What each agent observes; every field has a leading agent axis (n).
+
+    Attributes:
+      grid: bool[n, S, S, C], egocentric window of side S = 2 * obs_radius + 1 centred on the
+        agent, channels in ``constants.CHANNELS`` order: known obstacle (off-grid counts as
+        obstacle), known covered, unknown, other agent in view now, known unreached waypoint.
+      features: float32[n, NUM_FEATURES], see ``constants.FEATURES``.
+      action_mask: bool[n, 4], moves not known to be blocked (edge, known obstacle, an agent in view
+        standing on the target cell).
+    """
+
+    grid: jax.Array  # (n, S, S, C) bool
+    features: jax.Array  # (n, F) float32
+    action_mask: jax.Array  # (n, 4) bool
+
+
+def coverage(state: EnvState) -> jax.Array:
+    """Share of coverable cells covered, in [0, 1]. Works on batched states too."""
+    covered = jnp.sum(state.covered & ~state.obstacles, axis=(-2, -1))
+    return covered / jnp.maximum(state.num_coverable, 1)
