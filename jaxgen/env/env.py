@@ -27,6 +27,10 @@ def _int_at_least(name: str, value: Any, low: int, high: int | None = None) -> i
     return int(value)
 
 
+# Agent indices are stored as int16 in ``covered_by``.
+MAX_AGENTS = 2**15 - 1
+
+
 class GridCoverage:
     """Multi-agent coverage of an unknown grid world (DeepGen's environment).
 
@@ -91,7 +95,7 @@ class GridCoverage:
         self.height = _int_at_least("height", height, 2)
         self.width = _int_at_least("width", width, 2)
         cells = self.height * self.width
-        self.num_agents = _int_at_least("num_agents", num_agents, 1, cells)
+        self.num_agents = _int_at_least("num_agents", num_agents, 1, min(cells, MAX_AGENTS))
         self.num_waypoints = _int_at_least("num_waypoints", num_waypoints, 0, cells)
         self.view_radius = _int_at_least("view_radius", view_radius, 0)
         self.max_steps = _int_at_least("max_steps", max_steps, 1)
@@ -112,7 +116,20 @@ class GridCoverage:
             raise ValueError(
                 f"map_generator makes {shape[0]}x{shape[1]} maps, env is {self.height}x{self.width}"
             )
+        min_free = getattr(map_generator, "min_free_cells", None)
+        if min_free is not None and min_free < self.num_agents:
+            raise ValueError(
+                f"num_agents={self.num_agents} exceeds the free cells its maps can have"
+                f" ({min_free} for {type(map_generator).__name__})"
+            )
         self.map_generator = map_generator
+        # Public entry points validate concrete inputs, then run compiled code; called under a
+        # caller's jit these inner jits are simply inlined.
+        self._reset_jit = jax.jit(self._reset)
+        self._reset_to_jit = jax.jit(self._reset_to)
+        self._step_jit = jax.jit(self._step)
+        self._step_core_jit = jax.jit(self._step_core)
+        self._observe_jit = jax.jit(self._observe)
 
     def __repr__(self) -> str:
         return (
@@ -149,11 +166,10 @@ class GridCoverage:
     def reset(
         self, key: jax.Array, params: EnvParams, waypoints: jax.Array | None = None
     ) -> tuple[Observation, EnvState]:
-        """Draws a map from the generator and starts an episode on it."""
+        """Draws a map from the generator and starts an episode on it (see ``reset_to``)."""
         self.validate_params(params)
-        key_map, key_reset = jax.random.split(key)
-        grid_map = self.map_generator(key_map, params)
-        return self.reset_to(key_reset, grid_map, params, waypoints)
+        self._validate_waypoints(waypoints)
+        return self._reset_jit(key, params, waypoints)
 
     def reset_to(
         self,
@@ -166,35 +182,64 @@ class GridCoverage:
 
         Args:
           key: used for random start cells and random waypoints.
-          grid_map: the map; see ``GridMap``.
+          grid_map: the map; see ``GridMap``. It must offer at least ``num_agents`` candidate start
+            cells (checked here for concrete maps; inside jit the caller guarantees it).
           params: environment parameters.
           waypoints: int32[k, 2] (row, column), or None for k distinct random coverable cells.
             A waypoint on an obstacle can never be reached; agents drop it once they sense it.
         """
-        self._validate_map(grid_map, waypoints)
+        self.validate_map(grid_map)
+        self._validate_waypoints(waypoints)
         self.validate_params(params)
-        state = self._initial_state(key, grid_map, waypoints)
-        return self.observe(state, params), state
+        return self._reset_to_jit(key, grid_map, params, waypoints)
 
     def step(
         self, key: jax.Array, state: EnvState, actions: jax.Array, params: EnvParams
     ) -> tuple[Observation, EnvState, jax.Array, jax.Array, jax.Array, dict[str, jax.Array]]:
-        """One synchronous move of all agents; returns (obs, state, reward, terminated, truncated, info)."""
-        state, reward, terminated, truncated, info = self.step_core(key, state, actions, params)
-        return self.observe(state, params), state, reward, terminated, truncated, info
+        """One synchronous move of all agents.
+
+        Returns:
+          (obs, state, reward float32[n], terminated, truncated, info) where info holds
+          ``coverage`` (after the step), ``new_cells`` bool[n], ``blocked`` bool[n] and
+          ``waypoints_reached`` int32[n].
+        """
+        self._validate_actions(actions)
+        return self._step_jit(key, state, jnp.asarray(actions), params)
 
     def step_core(
         self, key: jax.Array, state: EnvState, actions: jax.Array, params: EnvParams
     ) -> tuple[EnvState, jax.Array, jax.Array, jax.Array, dict[str, jax.Array]]:
         """``step`` without building the observation: moves, collisions, coverage, sensing."""
-        del key  # the dynamics are deterministic; the key is kept for the gymnax signature
-        actions = jnp.asarray(actions)
         self._validate_actions(actions)
+        return self._step_core_jit(key, state, jnp.asarray(actions), params)
+
+    def observe(self, state: EnvState, params: EnvParams) -> Observation:
+        """Builds every agent's observation from its own knowledge."""
+        return self._observe_jit(state, params)
+
+    # ------------------------------------------------------------------ pure implementations
+
+    def _reset(self, key, params, waypoints):
+        key_map, key_reset = jax.random.split(key)
+        return self._reset_to(key_reset, self.map_generator(key_map, params), params, waypoints)
+
+    def _reset_to(self, key, grid_map, params, waypoints):
+        state = self._initial_state(key, grid_map, waypoints)
+        return self._observe(state, params), state
+
+    def _step(self, key, state, actions, params):
+        state, reward, terminated, truncated, info = self._step_core(key, state, actions, params)
+        return self._observe(state, params), state, reward, terminated, truncated, info
+
+    def _step_core(
+        self, key: jax.Array, state: EnvState, actions: jax.Array, params: EnvParams
+    ) -> tuple[EnvState, jax.Array, jax.Array, jax.Array, dict[str, jax.Array]]:
+        del key  # the dynamics are deterministic; the key is kept for the gymnax signature
         positions, moved = self._resolve_moves(state.obstacles, state.positions, actions)
         rows, cols = positions[:, 0], positions[:, 1]
         was_covered = state.covered[rows, cols]
         new_cell = ~was_covered
-        agent_ids = jnp.arange(self.num_agents, dtype=jnp.int8)
+        agent_ids = jnp.arange(self.num_agents, dtype=jnp.int16)
         covered = state.covered.at[rows, cols].set(True)
         covered_by = state.covered_by.at[rows, cols].set(
             jnp.where(was_covered, state.covered_by[rows, cols], agent_ids)
@@ -229,8 +274,7 @@ class GridCoverage:
         }
         return state, reward, terminated, truncated, info
 
-    def observe(self, state: EnvState, params: EnvParams) -> Observation:
-        """Builds every agent's observation from its own knowledge."""
+    def _observe(self, state: EnvState, params: EnvParams) -> Observation:
         in_view = self._in_view(state.positions)  # (n, H, W)
         rows, cols = state.positions[:, 0], state.positions[:, 1]
         others = ~jnp.eye(self.num_agents, dtype=bool)
@@ -262,7 +306,7 @@ class GridCoverage:
             & (target[:, 1] < self.width)
         )
         # Clipping only keeps the gather in bounds; out-of-grid targets are already `~inside`.
-        safe = jnp.clip(target, 0, jnp.array([self.height - 1, self.width - 1]))
+        safe = jnp.clip(target, 0, jnp.array([[self.height - 1, self.width - 1]]))
         proposes = valid_action & inside & ~obstacles[safe[:, 0], safe[:, 1]]  # rule 1
         same_target = jnp.all(target[:, None, :] == target[None, :, :], axis=-1)  # (n, n)
         lower = jnp.tril(jnp.ones((n, n), bool), k=-1)  # [i, j]: j < i
@@ -318,14 +362,14 @@ class GridCoverage:
             start_index = jax.lax.top_k(scores, n)[1]
         positions = jnp.stack([start_index // w, start_index % w], axis=1).astype(jnp.int32)
         start_cells = jnp.zeros((h * w,), bool).at[start_index].set(True).reshape(h, w)
-        obstacles = ~grid.reachable(free, start_cells)  # repair: unreachable cells are obstacles
+        obstacles = ~grid.reachable(free, start_cells & free)  # repair: unreachable cells are obstacles
         if waypoints is None:
             scores = jnp.where(~obstacles.reshape(-1), jax.random.uniform(key_wp, (h * w,)), -1.0)
             wp_index = jax.lax.top_k(scores, k)[1] if k > 0 else jnp.zeros((0,), jnp.int32)
             waypoints = jnp.stack([wp_index // w, wp_index % w], axis=1)
         waypoints = jnp.asarray(waypoints, jnp.int32).reshape(k, 2)
-        agent_ids = jnp.arange(n, dtype=jnp.int8)
-        covered_by = jnp.full((h, w), -1, jnp.int8).at[positions[:, 0], positions[:, 1]].set(agent_ids)
+        agent_ids = jnp.arange(n, dtype=jnp.int16)
+        covered_by = jnp.full((h, w), -1, jnp.int16).at[positions[:, 0], positions[:, 1]].set(agent_ids)
         at_waypoint = jnp.all(positions[:, None, :] == waypoints[None, :, :], axis=-1)
         state = EnvState(
             obstacles=obstacles,
@@ -373,14 +417,14 @@ class GridCoverage:
         pad_value = jnp.zeros((len(constants.CHANNELS),), bool).at[constants.CH_OBSTACLE].set(True)
         padded = jnp.pad(channels, ((r, r), (r, r), (0, 0)))
         border = jnp.pad(jnp.zeros((h, w), bool), r, constant_values=True)
-        padded = jnp.where(border[..., None], pad_value, padded)
+        padded = jnp.where(border[..., None], pad_value[None, None, :], padded)
         window = jax.lax.dynamic_slice(
             padded, (position[0], position[1], 0), (2 * r + 1, 2 * r + 1, padded.shape[-1])
         )
 
         nbr = position[None, :] + jnp.asarray(constants.MOVES)  # (4, 2)
         inside = (nbr[:, 0] >= 0) & (nbr[:, 0] < h) & (nbr[:, 1] >= 0) & (nbr[:, 1] < w)
-        safe = jnp.clip(nbr, 0, jnp.array([h - 1, w - 1]))
+        safe = jnp.clip(nbr, 0, jnp.array([[h - 1, w - 1]]))
         passable = ~known_obstacle
         nbr_open = inside & passable[safe[:, 0], safe[:, 1]]
         nbr_mask = jnp.zeros((h, w), bool).at[safe[:, 0], safe[:, 1]].max(nbr_open)
@@ -424,38 +468,38 @@ class GridCoverage:
     def _validate_actions(self, actions: jax.Array) -> None:
         if not _is_concrete(actions):
             return
-        if actions.shape != (self.num_agents,):
-            raise ValueError(f"actions must have shape ({self.num_agents},), got {actions.shape}")
         values = np.asarray(actions)
+        if values.shape != (self.num_agents,):
+            raise ValueError(f"actions must have shape ({self.num_agents},), got {values.shape}")
         bad = values[(values < 0) | (values >= constants.NUM_ACTIONS)]
         if bad.size:
             raise ValueError(f"actions must be in 0..3 (up, down, left, right), got {bad.tolist()}")
 
-    def _validate_map(self, grid_map: GridMap, waypoints: jax.Array | None) -> None:
-        if not _is_concrete(grid_map, waypoints):
+    def validate_map(self, grid_map: GridMap) -> None:
+        """Raises ``ValueError`` if a concrete map does not fit this env (traced maps are skipped)."""
+        if not _is_concrete(grid_map):
             return
         shape = tuple(np.shape(grid_map.obstacles))
         if shape != (self.height, self.width) or np.shape(grid_map.starts) != shape:
             raise ValueError(
                 f"map must be {self.height}x{self.width} (obstacles and starts), got {shape}"
+                f" and {tuple(np.shape(grid_map.starts))}"
             )
-        free = ~np.asarray(grid_map.obstacles)
-        marked = np.asarray(grid_map.starts) & free
+        free = ~np.asarray(grid_map.obstacles, bool)
+        marked = np.asarray(grid_map.starts, bool) & free
         available = int(marked.sum()) if marked.any() else int(free.sum())
         kind = "start cells 'S'" if marked.any() else "free cells"
         if available < self.num_agents:
-            raise ValueError(
-                f"map has {available} {kind}, fewer than num_agents={self.num_agents}"
-            )
-        if waypoints is not None:
-            wp = np.asarray(waypoints)
-            if wp.shape != (self.num_waypoints, 2):
-                raise ValueError(
-                    f"waypoints must have shape ({self.num_waypoints}, 2), got {wp.shape}"
-                )
-            bad = (wp[:, 0] < 0) | (wp[:, 0] >= self.height) | (wp[:, 1] < 0) | (wp[:, 1] >= self.width)
-            if bad.any():
-                raise ValueError(
-                    f"waypoints {wp[bad].tolist()} lie outside the {self.height}x{self.width} grid"
-                )
+            raise ValueError(f"map has {available} {kind}, fewer than num_agents={self.num_agents}")
 
+    def _validate_waypoints(self, waypoints: jax.Array | None) -> None:
+        if waypoints is None or not _is_concrete(waypoints):
+            return
+        wp = np.asarray(waypoints)
+        if wp.shape != (self.num_waypoints, 2):
+            raise ValueError(f"waypoints must have shape ({self.num_waypoints}, 2), got {wp.shape}")
+        bad = (wp[:, 0] < 0) | (wp[:, 0] >= self.height) | (wp[:, 1] < 0) | (wp[:, 1] >= self.width)
+        if bad.any():
+            raise ValueError(
+                f"waypoints {wp[bad].tolist()} lie outside the {self.height}x{self.width} grid"
+            )

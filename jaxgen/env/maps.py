@@ -29,6 +29,9 @@ class MapGenerator(Protocol):
 
     height: int
     width: int
+    # Optional: a lower bound on the free cells of every map it makes, so that the env can reject
+    # too many agents up front instead of failing silently inside jit.
+    min_free_cells: int
 
     def __call__(self, key: jax.Array, params: EnvParams) -> GridMap: ...
 
@@ -70,6 +73,7 @@ class RandomObstacles:
             raise ValueError(f"max_tries must be >= 1, got {max_tries!r}")
         self.height, self.width = height, width
         self.min_reachable_cells = min_reachable_cells
+        self.min_free_cells = min_reachable_cells
         self.min_reachable_fraction = min_reachable_fraction
         self.max_tries = max_tries
 
@@ -118,6 +122,7 @@ class Maze:
         self.height, self.width = height, width
         self.cell_rows = (height + 1) // 2
         self.cell_cols = (width + 1) // 2
+        self.min_free_cells = 2 * self.cell_rows * self.cell_cols - 1  # cells + carved walls
 
     def __call__(self, key: jax.Array, params: EnvParams) -> GridMap:
         del params
@@ -143,7 +148,7 @@ class Maze:
             inside = (
                 (nbrs[:, 0] >= 0) & (nbrs[:, 0] < rows) & (nbrs[:, 1] >= 0) & (nbrs[:, 1] < cols)
             )
-            clipped = jnp.clip(nbrs, 0, jnp.array([rows - 1, cols - 1]))
+            clipped = jnp.clip(nbrs, 0, jnp.array([[rows - 1, cols - 1]]))
             open_nbr = inside & ~visited[clipped[:, 0], clipped[:, 1]] & (depth > 0)
             scores = jnp.where(open_nbr, jax.random.uniform(pick_key, (4,)), -1.0)
             choice = jnp.argmax(scores)
@@ -178,6 +183,17 @@ class Rooms:
         if not isinstance(room_size, (int, np.integer)) or room_size < 1:
             raise ValueError(f"room_size must be an integer >= 1, got {room_size!r}")
         self.height, self.width, self.room_size = height, width, room_size
+        # Every map of this family has the same number of free cells: grid - walls + one door
+        # per wall segment.
+        wall_row = (np.arange(height)[::-1] % (room_size + 1)) == room_size
+        wall_col = (np.arange(width) % (room_size + 1)) == room_size
+
+        def runs(open_cells):
+            return int(np.sum(open_cells & ~np.concatenate([[False], open_cells[:-1]])))
+
+        walls = int((wall_row[:, None] | wall_col[None, :]).sum())
+        doors = int(wall_row.sum()) * runs(~wall_col) + int(wall_col.sum()) * runs(~wall_row)
+        self.min_free_cells = height * width - walls + doors
 
     def __call__(self, key: jax.Array, params: EnvParams) -> GridMap:
         del params
@@ -196,8 +212,8 @@ class Rooms:
         segs_h, segs_v = w // (s + 1) + 1, h // (s + 1) + 1
         len_h = jnp.clip(w - jnp.arange(segs_h) * (s + 1), 1, s)
         len_v = jnp.clip(h - jnp.arange(segs_v) * (s + 1), 1, s)
-        off_h = (jax.random.uniform(key_h, (h, segs_h)) * len_h).astype(jnp.int32)
-        off_v = (jax.random.uniform(key_v, (w, segs_v)) * len_v).astype(jnp.int32)
+        off_h = (jax.random.uniform(key_h, (h, segs_h)) * len_h[None, :]).astype(jnp.int32)
+        off_v = (jax.random.uniform(key_v, (w, segs_v)) * len_v[None, :]).astype(jnp.int32)
         seg_h = cols // (s + 1)  # (1, W) segment index along a horizontal line
         pos_h = cols % (s + 1)
         door_h = wall_row & ~wall_col & (pos_h == off_h[rows, seg_h])
@@ -221,6 +237,10 @@ class FixedMaps:
         _check_size(int(obstacles.shape[1]), int(obstacles.shape[2]))
         self.maps = jax.tree.map(jnp.asarray, maps)
         self.num_maps, self.height, self.width = obstacles.shape
+        free = ~obstacles
+        marked = np.asarray(maps.starts, bool).reshape(obstacles.shape) & free
+        per_map = np.where(marked.any(axis=(1, 2)), marked.sum(axis=(1, 2)), free.sum(axis=(1, 2)))
+        self.min_free_cells = int(per_map.min())
 
     def __call__(self, key: jax.Array, params: EnvParams) -> GridMap:
         del params

@@ -1,0 +1,242 @@
+"""Helpers shared by the benchmark scripts: timing, atomic JSON, rich tables, machine metadata.
+
+The benchmarks time a jitted loop ``(carry, num_steps, *constants) -> carry`` whose step count is
+a traced argument: it is lowered and compiled once (``compile_timed``), then calibrated and timed
+(``time_steps``) so that each timed call lasts at least ``min_time`` seconds whatever one step
+costs, without recompiling for a longer loop and without per-call dispatch overhead mattering.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import math
+import os
+import platform
+import statistics
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+from importlib import metadata as _metadata
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+from rich.console import Console
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    SpinnerColumn,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
+from rich.table import Table
+
+RESULTS_DIR = Path(__file__).resolve().parent / "results"
+
+
+# ---------------------------------------------------------------------- timing
+
+
+@dataclass(frozen=True)
+class Timing:
+    """Wall-clock times of the repeats of one measurement.
+
+    Attributes:
+      times: seconds per timed repeat; a repeat is one call running ``steps_per_call`` steps.
+      steps_per_call: loop steps per timed call, calibrated so a call lasts about ``min_time``.
+      calibration_calls: untimed calls made to warm up and calibrate (at least one).
+      calibration_s: seconds those calls took together.
+    """
+
+    times: tuple[float, ...]
+    steps_per_call: int
+    calibration_calls: int
+    calibration_s: float
+
+    @property
+    def median_s(self) -> float:
+        return statistics.median(self.times)
+
+    def rate(self, work_per_step: float) -> float:
+        """Units of work per second (e.g. env-steps), from the median repeat."""
+        return work_per_step * self.steps_per_call / self.median_s
+
+
+def compile_timed(fn: Callable, *args: Any) -> tuple[Callable, float]:
+    """Lowers and compiles ``jax.jit(fn)`` for ``args``; returns (compiled, seconds it took)."""
+    start = time.perf_counter()
+    compiled = jax.jit(fn).lower(*args).compile()
+    return compiled, time.perf_counter() - start
+
+
+def _timed_call(run: Callable[..., Any], carry: Any, steps: int, args: tuple) -> tuple[Any, float]:
+    start = time.perf_counter()
+    carry = jax.block_until_ready(run(carry, jnp.int32(steps), *args))
+    return carry, time.perf_counter() - start
+
+
+def time_steps(
+    run: Callable[..., Any],
+    carry: Any,
+    *args: Any,
+    repeats: int,
+    min_time: float,
+    max_steps: int = 1_000_000,
+    long_call_s: float = 2.0,
+) -> tuple[Timing, Any]:
+    """Times ``run(carry, num_steps, *args) -> carry``, compiled with ``num_steps`` a traced int32.
+
+    Calibration: calls with 1, then more and more steps (untimed; the first call doubles as the
+    warm-up) until a call lasts ``min_time / 4``; the timed calls then run enough steps to last
+    ``min_time`` each, so dispatch overhead stays negligible whatever a step costs. Each repeat
+    ends with ``jax.block_until_ready``. A call longer than ``long_call_s`` is timed once, not
+    ``repeats`` times, to bound the cost of very slow configurations. Returns the timing and the
+    last carry (consume it, e.g. its checksum, so nothing the loop computed is dead).
+    """
+    if repeats < 1:
+        raise ValueError(f"repeats must be >= 1, got {repeats}")
+    if min_time <= 0:
+        raise ValueError(f"min_time must be > 0, got {min_time}")
+    steps, calls, calibration_s = 1, 0, 0.0
+    while True:
+        carry, elapsed = _timed_call(run, carry, steps, args)
+        calls, calibration_s = calls + 1, calibration_s + elapsed
+        if elapsed >= min_time / 4 or steps >= max_steps:
+            break
+        steps = min(max_steps, steps * max(2, math.ceil(min_time / 4 / max(elapsed, 1e-6))))
+    per_step = elapsed / steps
+    steps = int(min(max_steps, max(1, math.ceil(min_time / per_step))))
+    if per_step * steps > long_call_s:
+        repeats = 1
+    times = []
+    for _ in range(repeats):
+        carry, elapsed = _timed_call(run, carry, steps, args)
+        times.append(elapsed)
+    timing = Timing(
+        times=tuple(times),
+        steps_per_call=steps,
+        calibration_calls=calls,
+        calibration_s=calibration_s,
+    )
+    return timing, carry
+
+
+# ---------------------------------------------------------------------- files
+
+
+def write_json_atomic(path: str | os.PathLike, obj: Any) -> Path:
+    """Writes ``obj`` as JSON to ``path`` via a temporary file in the same folder + ``os.replace``.
+
+    A reader never sees a half-written file, and an interrupted run leaves the old file intact.
+    Non-finite floats are written as ``null`` (strict JSON has no NaN / Infinity).
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    text = json.dumps(_finite_or_none(obj), indent=2, sort_keys=False, allow_nan=False)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def _finite_or_none(obj: Any) -> Any:
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {str(k): _finite_or_none(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite_or_none(v) for v in obj]
+    return obj
+
+
+# ---------------------------------------------------------------------- metadata
+
+
+def package_version(name: str) -> str | None:
+    """Installed version of a distribution, or None if it is not installed."""
+    try:
+        return _metadata.version(name)
+    except _metadata.PackageNotFoundError:
+        return None
+
+
+def machine_metadata(packages: Iterable[str] = ()) -> dict[str, Any]:
+    """Where and with what a benchmark ran: versions, CPU count, platform, devices, date (UTC)."""
+    import jaxgen
+
+    devices = jax.devices()
+    return {
+        "date_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "command": [Path(sys.argv[0]).name, *sys.argv[1:]],
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+        "machine": platform.machine(),
+        "processor": platform.processor() or None,
+        "cpu_count": os.cpu_count(),
+        "cpu_affinity": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None,
+        "jax": jax.__version__,
+        "jaxlib": package_version("jaxlib"),
+        "jaxgen": jaxgen.__version__,
+        "backend": jax.default_backend(),
+        "devices": [f"{d.platform}:{d.device_kind}" for d in devices],
+        "packages": {name: package_version(name) for name in packages},
+    }
+
+
+# ---------------------------------------------------------------------- terminal output
+
+
+def make_progress(console: Console | None = None) -> Progress:
+    """A rich progress bar: description (the config being measured), bar, M/N, elapsed, ETA."""
+    return Progress(
+        SpinnerColumn(),
+        TextColumn("[progress.description]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        TextColumn("ETA"),
+        TimeRemainingColumn(),
+        console=console,
+        transient=False,
+    )
+
+
+def print_table(
+    console: Console,
+    title: str,
+    columns: Sequence[str],
+    rows: Iterable[Sequence[Any]],
+    numeric: Iterable[str] = (),
+) -> None:
+    """Prints ``rows`` as a rich table; columns named in ``numeric`` are right-aligned."""
+    numeric = set(numeric)
+    table = Table(title=title)
+    for name in columns:
+        table.add_column(name, justify="right" if name in numeric else "left")
+    for row in rows:
+        table.add_row(*(str(cell) for cell in row))
+    console.print(table)
+
+
+def si(value: float | None, digits: int = 3) -> str:
+    """``12345678 -> '12.3M'``; for throughputs in tables."""
+    if value is None or not math.isfinite(value):
+        return "-"
+    for threshold, suffix in ((1e12, "T"), (1e9, "G"), (1e6, "M"), (1e3, "k")):
+        if abs(value) >= threshold:
+            return f"{value / threshold:.{digits}g}{suffix}"
+    return f"{value:.{digits}g}"

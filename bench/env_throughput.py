@@ -1,0 +1,509 @@
+"""Environment throughput: jaxgen ``GridCoverage`` against jumanji's ``Cleaner``.
+
+Measures env-steps/s and agent-steps/s of a batch of B environments stepped with uniformly random
+actions (drawn inside the jitted loop), for three jaxgen paths and two Cleaner paths:
+
+  core               vmapped ``GridCoverage.step_core`` (moves, collisions, coverage, sensing)
+  full               vmapped ``GridCoverage.step`` (core + observation)
+  autoreset          vmapped ``AutoReset.step`` with one ``ResetPool`` shared by the batch
+  cleaner-raw        vmapped ``Cleaner.step`` (finished episodes keep stepping; same cost)
+  cleaner-autoreset  vmapped ``AutoResetWrapper(Cleaner).step``
+
+Each measurement compiles one jitted loop of S batch steps, S a traced argument (compile time is
+recorded separately), calibrates S so that one call lasts at least ``--min-time`` seconds, times
+``--repeats`` calls and reports the median. The loop folds rewards, done flags and every
+observation field into a checksum carried from step to step, and returns its whole carry (states
+included), so XLA cannot drop the work being measured as dead code.
+
+Usage: ``python bench/env_throughput.py [--quick] [--out bench/results/env_throughput.json]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+from rich.console import Console
+
+if __package__ in (None, ""):  # run as a script: make `bench` importable
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from bench._common import (  # noqa: E402
+    RESULTS_DIR,
+    compile_timed,
+    machine_metadata,
+    make_progress,
+    print_table,
+    si,
+    time_steps,
+    write_json_atomic,
+)
+from jaxgen.env import AutoReset, EnvParams, GridCoverage, constants  # noqa: E402
+
+JAXGEN_PATHS = ("core", "full", "autoreset")
+CLEANER_PATHS = ("cleaner-raw", "cleaner-autoreset")
+# (ratio name, jaxgen path, Cleaner path)
+RATIOS = (
+    ("core/Cleaner-raw", "core", "cleaner-raw"),
+    ("full/Cleaner-raw", "full", "cleaner-raw"),
+    ("autoreset/Cleaner-autoreset", "autoreset", "cleaner-autoreset"),
+)
+# (ratio name, minimum) checked at TARGET_CONFIG, on agent-steps/s.
+TARGETS = (
+    ("core/Cleaner-raw", 10.0),
+    ("full/Cleaner-raw", 2.0),
+    ("autoreset/Cleaner-autoreset", 20.0),
+)
+TARGET_CONFIG = {"height": 10, "width": 10, "num_agents": 3, "batch": 4096}
+
+
+@dataclass(frozen=True)
+class Settings:
+    grids: tuple[int, ...]  # square grid sides
+    agents: tuple[int, ...]
+    batches: tuple[int, ...]
+    repeats: int
+    min_time: float  # seconds per timed call (one call = one repeat)
+    long_call_s: float  # a config whose timed call lasts longer is timed once
+    pool_size: int
+
+
+FULL = Settings(
+    grids=(10, 20, 32),
+    agents=(1, 3, 5),
+    batches=(1, 64, 1024, 4096),
+    repeats=3,
+    min_time=0.2,
+    long_call_s=2.0,
+    pool_size=256,
+)
+QUICK = Settings(
+    grids=(10,),
+    agents=(1, 3),
+    batches=(1, 64),
+    repeats=2,
+    min_time=0.03,
+    long_call_s=2.0,
+    pool_size=32,
+)
+
+
+@struct.dataclass
+class ScanCarry:
+    """What one benchmark step hands the next: a key, the batch of states and the checksum."""
+
+    key: jax.Array
+    state: Any  # a batch of env states, leading axis B
+    checksum: jax.Array  # () float32, everything the steps produced, folded in
+
+
+# A batch step: (key, batched state, constants) -> (batched state, checksum increment).
+BatchStep = Callable[..., tuple[Any, jax.Array]]
+
+
+def _total(*arrays: jax.Array) -> jax.Array:
+    return sum(jnp.sum(a.astype(jnp.float32)) for a in arrays)
+
+
+def make_loop(batch_step: BatchStep) -> Callable[..., ScanCarry]:
+    """``(carry, num_steps, *constants) -> carry``: ``num_steps`` (traced) batch steps.
+
+    The step count is an argument (a ``fori_loop`` with a traced bound, i.e. an XLA while loop, as
+    ``lax.scan`` lowers to) so that calibrating it to a target duration needs no recompile.
+    """
+
+    def loop(carry: ScanCarry, num_steps: jax.Array, *constants: Any) -> ScanCarry:
+        def body(_: jax.Array, carry: ScanCarry) -> ScanCarry:
+            key, key_step = jax.random.split(carry.key)
+            state, checksum = batch_step(key_step, carry.state, *constants)
+            return ScanCarry(key=key, state=state, checksum=carry.checksum + checksum)
+
+        return jax.lax.fori_loop(0, num_steps, body, carry)
+
+    return loop
+
+
+# ---------------------------------------------------------------------- jaxgen
+
+
+def jaxgen_batch_step(path: str, env: GridCoverage, batch: int) -> BatchStep:
+    """Random actions for the batch, then one vmapped step of the given path."""
+    auto = AutoReset(env)
+
+    def batch_step(key, state, params, pool):
+        key_actions, key_env = jax.random.split(key)
+        actions = jax.random.randint(
+            key_actions, (batch, env.num_agents), 0, constants.NUM_ACTIONS, dtype=jnp.int32
+        )
+        keys = jax.random.split(key_env, batch)
+        if path == "core":
+            step = jax.vmap(env.step_core, in_axes=(0, 0, 0, None))
+            state, reward, terminated, truncated, _ = step(keys, state, actions, params)
+            return state, _total(reward, terminated, truncated)
+        if path == "full":
+            step = jax.vmap(env.step, in_axes=(0, 0, 0, None))
+            obs, state, reward, terminated, truncated, _ = step(keys, state, actions, params)
+        elif path == "autoreset":
+            step = jax.vmap(auto.step, in_axes=(0, 0, 0, None, None))
+            obs, state, reward, terminated, truncated, _ = step(keys, state, actions, params, pool)
+        else:
+            raise ValueError(f"unknown jaxgen path {path!r}, expected one of {JAXGEN_PATHS}")
+        checksum = _total(reward, terminated, truncated, obs.grid, obs.features, obs.action_mask)
+        return state, checksum
+
+    return batch_step
+
+
+class JaxgenCase:
+    """One (grid, agents) configuration: env, params and a reset pool, built once per config."""
+
+    def __init__(self, key: jax.Array, side: int, num_agents: int, pool_size: int):
+        self.env = GridCoverage(side, side, num_agents)
+        # Traced (passed to the chunk), as in a parameter sweep.
+        self.params = jax.tree.map(jnp.asarray, self.env.default_params)
+        make_pool = jax.jit(AutoReset(self.env).make_pool, static_argnums=2)
+        self.pool = jax.block_until_ready(make_pool(key, self.params, pool_size))
+
+    def initial_carry(self, key: jax.Array, batch: int) -> ScanCarry:
+        """B start states drawn from the pool (the same draw for every path)."""
+        key_index, key_carry = jax.random.split(key)
+        index = jax.random.randint(key_index, (batch,), 0, self.pool.size)
+        state = jax.tree.map(lambda x: x[index], self.pool.states)
+        return ScanCarry(key=key_carry, state=state, checksum=jnp.float32(0))
+
+    def constants(self) -> tuple[EnvParams, Any]:
+        return self.params, self.pool
+
+
+# ---------------------------------------------------------------------- jumanji Cleaner
+
+
+def cleaner_batch_step(env: Any, batch: int, num_agents: int) -> BatchStep:
+    """Random actions for the batch, then one vmapped ``env.step`` (Cleaner, raw or wrapped)."""
+
+    def batch_step(key, state):
+        actions = jax.random.randint(key, (batch, num_agents), 0, 4, dtype=jnp.int32)
+        state, timestep = jax.vmap(env.step)(state, actions)
+        obs = timestep.observation
+        checksum = _total(
+            timestep.reward,
+            timestep.last(),
+            obs.grid,
+            obs.agents_locations,
+            obs.action_mask,
+            obs.step_count,
+        )
+        return state, checksum
+
+    return batch_step
+
+
+class CleanerCase:
+    """Cleaner with jumanji's ``RandomGenerator`` on the same grid and agent count."""
+
+    def __init__(self, key: jax.Array, side: int, num_agents: int, pool_size: int):
+        from jumanji.environments import Cleaner
+        from jumanji.environments.routing.cleaner.generator import RandomGenerator
+        from jumanji.wrappers import AutoResetWrapper
+
+        self.num_agents = num_agents
+        self.raw = Cleaner(generator=RandomGenerator(side, side, num_agents))
+        self.autoreset = AutoResetWrapper(self.raw)
+        # Start states: a pool of resets (one compile per config), gathered per batch size.
+        keys = jax.random.split(key, pool_size)
+        states, _ = jax.jit(jax.vmap(self.raw.reset))(keys)
+        self.pool = jax.block_until_ready(states)
+
+    def env(self, path: str) -> Any:
+        return {"cleaner-raw": self.raw, "cleaner-autoreset": self.autoreset}[path]
+
+    def initial_carry(self, key: jax.Array, batch: int) -> ScanCarry:
+        key_index, key_state, key_carry = jax.random.split(key, 3)
+        pool_size = self.pool.step_count.shape[0]
+        index = jax.random.randint(key_index, (batch,), 0, pool_size)
+        state = jax.tree.map(lambda x: x[index], self.pool)
+        # Own keys per env, so the wrapper's resets differ across the batch.
+        state = state.replace(key=jax.random.split(key_state, batch))
+        return ScanCarry(key=key_carry, state=state, checksum=jnp.float32(0))
+
+
+# ---------------------------------------------------------------------- measurement
+
+
+def measure(
+    loop: Callable[..., ScanCarry],
+    carry: ScanCarry,
+    constants_: tuple[Any, ...],
+    *,
+    settings: Settings,
+    batch: int,
+    num_agents: int,
+) -> dict[str, Any]:
+    """Compiles ``loop``, times it and returns the throughput fields of a result row."""
+    compiled, compile_s = compile_timed(loop, carry, jnp.int32(1), *constants_)
+    timing, carry = time_steps(
+        compiled,
+        carry,
+        *constants_,
+        repeats=settings.repeats,
+        min_time=settings.min_time,
+        long_call_s=settings.long_call_s,
+    )
+    env_steps = timing.rate(batch)
+    checksum = float(carry.checksum)
+    return {
+        "steps_per_call": timing.steps_per_call,
+        "repeats": len(timing.times),
+        "repeat_s": list(timing.times),
+        "median_s": timing.median_s,
+        "calibration_calls": timing.calibration_calls,
+        "calibration_s": timing.calibration_s,
+        "compile_s": compile_s,
+        "env_steps_per_s": env_steps,
+        "agent_steps_per_s": env_steps * num_agents,
+        "checksum": checksum if math.isfinite(checksum) else None,
+    }
+
+
+def run_matrix(settings: Settings, with_cleaner: bool, console: Console) -> list[dict[str, Any]]:
+    paths = JAXGEN_PATHS + (CLEANER_PATHS if with_cleaner else ())
+    configs = [
+        (side, n, batch, path)
+        for side in settings.grids
+        for n in settings.agents
+        for batch in settings.batches
+        for path in paths
+    ]
+    key = jax.random.key(0)
+    rows: list[dict[str, Any]] = []
+    cases: dict[tuple[str, int, int], Any] = {}
+    with make_progress(console) as progress:
+        task = progress.add_task("starting", total=len(configs))
+        for side, n, batch, path in configs:
+            grid = f"{side}x{side}"
+            progress.update(task, description=f"{grid} n={n} B={batch} {path:<17}")
+            env_name = "jaxgen" if path in JAXGEN_PATHS else "cleaner"
+            key, key_case, key_carry = jax.random.split(key, 3)
+            case_key = (env_name, side, n)
+            if case_key not in cases:
+                cases.clear()  # one config's pools at a time
+                case_cls = JaxgenCase if env_name == "jaxgen" else CleanerCase
+                cases[case_key] = case_cls(key_case, side, n, settings.pool_size)
+            case = cases[case_key]
+            if env_name == "jaxgen":
+                batch_step = jaxgen_batch_step(path, case.env, batch)
+                constants_ = case.constants()
+            else:
+                batch_step = cleaner_batch_step(case.env(path), batch, n)
+                constants_ = ()
+            carry = case.initial_carry(key_carry, batch)
+            loop = make_loop(batch_step)
+            result = measure(loop, carry, constants_, settings=settings, batch=batch, num_agents=n)
+            rows.append(
+                {
+                    "grid": grid,
+                    "height": side,
+                    "width": side,
+                    "num_agents": n,
+                    "batch": batch,
+                    "path": path,
+                    "env": env_name,
+                    **result,
+                }
+            )
+            progress.advance(task)
+        progress.update(task, description="done")
+    return rows
+
+
+def compute_ratios(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """jaxgen / Cleaner agent-steps/s for every (grid, agents, batch) measured on both."""
+    by_key = {(r["grid"], r["num_agents"], r["batch"], r["path"]): r for r in rows}
+    ratios = []
+    for grid, n, batch in sorted(
+        {(r["grid"], r["num_agents"], r["batch"]) for r in rows},
+        key=lambda g: (int(g[0].split("x")[0]), g[1], g[2]),
+    ):
+        for name, ours, theirs in RATIOS:
+            a, b = by_key.get((grid, n, batch, ours)), by_key.get((grid, n, batch, theirs))
+            if a is None or b is None:
+                continue
+            ratios.append(
+                {
+                    "grid": grid,
+                    "num_agents": n,
+                    "batch": batch,
+                    "ratio": name,
+                    "jaxgen_path": ours,
+                    "cleaner_path": theirs,
+                    "value": a["agent_steps_per_s"] / b["agent_steps_per_s"],
+                }
+            )
+    return ratios
+
+
+def check_targets(ratios: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    cfg = TARGET_CONFIG
+    grid = f"{cfg['height']}x{cfg['width']}"
+    found = {
+        r["ratio"]: r["value"]
+        for r in ratios
+        if (r["grid"], r["num_agents"], r["batch"]) == (grid, cfg["num_agents"], cfg["batch"])
+    }
+    checks = []
+    for name, minimum in TARGETS:
+        value = found.get(name)
+        status = "NOT MEASURED" if value is None else ("MET" if value >= minimum else "NOT MET")
+        checks.append(
+            {
+                "grid": grid,
+                "num_agents": cfg["num_agents"],
+                "batch": cfg["batch"],
+                "ratio": name,
+                "minimum": minimum,
+                "value": value,
+                "status": status,
+            }
+        )
+    return checks
+
+
+# ---------------------------------------------------------------------- output
+
+
+def print_results(
+    console: Console,
+    rows: list[dict[str, Any]],
+    ratios: list[dict[str, Any]],
+    checks: list[dict[str, Any]],
+) -> None:
+    print_table(
+        console,
+        "Env throughput (median of repeats)",
+        ("grid", "n", "B", "path", "env-steps/s", "agent-steps/s", "compile s"),
+        (
+            (
+                r["grid"],
+                r["num_agents"],
+                r["batch"],
+                r["path"],
+                si(r["env_steps_per_s"]),
+                si(r["agent_steps_per_s"]),
+                f"{r['compile_s']:.2f}",
+            )
+            for r in rows
+        ),
+        numeric=("n", "B", "env-steps/s", "agent-steps/s", "compile s"),
+    )
+    if ratios:
+        table: dict[tuple[str, int, int], dict[str, float]] = {}
+        for r in ratios:
+            table.setdefault((r["grid"], r["num_agents"], r["batch"]), {})[r["ratio"]] = r["value"]
+        names = [name for name, _, _ in RATIOS]
+        headers = [f"{ours}/{theirs.removeprefix('cleaner-')}" for _, ours, theirs in RATIOS]
+        print_table(
+            console,
+            "jaxgen / Cleaner, agent-steps/s (column: jaxgen path / Cleaner path)",
+            ("grid", "n", "B", *headers),
+            (
+                (*k, *(f"{v[name]:.2f}x" if name in v else "-" for name in names))
+                for k, v in table.items()
+            ),
+            numeric=("n", "B", *headers),
+        )
+    cfg = TARGET_CONFIG
+    console.print(
+        f"Target checks at {cfg['height']}x{cfg['width']}, {cfg['num_agents']} agents, "
+        f"B={cfg['batch']} (agent-steps/s):"
+    )
+    for c in checks:
+        measured = "config not in this run" if c["value"] is None else f"measured {c['value']:.2f}x"
+        colour = {"MET": "green", "NOT MET": "bold red"}.get(c["status"], "yellow")
+        console.print(
+            f"  {c['ratio']} >= {c['minimum']:.0f}x: "
+            f"[{colour}]{c['status']}[/{colour}] ({measured})",
+            soft_wrap=True,
+        )
+
+
+def jumanji_available() -> bool:
+    try:
+        import jumanji  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument(
+        "--quick", action="store_true", help="10x10, n in {1, 3}, B in {1, 64}, short timings"
+    )
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=RESULTS_DIR / "env_throughput.json",
+        help="JSON results file (written atomically)",
+    )
+    parser.add_argument("--repeats", type=int, default=None, help="timed repeats per config")
+    parser.add_argument(
+        "--min-time", type=float, default=None, help="minimum seconds per timed repeat"
+    )
+    parser.add_argument("--no-cleaner", action="store_true", help="skip the jumanji Cleaner peer")
+    return parser.parse_args(argv)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    settings = QUICK if args.quick else FULL
+    if args.repeats is not None:
+        settings = dataclasses.replace(settings, repeats=args.repeats)
+    if args.min_time is not None:
+        settings = dataclasses.replace(settings, min_time=args.min_time)
+    console = Console()
+    with_cleaner = not args.no_cleaner
+    if with_cleaner and not jumanji_available():
+        if not args.quick:
+            console.print(
+                "[bold red]jumanji is not installed; the Cleaner peer is required "
+                "outside --quick (pip install -e '.[bench]')."
+            )
+            return 2
+        with_cleaner = False
+    if not with_cleaner:
+        console.print("[yellow]Cleaner peer skipped: ratios and target checks are not measured.")
+    start = time.perf_counter()
+    rows = run_matrix(settings, with_cleaner, console)
+    ratios = compute_ratios(rows)
+    checks = check_targets(ratios)
+    wall = time.perf_counter() - start
+    print_results(console, rows, ratios, checks)
+    packages = ("jumanji", "flax", "numpy", "rich")
+    result = {
+        "benchmark": "env_throughput",
+        "mode": "quick" if args.quick else "full",
+        "cleaner_included": with_cleaner,
+        "settings": dataclasses.asdict(settings),
+        "wall_s": wall,
+        "metadata": machine_metadata(packages),
+        "rows": rows,
+        "ratios": ratios,
+        "targets": checks,
+    }
+    path = write_json_atomic(args.out, result)
+    console.print(f"Total {wall:.0f} s. Results written to {path}", soft_wrap=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

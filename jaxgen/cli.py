@@ -1,0 +1,376 @@
+"""Command-line interface: ``jaxgen <command> ...`` (also ``python -m jaxgen``).
+
+Commands:
+  demo: roll out a masked random policy on one map and write a picture, a GIF and a summary.
+
+Every user mistake exits with code 2 and one line on stderr (``jaxgen: error: ...``), never a
+traceback. ``main`` returns the exit code; the console script passes it to ``sys.exit``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+import uuid
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any, NoReturn
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+import jaxgen
+from jaxgen.env import GridCoverage, Observation, constants, make_generator
+from jaxgen.env.types import EnvParams, EnvState, GridMap
+
+PROG = "jaxgen"
+MAP_FAMILIES = ("random", "maze", "rooms")
+MAX_GIF_FRAMES = 200  # longer rollouts are subsampled for the GIF (the last frame is kept)
+MAX_SEED = 2**63 - 1
+
+
+class UsageError(Exception):
+    """A mistake in the command line; ``main`` prints it as one line and returns 2."""
+
+
+class _ArgumentParser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose errors raise ``UsageError`` (no usage dump, no exit)."""
+
+    def error(self, message: str) -> NoReturn:
+        raise UsageError(message)
+
+
+# ---------------------------------------------------------------------------------------- policy
+
+
+def masked_random_policy(key: jax.Array, obs: Observation) -> jax.Array:
+    """Uniformly random move per agent among those ``obs.action_mask`` allows.
+
+    An agent with no allowed move picks uniformly among all four.
+
+    Args:
+      key: PRNG key (one draw for the whole team; agents are independent rows).
+      obs: the team's observation; ``action_mask`` is bool[n, 4].
+
+    Returns:
+      int32[n] actions.
+    """
+    mask = obs.action_mask  # (n, 4)
+    mask = jnp.where(jnp.any(mask, axis=-1, keepdims=True), mask, True)
+    logits = jnp.where(mask, 0.0, -jnp.inf)
+    return jax.random.categorical(key, logits, axis=-1).astype(jnp.int32)
+
+
+@struct.dataclass
+class RolloutCarry:
+    """Scan carry of ``make_rollout``."""
+
+    key: jax.Array
+    obs: Observation
+    state: EnvState
+
+
+def make_rollout(
+    env: GridCoverage,
+    params: EnvParams,
+    num_steps: int,
+    policy: Callable[[jax.Array, Observation], jax.Array] = masked_random_policy,
+) -> Callable[[jax.Array, Observation, EnvState], tuple[EnvState, jax.Array]]:
+    """A pure ``rollout(key, obs, state) -> (states, rewards)`` of ``num_steps`` steps in one scan.
+
+    ``states`` are the states after each step (leading axis ``num_steps``); ``rewards`` is
+    float32[num_steps, n]. The episode is not reset when it ends (later steps change nothing).
+    """
+
+    def step(carry: RolloutCarry, _: None) -> tuple[RolloutCarry, tuple[EnvState, jax.Array]]:
+        key, key_act, key_step = jax.random.split(carry.key, 3)
+        actions = policy(key_act, carry.obs)
+        obs, state, reward, _, _, _ = env.step(key_step, carry.state, actions, params)
+        return RolloutCarry(key=key, obs=obs, state=state), (state, reward)
+
+    def rollout(key: jax.Array, obs: Observation, state: EnvState) -> tuple[EnvState, jax.Array]:
+        init = RolloutCarry(key=key, obs=obs, state=state)
+        _, (states, rewards) = jax.lax.scan(step, init, None, length=num_steps)
+        return states, rewards
+
+    return rollout
+
+
+# ---------------------------------------------------------------------------------------- output
+
+
+def _write_text_atomic(path: Path, text: str) -> None:
+    """Writes ``text`` to a temporary file next to ``path``, then moves it there."""
+    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex}.tmp")
+    try:
+        with open(tmp, "w", encoding="utf-8") as f:
+            f.write(text)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def _prepare_out(out: Path, force: bool) -> None:
+    """Creates ``out`` (or checks it may be written into); raises ``UsageError`` otherwise."""
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out} exists and is not a folder")
+    if out.is_dir() and any(out.iterdir()) and not force:
+        raise UsageError(f"--out {out} exists and is not empty; pass --force to overwrite")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / f".write-test-{uuid.uuid4().hex}"
+        probe.touch()
+        probe.unlink()
+    except OSError as err:
+        raise UsageError(f"--out {out} is not writable: {err.strerror or err}") from None
+
+
+# ---------------------------------------------------------------------------------------- demo
+
+
+def _check_demo_args(args: argparse.Namespace) -> None:
+    if args.height < 2:
+        raise UsageError(f"--height must be >= 2, got {args.height}")
+    if args.width < 2:
+        raise UsageError(f"--width must be >= 2, got {args.width}")
+    cells = args.height * args.width
+    if args.agents < 1:
+        raise UsageError(f"--agents must be >= 1, got {args.agents}")
+    if args.agents > cells:
+        raise UsageError(f"--agents must be <= height * width = {cells}, got {args.agents}")
+    if not 0.0 <= args.density < 1.0:  # also rejects nan
+        raise UsageError(f"--density must be in [0, 1), got {args.density}")
+    if args.steps < 1:
+        raise UsageError(f"--steps must be >= 1, got {args.steps}")
+    if not 0 <= args.seed <= MAX_SEED:
+        raise UsageError(f"--seed must be in [0, 2**63 - 1], got {args.seed}")
+
+
+def _gif_frames(initial: EnvState, states: EnvState) -> EnvState:
+    """Initial state plus the stepped states, subsampled to at most ``MAX_GIF_FRAMES``."""
+    frames = jax.tree.map(lambda a, b: jnp.concatenate([a[None], b]), initial, states)
+    total = frames.time.shape[0]
+    if total <= MAX_GIF_FRAMES:
+        return frames
+    index = np.unique(np.round(np.linspace(0, total - 1, MAX_GIF_FRAMES)).astype(np.int64))
+    return jax.tree.map(lambda x: x[index], frames)
+
+
+def _summary_table(summary: dict[str, Any]) -> Any:
+    from rich.table import Table
+
+    config = summary["config"]
+    table = Table(title="jaxgen demo", show_header=False, title_justify="left")
+    table.add_column(style="bold")
+    table.add_column()
+    rows = [
+        ("map", f"{summary['map_family']} {config['height']}x{config['width']}"),
+        ("agents", str(config["agents"])),
+        ("knowledge", summary["knowledge"]),
+        ("policy", summary["policy"]),
+        ("steps", str(summary["steps"])),
+        ("coverage", f"{summary['coverage_percent']:.1f}%"),
+        (
+            "full coverage at",
+            "-"
+            if summary["steps_to_full_coverage"] is None
+            else f"step {summary['steps_to_full_coverage']}",
+        ),
+        ("collisions", str(summary["collisions"])),
+        ("overlap", str(summary["overlap"])),
+        ("compile / run", f"{summary['compile_s']:.2f} s / {summary['run_s']:.3f} s"),
+        ("output", summary["out"]),
+    ]
+    for name, value in rows:
+        table.add_row(name, value)
+    return table
+
+
+# Library field names -> the command-line options that set them.
+_OPTION_OF = {
+    "num_agents": "--agents",
+    "obstacle_density": "--density",
+    "max_steps": "--steps",
+    "height": "--height",
+    "width": "--width",
+    "knowledge": "--knowledge",
+}
+
+
+def _with_option(message: str) -> str:
+    for field, option in _OPTION_OF.items():
+        if field in message:
+            return f"{option}: {message}"
+    return message
+
+
+def run_demo(args: argparse.Namespace) -> int:
+    """The ``demo`` command; raises ``UsageError`` for bad input."""
+    from rich.console import Console
+
+    from jaxgen.env import render
+
+    _check_demo_args(args)
+    out = Path(args.out)
+    started = time.perf_counter()
+    key_map, key_reset, key_rollout = jax.random.split(jax.random.key(args.seed), 3)
+    try:
+        extra = {"min_reachable_cells": args.agents} if args.map == "random" else {}
+        generator = make_generator(args.map, args.height, args.width, **extra)
+        env = GridCoverage(
+            args.height,
+            args.width,
+            args.agents,
+            max_steps=args.steps,
+            knowledge=args.knowledge,
+            map_generator=generator,
+        )
+        params = env.default_params.replace(obstacle_density=args.density)
+        env.validate_params(params)
+    except ValueError as err:  # the library names the bad value; say which option set it
+        raise UsageError(_with_option(str(err))) from None
+    _prepare_out(out, args.force)
+    console = Console()
+    with console.status(f"Drawing a {args.map} map..."):
+        grid_map = jax.jit(generator)(key_map, params)
+    # reset_to checks this only when called eagerly (slow); inside jit it would place agents on
+    # obstacles, so check it here.
+    free = int(np.sum(~np.asarray(grid_map.obstacles)))
+    if free < args.agents:
+        raise UsageError(
+            f"--agents must be <= the {free} free cells of this {args.map} map, got {args.agents}"
+        )
+
+    rollout = make_rollout(env, params, args.steps)
+
+    def episode(
+        key_reset: jax.Array, key_rollout: jax.Array, grid_map: GridMap
+    ) -> tuple[EnvState, EnvState, jax.Array]:
+        obs, state = env.reset_to(key_reset, grid_map, params)
+        states, rewards = rollout(key_rollout, obs, state)
+        return state, states, rewards
+
+    with console.status(f"Compiling a {args.steps}-step rollout..."):
+        t0 = time.perf_counter()
+        compiled = jax.jit(episode).lower(key_reset, key_rollout, grid_map).compile()
+        compile_s = time.perf_counter() - t0
+    with console.status(f"Rolling out {args.steps} steps..."):
+        t0 = time.perf_counter()
+        state, states, rewards = jax.block_until_ready(compiled(key_reset, key_rollout, grid_map))
+        run_s = time.perf_counter() - t0
+
+    final = jax.tree.map(lambda x: x[-1], states)
+    full = jnp.all(states.covered | states.obstacles, axis=(-2, -1))  # (T,)
+    with console.status("Writing episode.png and episode.gif..."):
+        render.save_png(final, out / "episode.png")
+        frames = _gif_frames(state, states)
+        render.animate(frames, out / "episode.gif", fps=args.fps)
+    summary = {
+        "command": "demo",
+        "seed": args.seed,
+        "jaxgen_version": jaxgen.__version__,
+        "jax_version": jax.__version__,
+        "backend": jax.default_backend(),
+        "config": {
+            "height": args.height,
+            "width": args.width,
+            "agents": args.agents,
+            "density": args.density,
+            "steps": args.steps,
+            "seed": args.seed,
+            "knowledge": args.knowledge,
+            "map": args.map,
+            "view_radius": env.view_radius,
+            "obs_radius": env.obs_radius,
+            "start": env.start,
+        },
+        "map_family": args.map,
+        "knowledge": args.knowledge,
+        "policy": "masked_random",
+        "steps": args.steps,
+        "coverage_percent": round(float(jaxgen.coverage(final)) * 100.0, 4),
+        "coverable_cells": int(final.num_coverable),
+        "steps_to_full_coverage": int(jnp.argmax(full)) + 1 if bool(jnp.any(full)) else None,
+        "collisions": int(jnp.sum(final.collisions)),
+        "collisions_per_agent": [int(c) for c in final.collisions],
+        "overlap": int(jnp.sum(final.overlap)),
+        "overlap_per_agent": [int(c) for c in final.overlap],
+        "team_return": float(jnp.sum(rewards)),
+        "gif_frames": int(frames.time.shape[0]),
+        "compile_s": round(compile_s, 4),
+        "run_s": round(run_s, 4),
+        "wall_time_s": round(time.perf_counter() - started, 4),
+        "out": str(out),
+        "files": ["episode.png", "episode.gif", "summary.json"],
+    }
+    _write_text_atomic(out / "summary.json", json.dumps(summary, indent=2) + "\n")
+    console.print(_summary_table(summary))
+    return 0
+
+
+# ---------------------------------------------------------------------------------------- parser
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser with one subparser per command."""
+    parser = _ArgumentParser(prog=PROG, description=jaxgen.__doc__)
+    parser.add_argument("--version", action="version", version=f"{PROG} {jaxgen.__version__}")
+    commands = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    demo = commands.add_parser(
+        "demo",
+        help="roll out a masked random policy and write episode.png, episode.gif, summary.json",
+        description="Roll out a masked random policy on one map; write a picture of the final "
+        "state, a GIF of the episode and summary.json into --out.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    demo.add_argument("--height", type=int, default=10, help="grid rows (>= 2)")
+    demo.add_argument("--width", type=int, default=10, help="grid columns (>= 2)")
+    demo.add_argument("--agents", type=int, default=3, help="number of agents")
+    demo.add_argument(
+        "--density", type=float, default=0.2, help="obstacle density in [0, 1) (random maps only)"
+    )
+    demo.add_argument("--steps", type=int, default=100, help="steps to roll out")
+    demo.add_argument("--seed", type=int, default=0, help="PRNG seed")
+    demo.add_argument(
+        "--knowledge",
+        choices=constants.KNOWLEDGE_MODES,
+        default="private",
+        help="private or shared (pooled) map knowledge",
+    )
+    demo.add_argument("--map", choices=MAP_FAMILIES, default="random", help="map family")
+    demo.add_argument("--out", default="results/demo", help="output folder")
+    demo.add_argument("--fps", type=int, default=4, help=argparse.SUPPRESS)
+    demo.add_argument("--force", action="store_true", help="write into a non-empty output folder")
+    demo.set_defaults(handler=run_demo)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Runs the command line ``argv`` (default ``sys.argv[1:]``); returns the exit code."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+        if getattr(args, "fps", 1) < 1:
+            raise UsageError(f"--fps must be >= 1, got {args.fps}")
+        return int(args.handler(args))
+    except UsageError as err:
+        print(f"{PROG}: error: {err}", file=sys.stderr)
+        return 2
+    except SystemExit as exit_:  # --help and --version exit through argparse
+        code = exit_.code
+        return code if isinstance(code, int) else (0 if code is None else 2)
+    except OSError as err:  # e.g. the disk filled up while writing
+        print(f"{PROG}: error: {err}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return 130

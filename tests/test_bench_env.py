@@ -1,0 +1,58 @@
+"""Smoke test of the environment throughput benchmark (``bench/env_throughput.py --quick``)."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SCRIPT = ROOT / "bench" / "env_throughput.py"
+JAXGEN_PATHS = ("core", "full", "autoreset")
+RATIOS = ("core/Cleaner-raw", "full/Cleaner-raw", "autoreset/Cleaner-autoreset")
+
+
+@pytest.mark.slow
+def test_quick_benchmark_writes_json(tmp_path: Path) -> None:
+    out = tmp_path / "x.json"
+    proc = subprocess.run(
+        [sys.executable, str(SCRIPT), "--quick", "--out", str(out)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=180,
+    )
+    assert proc.returncode == 0, f"stdout:\n{proc.stdout}\nstderr:\n{proc.stderr}"
+    assert str(out) in proc.stdout.replace("\n", "")
+
+    result = json.loads(out.read_text())
+    assert result["mode"] == "quick"
+    assert result["metadata"]["jax"]
+    assert result["metadata"]["cpu_count"] >= 1
+    rows = result["rows"]
+    for path in JAXGEN_PATHS:
+        path_rows = [r for r in rows if r["path"] == path]
+        assert path_rows, f"no rows for path {path!r}"
+        for r in path_rows:
+            for field in ("env_steps_per_s", "agent_steps_per_s"):
+                value = r[field]
+                assert isinstance(value, float) and math.isfinite(value) and value > 0, r
+            assert r["agent_steps_per_s"] == pytest.approx(r["env_steps_per_s"] * r["num_agents"])
+            assert r["compile_s"] > 0
+
+    if importlib.util.find_spec("jumanji") is None:
+        assert not result["cleaner_included"]
+        assert "skipped" in proc.stdout
+        return
+    assert result["cleaner_included"]
+    names = {r["ratio"] for r in result["ratios"]}
+    assert names == set(RATIOS)
+    for r in result["ratios"]:
+        assert math.isfinite(r["value"]) and r["value"] > 0, r
+    # The target config (B=4096) is not part of --quick: reported, not hidden.
+    assert [t["status"] for t in result["targets"]] == ["NOT MEASURED"] * 3

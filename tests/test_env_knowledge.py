@@ -1,0 +1,158 @@
+"""Knowledge (private vs shared), observation contents, and the auto-reset wrapper."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from conftest import act, ascii_env, start
+
+from jaxgen.env import AutoReset, constants
+
+U, D, L, R = constants.UP, constants.DOWN, constants.LEFT, constants.RIGHT
+C = constants
+
+# 5 x 7, two agents far apart at the bottom-left and bottom-right.
+FIELD = """
+.......
+.......
+..#....
+.......
+S.....S
+"""
+
+
+def test_initial_knowledge_is_own_view_only():
+    env, params, _, state = start(FIELD, 2)
+    assert np.asarray(state.positions).tolist() == [[4, 0], [4, 6]]
+    seen = np.asarray(state.seen)
+    expected0 = np.zeros((5, 7), bool)
+    expected0[3:5, 0:2] = True  # 3x3 window clipped by the grid
+    assert (seen[0] == expected0).all()
+    assert seen[1].sum() == 4 and seen[1][3:5, 5:7].all()
+    # Agent 0 knows its own cell is covered but not agent 1's start cell.
+    assert bool(state.known_covered[0, 4, 0]) and not bool(state.known_covered[0, 4, 6])
+
+
+def test_shared_knowledge_pools_views():
+    env, params, _, state = start(FIELD, 2, knowledge="shared")
+    seen = np.asarray(state.seen)
+    assert (seen[0] == seen[1]).all() and seen[0].sum() == 8
+    assert bool(state.known_covered[0, 4, 6])
+
+
+def test_private_knowledge_remembers_stale_coverage():
+    # Agent 0 sees (3, 2) uncovered, walks away; agent 1 covers it out of agent 0's view.
+    env, params, _, state = start("S....\n.....\n....S", 2, view_radius=1)
+    assert not bool(state.known_covered[0, 1, 1])
+    _, state, *_ = act(env, state, params, [R, U])  # 0 -> (0,1); 1 (2,4) -> (1,4)
+    assert bool(state.seen[0, 1, 1]) and not bool(state.known_covered[0, 1, 1])
+    _, state, *_ = act(env, state, params, [L, L])  # 0 -> (0,0); 1 -> (1,3)
+    _, state, *_ = act(env, state, params, [L, L])  # 0 blocked; 1 -> (1,2), out of 0's view
+    # Agent 0 saw (1,2) uncovered at t=1; it is covered now, but agent 0 does not know it.
+    assert bool(state.covered[1, 2]) and bool(state.seen[0, 1, 2])
+    assert not bool(state.known_covered[0, 1, 2]) and bool(state.known_covered[1, 1, 2])
+    _, state, *_ = act(env, state, params, [D, L])  # 0 -> (1,0); 1 -> (1,1) covers it in view of 0
+    assert bool(state.covered[1, 1]) and bool(state.known_covered[0, 1, 1])
+    assert not bool(state.known_covered[0, 1, 2])
+
+
+def test_observation_window_channels():
+    env, params, obs, state = start(FIELD, 2, obs_radius=2)
+    grid = np.asarray(obs.grid[0])  # (5, 5, C), agent 0 at the window centre (2, 2)
+    assert grid.shape == (5, 5, len(C.CHANNELS))
+    # Below the agent and to its left is off-grid: obstacle channel, nothing else.
+    assert grid[3:, :, C.CH_OBSTACLE].all() and grid[:, :2, C.CH_OBSTACLE].all()
+    assert not grid[3:, :, C.CH_UNKNOWN].any()
+    # The agent's own cell is known covered; its free neighbours known and uncovered.
+    assert grid[2, 2, C.CH_COVERED] and not grid[2, 2, C.CH_UNKNOWN]
+    assert not grid[1, 3, C.CH_COVERED] and not grid[1, 3, C.CH_UNKNOWN]
+    # Two rows up is unknown.
+    assert grid[0, 2, C.CH_UNKNOWN]
+    assert not grid[..., C.CH_AGENT].any()  # agent 1 is out of view
+
+
+def test_observation_sees_nearby_agent_and_masks_its_cell():
+    env, params, obs, state = start(".....\nSS...", 2)
+    mask = np.asarray(obs.action_mask)
+    # Agent 0 at (1,0): up free, down/left off-grid, right occupied by agent 1 in view.
+    assert mask[0].tolist() == [True, False, False, False]
+    assert mask[1].tolist() == [True, False, False, True]
+    r = env.obs_radius
+    assert bool(obs.grid[0, r, r + 1, C.CH_AGENT]) and bool(obs.grid[1, r, r - 1, C.CH_AGENT])
+
+
+def test_frontier_features_point_to_nearest_unknown():
+    # A corridor: everything the agent knows is covered or a wall except towards the right.
+    env, params, obs, state = start("#######\nS......\n#######", 1)
+    steps = np.asarray(obs.features[0, :4])  # up, down, left, right
+    assert steps.tolist() == [1.0, 1.0, 1.0, 0.0]
+    assert float(obs.features[0, C.FEATURES.index("frontier_distance")]) == pytest.approx(
+        1 / (3 + 7)
+    )
+
+
+def test_waypoint_features_and_channel():
+    env, grid_map = ascii_env("S....\n.....\n.....", 1, num_waypoints=1)
+    params = env.default_params
+    obs, state = env.reset_to(jax.random.key(0), grid_map, params, jnp.array([[0, 3]]))
+    feats = np.asarray(obs.features[0])
+    # From (0,0) the waypoint (0,3) is reached by going right; down is 2 steps longer.
+    assert feats[4:8].tolist() == [1.0, 1.0, 1.0, 0.0]
+    r = env.obs_radius
+    assert bool(obs.grid[0, r, r + 3, C.CH_WAYPOINT])
+    for _ in range(3):
+        obs, state, reward, *_ = act(env, state, params, [R])
+    assert bool(state.waypoint_reached[0]) and bool(state.known_reached[0, 0])
+    assert not bool(obs.grid[0, r, r, C.CH_WAYPOINT])
+    assert float(obs.features[0, C.FEATURES.index("waypoint_distance")]) == 1.0
+
+
+def test_waypoint_on_obstacle_is_dropped_once_sensed():
+    env, grid_map = ascii_env("S.#..\n.....", 1, num_waypoints=1)
+    params = env.default_params
+    obs, state = env.reset_to(jax.random.key(0), grid_map, params, jnp.array([[0, 2]]))
+    assert not bool(state.known_reached[0, 0])  # not in view yet
+    obs, state, *_ = act(env, state, params, [R])
+    assert bool(state.known_reached[0, 0]) and not bool(state.waypoint_reached[0])
+
+
+def test_autoreset_restarts_from_pool_and_keeps_final_observation():
+    env, grid_map = ascii_env("S.\n..", 1, max_steps=50)
+    params = env.default_params
+    auto = AutoReset(env)
+    maps = jax.tree.map(lambda x: jnp.stack([x, x]), grid_map)
+    pool = auto.make_pool(jax.random.key(1), params, 2, maps=maps)
+    obs, state = auto.reset(jax.random.key(2), params, pool)
+    for a in [R, D]:
+        obs, state, reward, terminated, truncated, info = auto.step(
+            jax.random.key(3), state, jnp.array([a]), params, pool
+        )
+    obs, state, reward, terminated, truncated, info = auto.step(
+        jax.random.key(4), state, jnp.array([L]), params, pool
+    )
+    assert bool(terminated) and not bool(truncated)
+    assert float(info["coverage"]) == 1.0
+    # New episode from the pool: back at the start, time 0, only the start covered.
+    assert int(state.time) == 0 and np.asarray(state.positions).tolist() == [[0, 0]]
+    assert int(jnp.sum(state.covered)) == 1
+    final = info["final_observation"]
+    assert not np.array_equal(np.asarray(final.features), np.asarray(obs.features))
+
+
+def test_autoreset_truncation_is_not_termination():
+    env, grid_map = ascii_env("S...\n....", 1, max_steps=2)
+    params = env.default_params
+    auto = AutoReset(env)
+    pool = auto.make_pool(
+        jax.random.key(1), params, 1, maps=jax.tree.map(lambda x: x[None], grid_map)
+    )
+    _, state = auto.reset(jax.random.key(2), params, pool)
+    _, state, _, terminated, truncated, _ = auto.step(
+        jax.random.key(3), state, jnp.array([R]), params, pool
+    )
+    assert not bool(truncated)
+    _, state, _, terminated, truncated, info = auto.step(
+        jax.random.key(3), state, jnp.array([R]), params, pool
+    )
+    assert bool(truncated) and not bool(terminated) and int(state.time) == 0
+    assert float(info["coverage"]) == pytest.approx(3 / 8)

@@ -1,0 +1,233 @@
+"""Invariants over random maps, sizes, agent counts and action sequences; jit/vmap/seed invariance."""
+
+import functools
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from jaxgen.env import GridCoverage, Maze, Rooms, coverage
+
+HORIZON = 12
+# A few configurations (each one compile) cover non-square, tiny, shared and random starts.
+CONFIGS = [
+    dict(height=5, width=7, num_agents=3, knowledge="private"),
+    dict(height=7, width=5, num_agents=2, knowledge="shared"),
+    dict(height=2, width=3, num_agents=2, knowledge="private"),
+    dict(height=6, width=6, num_agents=4, knowledge="private", start="random", num_waypoints=3),
+]
+
+
+@functools.lru_cache(maxsize=None)
+def rollout_fn(index):
+    env = GridCoverage(**CONFIGS[index])
+
+    def rollout(key, density, actions):
+        params = env.default_params.replace(obstacle_density=density)
+        obs, state = env.reset(key, params)
+
+        def body(state, a):
+            obs, state, reward, terminated, truncated, _ = env.step(key, state, a, params)
+            return state, (state, obs, terminated, reward)
+
+        _, (states, obs_seq, terminated, rewards) = jax.lax.scan(body, state, actions)
+        return state, obs, states, obs_seq, terminated, rewards
+
+    return env, jax.jit(rollout)
+
+
+def view_mask(env, positions):
+    """bool[n, H, W] cells within view of each agent (numpy reference)."""
+    rows = np.arange(env.height)[None, :, None]
+    cols = np.arange(env.width)[None, None, :]
+    v = env.view_radius
+    return (np.abs(rows - positions[:, 0, None, None]) <= v) & (
+        np.abs(cols - positions[:, 1, None, None]) <= v
+    )
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    index=st.integers(0, len(CONFIGS) - 1),
+    seed=st.integers(0, 2**31 - 1),
+    density=st.floats(0.0, 0.45),
+    data=st.data(),
+)
+def test_invariants_over_random_episodes(index, seed, density, data):
+    env, rollout = rollout_fn(index)
+    n = env.num_agents
+    actions = np.array(
+        data.draw(st.lists(st.integers(0, 3), min_size=HORIZON * n, max_size=HORIZON * n)),
+        np.int32,
+    ).reshape(HORIZON, n)
+    init, obs0, states, obs_seq, terminated, _ = jax.device_get(
+        rollout(jax.random.key(seed), jnp.float32(density), actions)
+    )
+    obstacles = init.obstacles
+    assert int(init.num_coverable) == int((~obstacles).sum()) >= n
+    seen_ref = view_mask(env, init.positions)
+    if env.knowledge == "shared":
+        seen_ref = np.broadcast_to(seen_ref.any(0, keepdims=True), seen_ref.shape)
+    prev_cov = float(init.covered.sum())
+    for t in range(HORIZON):
+        s = jax.tree.map(lambda x, t=t: x[t], states)
+        pos = s.positions
+        assert ((pos >= 0) & (pos < np.array([[env.height, env.width]]))).all()
+        assert not obstacles[pos[:, 0], pos[:, 1]].any()
+        assert len({tuple(p) for p in pos.tolist()}) == n  # never share a cell
+        assert (s.obstacles == obstacles).all()
+        assert not (s.covered & obstacles).any()  # covered implies coverable
+        cov = float(s.covered.sum())
+        assert cov >= prev_cov  # coverage never decreases
+        prev_cov = cov
+        assert 0.0 <= float(coverage(s)) <= 1.0
+        assert bool(terminated[t]) == bool((s.covered | obstacles).all())
+        view = view_mask(env, pos)
+        if env.knowledge == "shared":
+            view = np.broadcast_to(view.any(0, keepdims=True), view.shape)
+        seen_ref = seen_ref | view
+        assert (s.seen == seen_ref).all()  # knowledge holds exactly what was in view
+        assert not (s.known_covered & ~s.seen).any()
+        assert not (s.known_covered & ~s.covered[None]).any()  # beliefs of coverage are true
+        o = jax.tree.map(lambda x, t=t: x[t], obs_seq)
+        r = env.obs_radius
+        # The unknown channel at the window centre's neighbours agrees with the knowledge map.
+        for i in range(n):
+            for dr, dc in ((-1, 0), (1, 0), (0, -1), (0, 1)):
+                rr, cc = pos[i, 0] + dr, pos[i, 1] + dc
+                if 0 <= rr < env.height and 0 <= cc < env.width:
+                    assert o.grid[i, r + dr, r + dc, 2] == (not s.seen[i, rr, cc])
+                    if o.action_mask[i, ((-1, 0), (1, 0), (0, -1), (0, 1)).index((dr, dc))]:
+                        assert not obstacles[rr, cc] or not s.seen[i, rr, cc]
+        assert np.isfinite(o.features).all()
+
+
+def tree_equal(a, b):
+    leaves_a, leaves_b = jax.tree.leaves(a), jax.tree.leaves(b)
+    return len(leaves_a) == len(leaves_b) and all(
+        np.array_equal(np.asarray(x), np.asarray(y)) for x, y in zip(leaves_a, leaves_b)
+    )
+
+
+@pytest.fixture(scope="module")
+def small_env():
+    return GridCoverage(5, 7, 3, num_waypoints=2)
+
+
+def test_jit_equals_eager():
+    env = GridCoverage(3, 4, 2, num_waypoints=1)  # tiny: op-by-op execution is slow
+    params = env.default_params
+    with jax.disable_jit():
+        out_eager = env.reset(jax.random.key(3), params)
+        step_eager = env.step(jax.random.key(4), out_eager[1], jnp.array([0, 3]), params)
+    out_jit = jax.jit(env.reset)(jax.random.key(3), params)
+    step_jit = jax.jit(env.step)(jax.random.key(4), out_jit[1], jnp.array([0, 3]), params)
+    assert tree_equal(out_eager, out_jit)
+    assert tree_equal(step_eager, step_jit)
+
+
+def test_vmap_equals_per_item(small_env):
+    env = small_env
+    params = env.default_params
+    keys = jax.random.split(jax.random.key(5), 4)
+    obs, states = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
+    actions = jax.random.randint(jax.random.key(6), (4, 3), 0, 4)
+    batched = jax.vmap(env.step, in_axes=(0, 0, 0, None))(keys, states, actions, params)
+    for i in range(4):  # the public methods run compiled single-env code
+        single_obs, single_state = env.reset(keys[i], params)
+        assert tree_equal(single_state, jax.tree.map(lambda x, i=i: x[i], states))
+        single = env.step(keys[i], single_state, actions[i], params)
+        assert tree_equal(single, jax.tree.map(lambda x, i=i: x[i], batched))
+
+
+def test_same_key_same_bits_different_keys_differ(small_env):
+    env = small_env
+    params = env.default_params
+    a = jax.jit(env.reset)(jax.random.key(7), params)
+    b = jax.jit(env.reset)(jax.random.key(7), params)
+    c = jax.jit(env.reset)(jax.random.key(8), params)
+    assert tree_equal(a, b)
+    assert not np.array_equal(np.asarray(a[1].obstacles), np.asarray(c[1].obstacles))
+
+
+def test_new_values_do_not_recompile(small_env):
+    env = small_env
+    step = jax.jit(chex.assert_max_traces(env.step, n=1))
+    reset = jax.jit(chex.assert_max_traces(env.reset, n=1))
+    params = env.default_params
+    _, state = reset(jax.random.key(0), params)
+    step(jax.random.key(0), state, jnp.array([0, 1, 2]), params)
+    # New keys, states, actions and *parameter values* reuse the compiled code.
+    params2 = params.replace(obstacle_density=0.3, coverage_reward=2.0, max_steps=7)
+    _, state2 = reset(jax.random.key(1), params2)
+    step(jax.random.key(1), state2, jnp.array([3, 3, 3]), params2)
+
+
+def test_density_sweep_is_a_vmap():
+    env = GridCoverage(10, 10, 2)
+    densities = jnp.array([0.0, 0.1, 0.3])
+    params = jax.vmap(lambda d: env.default_params.replace(obstacle_density=d))(densities)
+    keys = jax.random.split(jax.random.key(0), 64)
+    _, states = jax.jit(
+        jax.vmap(jax.vmap(env.reset, in_axes=(0, None)), in_axes=(None, 0))
+    )(keys, params)
+    mean_obstacles = np.asarray(states.obstacles.mean(axis=(1, 2, 3)))
+    assert mean_obstacles[0] == 0.0
+    assert mean_obstacles[0] < mean_obstacles[1] < mean_obstacles[2]
+
+
+@pytest.mark.parametrize(
+    "generator",
+    [None, "maze", "rooms"],
+)
+def test_smoke_episode_per_generator(generator):
+    h, w = 7, 11
+    gen = {None: None, "maze": Maze(h, w), "rooms": Rooms(h, w, room_size=3)}[generator]
+    env = GridCoverage(h, w, 2, map_generator=gen, num_waypoints=2)
+    params = env.default_params
+
+    @jax.jit
+    def episode(key):
+        obs, state = env.reset(key, params)
+
+        def body(carry, key):
+            obs, state = carry
+            actions = jax.random.randint(key, (2,), 0, 4)
+            obs, state, reward, *_ = env.step(key, state, actions, params)
+            return (obs, state), reward
+
+        (obs, state), rewards = jax.lax.scan(body, (obs, state), jax.random.split(key, 30))
+        return obs, state, rewards
+
+    obs, state, rewards = episode(jax.random.key(0))
+    assert np.isfinite(np.asarray(rewards)).all()
+    assert np.isfinite(np.asarray(obs.features)).all()
+    assert int(state.num_coverable) >= 2 and 0 < float(coverage(state)) <= 1
+
+
+def test_maze_is_perfect():
+    # A perfect maze is a tree: on the free cells, edges = cells - 1 and everything is connected.
+    for h, w in [(9, 13), (7, 7), (10, 8)]:
+        env = GridCoverage(h, w, 1, map_generator=Maze(h, w))
+        for seed in range(3):
+            _, state = env.reset(jax.random.key(seed), env.default_params)
+            free = ~np.asarray(state.obstacles)
+            edges = (free[1:, :] & free[:-1, :]).sum() + (free[:, 1:] & free[:, :-1]).sum()
+            assert edges == free.sum() - 1
+            assert free.sum() == ((h + 1) // 2) * ((w + 1) // 2) * 2 - 1
+
+
+def test_rooms_are_all_connected():
+    h, w = 11, 16
+    gen = Rooms(h, w, room_size=4)
+    env = GridCoverage(h, w, 1, map_generator=gen)
+    for seed in range(3):
+        grid_map = jax.jit(gen)(jax.random.key(seed), env.default_params)
+        _, state = env.reset_to(jax.random.key(0), grid_map, env.default_params)
+        # Repair removed nothing: every free cell of the generated map is reachable.
+        assert (np.asarray(state.obstacles) == np.asarray(grid_map.obstacles)).all()
+        assert int(state.num_coverable) == gen.min_free_cells
