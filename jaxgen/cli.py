@@ -118,6 +118,15 @@ def _write_text_atomic(path: Path, text: str) -> None:
             tmp.unlink()
 
 
+def _fresh_folder(parent: Path, tag: str) -> Path:
+    """A not yet existing ``parent/<date-time>-<tag>[-k]``, so default runs never collide."""
+    stem = f"{time.strftime('%Y%m%d-%H%M%S')}-{tag}"
+    candidate, k = parent / stem, 1
+    while candidate.exists():
+        candidate, k = parent / f"{stem}-{k}", k + 1
+    return candidate
+
+
 def _prepare_out(out: Path, force: bool) -> None:
     """Creates ``out`` (or checks it may be written into); raises ``UsageError`` otherwise."""
     if out.exists() and not out.is_dir():
@@ -219,7 +228,7 @@ def run_demo(args: argparse.Namespace) -> int:
     from jaxgen.env import render
 
     _check_demo_args(args)
-    out = Path(args.out)
+    out = Path(args.out) if args.out else _fresh_folder(Path("results/demo"), f"seed{args.seed}")
     started = time.perf_counter()
     key_map, key_reset, key_rollout = jax.random.split(jax.random.key(args.seed), 3)
     try:
@@ -347,7 +356,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="private or shared (pooled) map knowledge",
     )
     demo.add_argument("--map", choices=MAP_FAMILIES, default="random", help="map family")
-    demo.add_argument("--out", default="results/demo", help="output folder")
+    demo.add_argument(
+        "--out",
+        default=None,
+        help="output folder (default: a new results/demo/<date-time>-seed<seed> folder)",
+    )
     demo.add_argument("--fps", type=int, default=4, help=argparse.SUPPRESS)
     demo.add_argument("--force", action="store_true", help="write into a non-empty output folder")
     demo.set_defaults(handler=run_demo)
