@@ -3,7 +3,7 @@
 from jaxgen.env import constants
 from jaxgen.env.env import GridCoverage
 from jaxgen.env.maps import FixedMaps, Maze, RandomObstacles, Rooms, from_ascii, make_generator, to_ascii
-from jaxgen.env.types import EnvParams, EnvState, GridMap, Observation, coverage
+from jaxgen.env.types import EnvParams, EnvState, GridMap, Knowledge, Observation, coverage
 from jaxgen.env.wrappers import AutoReset, ResetPool
 
 __all__ = [
@@ -13,6 +13,7 @@ __all__ = [
     "FixedMaps",
     "GridCoverage",
     "GridMap",
+    "Knowledge",
     "Maze",
     "Observation",
     "RandomObstacles",

@@ -10,7 +10,7 @@ import numpy as np
 
 from jaxgen.env import constants, grid
 from jaxgen.env.maps import MapGenerator, RandomObstacles, corner_mask
-from jaxgen.env.types import EnvParams, EnvState, GridMap, Observation, coverage
+from jaxgen.env.types import EnvParams, EnvState, GridMap, Knowledge, Observation, coverage
 
 
 def _is_concrete(*xs: Any) -> bool:
@@ -274,11 +274,27 @@ class GridCoverage:
         }
         return state, reward, terminated, truncated, info
 
-    def _observe(self, state: EnvState, params: EnvParams) -> Observation:
-        in_view = self._in_view(state.positions)  # (n, H, W)
-        rows, cols = state.positions[:, 0], state.positions[:, 1]
+    def agent_knowledge(self, state: EnvState) -> Knowledge:
+        """The agents' knowledge: what a policy may read (pure; use it inside jit)."""
+        return Knowledge(
+            positions=state.positions,
+            seen=state.seen,
+            known_obstacle=state.seen & state.obstacles[None],
+            known_covered=state.known_covered & state.seen,
+            waypoints=state.waypoints,
+            known_reached=state.known_reached,
+            sees_agent=self._sees_agent(state.positions),
+            time=state.time,
+        )
+
+    def _sees_agent(self, positions: jax.Array) -> jax.Array:
+        """bool[n, n]: agent i senses agent j now (never itself)."""
+        in_view = self._in_view(positions)  # (n, H, W)
         others = ~jnp.eye(self.num_agents, dtype=bool)
-        sees_agent = in_view[:, rows, cols] & others  # (n, n): agent i sees agent j now
+        return in_view[:, positions[:, 0], positions[:, 1]] & others
+
+    def _observe(self, state: EnvState, params: EnvParams) -> Observation:
+        sees_agent = self._sees_agent(state.positions)  # (n, n)
         return jax.vmap(self._observe_agent, in_axes=(None, None, 0, 0, 0, 0, 0))(
             state,
             params,

@@ -100,6 +100,33 @@ class Observation:
     action_mask: jax.Array  # (n, 4) bool
 
 
+@struct.dataclass
+class Knowledge:
+    """What the agents know (n = num_agents, k = num_waypoints): the only part of the state a
+    policy may read. ``GridCoverage.agent_knowledge(state)`` builds it; nothing here reveals a cell an
+    agent has not sensed.
+
+    Attributes:
+      positions: each agent's own position (agents always know where they are).
+      seen: cells each agent has sensed (pooled over agents in "shared" knowledge).
+      known_obstacle: sensed cells that are obstacles (off-grid is implicit).
+      known_covered: cells each agent believes covered, as last sensed.
+      waypoints: the waypoint plan, known to every agent from the start.
+      known_reached: per agent, waypoints it knows to be reached (or sensed to be on an obstacle).
+      sees_agent: [i, j] agent i currently senses agent j (never itself); all pairs in "shared".
+      time: steps taken so far.
+    """
+
+    positions: jax.Array  # (n, 2) int32
+    seen: jax.Array  # (n, H, W) bool
+    known_obstacle: jax.Array  # (n, H, W) bool
+    known_covered: jax.Array  # (n, H, W) bool
+    waypoints: jax.Array  # (k, 2) int32
+    known_reached: jax.Array  # (n, k) bool
+    sees_agent: jax.Array  # (n, n) bool
+    time: jax.Array  # () int32
+
+
 def coverage(state: EnvState) -> jax.Array:
     """Share of coverable cells covered, in [0, 1]. Works on batched states too."""
     covered = jnp.sum(state.covered & ~state.obstacles, axis=(-2, -1))

@@ -1,0 +1,75 @@
+"""One episode of any ``Policy`` in the env, as a single ``lax.scan`` (vmap it over maps)."""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from jaxgen.baselines.base import Policy, PolicyState
+from jaxgen.env import EnvParams, EnvState, GridCoverage, GridMap, Observation, coverage
+
+
+@struct.dataclass
+class RolloutCarry:
+    key: jax.Array
+    obs: Observation
+    state: EnvState
+    policy_state: PolicyState
+
+
+@struct.dataclass
+class Trace:
+    """Per-step team totals, stacked over T steps (index t = after step t + 1)."""
+
+    coverage: jax.Array  # (T,) float32, share of coverable cells covered
+    collisions: jax.Array  # (T,) int32, blocked moves this step
+    overlap: jax.Array  # (T,) int32, agent-steps ending on an already covered cell this step
+    waypoints_reached: jax.Array  # (T,) int32, waypoints newly reached this step
+    reward: jax.Array  # (T,) float32, team reward this step
+
+
+RolloutFn = Callable[
+    [jax.Array, GridMap, EnvParams, "jax.Array | None"], tuple[EnvState, EnvState, Trace]
+]
+
+
+def make_rollout(env: GridCoverage, policy: Policy, num_steps: int) -> RolloutFn:
+    """Returns ``rollout(key, grid_map, params, waypoints) -> (initial_state, final_state, trace)``.
+
+    The episode runs exactly ``num_steps`` steps whatever ``params.max_steps`` says (the env flags
+    truncation but keeps stepping), so one rollout serves every budget T <= num_steps; coverage
+    never decreases once every cell is covered. ``waypoints`` may be None (random waypoints when the
+    env has any). Pure and unbatched: ``vmap`` it over keys, maps and waypoints.
+    """
+    if isinstance(num_steps, bool) or not isinstance(num_steps, int) or num_steps < 1:
+        raise ValueError(f"num_steps must be an integer >= 1, got {num_steps!r}")
+
+    def rollout(
+        key: jax.Array, grid_map: GridMap, params: EnvParams, waypoints: jax.Array | None = None
+    ) -> tuple[EnvState, EnvState, Trace]:
+        key_reset, key_init, key_run = jax.random.split(key, 3)
+        obs, state = env.reset_to(key_reset, grid_map, params, waypoints)
+        policy_state = policy.init(key_init, env.agent_knowledge(state))
+
+        def step(carry: RolloutCarry, _: None) -> tuple[RolloutCarry, Trace]:
+            key, key_act, key_env = jax.random.split(carry.key, 3)
+            knowledge = env.agent_knowledge(carry.state)
+            actions, policy_state = policy.act(key_act, knowledge, carry.obs, carry.policy_state)
+            obs, state, reward, _, _, info = env.step(key_env, carry.state, actions, params)
+            trace = Trace(
+                coverage=coverage(state).astype(jnp.float32),
+                collisions=jnp.sum(info["blocked"]).astype(jnp.int32),
+                overlap=jnp.sum(~info["new_cells"]).astype(jnp.int32),
+                waypoints_reached=jnp.sum(info["waypoints_reached"]).astype(jnp.int32),
+                reward=jnp.sum(reward),
+            )
+            return RolloutCarry(key, obs, state, policy_state), trace
+
+        carry = RolloutCarry(key_run, obs, state, policy_state)
+        carry, trace = jax.lax.scan(step, carry, None, length=num_steps)
+        return state, carry.state, trace
+
+    return rollout
