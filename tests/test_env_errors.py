@@ -106,7 +106,9 @@ def test_params_out_of_range(field, value, match):
 
 
 def test_generator_arguments():
-    with pytest.raises(ValueError, match="unknown map family 'caves'; allowed: random, maze, rooms"):
+    with pytest.raises(
+        ValueError, match="unknown map family 'caves'; allowed: random, maze, rooms"
+    ):
         make_generator("caves", 5, 5)
     with pytest.raises(ValueError, match="room_size must be an integer >= 1, got 0"):
         Rooms(5, 5, room_size=0)

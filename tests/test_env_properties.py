@@ -22,7 +22,7 @@ CONFIGS = [
 ]
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def rollout_fn(index):
     env = GridCoverage(**CONFIGS[index])
 
@@ -109,7 +109,7 @@ def test_invariants_over_random_episodes(index, seed, density, data):
 def tree_equal(a, b):
     leaves_a, leaves_b = jax.tree.leaves(a), jax.tree.leaves(b)
     return len(leaves_a) == len(leaves_b) and all(
-        np.array_equal(np.asarray(x), np.asarray(y)) for x, y in zip(leaves_a, leaves_b)
+        np.array_equal(np.asarray(x), np.asarray(y)) for x, y in zip(leaves_a, leaves_b, strict=True)
     )
 
 
@@ -172,9 +172,9 @@ def test_density_sweep_is_a_vmap():
     densities = jnp.array([0.0, 0.1, 0.3])
     params = jax.vmap(lambda d: env.default_params.replace(obstacle_density=d))(densities)
     keys = jax.random.split(jax.random.key(0), 64)
-    _, states = jax.jit(
-        jax.vmap(jax.vmap(env.reset, in_axes=(0, None)), in_axes=(None, 0))
-    )(keys, params)
+    _, states = jax.jit(jax.vmap(jax.vmap(env.reset, in_axes=(0, None)), in_axes=(None, 0)))(
+        keys, params
+    )
     mean_obstacles = np.asarray(states.obstacles.mean(axis=(1, 2, 3)))
     assert mean_obstacles[0] == 0.0
     assert mean_obstacles[0] < mean_obstacles[1] < mean_obstacles[2]

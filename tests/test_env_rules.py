@@ -10,6 +10,7 @@ from jaxgen.env import GridCoverage, GridMap, constants, coverage, from_ascii
 
 U, D, L, R = constants.UP, constants.DOWN, constants.LEFT, constants.RIGHT
 
+
 def positions(state):
     return np.asarray(state.positions).tolist()
 

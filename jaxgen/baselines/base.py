@@ -12,7 +12,8 @@ the env's ``Observation``; ``actions`` is int32[n]. A policy never reads the tru
 
 from __future__ import annotations
 
-from typing import Any, Callable, NamedTuple
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
 import jax
 

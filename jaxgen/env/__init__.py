@@ -2,7 +2,15 @@
 
 from jaxgen.env import constants
 from jaxgen.env.env import GridCoverage
-from jaxgen.env.maps import FixedMaps, Maze, RandomObstacles, Rooms, from_ascii, make_generator, to_ascii
+from jaxgen.env.maps import (
+    FixedMaps,
+    Maze,
+    RandomObstacles,
+    Rooms,
+    from_ascii,
+    make_generator,
+    to_ascii,
+)
 from jaxgen.env.types import EnvParams, EnvState, GridMap, Knowledge, Observation, coverage
 from jaxgen.env.wrappers import AutoReset, ResetPool
 

@@ -378,14 +378,18 @@ class GridCoverage:
             start_index = jax.lax.top_k(scores, n)[1]
         positions = jnp.stack([start_index // w, start_index % w], axis=1).astype(jnp.int32)
         start_cells = jnp.zeros((h * w,), bool).at[start_index].set(True).reshape(h, w)
-        obstacles = ~grid.reachable(free, start_cells & free)  # repair: unreachable cells are obstacles
+        obstacles = ~grid.reachable(
+            free, start_cells & free
+        )  # repair: unreachable cells are obstacles
         if waypoints is None:
             scores = jnp.where(~obstacles.reshape(-1), jax.random.uniform(key_wp, (h * w,)), -1.0)
             wp_index = jax.lax.top_k(scores, k)[1] if k > 0 else jnp.zeros((0,), jnp.int32)
             waypoints = jnp.stack([wp_index // w, wp_index % w], axis=1)
         waypoints = jnp.asarray(waypoints, jnp.int32).reshape(k, 2)
         agent_ids = jnp.arange(n, dtype=jnp.int16)
-        covered_by = jnp.full((h, w), -1, jnp.int16).at[positions[:, 0], positions[:, 1]].set(agent_ids)
+        covered_by = (
+            jnp.full((h, w), -1, jnp.int16).at[positions[:, 0], positions[:, 1]].set(agent_ids)
+        )
         at_waypoint = jnp.all(positions[:, None, :] == waypoints[None, :, :], axis=-1)
         state = EnvState(
             obstacles=obstacles,
@@ -419,12 +423,12 @@ class GridCoverage:
     ) -> Observation:
         h, w, r = self.height, self.width, self.obs_radius
         known_obstacle = seen & state.obstacles
-        others = jnp.zeros((h, w), bool).at[state.positions[:, 0], state.positions[:, 1]].max(
-            sees_agent
+        others = (
+            jnp.zeros((h, w), bool).at[state.positions[:, 0], state.positions[:, 1]].max(sees_agent)
         )
         wp_open = ~known_reached
-        wp_map = jnp.zeros((h, w), bool).at[state.waypoints[:, 0], state.waypoints[:, 1]].max(
-            wp_open
+        wp_map = (
+            jnp.zeros((h, w), bool).at[state.waypoints[:, 0], state.waypoints[:, 1]].max(wp_open)
         )
         channels = jnp.stack(
             [known_obstacle, known_covered & seen, ~seen, others, wp_map & ~known_obstacle], axis=-1

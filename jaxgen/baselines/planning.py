@@ -1,0 +1,220 @@
+"""Greedy nearest-frontier and waypoint-follower controllers (same knowledge as the agents).
+
+Both plan on each agent's *known* map: cells it has not sensed are assumed free, known obstacles
+and the agents it currently senses are avoided. Per agent and step:
+
+1. two BFS distance fields from the agent, one avoiding the agents it sees and one ignoring them;
+2. a target: its next assigned waypoint that it does not know to be reached and can reach
+   (follower), otherwise a frontier cell (a cell it does not know to be covered). With shared
+   knowledge, frontier targets are matched greedily over the whole team — repeatedly the globally
+   nearest (agent, cell) pair — so no two agents chase the same cell; with private knowledge each
+   agent takes its own nearest frontier cell (it cannot know the others' plans);
+3. the first move of a shortest path to the target (a BFS from the target that stops once the
+   agent's neighbours are reached), avoiding the agents it sees when that is possible;
+4. an agent whose last move was blocked (it has not moved) takes a uniformly random allowed move
+   with probability ``unstick_prob``; this breaks the symmetric deadlocks (two agents meeting head
+   on in a corridor) that a deterministic greedy falls into under the collision rules.
+An agent with no target left makes a random allowed move.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from jaxgen.baselines.base import Policy
+from jaxgen.baselines.random_walk import masked_uniform
+from jaxgen.env import GridCoverage, Knowledge, Observation, constants, grid
+
+INF = grid.UNREACHED
+
+
+@struct.dataclass
+class PlannerState:
+    """Policy state of the planners.
+
+    Attributes:
+      previous_positions: where each agent was before its last move (to detect blocked moves).
+      waypoint_agent: which agent each waypoint is assigned to (-1 when there are no agents).
+      waypoint_order: the waypoint's place in its agent's visiting order.
+    """
+
+    previous_positions: jax.Array  # (n, 2) int32
+    waypoint_agent: jax.Array  # (k,) int32
+    waypoint_order: jax.Array  # (k,) int32
+
+
+def assign_waypoints(positions: jax.Array, waypoints: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """Balanced greedy tours: at most ceil(k / n) waypoints per agent.
+
+    Repeatedly gives the globally nearest (agent, waypoint) pair — Manhattan distance from the end
+    of the agent's tour so far, since the map is unknown at the start — to that agent.
+
+    Returns:
+      (waypoint_agent int32[k], waypoint_order int32[k]).
+    """
+    n, k = positions.shape[0], waypoints.shape[0]
+    if k == 0:
+        return jnp.zeros((0,), jnp.int32), jnp.zeros((0,), jnp.int32)
+    capacity = math.ceil(k / n)
+
+    def give(_, carry):
+        tails, counts, agent, order = carry
+        dist = jnp.sum(jnp.abs(tails[:, None, :] - waypoints[None, :, :]), axis=-1)  # (n, k)
+        free = (counts < capacity)[:, None] & (agent < 0)[None, :]
+        flat = jnp.argmin(jnp.where(free, dist, INF))
+        a, w = flat // k, flat % k
+        order = order.at[w].set(counts[a])
+        agent = agent.at[w].set(a)
+        counts = counts.at[a].add(1)
+        tails = tails.at[a].set(waypoints[w])
+        return tails, counts, agent, order
+
+    init = (
+        positions,
+        jnp.zeros((n,), jnp.int32),
+        -jnp.ones((k,), jnp.int32),
+        jnp.zeros((k,), jnp.int32),
+    )
+    _, _, agent, order = jax.lax.fori_loop(0, k, give, init)
+    return agent, order
+
+
+def _neighbours(position: jax.Array, height: int, width: int) -> tuple[jax.Array, jax.Array]:
+    """(clipped neighbour cells int32[4, 2], inside-the-grid mask bool[4]) in action order."""
+    nbr = position[None, :] + jnp.asarray(constants.MOVES)
+    inside = (nbr[:, 0] >= 0) & (nbr[:, 0] < height) & (nbr[:, 1] >= 0) & (nbr[:, 1] < width)
+    return jnp.clip(nbr, 0, jnp.array([[height - 1, width - 1]])), inside
+
+
+def _first_move(
+    position: jax.Array, target: jax.Array, passable: jax.Array
+) -> tuple[jax.Array, jax.Array]:
+    """(action, found): the first move of a shortest path from ``position`` to ``target``."""
+    h, w = passable.shape
+    nbr, inside = _neighbours(position, h, w)
+    open_nbr = inside & passable[nbr[:, 0], nbr[:, 1]]
+    source = jnp.zeros((h, w), bool).at[target[0], target[1]].set(True)
+    stop = jnp.zeros((h, w), bool).at[nbr[:, 0], nbr[:, 1]].max(open_nbr)
+    dist = grid.distance_field(passable, source, stop_when_reached=stop)
+    d = jnp.where(open_nbr, dist[nbr[:, 0], nbr[:, 1]], INF)
+    return jnp.argmin(d).astype(jnp.int32), jnp.min(d) < INF
+
+
+class _Fields(struct.PyTreeNode):
+    d_avoid: jax.Array  # (H, W) BFS distance avoiding the agents in view
+    d_free: jax.Array  # (H, W) BFS distance ignoring agents
+    passable_avoid: jax.Array  # (H, W)
+    passable_free: jax.Array  # (H, W)
+
+
+def _fields(position, known_obstacle, others) -> _Fields:
+    h, w = known_obstacle.shape
+    source = jnp.zeros((h, w), bool).at[position[0], position[1]].set(True)
+    passable_free = ~known_obstacle
+    passable_avoid = passable_free & ~others
+    return _Fields(
+        d_avoid=grid.distance_field(passable_avoid, source),
+        d_free=grid.distance_field(passable_free, source),
+        passable_avoid=passable_avoid,
+        passable_free=passable_free,
+    )
+
+
+def _frontier_cost(fields: _Fields, frontier: jax.Array) -> jax.Array:
+    """float-free int32[H*W] cost: paths that avoid agents first, through agents after."""
+    h, w = frontier.shape
+    cost = jnp.where(fields.d_avoid < INF, fields.d_avoid, fields.d_free + h * w)
+    return jnp.where(frontier & (fields.d_free < INF), cost, INF).reshape(-1)
+
+
+def _match(cost: jax.Array) -> jax.Array:
+    """Greedy team matching on cost int32[n, C]: target cell per agent, -1 if none."""
+    n = cost.shape[0]
+
+    def pick(_, carry):
+        cost, target = carry
+        flat = jnp.argmin(cost)
+        a, c = flat // cost.shape[1], flat % cost.shape[1]
+        ok = cost[a, c] < INF
+        target = target.at[a].set(jnp.where(ok, c, target[a]))
+        cost = jnp.where(ok, cost.at[a, :].set(INF).at[:, c].set(INF), cost)
+        return cost, target
+
+    _, target = jax.lax.fori_loop(0, n, pick, (cost, -jnp.ones((n,), jnp.int32)))
+    return target
+
+
+def make_planner(
+    env: GridCoverage, follow_waypoints: bool, unstick_prob: float = 0.5, name: str | None = None
+) -> Policy:
+    """Builds the greedy frontier (``follow_waypoints=False``) or the waypoint follower."""
+    if not 0.0 <= unstick_prob <= 1.0:
+        raise ValueError(f"unstick_prob must be in [0, 1], got {unstick_prob!r}")
+    h, w, n = env.height, env.width, env.num_agents
+    shared = env.knowledge == "shared"
+
+    def init(key: jax.Array, knowledge: Knowledge) -> PlannerState:
+        del key
+        agent, order = assign_waypoints(knowledge.positions, knowledge.waypoints)
+        return PlannerState(knowledge.positions, agent, order)
+
+    def waypoint_target(i, fields: _Fields, knowledge: Knowledge, state: PlannerState):
+        wp = knowledge.waypoints
+        reachable = fields.d_free[wp[:, 0], wp[:, 1]] < INF
+        mine = (state.waypoint_agent == i) & ~knowledge.known_reached[i] & reachable
+        rank = jnp.where(mine, state.waypoint_order, INF)
+        best = jnp.argmin(rank) if wp.shape[0] else 0
+        has = jnp.any(mine)
+        cell = wp[best] if wp.shape[0] else jnp.zeros((2,), jnp.int32)
+        return cell[0] * w + cell[1], has
+
+    def act(key: jax.Array, knowledge: Knowledge, obs: Observation, state: PlannerState):
+        positions = knowledge.positions
+        others = jax.vmap(
+            lambda sees: jnp.zeros((h, w), bool).at[positions[:, 0], positions[:, 1]].max(sees)
+        )(knowledge.sees_agent)  # (n, H, W)
+        fields = jax.vmap(_fields)(positions, knowledge.known_obstacle, others)
+        frontier = ~knowledge.known_covered & ~knowledge.known_obstacle  # (n, H, W)
+        cost = jax.vmap(_frontier_cost)(fields, frontier)  # (n, H*W)
+        if follow_waypoints and knowledge.waypoints.shape[0]:
+            wp_cell, has_wp = jax.vmap(waypoint_target, in_axes=(0, 0, None, None))(
+                jnp.arange(n), fields, knowledge, state
+            )
+        else:
+            wp_cell, has_wp = jnp.zeros((n,), jnp.int32), jnp.zeros((n,), bool)
+        cost = jnp.where(has_wp[:, None], INF, cost)
+        if shared:
+            frontier_cell = _match(cost)
+        else:
+            frontier_cell = jnp.where(jnp.min(cost, axis=1) < INF, jnp.argmin(cost, axis=1), -1)
+        cell = jnp.where(has_wp, wp_cell, frontier_cell)
+        has_target = cell >= 0
+        target = jnp.stack([cell // w, cell % w], axis=1).astype(jnp.int32)
+        target = jnp.where(has_target[:, None], target, positions)
+        avoid = fields.d_avoid[jnp.arange(n), target[:, 0], target[:, 1]] < INF
+        passable = jnp.where(avoid[:, None, None], fields.passable_avoid, fields.passable_free)
+        planned, found = jax.vmap(_first_move)(positions, target, passable)
+        key_random, key_unstick = jax.random.split(key)
+        random_moves = masked_uniform(key_random, obs.action_mask)
+        stuck = jnp.all(positions == state.previous_positions, axis=1) & (knowledge.time > 0)
+        unstick = stuck & jax.random.bernoulli(key_unstick, unstick_prob, (n,))
+        use_plan = has_target & found & ~unstick
+        actions = jnp.where(use_plan, planned, random_moves)
+        return actions, state.replace(previous_positions=positions)
+
+    default = "waypoint_follower" if follow_waypoints else "greedy_frontier"
+    return Policy(name or default, init, act)
+
+
+def greedy_frontier(env: GridCoverage, unstick_prob: float = 0.5) -> Policy:
+    """Greedy nearest-frontier coverage (see the module docstring)."""
+    return make_planner(env, follow_waypoints=False, unstick_prob=unstick_prob)
+
+
+def waypoint_follower(env: GridCoverage, unstick_prob: float = 0.5) -> Policy:
+    """Visits the agent's assigned waypoints in order, then continues as greedy frontier."""
+    return make_planner(env, follow_waypoints=True, unstick_prob=unstick_prob)

@@ -1,0 +1,111 @@
+"""The evaluation harness every jaxgen result goes through (see ``../shared/PROTOCOL.md``).
+
+    maps, meta, sha256 = cached_map_set(cache_dir)          # default held-out set, 1000 maps
+    result = evaluate_policy(env, policy, maps, params, key, map_set_sha256=sha256)
+    write_json("results.json", result); write_markdown("results.md", result)
+    plot_coverage("coverage.png", result)
+
+Modules: ``mapsets`` (held-out sets, key streams, .npz + SHA-256), ``lower_bound`` (makespan LB,
+tight budget), ``metrics`` (per-episode metrics, bootstrap CIs, paired differences), ``harness``
+(``evaluate_policy``), ``report`` (JSON, Markdown, PNG).
+"""
+
+from jaxgen.evaluate.harness import (
+    DEFAULT_CHUNK_SIZE,
+    EvalResult,
+    compare,
+    evaluate_policy,
+    validate_maps,
+    validate_waypoints,
+)
+from jaxgen.evaluate.lower_bound import lower_bound_from_state, makespan_lower_bound, tight_budget
+from jaxgen.evaluate.mapsets import (
+    DEFAULT_HELDOUT,
+    EVAL_STREAM,
+    TRAIN_STREAM,
+    atomic_write_bytes,
+    build_map_set,
+    cached_map_set,
+    default_heldout_set,
+    heldout_key,
+    load_map_set,
+    make_map_set,
+    map_set_name,
+    map_set_sha256,
+    save_map_set,
+    serialize_map_set,
+    train_key,
+)
+from jaxgen.evaluate.metrics import (
+    BUDGETS,
+    PAPER_BUDGET,
+    TIGHT,
+    BudgetSummary,
+    EpisodeMetrics,
+    PairedDifference,
+    bootstrap_ci,
+    budget_steps,
+    covered_curve,
+    episode_metrics,
+    paired_difference,
+    steps_to_threshold,
+    summarize,
+)
+from jaxgen.evaluate.report import (
+    ROW_KEYS,
+    markdown_table,
+    plot_coverage,
+    result_rows,
+    result_to_dict,
+    to_json,
+    write_json,
+    write_markdown,
+)
+
+__all__ = [
+    "BUDGETS",
+    "DEFAULT_CHUNK_SIZE",
+    "DEFAULT_HELDOUT",
+    "EVAL_STREAM",
+    "PAPER_BUDGET",
+    "ROW_KEYS",
+    "TIGHT",
+    "TRAIN_STREAM",
+    "BudgetSummary",
+    "EpisodeMetrics",
+    "EvalResult",
+    "PairedDifference",
+    "atomic_write_bytes",
+    "bootstrap_ci",
+    "budget_steps",
+    "build_map_set",
+    "cached_map_set",
+    "compare",
+    "covered_curve",
+    "default_heldout_set",
+    "episode_metrics",
+    "evaluate_policy",
+    "heldout_key",
+    "load_map_set",
+    "lower_bound_from_state",
+    "make_map_set",
+    "makespan_lower_bound",
+    "map_set_name",
+    "map_set_sha256",
+    "markdown_table",
+    "paired_difference",
+    "plot_coverage",
+    "result_rows",
+    "result_to_dict",
+    "save_map_set",
+    "serialize_map_set",
+    "steps_to_threshold",
+    "summarize",
+    "tight_budget",
+    "to_json",
+    "train_key",
+    "validate_maps",
+    "validate_waypoints",
+    "write_json",
+    "write_markdown",
+]

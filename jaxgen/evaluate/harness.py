@@ -1,0 +1,396 @@
+"""The evaluation harness: any ``Policy`` on every map of a held-out set, every budget at once.
+
+``evaluate_policy`` runs one vmapped, jitted ``make_rollout`` over all maps (in fixed-size chunks,
+each compiled once) for ``T_max`` steps, the largest budget requested (by default
+``max(100, max tight budget, 25, 50)``). The env keeps stepping after truncation, so every budget
+T <= T_max reads off the same rollout: coverage after T steps, and overlap and collisions of the
+first T steps. The per-map metrics are computed inside the same compiled call (``metrics.py``);
+only aggregates and bootstrap CIs run on the host.
+
+Keys: ``key`` is split into one key per map (map ``i`` gets ``jax.random.split(key_maps, N)[i]``
+whatever the chunk size) and one for the bootstrap, so the same key gives identical numbers, and two
+methods evaluated with the same key on the same maps share their per-map keys (common random
+numbers for paired comparisons).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from jaxgen.baselines.base import Policy
+from jaxgen.baselines.rollout import make_rollout
+from jaxgen.env.env import GridCoverage
+from jaxgen.env.types import EnvParams, GridMap
+from jaxgen.evaluate.lower_bound import lower_bound_from_state, tight_budget
+from jaxgen.evaluate.metrics import (
+    BUDGETS,
+    TIGHT,
+    BudgetSummary,
+    EpisodeMetrics,
+    PairedDifference,
+    budget_steps,
+    check_budgets,
+    covered_curve,
+    episode_metrics,
+    paired_difference,
+    summarize,
+)
+
+DEFAULT_CHUNK_SIZE = 256
+
+
+@dataclasses.dataclass(frozen=True)
+class EvalResult:
+    """Everything one evaluation produced (host numpy arrays; N maps).
+
+    Attributes:
+      method: the method's name (``policy.name`` unless given).
+      num_agents: n.
+      knowledge: the env's knowledge mode, "private" or "shared".
+      budgets: budget names, in the order requested.
+      per_map: budget name -> EpisodeMetrics with (N,) numpy fields.
+      summary: budget name -> BudgetSummary (means, shares, bootstrap CIs over maps).
+      lower_bound: int32[N], makespan lower bound per map.
+      tight_budget: int32[N], ceil(1.3 LB) per map (at least 1).
+      coverage_curve: float32[N, T_max + 1], coverage in % after t = 0..T_max steps.
+      meta: metadata: map-set SHA-256, seed and key, versions, knowledge, wall time, ...
+    """
+
+    method: str
+    num_agents: int
+    knowledge: str
+    budgets: tuple[str, ...]
+    per_map: dict[str, EpisodeMetrics]
+    summary: dict[str, BudgetSummary]
+    lower_bound: np.ndarray
+    tight_budget: np.ndarray
+    coverage_curve: np.ndarray
+    meta: dict[str, Any]
+
+    @property
+    def num_maps(self) -> int:
+        return int(self.lower_bound.shape[0])
+
+    @property
+    def num_steps(self) -> int:
+        """T_max, the steps every rollout ran."""
+        return int(self.coverage_curve.shape[1] - 1)
+
+    def mean_coverage_curve(self) -> np.ndarray:
+        """float64[T_max + 1]: coverage in % after t steps, averaged over maps."""
+        return self.coverage_curve.astype(np.float64).mean(axis=0)
+
+
+@struct.dataclass
+class _ChunkOutput:
+    lower_bound: jax.Array  # (C,) int32
+    tight_budget: jax.Array  # (C,) int32
+    covered: jax.Array  # (C, T_max + 1) int32
+    num_coverable: jax.Array  # (C,) int32
+    metrics: dict[str, EpisodeMetrics]  # budget -> (C,) fields
+
+
+@functools.lru_cache(maxsize=16)
+def _chunk_fn(
+    env: GridCoverage,
+    policy: Policy,
+    num_steps: int,
+    budgets: tuple[str, ...],
+    waypoint_axis: int | None,
+):
+    """jit(vmap(one map -> _ChunkOutput)); cached so repeated evaluations do not recompile."""
+    rollout = make_rollout(env, policy, num_steps)
+
+    def one_map(key, grid_map, params, waypoints) -> _ChunkOutput:
+        initial, _, trace = rollout(key, grid_map, params, waypoints)
+        lower_bound = lower_bound_from_state(initial)
+        tight = tight_budget(lower_bound)
+        covered = covered_curve(initial, trace)  # (T_max + 1,)
+        metrics = {}
+        for name in budgets:  # static budget names, not a loop over data
+            steps = budget_steps(name)
+            budget = tight if steps is None else jnp.int32(steps)
+            metrics[name] = episode_metrics(
+                covered,
+                trace.overlap,
+                trace.collisions,
+                initial.num_coverable,
+                env.num_agents,
+                budget,
+                lower_bound,
+            )
+        return _ChunkOutput(lower_bound, tight, covered, initial.num_coverable, metrics)
+
+    return jax.jit(jax.vmap(one_map, in_axes=(0, 0, None, waypoint_axis)))
+
+
+@functools.lru_cache(maxsize=16)
+def _tight_fn(env: GridCoverage):
+    """jit(vmap(key, map -> tight budget)), keyed like ``make_rollout``'s reset."""
+
+    def one_map(key, grid_map, params, waypoints):
+        del waypoints  # they do not move start cells
+        key_reset = jax.random.split(key, 3)[0]  # make_rollout's reset key; checked afterwards
+        _, state = env.reset_to(key_reset, grid_map, params, None)
+        return tight_budget(lower_bound_from_state(state))
+
+    return jax.jit(jax.vmap(one_map, in_axes=(0, 0, None, None)))
+
+
+def validate_maps(env: GridCoverage, maps: GridMap) -> int:
+    """Checks a map set against the env and returns N.
+
+    Raises:
+      ValueError: arrays are not (N, H, W) with the env's H x W (the message names both shapes), or
+        a map offers fewer candidate start cells than the env has agents.
+    """
+    obstacles = np.asarray(maps.obstacles)
+    starts = np.asarray(maps.starts)
+    expected = (env.height, env.width)
+    if obstacles.ndim != 3 or starts.shape != obstacles.shape or obstacles.shape[1:] != expected:
+        raise ValueError(
+            f"map set has obstacles {obstacles.shape} and starts {starts.shape}; the env needs"
+            f" (N, {env.height}, {env.width}) for both"
+        )
+    if obstacles.shape[0] < 1:
+        raise ValueError("map set is empty")
+    free = ~obstacles.astype(bool)
+    marked = starts.astype(bool) & free
+    available = np.where(marked.any(axis=(1, 2)), marked.sum(axis=(1, 2)), free.sum(axis=(1, 2)))
+    short = np.flatnonzero(available < env.num_agents)
+    if short.size:
+        raise ValueError(
+            f"maps {short[:10].tolist()} offer fewer candidate start cells"
+            f" ({available[short[:10]].tolist()}) than num_agents={env.num_agents}"
+        )
+    return int(obstacles.shape[0])
+
+
+def validate_waypoints(
+    env: GridCoverage, waypoints: Any, num_maps: int
+) -> tuple[jax.Array | None, int | None]:
+    """Returns (waypoints as int32, vmap axis): None, shared int32[k, 2] or per-map int32[N, k, 2].
+
+    Raises:
+      ValueError: wrong shape, non-integer values or cells outside the grid.
+    """
+    if waypoints is None:
+        return None, None
+    wp = np.asarray(waypoints)
+    k = env.num_waypoints
+    if wp.shape == (k, 2):
+        axis = None
+    elif wp.shape == (num_maps, k, 2):
+        axis = 0
+    else:
+        raise ValueError(
+            f"waypoints must have shape ({k}, 2) (shared by all maps) or ({num_maps}, {k}, 2)"
+            f" (one configuration per map), got {wp.shape}"
+        )
+    if wp.size and not np.issubdtype(wp.dtype, np.integer):
+        raise ValueError(f"waypoints must be integer (row, column) cells, got dtype {wp.dtype}")
+    rows, cols = wp[..., 0], wp[..., 1]
+    bad = (rows < 0) | (rows >= env.height) | (cols < 0) | (cols >= env.width)
+    if bad.any():
+        raise ValueError(
+            f"waypoints {wp[bad][:10].tolist()} lie outside the {env.height}x{env.width} grid"
+            f" (rows 0..{env.height - 1}, columns 0..{env.width - 1})"
+        )
+    return jnp.asarray(wp, jnp.int32), axis
+
+
+def _take(tree: Any, start: int, stop: int, size: int) -> Any:
+    """Rows start:stop of every leaf, padded to ``size`` rows by repeating row ``start``."""
+
+    def take(x):
+        part = x[start:stop]
+        if stop - start < size:
+            pad = jnp.repeat(x[start : start + 1], size - (stop - start), axis=0)
+            part = jnp.concatenate([part, pad], axis=0)
+        return part
+
+    return jax.tree.map(take, tree)
+
+
+def _run_chunks(fn, keys, maps, params, waypoints, waypoint_axis, num_maps, chunk) -> Any:
+    outputs = []
+    for start in range(0, num_maps, chunk):
+        stop = min(start + chunk, num_maps)
+        wp = waypoints if waypoint_axis is None else _take(waypoints, start, stop, chunk)
+        out = fn(_take(keys, start, stop, chunk), _take(maps, start, stop, chunk), params, wp)
+        outputs.append(jax.tree.map(lambda x, n=stop - start: np.asarray(x[:n]), out))
+    return jax.tree.map(lambda *xs: np.concatenate(xs, axis=0), *outputs)
+
+
+def _params_meta(params: EnvParams) -> dict[str, Any]:
+    meta = {}
+    for field in dataclasses.fields(params):
+        value = np.asarray(getattr(params, field.name))
+        meta[field.name] = value.item() if value.ndim == 0 else value.tolist()
+    return meta
+
+
+def evaluate_policy(
+    env: GridCoverage,
+    policy: Policy,
+    maps: GridMap,
+    params: EnvParams,
+    key: jax.Array,
+    waypoints: jax.Array | None = None,
+    budgets: Sequence[str] = BUDGETS,
+    *,
+    method: str | None = None,
+    map_set_sha256: str | None = None,
+    seed: int | None = None,
+    chunk_size: int = DEFAULT_CHUNK_SIZE,
+    num_resamples: int = 1000,
+    extra_meta: dict[str, Any] | None = None,
+) -> EvalResult:
+    """Evaluates ``policy`` on every map of ``maps`` under the protocol's budgets.
+
+    Args:
+      env: the environment (its shape, agent count, knowledge mode and start rule apply).
+      policy: any ``Policy``.
+      maps: GridMap with arrays (N, H, W), e.g. from ``load_map_set`` / ``cached_map_set``.
+      params: environment parameters (traced; a new value does not recompile). Note that the
+        observation's time feature is ``time / params.max_steps``.
+      key: PRNG key of this evaluation (split into per-map keys and a bootstrap key).
+      waypoints: None (the env draws random waypoints if it has any), int32[k, 2] shared by every
+        map (one GA configuration W* for the unknown map distribution), or int32[N, k, 2].
+      budgets: budget names; default ``("T100", "tight", "T25", "T50")``.
+      method: name in reports; default ``policy.name``.
+      map_set_sha256: SHA-256 of the map-set file, recorded in ``meta`` (the protocol prints it
+        next to every result).
+      seed: the integer seed ``key`` came from, recorded in ``meta``.
+      chunk_size: maps per compiled call (the last chunk is padded; one compilation).
+      num_resamples: bootstrap resamples for the CIs.
+      extra_meta: more metadata to record.
+
+    Returns:
+      EvalResult.
+
+    Raises:
+      ValueError: maps that do not fit the env, waypoints of the wrong shape or outside the grid,
+        unknown budget names or a bad chunk size.
+    """
+    wall_start = time.perf_counter()
+    budgets = check_budgets(budgets)
+    num_maps = validate_maps(env, maps)
+    waypoints, waypoint_axis = validate_waypoints(env, waypoints, num_maps)
+    env.validate_params(params)
+    if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
+        raise ValueError(f"chunk_size must be an integer >= 1, got {chunk_size!r}")
+    chunk = min(chunk_size, num_maps)
+    maps = jax.tree.map(jnp.asarray, maps)
+    key_maps, key_stats = jax.random.split(key)
+    keys = jax.random.split(key_maps, num_maps)
+
+    fixed = [budget_steps(name) for name in budgets if name != TIGHT]
+    tight_pre = None
+    if TIGHT in budgets:
+        tight_pre = _run_chunks(_tight_fn(env), keys, maps, params, None, None, num_maps, chunk)
+        fixed.append(int(tight_pre.max()))
+    num_steps = max(fixed)
+
+    fn = _chunk_fn(env, policy, num_steps, budgets, waypoint_axis)
+    out = _run_chunks(fn, keys, maps, params, waypoints, waypoint_axis, num_maps, chunk)
+    if tight_pre is not None and not np.array_equal(tight_pre, out.tight_budget):
+        raise RuntimeError(
+            "the tight budgets from the rollout's start states differ from the pre-pass; "
+            "make_rollout's reset key derivation changed (update _tight_fn)"
+        )
+
+    per_map = {name: out.metrics[name] for name in budgets}
+    summary = {
+        name: summarize(name, per_map[name], jax.random.fold_in(key_stats, i), num_resamples)
+        for i, name in enumerate(budgets)
+    }
+    coverage_curve = (
+        100.0 * out.covered / np.maximum(out.num_coverable, 1)[:, None].astype(np.float64)
+    ).astype(np.float32)
+    wall_time = time.perf_counter() - wall_start
+    if waypoints is None:
+        waypoint_mode = "env_random" if env.num_waypoints else "none"
+    else:
+        waypoint_mode = "per_map" if waypoint_axis == 0 else "shared"
+
+    from jaxgen import __version__ as jaxgen_version
+
+    meta = {
+        "method": method or policy.name,
+        "policy": policy.name,
+        "num_agents": env.num_agents,
+        "knowledge": env.knowledge,
+        "height": env.height,
+        "width": env.width,
+        "num_waypoints": env.num_waypoints,
+        "view_radius": env.view_radius,
+        "start": env.start,
+        "waypoints": waypoint_mode,
+        "num_maps": num_maps,
+        "num_steps": num_steps,
+        "budgets": list(budgets),
+        "map_set_sha256": map_set_sha256,
+        "seed": seed,
+        "key_data": np.asarray(jax.random.key_data(key)).ravel().tolist(),
+        "params": _params_meta(params),
+        "num_resamples": num_resamples,
+        "chunk_size": chunk,
+        "jaxgen_version": jaxgen_version,
+        "jax_version": jax.__version__,
+        "backend": jax.default_backend(),
+        "wall_time_s": wall_time,
+    }
+    meta.update(extra_meta or {})
+    return EvalResult(
+        method=meta["method"],
+        num_agents=env.num_agents,
+        knowledge=env.knowledge,
+        budgets=budgets,
+        per_map=per_map,
+        summary=summary,
+        lower_bound=out.lower_bound,
+        tight_budget=out.tight_budget,
+        coverage_curve=coverage_curve,
+        meta=meta,
+    )
+
+
+def compare(
+    a: EvalResult,
+    b: EvalResult,
+    key: jax.Array,
+    budget: str = "T100",
+    metric: str = "coverage",
+    num_resamples: int = 1000,
+) -> PairedDifference:
+    """Paired difference a - b of one per-map metric at one budget (same maps required).
+
+    Raises:
+      ValueError: the results come from different map sets (SHA-256 or N differ), or the budget
+        or metric is unknown.
+    """
+    sha_a, sha_b = a.meta.get("map_set_sha256"), b.meta.get("map_set_sha256")
+    if a.num_maps != b.num_maps or (sha_a and sha_b and sha_a != sha_b):
+        raise ValueError(
+            f"results use different map sets ({a.num_maps} maps, sha256 {sha_a} vs"
+            f" {b.num_maps} maps, sha256 {sha_b}); a paired comparison needs the same maps"
+        )
+    for result in (a, b):
+        if budget not in result.per_map:
+            raise ValueError(f"budget {budget!r} not in {result.method}'s budgets {result.budgets}")
+    fields = {f.name for f in dataclasses.fields(EpisodeMetrics)}
+    if metric not in fields:
+        raise ValueError(f"unknown metric {metric!r}; allowed: {sorted(fields)}")
+    return paired_difference(
+        getattr(a.per_map[budget], metric), getattr(b.per_map[budget], metric), key, num_resamples
+    )
