@@ -141,6 +141,7 @@ def write_json_atomic(path: str | os.PathLike, obj: Any) -> Path:
     text = json.dumps(_finite_or_none(obj), indent=2, sort_keys=False, allow_nan=False)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        os.chmod(tmp, 0o644)  # mkstemp makes it 0600; results are meant to be shared
         with os.fdopen(fd, "w") as f:
             f.write(text + "\n")
             f.flush()

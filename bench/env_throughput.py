@@ -296,7 +296,9 @@ def run_matrix(settings: Settings, with_cleaner: bool, console: Console) -> list
             key, key_case, key_carry = jax.random.split(key, 3)
             case_key = (env_name, side, n)
             if case_key not in cases:
-                cases.clear()  # one config's pools at a time
+                # Keep the jaxgen and Cleaner cases of the current (grid, agents) only: their
+                # pools are built (and compiled) once, then reused for every batch size.
+                cases = {k: v for k, v in cases.items() if k[1:] == (side, n)}
                 case_cls = JaxgenCase if env_name == "jaxgen" else CleanerCase
                 cases[case_key] = case_cls(key_case, side, n, settings.pool_size)
             case = cases[case_key]

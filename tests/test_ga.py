@@ -26,7 +26,7 @@ from jaxgen.ga import (
 )
 
 H, W = 5, 7
-# 5x7 with holes: 23 free cells. Row 0 is the top.
+# 5x7 with holes: 25 free cells. Row 0 is the top.
 HOLES = """
 .#.....
 .#.##..
@@ -88,10 +88,10 @@ def test_repair_fixes_garbage_and_keeps_valid_individuals():
 
 
 def test_repair_moves_an_obstacle_waypoint_to_the_nearest_free_cell():
-    # (1, 3) is an obstacle; its free 4-neighbours (0, 3) and (2, 3) are the nearest cells.
+    # (1, 3) is an obstacle; its free 4-neighbours (0, 3), (2, 3), (1, 2) are the nearest cells.
     ind = jnp.array([[1, 3], [4, 6]], jnp.int32)
     fixed = np.asarray(jax.vmap(repair, in_axes=(0, None, None))(keys(4, 64), ind, FREE))
-    assert {tuple(c) for c in fixed[:, 0]} == {(0, 3), (2, 3)}
+    assert {tuple(c) for c in fixed[:, 0]} == {(0, 3), (2, 3), (1, 2)}
     assert np.all(fixed[:, 1] == [4, 6])
 
 
@@ -190,18 +190,16 @@ def rollout_setup():
 
 
 def test_rollout_fitness_population_equals_per_individual(rollout_setup):
-    env, _, fitness, pop = rollout_setup
+    _, _, fitness, pop = rollout_setup
     assert "waypoint_follower" in fitness.name and fitness.num_waypoints == 3
     key = jax.random.key(12)
     together = np.asarray(fitness(key, pop))
-    alone = np.array([float(fitness(key, pop[i : i + 1])[0]) for i in range(3)])
+    # Each individual scored on its own (a population of copies of it: same shape, no recompile).
+    alone = [float(fitness(key, jnp.broadcast_to(pop[i], pop.shape))[0]) for i in range(3)]
     np.testing.assert_allclose(together[:3], alone, rtol=1e-6, atol=1e-7)
     assert together.shape == (4,) and np.all(np.isfinite(together))
+    assert np.all((together >= -0.5) & (together <= 1.0))
     assert len(set(together.tolist())) > 1  # plans are told apart
-    # Generated maps (common random numbers across the population) and any Policy work too.
-    generated = make_rollout_fitness(env, lambda e: random_walk(), None, num_maps=2, num_steps=5)
-    scores = np.asarray(generated(key, pop))
-    assert scores.shape == (4,) and np.all((scores >= -0.5) & (scores <= 1.0))
 
 
 def test_rollout_fitness_rejects_wrong_k(rollout_setup):
@@ -216,13 +214,16 @@ def test_rollout_fitness_rejects_wrong_k(rollout_setup):
         make_fitness(GAConfig(num_waypoints=4), env=env)
 
 
-def test_evolve_with_rollout_fitness(rollout_setup):
-    _, _, fitness, _ = rollout_setup
+def test_evolve_with_rollout_fitness_on_generated_maps(rollout_setup):
+    env = rollout_setup[0]
+    # Maps drawn from the env's generator per generation, any Policy (here the random walk).
+    fitness = make_rollout_fitness(env, lambda e: random_walk(), None, num_maps=2, num_steps=5)
     config = GAConfig(population_size=4, num_waypoints=3, generations=2, elite=1, tournament_size=2)
     result = evolve(jax.random.key(13), fitness, config, jnp.asarray(FREE))
     assert_valid(result.state.population, FREE)
     assert_valid(result.best[None], FREE)
     assert float(result.best_fitness) == float(np.max(result.history.generation_best))
+    assert np.all(np.diff(np.asarray(result.history.best)) >= 0)
 
 
 # ---------------------------------------------------------------------- the GA loop
@@ -251,6 +252,7 @@ def test_geometric_ga_nears_the_optimum_and_elitism_keeps_the_best():
     assert np.all(np.diff(np.asarray(history.generation_best), axis=1) >= 0)
     np.testing.assert_array_equal(history.best, history.generation_best)
     assert np.all(np.asarray(history.generation_best) >= np.asarray(history.mean))
+    assert len({np.asarray(b).tobytes() for b in results.best}) > 1  # keys differ, W* differ
     rescored = fitness(jax.random.key(0), results.best)
     np.testing.assert_allclose(rescored, best, rtol=1e-6)
     assert np.all(history.diversity[:, -1] < history.diversity[:, 0])  # the population converges
@@ -279,7 +281,7 @@ def test_toy_ga_finds_the_targets_and_is_deterministic():
     assert not np.array_equal(first.state.population, other.state.population)
     jitted = jax.jit(evolve, static_argnames=("fitness_fn", "config"))
     chex.assert_trees_all_equal(jitted(jax.random.key(15), toy, config), first)
-    masked = evolve(jax.random.key(17), FitnessFn("toy", _toy_score, H, W), config, FREE)
+    masked = evolve(jax.random.key(17), toy, config, FREE)  # a traced mask: no retrace either
     assert_valid(masked.state.population, FREE)
 
 
@@ -325,8 +327,8 @@ def test_evolve_rejects_too_many_waypoints():
     fitness = make_geometric_fitness(H, W)
     with pytest.raises(ValueError, match=r"num_waypoints must be in \[1, 35\] \(H \* W\), got 36"):
         evolve(jax.random.key(0), fitness, GAConfig(num_waypoints=36))
-    with pytest.raises(ValueError, match=r"num_waypoints must be in \[1, 23\] \(free cells"):
-        evolve(jax.random.key(0), fitness, GAConfig(num_waypoints=24), FREE)
+    with pytest.raises(ValueError, match=r"num_waypoints must be in \[1, 25\] \(free cells"):
+        evolve(jax.random.key(0), fitness, GAConfig(num_waypoints=26), FREE)
     with pytest.raises(ValueError, match="free_mask is 7x5 but fitness_fn scores 5x7"):
         evolve(jax.random.key(0), fitness, GAConfig(num_waypoints=2), FREE.T)
     with pytest.raises(ValueError, match="grid shape is unknown"):

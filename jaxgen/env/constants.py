@@ -29,7 +29,6 @@ FEATURES = (
     "waypoint_distance",  # same for waypoints (1 when none is left)
     "row",  # row / (H - 1)
     "col",  # column / (W - 1)
-    "time",  # time / max_steps
     "known_covered_fraction",  # cells known covered / cells not known to be obstacles
 )
 NUM_FEATURES = len(FEATURES)

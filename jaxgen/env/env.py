@@ -63,11 +63,13 @@ class GridCoverage:
     Observation (per agent, built from that agent's knowledge only; see ``Observation``):
       ``grid``: bool[S, S, 5], S = 2 * obs_radius + 1, egocentric window: known obstacle (off-grid
       counts as obstacle), known covered, unknown, other agent in view, known unreached waypoint.
-      ``features``: float32[14], ``constants.FEATURES``: per move, whether it lies on a shortest path
+      ``features``: float32[13], ``constants.FEATURES``: per move, whether it lies on a shortest path
       (through cells not known to be obstacles) to the nearest cell not known to be covered, and to
-      the nearest waypoint not known to be reached; those distances; position; time; share known.
+      the nearest waypoint not known to be reached; those distances; position; share known covered.
+      There is deliberately no time feature: a policy is then the same at every step, so one
+      rollout serves every budget T (the evaluation protocol reads several T from one episode).
       ``action_mask``: bool[4], moves not known to be blocked.
-      Size per agent: S*S*5 + 14*4 + 4 bytes, independent of the grid: 465 bytes for obs_radius=4.
+      Size per agent: S*S*5 + 13*4 + 4 bytes, independent of the grid: 461 bytes for obs_radius=4.
 
     Reward (per agent, float32[n]; the team reward is the sum):
       ``waypoint_reward * (waypoints it newly reached) + coverage_reward * (new cells it covered)
@@ -447,12 +449,10 @@ class GridCoverage:
         safe = jnp.clip(nbr, 0, jnp.array([[h - 1, w - 1]]))
         passable = ~known_obstacle
         nbr_open = inside & passable[safe[:, 0], safe[:, 1]]
-        nbr_mask = jnp.zeros((h, w), bool).at[safe[:, 0], safe[:, 1]].max(nbr_open)
         action_mask = nbr_open & ~others[safe[:, 0], safe[:, 1]]
 
         def towards(targets):  # per move: 0 on a shortest path, 0.5 one longer, 1 otherwise
-            dist = grid.distance_field(passable, targets, stop_when_reached=nbr_mask)
-            d = jnp.where(nbr_open, dist[safe[:, 0], safe[:, 1]], grid.UNREACHED)
+            d = grid.distances_at(passable, targets, safe, nbr_open)
             best = jnp.min(d)
             step = jnp.where(d >= grid.UNREACHED, 1.0, jnp.clip(d - best, 0, 2) / 2.0)
             distance = jnp.where(best >= grid.UNREACHED, 1.0, (best + 1.0) / (h + w))
@@ -475,7 +475,6 @@ class GridCoverage:
                         wp_dist,
                         position[0] / (h - 1),
                         position[1] / (w - 1),
-                        state.time / params.max_steps,
                         known_cov_fraction,
                     ]
                 ),

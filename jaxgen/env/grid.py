@@ -70,3 +70,36 @@ def distance_field(
 def reachable(passable: jax.Array, sources: jax.Array) -> jax.Array:
     """bool[H, W]: passable cells connected to ``sources`` (sources included)."""
     return distance_field(passable, sources) < UNREACHED
+
+
+def distances_at(
+    passable: jax.Array, sources: jax.Array, cells: jax.Array, cells_valid: jax.Array
+) -> jax.Array:
+    """BFS distance from ``sources`` to a few ``cells`` only: int32[m] (``UNREACHED`` if none).
+
+    Cheaper than ``distance_field`` when only m cells matter (an agent's neighbours): the loop
+    carries the reached mask and m numbers instead of a whole distance field, and stops as soon as
+    every valid cell is reached or nothing new is.
+
+    Args:
+      passable: bool[H, W].
+      sources: bool[H, W], distance 0.
+      cells: int32[m, 2] in-bounds cells (row, column).
+      cells_valid: bool[m]; invalid cells report ``UNREACHED`` and do not delay the stop.
+    """
+    rows, cols = cells[:, 0], cells[:, 1]
+    sources = sources.astype(bool)
+
+    def cond(carry):
+        _, dist, changed, _ = carry
+        return changed & jnp.any(cells_valid & (dist >= UNREACHED))
+
+    def body(carry):
+        reached, dist, _, layer = carry
+        grown = dilate(reached) & passable & ~reached
+        dist = jnp.where(grown[rows, cols] & (dist >= UNREACHED), layer + 1, dist)
+        return reached | grown, dist, jnp.any(grown), layer + 1
+
+    dist0 = jnp.where(sources[rows, cols], 0, UNREACHED).astype(jnp.int32)
+    _, dist, _, _ = jax.lax.while_loop(cond, body, (sources, dist0, jnp.array(True), jnp.int32(0)))
+    return jnp.where(cells_valid, dist, UNREACHED)

@@ -68,7 +68,7 @@ class EnvState:
 
     obstacles: jax.Array  # (H, W) bool
     covered: jax.Array  # (H, W) bool
-    covered_by: jax.Array  # (H, W) int8
+    covered_by: jax.Array  # (H, W) int16
     positions: jax.Array  # (n, 2) int32
     start_positions: jax.Array  # (n, 2) int32
     seen: jax.Array  # (n, H, W) bool

@@ -18,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import time
+import zlib
 from collections.abc import Sequence
 from typing import Any
 
@@ -26,6 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from jaxgen import __version__ as jaxgen_version
 from jaxgen.baselines.base import Policy
 from jaxgen.baselines.rollout import make_rollout
 from jaxgen.env.env import GridCoverage
@@ -290,7 +292,9 @@ def evaluate_policy(
     if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
         raise ValueError(f"chunk_size must be an integer >= 1, got {chunk_size!r}")
     chunk = min(chunk_size, num_maps)
-    maps = jax.tree.map(jnp.asarray, maps)
+    maps = GridMap(
+        obstacles=jnp.asarray(maps.obstacles, bool), starts=jnp.asarray(maps.starts, bool)
+    )
     key_maps, key_stats = jax.random.split(key)
     keys = jax.random.split(key_maps, num_maps)
 
@@ -310,9 +314,15 @@ def evaluate_policy(
         )
 
     per_map = {name: out.metrics[name] for name in budgets}
+    # The bootstrap key of a budget depends on its name only, not on the other budgets requested.
     summary = {
-        name: summarize(name, per_map[name], jax.random.fold_in(key_stats, i), num_resamples)
-        for i, name in enumerate(budgets)
+        name: summarize(
+            name,
+            per_map[name],
+            jax.random.fold_in(key_stats, zlib.crc32(name.encode())),
+            num_resamples,
+        )
+        for name in budgets
     }
     coverage_curve = (
         100.0 * out.covered / np.maximum(out.num_coverable, 1)[:, None].astype(np.float64)
@@ -322,8 +332,6 @@ def evaluate_policy(
         waypoint_mode = "env_random" if env.num_waypoints else "none"
     else:
         waypoint_mode = "per_map" if waypoint_axis == 0 else "shared"
-
-    from jaxgen import __version__ as jaxgen_version
 
     meta = {
         "method": method or policy.name,

@@ -24,6 +24,7 @@ exact maps, and rebuilding a set on another machine reproduces it.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import io
 import json
@@ -38,6 +39,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxgen import __version__ as jaxgen_version
 from jaxgen.env.maps import MapGenerator, make_generator
 from jaxgen.env.types import EnvParams, GridMap
 
@@ -98,11 +100,17 @@ def make_map_set(
     """
     num_maps = _check_count("num_maps", num_maps)
     indices = jnp.arange(num_maps, dtype=jnp.uint32)
+    return _draw_fn(generator)(key, indices, params)
 
-    def draw(index: jax.Array) -> GridMap:
+
+@functools.lru_cache(maxsize=16)
+def _draw_fn(generator: MapGenerator):
+    """jit(vmap(key, index, params -> map i)), cached per generator so new keys do not recompile."""
+
+    def draw(key: jax.Array, index: jax.Array, params: EnvParams) -> GridMap:
         return generator(jax.random.fold_in(key, index), params)
 
-    return jax.jit(jax.vmap(draw))(indices)
+    return jax.jit(jax.vmap(draw, in_axes=(None, 0, None)))
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
@@ -144,7 +152,7 @@ def serialize_map_set(maps: GridMap, meta: dict[str, Any]) -> bytes:
     num_maps, height, width = obstacles.shape
     meta = dict(meta)
     meta.update(num_maps=num_maps, height=height, width=width, format_version=FORMAT_VERSION)
-    meta.setdefault("jaxgen_version", _jaxgen_version())
+    meta.setdefault("jaxgen_version", jaxgen_version)
     meta_json = json.dumps(meta, sort_keys=True, allow_nan=False)
     buffer = io.BytesIO()
     with zipfile.ZipFile(buffer, "w", compression=zipfile.ZIP_STORED) as archive:
@@ -186,7 +194,7 @@ def _parse_map_set(data: bytes, path: Path) -> tuple[GridMap, dict[str, Any]]:
                 raise ValueError(f"missing arrays {sorted(missing)}")
             obstacles = archive["obstacles"]
             starts = archive["starts"]
-            meta = json.loads(str(archive["meta"]))
+            meta = json.loads(archive["meta"].item())
     except (OSError, ValueError, zipfile.BadZipFile, json.JSONDecodeError, KeyError) as error:
         raise ValueError(f"map set {path} is unreadable or corrupted: {error}") from error
     if obstacles.dtype != bool or starts.dtype != bool:
@@ -263,6 +271,28 @@ def _sidecar_hash(path: Path) -> str:
     return digest
 
 
+def family_generator(
+    family: str, height: int, width: int, num_agents: int | None = None
+) -> MapGenerator:
+    """The generator of a map family (``random``, ``maze``, ``rooms``), one object per config.
+
+    Training code should draw its maps from this generator with keys from ``train_key(seed)``.
+    ``num_agents`` sets the paper family's ``min_reachable_cells`` (None: 1). The object is cached,
+    so repeated ``make_map_set`` calls reuse one compilation.
+    """
+    if family == "random" and num_agents is not None:
+        min_cells = _check_count("num_agents", num_agents)
+    else:
+        min_cells = None
+    return _generator(family, int(height), int(width), min_cells)
+
+
+@functools.lru_cache(maxsize=16)
+def _generator(family: str, height: int, width: int, min_cells: int | None) -> MapGenerator:
+    kwargs = {} if min_cells is None else {"min_reachable_cells": min_cells}
+    return make_generator(family, height, width, **kwargs)
+
+
 def build_map_set(
     family: str,
     height: int,
@@ -280,10 +310,7 @@ def build_map_set(
     num_maps = _check_count("num_maps", num_maps)
     if not 0.0 <= float(density) < 1.0:
         raise ValueError(f"density must be in [0, 1), got {density!r}")
-    kwargs = {}
-    if family == "random" and num_agents is not None:
-        kwargs["min_reachable_cells"] = _check_count("num_agents", num_agents)
-    generator = make_generator(family, height, width, **kwargs)
+    generator = family_generator(family, height, width, num_agents)
     params = EnvParams(obstacle_density=float(density))
     maps = make_map_set(heldout_key(seed), generator, params, num_maps)
     meta = {
@@ -296,7 +323,7 @@ def build_map_set(
         "num_maps": num_maps,
         "stream": "eval",
         "stream_tag": EVAL_STREAM,
-        "jaxgen_version": _jaxgen_version(),
+        "jaxgen_version": jaxgen_version,
     }
     return maps, meta
 
@@ -392,9 +419,3 @@ def default_heldout_set(
     """
     cache_dir = DEFAULT_CACHE_DIR / "mapsets" if cache_dir is None else Path(cache_dir)
     return cached_map_set(cache_dir, **DEFAULT_HELDOUT)
-
-
-def _jaxgen_version() -> str:
-    from jaxgen import __version__
-
-    return __version__

@@ -215,8 +215,11 @@ def bootstrap_ci(
     if not 0.0 < confidence < 1.0:
         raise ValueError(f"confidence must be in (0, 1), got {confidence!r}")
     num = values.shape[0]
-    index = jax.random.randint(key, (num_resamples, num), 0, num)
-    counts = np.asarray(jax.vmap(lambda i: jnp.bincount(i, length=num))(index), np.float64)
+    index = np.asarray(jax.random.randint(key, (num_resamples, num), 0, num), np.int64)
+    # Resample r's count of sample i, for all (r, i) at once.
+    offsets = (np.arange(num_resamples, dtype=np.int64) * num)[:, None]  # (R, 1)
+    counts = np.bincount((index + offsets).ravel(), minlength=num_resamples * num)
+    counts = counts.reshape(num_resamples, num).astype(np.float64)  # (R, N)
     flat = values.reshape(num, -1)  # (N, D)
     means = counts @ flat / num  # (R, D)
     alpha = 1.0 - confidence

@@ -150,6 +150,15 @@ def _fmt(value: float, digits: int) -> str:
     return "—" if value is None or not math.isfinite(value) else f"{value:.{digits}f}"
 
 
+def _share(value: float) -> str:
+    """A share in [0, 1] as a percentage that never rounds a nonzero share to 0% (or 100%)."""
+    if 0.0 < value < 0.005:
+        return "<1%"
+    if 0.995 <= value < 1.0:
+        return ">99%"
+    return f"{100 * value:.0f}%"
+
+
 def markdown_table(results: EvalResult | Sequence[EvalResult]) -> str:
     """A Markdown table (one row per method x num_agents x budget), headed by the map sets used."""
     results = _as_list(results)
@@ -182,8 +191,8 @@ def markdown_table(results: EvalResult | Sequence[EvalResult]) -> str:
             lines.append(
                 f"| {row['method']} | {row['num_agents']} | {row['budget']} | {t}"
                 f" | {_fmt(row['coverage_mean'], 1)} [{_fmt(low, 1)}, {_fmt(high, 1)}]"
-                f" | {_fmt(row['steps_to_90'], 1)} ({100 * row['reached_90']:.0f}%)"
-                f" | {_fmt(row['steps_to_100'], 1)} ({100 * row['reached_100']:.0f}%)"
+                f" | {_fmt(row['steps_to_90'], 1)} ({_share(row['reached_90'])})"
+                f" | {_fmt(row['steps_to_100'], 1)} ({_share(row['reached_100'])})"
                 f" | {_fmt(row['overlap'], 3)} | {_fmt(row['collisions'], 1)}"
                 f" | {_fmt(row['makespan_over_lb'], 2)} |"
             )
@@ -241,7 +250,7 @@ def plot_coverage(
     ax.set_ylim(0.0, 105.0)
     ax.set_xlim(0, 1.03 * max(r.num_steps for r in results))
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="lower right")
+    ax.legend(fontsize=8, loc="upper left")
     sha = {str(r.meta.get("map_set_sha256") or "unknown")[:12] for r in results}
     knowledge = ", ".join(sorted({r.knowledge for r in results}))
     subtitle = f"map set {', '.join(sorted(sha))}; knowledge {knowledge}"

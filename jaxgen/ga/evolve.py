@@ -14,7 +14,11 @@ Best so far: ``state.best`` is the best-ever individual and ``state.best_fitness
 scored in the generation it was found; it is replaced only by a strictly higher score. For a
 deterministic fitness this is the true best ever, and elitism makes the generation's top score
 non-decreasing too. For a noisy fitness the best-ever score is an optimistic (max-of-noisy)
-estimate: re-score ``result.best`` on held-out maps before reporting it.
+estimate, and with maps drawn anew each generation, scores of different generations were taken on
+different maps: one generation of easy maps can set a record that better plans scored later on
+harder maps never beat, freezing ``best`` early. Fixed training maps (a ``GridMap`` with a leading
+axis M for ``make_rollout_fitness``) make scores comparable across generations; either way,
+re-score ``result.best`` on held-out maps before reporting it.
 
 The state holds no key: every function takes ``key`` first and splits it where used.
 """

@@ -1,0 +1,28 @@
+"""Stage 2 of DeepGen: a Double DQN shared by all agents (Flax network, optax, replay buffer)."""
+
+from jaxgen.dqn.config import DQNConfig
+from jaxgen.dqn.losses import double_q_loss, double_q_target, masked_q
+from jaxgen.dqn.network import QNetwork, apply_q
+from jaxgen.dqn.policy import load_policy, q_policy, save_policy
+from jaxgen.dqn.runner import TrainingDiverged, TrainResult, run_training
+from jaxgen.dqn.train import ChunkMetrics, RunnerState, Trainer, Transition, make_train
+
+__all__ = [
+    "ChunkMetrics",
+    "DQNConfig",
+    "QNetwork",
+    "RunnerState",
+    "TrainResult",
+    "Trainer",
+    "TrainingDiverged",
+    "Transition",
+    "apply_q",
+    "double_q_loss",
+    "double_q_target",
+    "load_policy",
+    "make_train",
+    "masked_q",
+    "q_policy",
+    "run_training",
+    "save_policy",
+]

@@ -1,0 +1,163 @@
+"""Configuration of the Double DQN trainer."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+
+@dataclasses.dataclass(frozen=True)
+class DQNConfig:
+    """Hyper-parameters of ``make_train`` (frozen and hashable: it is static under jit).
+
+    Defaults are tuned for the paper family (10x10, density 0.2, T = 100) on a 2-core CPU. The
+    observation already carries shortest-path hints to the nearest frontier (see
+    ``GridCoverage``), so a small network learns a good policy in a few hundred thousand steps;
+    the budget is spent on throughput (many envs, few but large updates) rather than depth.
+
+    Attributes:
+      num_envs: B, environments stepped in parallel (each env step adds n agent transitions).
+      total_env_steps: environment steps in the whole run, warm-up included, rounded down to
+        whole chunks (see ``num_chunks``).
+      chunk_iterations: iterations per jitted chunk (progress, checkpoints, metrics granularity);
+        one iteration = ``train_every`` env steps of all B envs, then ``updates_per_train`` updates.
+      buffer_size: replay capacity in agent transitions (FIFO ring).
+      batch_size: transitions per minibatch update.
+      learning_starts: env steps before the first update (warm-up with epsilon-greedy acting).
+      train_every: iterations between training phases.
+      updates_per_train: minibatch updates in each training phase.
+      lr: Adam learning rate.
+      max_grad_norm: global-norm gradient clipping.
+      gamma: discount in [0, 1).
+      epsilon_start, epsilon_end: epsilon-greedy schedule end points (start >= end).
+      epsilon_decay_steps: env steps of the linear decay.
+      target_update_period: updates between hard target copies (``tau`` = 1), or between Polyak
+        steps with rate ``tau`` < 1.
+      tau: target update rate in (0, 1].
+      huber_delta: Huber loss threshold.
+      mask_actions: exclude moves known to be blocked from acting and from the target's argmax.
+      hidden: widths of the MLP head.
+      conv_channels: channels of the conv torso over the egocentric window (empty: MLP only).
+      pool_size: start states kept for auto-reset (one slot is redrawn every iteration).
+    """
+
+    num_envs: int = 64
+    total_env_steps: int = 1_000_000
+    chunk_iterations: int = 500
+    buffer_size: int = 100_000
+    batch_size: int = 256
+    learning_starts: int = 10_000
+    train_every: int = 2
+    updates_per_train: int = 1
+    lr: float = 1e-3
+    max_grad_norm: float = 10.0
+    gamma: float = 0.95
+    epsilon_start: float = 1.0
+    epsilon_end: float = 0.02
+    epsilon_decay_steps: int = 200_000
+    target_update_period: int = 250
+    tau: float = 1.0
+    huber_delta: float = 1.0
+    mask_actions: bool = True
+    hidden: tuple[int, ...] = (128, 64)
+    conv_channels: tuple[int, ...] = ()
+    pool_size: int = 1024
+
+    def __post_init__(self) -> None:
+        def positive_int(name: str) -> None:
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+
+        for name in (
+            "num_envs",
+            "total_env_steps",
+            "chunk_iterations",
+            "buffer_size",
+            "batch_size",
+            "train_every",
+            "updates_per_train",
+            "epsilon_decay_steps",
+            "target_update_period",
+            "pool_size",
+        ):
+            positive_int(name)
+        if self.learning_starts < 0:
+            raise ValueError(f"learning_starts must be >= 0, got {self.learning_starts!r}")
+        if not (self.lr > 0 and math.isfinite(self.lr)):
+            raise ValueError(f"lr must be > 0, got {self.lr!r}")
+        if not 0.0 <= self.gamma < 1.0:
+            raise ValueError(f"gamma must be in [0, 1), got {self.gamma!r}")
+        if not 0.0 < self.tau <= 1.0:
+            raise ValueError(f"tau must be in (0, 1], got {self.tau!r}")
+        if self.max_grad_norm <= 0:
+            raise ValueError(f"max_grad_norm must be > 0, got {self.max_grad_norm!r}")
+        if self.huber_delta <= 0:
+            raise ValueError(f"huber_delta must be > 0, got {self.huber_delta!r}")
+        for name in ("epsilon_start", "epsilon_end"):
+            value = getattr(self, name)
+            if not 0.0 <= value <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1], got {value!r}")
+        if self.epsilon_end > self.epsilon_start:
+            raise ValueError(
+                f"epsilon schedule is inverted: epsilon_end={self.epsilon_end} > "
+                f"epsilon_start={self.epsilon_start}"
+            )
+        if self.batch_size > self.buffer_size:
+            raise ValueError(
+                f"batch_size={self.batch_size} must be <= buffer_size={self.buffer_size}"
+            )
+        if self.total_env_steps < self.learning_starts:
+            raise ValueError(
+                f"total_env_steps={self.total_env_steps} must be >= "
+                f"learning_starts={self.learning_starts}"
+            )
+        if self.total_env_steps < self.warmup_env_steps + self.chunk_env_steps:
+            raise ValueError(
+                f"total_env_steps={self.total_env_steps} must cover the warm-up "
+                f"({self.warmup_env_steps} env steps) and one chunk ({self.chunk_env_steps})"
+            )
+        if not self.hidden or any(int(h) < 1 for h in self.hidden):
+            raise ValueError(
+                f"hidden must be a non-empty tuple of widths >= 1, got {self.hidden!r}"
+            )
+        if any(int(c) < 1 for c in self.conv_channels):
+            raise ValueError(f"conv_channels must be widths >= 1, got {self.conv_channels!r}")
+
+    @property
+    def warmup_iterations(self) -> int:
+        """Acting-only env steps (of all B envs) before learning starts."""
+        return -(-self.learning_starts // self.num_envs)
+
+    @property
+    def warmup_env_steps(self) -> int:
+        return self.warmup_iterations * self.num_envs
+
+    @property
+    def chunk_env_steps(self) -> int:
+        return self.chunk_iterations * self.train_every * self.num_envs
+
+    @property
+    def num_chunks(self) -> int:
+        """Chunks after the warm-up: the remaining env steps rounded down to whole chunks."""
+        return (self.total_env_steps - self.warmup_env_steps) // self.chunk_env_steps
+
+    @property
+    def env_steps(self) -> int:
+        """Env steps the run really takes."""
+        return self.warmup_env_steps + self.num_chunks * self.chunk_env_steps
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> DQNConfig:
+        fields = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(data) - fields
+        if unknown:
+            raise ValueError(f"unknown DQNConfig fields: {sorted(unknown)}")
+        data = dict(data)
+        for name in ("hidden", "conv_channels"):
+            if name in data:
+                data[name] = tuple(data[name])
+        return cls(**data)

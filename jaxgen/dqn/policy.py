@@ -1,0 +1,124 @@
+"""Trained Q-networks as ``Policy`` objects, and saving/loading them with their provenance."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import serialization
+
+import jaxgen
+from jaxgen.baselines.base import Policy
+from jaxgen.dqn.config import DQNConfig
+from jaxgen.dqn.losses import masked_q
+from jaxgen.dqn.network import QNetwork, apply_q
+from jaxgen.env import GridCoverage, Knowledge, Observation
+
+FORMAT = "jaxgen-qpolicy-v1"
+
+
+def q_policy(
+    network: QNetwork, params: Any, mask_actions: bool = True, name: str = "ddqn"
+) -> Policy:
+    """The greedy policy argmax_a Q(obs, a) (masked), with the baselines' signature.
+
+    ``params`` may be traced (e.g. one seed's slice inside a ``vmap`` over seeds).
+    """
+
+    def init(key: jax.Array, knowledge: Knowledge) -> None:
+        del key, knowledge
+
+    def act(key: jax.Array, knowledge: Knowledge, obs: Observation, state: None):
+        del key, knowledge
+        q = apply_q(network, params, obs)  # (n, A)
+        if mask_actions:
+            q = masked_q(q, obs.action_mask)
+        return jnp.argmax(q, axis=-1).astype(jnp.int32), state
+
+    return Policy(name, init, act)
+
+
+def env_spec(env: GridCoverage) -> dict[str, Any]:
+    return {
+        "height": env.height,
+        "width": env.width,
+        "num_agents": env.num_agents,
+        "num_waypoints": env.num_waypoints,
+        "view_radius": env.view_radius,
+        "knowledge": env.knowledge,
+        "obs_radius": env.obs_radius,
+    }
+
+
+def save_policy(
+    path: str | os.PathLike,
+    params: Any,
+    config: DQNConfig,
+    env: GridCoverage,
+    seed: int,
+    extra: dict[str, Any] | None = None,
+) -> Path:
+    """Writes params + config + env spec + seed + version to one file, atomically."""
+    path = Path(path)
+    meta = {
+        "format": FORMAT,
+        "jaxgen_version": jaxgen.__version__,
+        "jax_version": jax.__version__,
+        "seed": int(seed),
+        "config": config.to_dict(),
+        "env": env_spec(env),
+        **(extra or {}),
+    }
+    payload = {
+        "meta": json.dumps(meta, sort_keys=True),
+        "params": serialization.to_state_dict(jax.device_get(params)),
+    }
+    data = serialization.msgpack_serialize(payload)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def load_policy(path: str | os.PathLike) -> tuple[Policy, GridCoverage, dict[str, Any]]:
+    """Reads a saved policy: (policy, an env of the shape it was trained on, metadata).
+
+    Raises:
+      ValueError: the file is not a jaxgen policy or is corrupted.
+    """
+    path = Path(path)
+    try:
+        payload = serialization.msgpack_restore(path.read_bytes())
+        meta = json.loads(payload["meta"])
+    except (OSError, ValueError, KeyError, TypeError) as err:
+        raise ValueError(f"{path} is not a readable jaxgen policy file: {err}") from None
+    if meta.get("format") != FORMAT:
+        raise ValueError(f"{path} has format {meta.get('format')!r}, expected {FORMAT!r}")
+    config = DQNConfig.from_dict(meta["config"])
+    env = GridCoverage(**meta["env"])
+    network = QNetwork(env.num_actions, tuple(config.hidden), tuple(config.conv_channels))
+    obs, _ = jax.eval_shape(env.reset, jax.random.key(0), env.default_params)
+    grid = jnp.zeros(obs.grid.shape[1:], obs.grid.dtype)[None]
+    feats = jnp.zeros(obs.features.shape[1:], obs.features.dtype)[None]
+    template = jax.eval_shape(network.init, jax.random.key(0), grid, feats)
+    try:
+        params = serialization.from_state_dict(template, payload["params"])
+        params = jax.tree.map(jnp.asarray, params)
+        for t, p in zip(jax.tree.leaves(template), jax.tree.leaves(params), strict=True):
+            if t.shape != np.shape(p):
+                raise ValueError(f"parameter shape {np.shape(p)} != expected {t.shape}")
+    except (ValueError, KeyError, TypeError) as err:
+        raise ValueError(f"{path} holds parameters that do not fit its config: {err}") from None
+    return q_policy(network, params, config.mask_actions), env, meta

@@ -1,0 +1,295 @@
+"""Host-side training runner: jitted chunks, rich progress, orbax checkpoints, exact resume.
+
+``run_training`` trains S seeds at once (``vmap`` over seeds of the pure trainer), chunk by
+chunk. After every ``checkpoint_every`` chunks it saves the whole carry (networks, optimiser,
+replay buffer, envs, keys) with orbax — written to a temporary folder and renamed, keeping the
+last ``keep`` — so a run killed at any point and resumed from its last checkpoint ends with
+exactly the parameters of an uninterrupted run with the same seeds.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import jaxgen
+from jaxgen.dqn.config import DQNConfig
+from jaxgen.dqn.train import ChunkMetrics, RunnerState, make_train
+from jaxgen.env import EnvParams, GridCoverage
+from jaxgen.evaluate.mapsets import train_key
+
+METRIC_NAMES = tuple(f.name for f in dataclasses.fields(ChunkMetrics))
+
+
+class TrainingDiverged(RuntimeError):
+    """A chunk produced a non-finite loss or gradient; the last good checkpoint was kept."""
+
+
+@dataclasses.dataclass
+class TrainResult:
+    """What a run produced. Arrays have a leading seed axis S."""
+
+    params: Any
+    metrics: dict[str, np.ndarray]  # name -> (chunks, S)
+    seeds: tuple[int, ...]
+    config: DQNConfig
+    chunks_done: int
+    compile_s: float
+    run_s: float
+    env_steps: int  # per seed
+    resumed_from: int | None
+
+
+def _checkpoint_manager(directory: Path, keep: int):
+    import orbax.checkpoint as ocp
+
+    options = ocp.CheckpointManagerOptions(
+        max_to_keep=keep, create=True, enable_async_checkpointing=False
+    )
+    return ocp.CheckpointManager(directory.resolve(), options=options)
+
+
+def _meta(config: DQNConfig, seeds: Sequence[int], env: GridCoverage, extra: dict) -> dict:
+    from jaxgen.dqn.policy import env_spec
+
+    return {
+        "config": config.to_dict(),
+        "seeds": list(seeds),
+        "env": env_spec(env),
+        "jaxgen_version": jaxgen.__version__,
+        **extra,
+    }
+
+
+def run_training(
+    env: GridCoverage,
+    config: DQNConfig,
+    seeds: Sequence[int] = (0,),
+    *,
+    env_params: EnvParams | None = None,
+    waypoints: jax.Array | None = None,
+    checkpoint_dir: str | Path | None = None,
+    resume: bool = False,
+    checkpoint_every: int = 10,
+    keep: int = 3,
+    progress: bool = True,
+    stop_after_chunks: int | None = None,
+    on_chunk: Callable[[int, dict[str, np.ndarray]], None] | None = None,
+    tag: dict | None = None,
+) -> TrainResult:
+    """Trains ``len(seeds)`` seeds in one vmapped run.
+
+    Args:
+      env, config, env_params, waypoints: as for ``make_train``.
+      seeds: training seeds; seed s trains from ``jaxgen.evaluate.train_key(s)``.
+      checkpoint_dir: where orbax checkpoints go (None: no checkpoints).
+      resume: continue from the latest checkpoint in ``checkpoint_dir``; its config, seeds and env
+        must match. Without ``resume`` an existing checkpoint is an error, never overwritten.
+      checkpoint_every: chunks between checkpoints (the last chunk is always saved).
+      keep: checkpoints kept.
+      progress: show a rich progress bar.
+      stop_after_chunks: stop (as if killed) after this many chunks in total; for tests.
+      on_chunk: called with (chunk index, that chunk's metrics) after every chunk.
+      tag: extra metadata saved with checkpoints (e.g. the method name).
+
+    Raises:
+      ValueError: bad arguments, or an incompatible / corrupted checkpoint.
+      TrainingDiverged: a non-finite loss; names the chunk and env steps.
+    """
+    seeds = tuple(int(s) for s in seeds)
+    if not seeds:
+        raise ValueError("seeds must not be empty")
+    if checkpoint_every < 1 or keep < 1:
+        raise ValueError(f"checkpoint_every and keep must be >= 1, got {checkpoint_every}, {keep}")
+    trainer = make_train(env, config, env_params, waypoints)
+    keys = jnp.stack([train_key(s) for s in seeds])
+    init_fn = jax.jit(jax.vmap(trainer.init))
+    chunk_fn = jax.jit(jax.vmap(trainer.chunk), donate_argnums=0)
+    meta = _meta(config, seeds, env, tag or {})
+
+    manager, start, history = None, 0, {name: [] for name in METRIC_NAMES}
+    started = time.perf_counter()
+    abstract = jax.eval_shape(init_fn, keys)
+    resumed_from = None
+    if checkpoint_dir is not None:
+        manager = _checkpoint_manager(Path(checkpoint_dir), keep)
+        latest = manager.latest_step()
+        if latest is not None and not resume:
+            raise ValueError(
+                f"{checkpoint_dir} already holds checkpoints (latest after chunk {latest}); "
+                "pass resume=True to continue, or use a fresh folder"
+            )
+        if latest is not None:
+            runner, history = _restore(manager, latest, abstract, meta, checkpoint_dir)
+            start = resumed_from = latest
+    if start == 0:
+        runner = init_fn(keys)
+    jax.block_until_ready(runner)
+    compile_s = time.perf_counter() - started
+
+    total = (
+        config.num_chunks
+        if stop_after_chunks is None
+        else min(config.num_chunks, stop_after_chunks)
+    )
+    run_started = time.perf_counter()
+    with _progress(progress, config, len(seeds)) as bar:
+        task = (
+            bar.add_task(
+                "training", total=config.num_chunks, completed=start, sps=0.0, cov=0.0, loss=0.0
+            )
+            if bar
+            else None
+        )
+        for c in range(start, total):
+            t0 = time.perf_counter()
+            runner, metrics = chunk_fn(runner)
+            metrics = jax.device_get(metrics)
+            if not np.all(metrics.finite):
+                last = manager.latest_step() if manager else None
+                steps = int(np.max(metrics.env_steps))
+                raise TrainingDiverged(
+                    f"non-finite loss or gradient in chunk {c} (env steps up to {steps} per seed); "
+                    + (f"last good checkpoint after chunk {last} kept" if last else "no checkpoint")
+                )
+            for name in METRIC_NAMES:
+                history[name].append(np.asarray(getattr(metrics, name)))
+            if on_chunk is not None:
+                on_chunk(c, {k: v[-1] for k, v in history.items()})
+            if manager is not None and (
+                (c + 1) % checkpoint_every == 0 or c + 1 == config.num_chunks
+            ):
+                _save(manager, c + 1, runner, history, meta)
+            if bar:
+                dt = time.perf_counter() - t0
+                bar.update(
+                    task,
+                    advance=1,
+                    sps=config.chunk_env_steps * len(seeds) / dt,
+                    cov=float(np.nanmean(metrics.episode_coverage)),
+                    loss=float(np.mean(metrics.loss)),
+                )
+    if (
+        manager is not None
+        and total > start
+        and total % checkpoint_every != 0
+        and total < config.num_chunks
+    ):
+        _save(manager, total, runner, history, meta)  # a stopped run keeps its progress
+    run_s = time.perf_counter() - run_started
+    return TrainResult(
+        params=runner.params,
+        metrics={k: np.stack(v) if v else np.zeros((0, len(seeds))) for k, v in history.items()},
+        seeds=seeds,
+        config=config,
+        chunks_done=total,
+        compile_s=compile_s,
+        run_s=run_s,
+        env_steps=config.warmup_env_steps + total * config.chunk_env_steps,
+        resumed_from=resumed_from,
+    )
+
+
+def _flat(tree) -> dict[str, Any]:
+    """Leaves by position, without the zero-size ones (orbax cannot store those; e.g. no
+    waypoints); ``_unflat`` rebuilds them from the abstract state."""
+    return {f"leaf{i:05d}": x for i, x in enumerate(jax.tree.leaves(tree)) if np.size(x) > 0}
+
+
+def _unflat(abstract, flat: dict[str, Any]):
+    leaves, treedef = jax.tree.flatten(abstract)
+    out = [
+        jnp.asarray(flat[f"leaf{i:05d}"]) if np.prod(a.shape) > 0 else jnp.zeros(a.shape, a.dtype)
+        for i, a in enumerate(leaves)
+    ]
+    for a, x in zip(leaves, out, strict=True):
+        if a.shape != x.shape or a.dtype != x.dtype:
+            raise ValueError(f"array {x.shape} {x.dtype} where {a.shape} {a.dtype} was expected")
+    return jax.tree.unflatten(treedef, out)
+
+
+def _save(manager, step: int, runner: RunnerState, history: dict, meta: dict) -> None:
+    import orbax.checkpoint as ocp
+
+    runner = _flat(jax.device_get(runner))
+
+    hist = {k: np.stack(v).tolist() for k, v in history.items() if v}
+    manager.save(
+        step,
+        args=ocp.args.Composite(
+            state=ocp.args.StandardSave(runner),
+            meta=ocp.args.JsonSave({**meta, "chunks_done": step, "history": hist}),
+        ),
+    )
+    manager.wait_until_finished()
+
+
+def _restore(
+    manager, step: int, abstract: RunnerState, meta: dict, where
+) -> tuple[RunnerState, dict]:
+    import orbax.checkpoint as ocp
+
+    try:
+        saved_meta = manager.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))[
+            "meta"
+        ]
+    except Exception as err:  # orbax raises many types for unreadable files
+        raise ValueError(f"checkpoint after chunk {step} in {where} is unreadable: {err}") from None
+    for field in ("config", "seeds", "env"):
+        if saved_meta.get(field) != json.loads(json.dumps(meta[field])):
+            raise ValueError(
+                f"checkpoint in {where} is incompatible: its {field} is {saved_meta.get(field)}, "
+                f"this run's is {meta[field]}"
+            )
+    try:
+        target = _flat(abstract)
+        restored = manager.restore(
+            step, args=ocp.args.Composite(state=ocp.args.StandardRestore(target))
+        )["state"]
+        restored = _unflat(abstract, restored)
+    except Exception as err:
+        raise ValueError(f"checkpoint after chunk {step} in {where} is corrupted: {err}") from None
+    history = {k: [np.asarray(x) for x in saved_meta["history"].get(k, [])] for k in METRIC_NAMES}
+    return restored, history
+
+
+class _NullContext:
+    def __enter__(self):
+        return None
+
+    def __exit__(self, *exc):
+        return False
+
+
+def _progress(enabled: bool, config: DQNConfig, num_seeds: int):
+    del config, num_seeds
+    if not enabled:
+        return _NullContext()
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    return Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[sps]:>10,.0f} env-steps/s"),
+        TextColumn("cov {task.fields[cov]:.3f}"),
+        TextColumn("loss {task.fields[loss]:.4f}"),
+        TimeElapsedColumn(),
+        TextColumn("eta"),
+        TimeRemainingColumn(),
+    )
