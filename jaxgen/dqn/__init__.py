@@ -5,7 +5,14 @@ from jaxgen.dqn.losses import double_q_loss, double_q_target, masked_q
 from jaxgen.dqn.network import QNetwork, apply_q
 from jaxgen.dqn.policy import load_policy, q_policy, save_policy
 from jaxgen.dqn.runner import TrainingDiverged, TrainResult, run_training
-from jaxgen.dqn.train import ChunkMetrics, RunnerState, Trainer, Transition, make_train
+from jaxgen.dqn.train import (
+    ChunkMetrics,
+    RunnerState,
+    Trainer,
+    Transition,
+    epsilon_schedule,
+    make_train,
+)
 
 __all__ = [
     "ChunkMetrics",
@@ -19,6 +26,7 @@ __all__ = [
     "apply_q",
     "double_q_loss",
     "double_q_target",
+    "epsilon_schedule",
     "load_policy",
     "make_train",
     "masked_q",

@@ -94,6 +94,13 @@ class Trainer(NamedTuple):
     train: object  # (key) -> (RunnerState, ChunkMetrics stacked over chunks)
 
 
+def epsilon_schedule(config: DQNConfig) -> optax.Schedule:
+    """Epsilon as a function of env steps taken by the whole batch (B per env step)."""
+    return optax.linear_schedule(
+        config.epsilon_start, config.epsilon_end, config.epsilon_decay_steps
+    )
+
+
 def _raw(key: jax.Array) -> jax.Array:
     if jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
         return jax.random.key_data(key)
@@ -122,9 +129,7 @@ def make_train(
     auto = AutoReset(env)
     network = QNetwork(env.num_actions, tuple(config.hidden), tuple(config.conv_channels))
     b, n = config.num_envs, env.num_agents
-    epsilon = optax.linear_schedule(
-        config.epsilon_start, config.epsilon_end, config.epsilon_decay_steps
-    )
+    epsilon = epsilon_schedule(config)
     optimizer = optax.chain(optax.clip_by_global_norm(config.max_grad_norm), optax.adam(config.lr))
 
     def act(key, params, obs: Observation, env_steps):
@@ -214,7 +219,7 @@ def make_train(
             target = optax.periodic_update(
                 params, runner.target_params, count, config.target_update_period
             )
-        stats = UpdateStats(loss=loss, q_mean=q_mean, grad_norm=optax.global_norm(grads))
+        stats = UpdateStats(loss=loss, q_mean=q_mean, grad_norm=optax.tree.norm(grads))
         runner = runner.replace(
             params=params, target_params=target, opt_state=opt_state, key=key, updates=count
         )

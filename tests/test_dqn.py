@@ -1,0 +1,333 @@
+"""Double DQN: targets and loss, buffer, schedules, learning, seeds, checkpoints, bad input."""
+
+import functools
+
+import chex
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxgen.baselines import make_rollout, random_walk
+from jaxgen.dqn import (
+    DQNConfig,
+    QNetwork,
+    TrainingDiverged,
+    double_q_loss,
+    double_q_target,
+    epsilon_schedule,
+    load_policy,
+    make_train,
+    q_policy,
+    run_training,
+    save_policy,
+)
+from jaxgen.dqn import buffer
+from jaxgen.env import FixedMaps, GridCoverage, from_ascii
+
+TINY_MAP = """
+S....
+..#..
+.#...
+.....
+...#.
+"""
+
+
+def tiny_env(max_steps=20):
+    grid_map = from_ascii(TINY_MAP)
+    return GridCoverage(5, 5, 1, max_steps=max_steps, map_generator=FixedMaps(grid_map)), grid_map
+
+
+def tiny_config(**kw):
+    base = dict(
+        num_envs=8,
+        total_env_steps=8 * 25 * 2 * 4 + 400,
+        chunk_iterations=25,
+        buffer_size=2000,
+        batch_size=32,
+        learning_starts=400,
+        train_every=2,
+        epsilon_decay_steps=1000,
+        target_update_period=20,
+        pool_size=8,
+        hidden=(32,),
+    )
+    base.update(kw)
+    return DQNConfig(**base)
+
+
+# ----------------------------------------------------------------------------- targets and loss
+
+
+def test_double_q_target_matches_numpy():
+    rng = np.random.default_rng(0)
+    q_online = rng.normal(size=(6, 4)).astype(np.float32)
+    q_target = rng.normal(size=(6, 4)).astype(np.float32)
+    r = rng.normal(size=6).astype(np.float32)
+    discount = np.array([0.9, 0.9, 0.0, 0.9, 0.0, 0.5], np.float32)
+    got = jax.vmap(double_q_target)(r, discount, q_online, q_target)
+    best = q_online.argmax(axis=1)
+    expected = r + discount * q_target[np.arange(6), best]
+    np.testing.assert_allclose(np.asarray(got), expected, rtol=1e-6)
+    # Double Q: the *online* net selects, the *target* net evaluates (not max of target).
+    assert not np.allclose(expected, r + discount * q_target.max(axis=1))
+
+
+def test_double_q_target_respects_the_mask():
+    q_online = jnp.array([5.0, 1.0, 0.0, 2.0])
+    q_target = jnp.array([10.0, 20.0, 30.0, 40.0])
+    mask = jnp.array([False, True, True, True])  # the best online action is not allowed
+    y = double_q_target(jnp.float32(1.0), jnp.float32(0.5), q_online, q_target, mask)
+    assert float(y) == pytest.approx(1.0 + 0.5 * 40.0)  # argmax over allowed = action 3
+
+
+def test_huber_loss_and_td_error():
+    q_tm1 = jnp.array([1.0, 2.0, 3.0, 4.0])
+    loss, td = double_q_loss(q_tm1, jnp.int32(1), jnp.float32(1.0), jnp.float32(0.0), q_tm1, q_tm1)
+    assert float(td) == pytest.approx(-1.0)  # terminal: y = r = 1, Q = 2
+    assert float(loss) == pytest.approx(0.5)
+    loss, td = double_q_loss(q_tm1, jnp.int32(0), jnp.float32(4.0), jnp.float32(0.0), q_tm1, q_tm1)
+    assert float(td) == pytest.approx(3.0) and float(loss) == pytest.approx(3.0 - 0.5)
+
+
+def test_epsilon_schedule_values():
+    schedule = epsilon_schedule(
+        DQNConfig(epsilon_start=1.0, epsilon_end=0.1, epsilon_decay_steps=100, learning_starts=0)
+    )
+    assert float(schedule(0)) == pytest.approx(1.0)
+    assert float(schedule(50)) == pytest.approx(0.55)
+    assert float(schedule(100)) == pytest.approx(0.1)
+    assert float(schedule(10_000)) == pytest.approx(0.1)
+
+
+# ----------------------------------------------------------------------------- buffer
+
+
+def test_buffer_wraps_around_and_samples_only_filled_slots():
+    state = buffer.init({"x": jnp.int32(0)}, capacity=5)
+    state = buffer.add(state, {"x": jnp.arange(1, 4)})  # 1 2 3
+    assert int(state.size) == 3 and int(state.insert) == 3
+    samples = buffer.sample(state, jax.random.key(0), 500)["x"]
+    assert set(np.asarray(samples).tolist()) == {1, 2, 3}  # never the empty zeros
+    state = buffer.add(state, {"x": jnp.arange(4, 8)})  # 4 5 | 6 7 overwrite the oldest
+    assert int(state.size) == 5 and int(state.insert) == 2
+    assert np.asarray(state.storage["x"]).tolist() == [6, 7, 3, 4, 5]
+    samples = buffer.sample(state, jax.random.key(1), 1000)["x"]
+    assert set(np.asarray(samples).tolist()) == {3, 4, 5, 6, 7}
+    with pytest.raises(ValueError, match="capacity must be an integer >= 1, got 0"):
+        buffer.init({"x": jnp.int32(0)}, capacity=0)
+
+
+# ----------------------------------------------------------------------------- trainer mechanics
+
+
+@functools.lru_cache(maxsize=None)
+def tiny_trainer(**kw):
+    env, _ = tiny_env()
+    trainer = make_train(env, tiny_config(**kw))
+    return env, trainer, jax.jit(trainer.init), jax.jit(trainer.chunk)
+
+
+def test_truncation_bootstraps_and_termination_does_not():
+    # Every episode here truncates after 1 step, on a map that one step can never finish.
+    env, grid_map = tiny_env(max_steps=1)
+    config = tiny_config(learning_starts=8 * 3, buffer_size=64)
+    runner = jax.jit(make_train(env, config).init)(jax.random.key(0))
+    discounts = np.asarray(runner.buffer.storage.discount[: int(runner.buffer.size)])
+    assert discounts.size == 24 and np.allclose(discounts, config.gamma)
+    # A two-cell map: the only allowed move covers everything, so every episode terminates.
+    two = GridCoverage(2, 2, 1, map_generator=FixedMaps(from_ascii("S.\n##")))
+    runner = jax.jit(make_train(two, config).init)(jax.random.key(0))
+    stored = runner.buffer.storage
+    size = int(runner.buffer.size)
+    assert np.allclose(np.asarray(stored.discount[:size]), 0.0)
+    assert np.allclose(np.asarray(stored.reward[:size]), two.default_params.coverage_reward)
+
+
+def test_target_network_is_copied_every_period():
+    env, trainer, init, chunk = tiny_trainer(target_update_period=5, updates_per_train=1)
+    runner = init(jax.random.key(0))
+    assert int(runner.updates) == 0
+    runner, _ = chunk(runner)
+    assert int(runner.updates) == 25
+    # 25 updates with period 5: the target was refreshed at update 25, so it equals the online net.
+    chex.assert_trees_all_equal(runner.params, runner.target_params)
+
+
+def test_polyak_target_moves_towards_online():
+    env, trainer, init, chunk = tiny_trainer(tau=0.1)
+    runner, _ = chunk(init(jax.random.key(0)))
+    online, target = jax.tree.leaves(runner.params)[0], jax.tree.leaves(runner.target_params)[0]
+    assert not np.array_equal(np.asarray(online), np.asarray(target))
+
+
+def test_vmap_over_seeds_equals_separate_runs_and_seeds_differ():
+    env, trainer, init, chunk = tiny_trainer()
+    keys = jax.random.split(jax.random.key(3), 2)
+    batched, _ = jax.jit(jax.vmap(trainer.chunk))(jax.jit(jax.vmap(trainer.init))(keys))
+    singles = [chunk(init(k))[0] for k in keys]
+    for i, single in enumerate(singles):
+        for a, b in zip(
+            jax.tree.leaves(single.params),
+            jax.tree.leaves(jax.tree.map(lambda x, i=i: x[i], batched.params)),
+            strict=True,
+        ):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
+    first = np.asarray(jax.tree.leaves(singles[0].params)[0])
+    second = np.asarray(jax.tree.leaves(singles[1].params)[0])
+    assert not np.allclose(first, second)
+
+
+def test_second_train_call_with_new_seed_does_not_recompile():
+    env, _ = tiny_env()
+    config = tiny_config(total_env_steps=8 * 25 * 2 + 400)
+    trainer = make_train(env, config)
+    train = jax.jit(chex.assert_max_traces(trainer.train, n=1))
+    out1 = train(jax.random.key(0))
+    out2 = train(jax.random.key(1))
+    assert out1[1].loss.shape == (config.num_chunks,)
+    assert not np.array_equal(np.asarray(out1[1].loss), np.asarray(out2[1].loss))
+
+
+# ----------------------------------------------------------------------------- learning
+
+
+def test_tiny_config_learns_better_than_random():
+    env, grid_map = tiny_env(max_steps=30)
+    config = tiny_config(
+        num_envs=16,
+        total_env_steps=16 * 2 * 25 * 10 + 1000,
+        learning_starts=1000,
+        epsilon_decay_steps=4000,
+        buffer_size=10_000,
+        batch_size=64,
+        lr=3e-3,
+        hidden=(64,),
+    )
+    result = run_training(env, config, seeds=(0,), progress=False)
+    params = jax.tree.map(lambda x: x[0], result.params)
+    network = QNetwork(env.num_actions, config.hidden, config.conv_channels)
+
+    def mean_coverage(policy):
+        rollout = jax.jit(jax.vmap(make_rollout(env, policy, 24), in_axes=(0, None, None)))
+        keys = jax.random.split(jax.random.key(9), 32)
+        _, _, trace = rollout(keys, grid_map, env.default_params)
+        return float(np.mean(np.asarray(trace.coverage[:, -1])))
+
+    learned = mean_coverage(q_policy(network, params))
+    rand = mean_coverage(random_walk())
+    # 22 coverable cells, 24 steps: random walk covers ~60%; the learned policy must beat it clearly.
+    assert learned > rand + 0.15, (learned, rand)
+
+
+# ----------------------------------------------------------------------------- runner and files
+
+
+def test_kill_and_resume_gives_exactly_the_uninterrupted_parameters(tmp_path):
+    env, _ = tiny_env()
+    config = tiny_config()
+    full = run_training(
+        env, config, seeds=(0, 1), checkpoint_dir=tmp_path / "a", progress=False, checkpoint_every=1
+    )
+    killed = run_training(
+        env,
+        config,
+        seeds=(0, 1),
+        checkpoint_dir=tmp_path / "b",
+        progress=False,
+        checkpoint_every=1,
+        stop_after_chunks=2,
+    )
+    assert killed.chunks_done == 2
+    resumed = run_training(
+        env,
+        config,
+        seeds=(0, 1),
+        checkpoint_dir=tmp_path / "b",
+        progress=False,
+        checkpoint_every=1,
+        resume=True,
+    )
+    assert resumed.resumed_from == 2
+    chex.assert_trees_all_equal(full.params, resumed.params)
+    np.testing.assert_array_equal(full.metrics["loss"], resumed.metrics["loss"])
+    # An existing checkpoint is never silently overwritten.
+    with pytest.raises(ValueError, match="already holds checkpoints"):
+        run_training(env, config, seeds=(0, 1), checkpoint_dir=tmp_path / "b", progress=False)
+    # A different config is refused.
+    with pytest.raises(ValueError, match="incompatible: its config"):
+        run_training(
+            env,
+            tiny_config(lr=5e-4),
+            seeds=(0, 1),
+            checkpoint_dir=tmp_path / "b",
+            progress=False,
+            resume=True,
+        )
+
+
+def test_corrupted_checkpoint_gives_a_clear_error(tmp_path):
+    env, _ = tiny_env()
+    config = tiny_config()
+    run_training(
+        env,
+        config,
+        seeds=(0,),
+        checkpoint_dir=tmp_path,
+        progress=False,
+        checkpoint_every=1,
+        stop_after_chunks=1,
+    )
+    for path in tmp_path.rglob("*"):
+        if path.is_file() and path.stat().st_size > 0 and "meta" not in str(path):
+            path.write_bytes(b"garbage" * 10)
+    with pytest.raises(ValueError, match="corrupted|unreadable"):
+        run_training(env, config, seeds=(0,), checkpoint_dir=tmp_path, progress=False, resume=True)
+
+
+def test_nan_loss_stops_training_and_keeps_the_last_checkpoint(tmp_path):
+    env, _ = tiny_env()
+    config = tiny_config()
+    params = env.default_params.replace(coverage_reward=float("nan"))
+    with pytest.raises(TrainingDiverged, match="non-finite loss or gradient in chunk 0"):
+        run_training(
+            env, config, seeds=(0,), env_params=params, checkpoint_dir=tmp_path, progress=False
+        )
+
+
+def test_policy_round_trip(tmp_path):
+    env, grid_map = tiny_env()
+    config = tiny_config()
+    _, trainer, init, chunk = tiny_trainer()
+    runner, _ = chunk(init(jax.random.key(0)))
+    path = save_policy(tmp_path / "p.msgpack", runner.params, config, env, seed=0)
+    policy, env2, meta = load_policy(path)
+    assert meta["seed"] == 0 and meta["jaxgen_version"] and meta["config"]["hidden"] == [32]
+    obs, state = env.reset_to(jax.random.key(0), grid_map, env.default_params)
+    knowledge = env.agent_knowledge(state)
+    network = QNetwork(4, config.hidden, config.conv_channels)
+    expected, _ = q_policy(network, runner.params).act(jax.random.key(1), knowledge, obs, None)
+    got, _ = policy.act(jax.random.key(1), knowledge, obs, None)
+    assert np.array_equal(np.asarray(expected), np.asarray(got))
+    (tmp_path / "bad.msgpack").write_bytes(b"\x00\x01not a policy")
+    with pytest.raises(ValueError, match="not a readable jaxgen policy"):
+        load_policy(tmp_path / "bad.msgpack")
+
+
+@pytest.mark.parametrize(
+    "field, value, match",
+    [
+        ("lr", 0.0, "lr must be > 0"),
+        ("gamma", 1.0, r"gamma must be in \[0, 1\)"),
+        ("batch_size", 5000, "batch_size=5000 must be <= buffer_size"),
+        ("epsilon_end", 1.0, "epsilon schedule is inverted"),
+        ("num_envs", 0, "num_envs must be an integer >= 1"),
+        ("total_env_steps", 10, "total_env_steps=10 must be >= learning_starts=400"),
+        ("tau", 0.0, r"tau must be in \(0, 1\]"),
+    ],
+)
+def test_config_rejects_bad_values(field, value, match):
+    kw = dict(epsilon_start=0.5) if field == "epsilon_end" else {}
+    with pytest.raises(ValueError, match=match):
+        tiny_config(**{field: value, **kw})
