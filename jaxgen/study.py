@@ -343,16 +343,18 @@ def _training_maps(
     return jax.tree.map(np.asarray, maps)
 
 
-def _shared_maps(a: GridMap, b: GridMap) -> int:
-    """How many maps of ``a`` also occur (same obstacles and starts) in ``b``."""
-    flat = lambda m: np.concatenate(  # noqa: E731
-        [np.asarray(m.obstacles).reshape(len(m.obstacles), -1), np.asarray(m.starts).reshape(
-            len(m.starts), -1
-        )],
-        axis=1,
+def _rows(maps: GridMap) -> set[bytes]:
+    obstacles = np.asarray(maps.obstacles, bool)
+    starts = np.asarray(maps.starts, bool)
+    flat = np.concatenate(
+        [obstacles.reshape(len(obstacles), -1), starts.reshape(len(starts), -1)], 1
     )
-    seen = {row.tobytes() for row in flat(b)}
-    return sum(row.tobytes() in seen for row in flat(a))
+    return {row.tobytes() for row in flat}
+
+
+def _shared_maps(a: GridMap, b: GridMap) -> int:
+    """How many distinct maps of ``a`` also occur (same obstacles and starts) in ``b``."""
+    return len(_rows(a) & _rows(b))
 
 
 def _fmt_result(result: EvalResult) -> str:
@@ -478,8 +480,10 @@ def run_baselines(
             reference = evaluate("random_walk", env, random_walk())
             evaluate("random_waypoints", env_wp, follower, None, {"num_waypoints": ks[n]})
 
-            bar.start(f"n={n} ga search (P={base_config.population_size},"
-                      f" G={base_config.generations}, M={m}, k={ks[n]})")
+            bar.start(
+                f"n={n} ga search (P={base_config.population_size},"
+                f" G={base_config.generations}, M={m}, k={ks[n]})"
+            )
             ga_runs[n] = _search(ga_key(seed, n), env_wp, configs[n], train_maps, params, n)
             bar.done(
                 weights["ga_search"] * n,

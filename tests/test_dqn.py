@@ -13,6 +13,7 @@ from jaxgen.dqn import (
     DQNConfig,
     QNetwork,
     TrainingDiverged,
+    buffer,
     double_q_loss,
     double_q_target,
     epsilon_schedule,
@@ -22,7 +23,6 @@ from jaxgen.dqn import (
     run_training,
     save_policy,
 )
-from jaxgen.dqn import buffer
 from jaxgen.env import FixedMaps, GridCoverage, from_ascii
 
 TINY_MAP = """
@@ -122,7 +122,7 @@ def test_buffer_wraps_around_and_samples_only_filled_slots():
 # ----------------------------------------------------------------------------- trainer mechanics
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def tiny_trainer(**kw):
     env, _ = tiny_env()
     trainer = make_train(env, tiny_config(**kw))
