@@ -47,6 +47,7 @@ identical numbers.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
 import zlib
@@ -58,7 +59,7 @@ import jax
 import numpy as np
 
 from jaxgen import __version__ as jaxgen_version
-from jaxgen.baselines import greedy_frontier, random_walk, waypoint_follower
+from jaxgen.baselines import Policy, greedy_frontier, random_walk, waypoint_follower
 from jaxgen.env import EnvParams, GridCoverage, GridMap
 from jaxgen.evaluate import (
     BUDGETS,
@@ -75,12 +76,13 @@ from jaxgen.evaluate import (
     train_key,
 )
 from jaxgen.evaluate.mapsets import DEFAULT_CACHE_DIR
-from jaxgen.ga import GAConfig, evolve, make_fitness
+from jaxgen.ga import FitnessFn, GAConfig, evolve, make_fitness
 
 METHODS = ("random_walk", "random_waypoints", "ga", "greedy", "lower_bound")
 WAYPOINTS_PER_AGENT = 4
 CELLS_PER_WAYPOINT = 8  # caps k at H * W // 8: 12 on 10x10
 DEFAULT_GA_CONFIG = GAConfig(population_size=32, generations=20, num_maps=8, rollout_steps=100)
+STALL_WINDOW = 25  # steps without a new cell that count as stuck (see ``stalled_share``)
 EVAL_TAG = zlib.crc32(b"eval")
 GA_TAG = zlib.crc32(b"ga")
 
@@ -281,6 +283,7 @@ class _Progress:
     def __init__(self, enabled: bool, total: float):
         self._bar = None
         if enabled:
+            from rich.console import Console
             from rich.progress import (
                 BarColumn,
                 Progress,
@@ -298,6 +301,7 @@ class _Progress:
                 TimeElapsedColumn(),
                 TextColumn("ETA"),
                 TimeRemainingColumn(),
+                console=Console(log_path=False),
                 transient=False,
             )
             self._task = self._bar.add_task("starting", total=total)
@@ -355,6 +359,18 @@ def _rows(maps: GridMap) -> set[bytes]:
 def _shared_maps(a: GridMap, b: GridMap) -> int:
     """How many distinct maps of ``a`` also occur (same obstacles and starts) in ``b``."""
     return len(_rows(a) & _rows(b))
+
+
+def stalled_share(result: EvalResult, window: int = STALL_WINDOW, budget: int = 100) -> float:
+    """Share of maps not covered at ``budget`` steps where no new cell was covered in the last
+    ``window`` steps before it (a controller stuck in a deadlock or livelock); NaN if undefined.
+    """
+    curve = np.asarray(result.coverage_curve, np.float64)  # (N, T_max + 1)
+    if curve.shape[1] <= budget or budget < window or np.isnan(curve).all():
+        return float("nan")
+    final = curve[:, budget]
+    stuck = (final < 100.0) & (final == curve[:, budget - window])
+    return float(stuck.mean())
 
 
 def _fmt_result(result: EvalResult) -> str:
@@ -456,9 +472,8 @@ def run_baselines(
     with _Progress(progress, total) as bar:
         for n in agents:
             key = eval_key(seed, n)
-            env = GridCoverage(height, width, n, knowledge=knowledge)
-            env_wp = GridCoverage(height, width, n, num_waypoints=ks[n], knowledge=knowledge)
-            follower = waypoint_follower(env_wp)
+            env, walk, greedy = _controllers(height, width, n, knowledge)
+            env_wp, follower = _follower(height, width, n, ks[n], knowledge)
 
             def evaluate(method, env, policy, waypoints=None, extra=None, n=n, key=key):
                 bar.start(f"n={n} {method}")
@@ -477,14 +492,15 @@ def run_baselines(
                 bar.done(weights[method] * n, _fmt_result(result))
                 return result
 
-            reference = evaluate("random_walk", env, random_walk())
+            reference = evaluate("random_walk", env, walk)
             evaluate("random_waypoints", env_wp, follower, None, {"num_waypoints": ks[n]})
 
             bar.start(
                 f"n={n} ga search (P={base_config.population_size},"
                 f" G={base_config.generations}, M={m}, k={ks[n]})"
             )
-            ga_runs[n] = _search(ga_key(seed, n), env_wp, configs[n], train_maps, params, n)
+            fitness_fn = _fitness(env_wp, configs[n], seed, family, height, width, params)
+            ga_runs[n] = _search(ga_key(seed, n), fitness_fn, configs[n], n)
             bar.done(
                 weights["ga_search"] * n,
                 f"n={n} ga search: best training fitness {ga_runs[n].best_fitness:.3f},"
@@ -493,7 +509,7 @@ def run_baselines(
             extra = {"num_waypoints": ks[n], "ga_best": ga_runs[n].best.tolist()}
             extra["ga_wall_time_s"] = ga_runs[n].wall_time_s
             evaluate("ga", env_wp, follower, ga_runs[n].best, extra)
-            evaluate("greedy", env, greedy_frontier(env))
+            evaluate("greedy", env, greedy)
 
             bar.start(f"n={n} lower_bound")
             lb = lower_bound_result(reference, key)
@@ -545,6 +561,14 @@ def run_baselines(
             }
             for n in agents
         },
+        "stalled_share": {
+            method: {str(n): stalled_share(found[method, n]) for n in agents}
+            for method in METHODS[:-1]
+        },
+        "stalled_definition": (
+            f"share of maps below 100% at T=100 with no new cell covered in steps"
+            f" {100 - STALL_WINDOW}..100 (deadlock / livelock)"
+        ),
         "jaxgen_version": jaxgen_version,
         "jax_version": jax.__version__,
         "backend": jax.default_backend(),
@@ -553,17 +577,44 @@ def run_baselines(
     return BaselineStudy(results=results, ga_runs=ga_runs, meta=meta)
 
 
-def _search(
-    key: jax.Array,
+# Envs, policies and fitness functions are cached so that a second study in one process (a test,
+# a notebook) reuses the compiled code: the harness and ``evolve`` cache compilations per object.
+
+
+@functools.lru_cache(maxsize=32)
+def _controllers(height: int, width: int, num_agents: int, knowledge: str) -> tuple[Any, ...]:
+    """(env without waypoints, random walk, greedy frontier)."""
+    env = GridCoverage(height, width, num_agents, knowledge=knowledge)
+    return env, random_walk(), greedy_frontier(env)
+
+
+@functools.lru_cache(maxsize=32)
+def _follower(
+    height: int, width: int, num_agents: int, num_waypoints: int, knowledge: str
+) -> tuple[GridCoverage, Policy]:
+    """(env with k waypoints, waypoint follower)."""
+    env = GridCoverage(height, width, num_agents, num_waypoints=num_waypoints, knowledge=knowledge)
+    return env, waypoint_follower(env)
+
+
+@functools.lru_cache(maxsize=32)
+def _fitness(
     env: GridCoverage,
     config: GAConfig,
-    train_maps: GridMap,
+    seed: int,
+    family: str,
+    height: int,
+    width: int,
     params: EnvParams,
-    num_agents: int,
-) -> GARun:
+) -> FitnessFn:
+    """Follower-rollout fitness on the M fixed training maps of ``seed``."""
+    train_maps = _training_maps(seed, family, height, width, params, config.num_maps)
+    return make_fitness(config, env=env, maps=train_maps, params=params)
+
+
+def _search(key: jax.Array, fitness_fn: FitnessFn, config: GAConfig, num_agents: int) -> GARun:
     """W* for one n: ``evolve`` with follower-rollout fitness on the fixed training maps."""
     start = time.perf_counter()
-    fitness_fn = make_fitness(config, env=env, maps=train_maps, params=params)
     result = jax.block_until_ready(evolve(key, fitness_fn, config))
     wall = time.perf_counter() - start
     best_fitness = float(result.best_fitness)

@@ -39,6 +39,11 @@ class DQNConfig:
       hidden: widths of the MLP head.
       conv_channels: channels of the conv torso over the egocentric window (empty: MLP only).
       pool_size: start states kept for auto-reset (one slot is redrawn every iteration).
+      shaping: weight c of potential-based reward shaping, Phi(s) = -c * (BFS distance from the
+        agent to its nearest cell not known to be covered, read from the observation). Adding
+        gamma * Phi(s') - Phi(s) to the reward leaves the optimal policy unchanged (Ng et al.,
+        1999) and gives a dense signal between new cells. 0 disables it. Reported returns and
+        coverage are always the env's own.
     """
 
     num_envs: int = 64
@@ -62,6 +67,7 @@ class DQNConfig:
     hidden: tuple[int, ...] = (128, 64)
     conv_channels: tuple[int, ...] = ()
     pool_size: int = 1024
+    shaping: float = 0.0
 
     def __post_init__(self) -> None:
         def positive_int(name: str) -> None:
@@ -92,6 +98,8 @@ class DQNConfig:
             raise ValueError(f"tau must be in (0, 1], got {self.tau!r}")
         if self.max_grad_norm <= 0:
             raise ValueError(f"max_grad_norm must be > 0, got {self.max_grad_norm!r}")
+        if not (self.shaping >= 0 and math.isfinite(self.shaping)):
+            raise ValueError(f"shaping must be a finite number >= 0, got {self.shaping!r}")
         if self.huber_delta <= 0:
             raise ValueError(f"huber_delta must be > 0, got {self.huber_delta!r}")
         for name in ("epsilon_start", "epsilon_end"):

@@ -15,6 +15,7 @@ from flax import serialization
 
 import jaxgen
 from jaxgen.baselines.base import Policy
+from jaxgen.baselines.random_walk import masked_uniform
 from jaxgen.dqn.config import DQNConfig
 from jaxgen.dqn.losses import masked_q
 from jaxgen.dqn.network import QNetwork, apply_q
@@ -24,22 +25,35 @@ FORMAT = "jaxgen-qpolicy-v1"
 
 
 def q_policy(
-    network: QNetwork, params: Any, mask_actions: bool = True, name: str = "ddqn"
+    network: QNetwork,
+    params: Any,
+    mask_actions: bool = True,
+    epsilon: float = 0.0,
+    name: str = "ddqn",
 ) -> Policy:
-    """The greedy policy argmax_a Q(obs, a) (masked), with the baselines' signature.
+    """argmax_a Q(obs, a) (masked), epsilon-greedy with ``epsilon``, with the baselines' signature.
 
+    A deterministic policy in a deterministic env repeats any loop it enters forever; a small
+    ``epsilon`` (the usual DQN evaluation practice) breaks such loops. Results say which is used.
     ``params`` may be traced (e.g. one seed's slice inside a ``vmap`` over seeds).
     """
+    if not 0.0 <= epsilon <= 1.0:
+        raise ValueError(f"epsilon must be in [0, 1], got {epsilon!r}")
 
     def init(key: jax.Array, knowledge: Knowledge) -> None:
         del key, knowledge
 
     def act(key: jax.Array, knowledge: Knowledge, obs: Observation, state: None):
-        del key, knowledge
+        del knowledge
         q = apply_q(network, params, obs)  # (n, A)
         if mask_actions:
             q = masked_q(q, obs.action_mask)
-        return jnp.argmax(q, axis=-1).astype(jnp.int32), state
+        greedy = jnp.argmax(q, axis=-1).astype(jnp.int32)
+        if epsilon == 0.0:
+            return greedy, state
+        key_explore, key_random = jax.random.split(key)
+        explore = jax.random.bernoulli(key_explore, epsilon, greedy.shape)
+        return jnp.where(explore, masked_uniform(key_random, obs.action_mask), greedy), state
 
     return Policy(name, init, act)
 

@@ -46,6 +46,8 @@ class TrainResult:
     run_s: float
     env_steps: int  # per seed
     resumed_from: int | None
+    # (chunks done, env steps per seed, training seconds so far, params) every snapshot_every chunks
+    snapshots: list = dataclasses.field(default_factory=list)
 
 
 def _checkpoint_manager(directory: Path, keep: int):
@@ -84,6 +86,8 @@ def run_training(
     stop_after_chunks: int | None = None,
     on_chunk: Callable[[int, dict[str, np.ndarray]], None] | None = None,
     tag: dict | None = None,
+    time_budget_s: float | None = None,
+    snapshot_every: int | None = None,
 ) -> TrainResult:
     """Trains ``len(seeds)`` seeds in one vmapped run.
 
@@ -99,6 +103,10 @@ def run_training(
       stop_after_chunks: stop (as if killed) after this many chunks in total; for tests.
       on_chunk: called with (chunk index, that chunk's metrics) after every chunk.
       tag: extra metadata saved with checkpoints (e.g. the method name).
+      time_budget_s: stop after the first chunk that ends past this many seconds of training
+        (compilation excluded); the result says how many chunks ran.
+      snapshot_every: keep a host copy of the parameters every this many chunks (learning
+        curves); the time spent copying is not counted as training time.
 
     Raises:
       ValueError: bad arguments, or an incompatible / corrupted checkpoint.
@@ -141,6 +149,7 @@ def run_training(
         else min(config.num_chunks, stop_after_chunks)
     )
     run_started = time.perf_counter()
+    snapshots, paused = [], 0.0
     with _progress(progress, config, len(seeds)) as bar:
         task = (
             bar.add_task(
@@ -162,6 +171,12 @@ def run_training(
                 )
             for name in METRIC_NAMES:
                 history[name].append(np.asarray(getattr(metrics, name)))
+            if snapshot_every and (c + 1) % snapshot_every == 0:
+                t_pause = time.perf_counter()
+                trained_s = t_pause - run_started - paused
+                env_steps = config.warmup_env_steps + (c + 1) * config.chunk_env_steps
+                snapshots.append((c + 1, env_steps, trained_s, jax.device_get(runner.params)))
+                paused += time.perf_counter() - t_pause
             if on_chunk is not None:
                 on_chunk(c, {k: v[-1] for k, v in history.items()})
             if manager is not None and (
@@ -177,6 +192,12 @@ def run_training(
                     cov=float(np.nanmean(metrics.episode_coverage)),
                     loss=float(np.mean(metrics.loss)),
                 )
+            if (
+                time_budget_s is not None
+                and time.perf_counter() - run_started - paused > time_budget_s
+            ):
+                total = c + 1
+                break
     if (
         manager is not None
         and total > start
@@ -184,7 +205,7 @@ def run_training(
         and total < config.num_chunks
     ):
         _save(manager, total, runner, history, meta)  # a stopped run keeps its progress
-    run_s = time.perf_counter() - run_started
+    run_s = time.perf_counter() - run_started - paused
     return TrainResult(
         params=runner.params,
         metrics={k: np.stack(v) if v else np.zeros((0, len(seeds))) for k, v in history.items()},
@@ -195,6 +216,7 @@ def run_training(
         run_s=run_s,
         env_steps=config.warmup_env_steps + total * config.chunk_env_steps,
         resumed_from=resumed_from,
+        snapshots=snapshots,
     )
 
 

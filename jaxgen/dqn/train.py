@@ -24,7 +24,17 @@ from jaxgen.dqn import buffer
 from jaxgen.dqn.config import DQNConfig
 from jaxgen.dqn.losses import double_q_loss, masked_q
 from jaxgen.dqn.network import QNetwork, apply_q
-from jaxgen.env import AutoReset, EnvParams, EnvState, GridCoverage, Observation, ResetPool
+from jaxgen.env import (
+    AutoReset,
+    EnvParams,
+    EnvState,
+    GridCoverage,
+    Observation,
+    ResetPool,
+    constants,
+)
+
+FRONTIER_DISTANCE = constants.FEATURES.index("frontier_distance")
 
 
 @struct.dataclass
@@ -149,12 +159,26 @@ def make_train(
             auto.step, in_axes=(0, 0, 0, None, None)
         )(jax.random.split(key_env, b), runner.env_state, actions, params_env, runner.pool)
         discount = config.gamma * (1.0 - terminated.astype(jnp.float32))  # (B,)
+        final_obs = info["final_observation"]  # the true next state, also where it ended
+        shaped = reward
+        if config.shaping > 0:  # potential-based: gamma * Phi(s') - Phi(s), Phi = -c * distance
+            phi = (
+                -config.shaping
+                * runner.obs.features[..., FRONTIER_DISTANCE]
+                * (env.height + env.width)
+            )
+            phi_next = (
+                -config.shaping
+                * final_obs.features[..., FRONTIER_DISTANCE]
+                * (env.height + env.width)
+            )
+            shaped = reward + discount[:, None] * phi_next - phi
         transitions = Transition(
             obs=runner.obs,
             action=actions,
-            reward=reward,
+            reward=shaped,
             discount=jnp.broadcast_to(discount[:, None], (b, n)),
-            next_obs=info["final_observation"],  # the true next state, also where it ended
+            next_obs=final_obs,
         )
         flat = jax.tree.map(lambda x: x.reshape((b * n, *x.shape[2:])), transitions)
         done = terminated | truncated
