@@ -50,7 +50,7 @@ def run_one(num_agents, minutes, num_maps, maps, sha, seed, config, console):
         snapshot_every=max(1, config.num_chunks // 200),
         progress=True,
     )
-    network = QNetwork(env.num_actions, config.hidden, config.conv_channels)
+    network = QNetwork(env.num_actions, config.hidden, config.conv_channels, config.use_grid)
     # Evaluate about 8 snapshots spread over the run, plus the last.
     snaps = result.snapshots
     picks = sorted({int(i) for i in np.linspace(0, len(snaps) - 1, min(8, len(snaps)))})

@@ -66,6 +66,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--ga-population", type=int, default=None, help="P (32; quick 8)")
     parser.add_argument("--ga-generations", type=int, default=None, help="G (20; quick 3)")
     parser.add_argument("--ga-maps", type=int, default=None, help="M training maps (8; quick 2)")
+    parser.add_argument("--ga-steps", type=int, default=None, help="GA rollout T (100)")
     return parser.parse_args(argv)
 
 
@@ -75,6 +76,7 @@ def ga_config_from(args: argparse.Namespace) -> GAConfig:
         "population_size": args.ga_population,
         "generations": args.ga_generations,
         "num_maps": args.ga_maps,
+        "rollout_steps": args.ga_steps,
     }
     return config.replace(**{k: v for k, v in changes.items() if v is not None})
 

@@ -39,7 +39,10 @@ Usage: ``python bench/train_throughput.py [--quick] [--out bench/results/train_t
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
+import math
+import os
 import statistics
 import sys
 import time
@@ -63,7 +66,6 @@ from bench._common import (  # noqa: E402
     make_progress,
     print_table,
     si,
-    time_steps,
     write_json_atomic,
 )
 from jaxgen.baselines.random_walk import masked_uniform  # noqa: E402
@@ -131,6 +133,9 @@ class XlaCompileWatch:
         self.count, self.seconds, self._active = 0, 0.0, False
         jax.monitoring.register_event_duration_secs_listener(self._listen)
 
+    def close(self) -> None:
+        jax.monitoring.unregister_event_duration_listener(self._listen)
+
     def _listen(self, event: str, duration_secs: float, **_: Any) -> None:
         if self._active and event == XLA_COMPILE_EVENT:
             self.count += 1
@@ -174,18 +179,20 @@ def bench_config(num_envs: int, settings: Settings, **changes: Any) -> DQNConfig
 
 def measure_jaxgen(
     watch: XlaCompileWatch, num_envs: int, num_agents: int, num_seeds: int, settings: Settings
-) -> tuple[dict[str, Any], Any]:
-    """One row (see the module docstring for the protocol); also returns the last runner state."""
+) -> tuple[dict[str, Any], Any, Callable]:
+    """One row (see the module docstring for the protocol), the last runner state and the jitted
+    (donating) chunk function."""
     env = GridCoverage(SIDE, SIDE, num_agents)
     config = bench_config(num_envs, settings)
     trainer = make_train(env, config)
     if num_seeds:
         init = jax.jit(jax.vmap(trainer.init))
-        chunk = jax.jit(jax.vmap(trainer.chunk))
+        chunk = jax.jit(jax.vmap(trainer.chunk), donate_argnums=0)
         keys_a = jnp.stack([train_key(s) for s in range(num_seeds)])
         keys_b = jnp.stack([train_key(s) for s in range(num_seeds, 2 * num_seeds)])
     else:
-        init, chunk = jax.jit(trainer.init), jax.jit(trainer.chunk)
+        # Donating the carry, as run_training does: no copy of the replay buffer per call.
+        init, chunk = jax.jit(trainer.init), jax.jit(trainer.chunk, donate_argnums=0)
         keys_a, keys_b = train_key(0), train_key(1)
     keys_a, keys_b = jax.block_until_ready((keys_a, keys_b))
 
@@ -245,7 +252,7 @@ def measure_jaxgen(
             "epsilon": float(np.mean(metrics.epsilon)),
         },
     }
-    return row, runner
+    return row, runner, chunk
 
 
 def run_jaxgen(settings: Settings, console: Console) -> tuple[list[dict[str, Any]], dict | None]:
@@ -256,18 +263,19 @@ def run_jaxgen(settings: Settings, console: Console) -> tuple[list[dict[str, Any
         )
     watch = XlaCompileWatch()
     rows, profile = [], None
-    with make_progress(console) as progress:
+    with make_progress(console) as progress, contextlib.closing(watch):
         task = progress.add_task("starting", total=len(configs))
         for b, n, seeds in configs:
             label = f"B={b} n={n}" + (f" x{seeds} seeds vmapped" if seeds else "")
             progress.update(task, description=label)
-            row, runner = measure_jaxgen(watch, b, n, seeds, settings)
+            row, runner, chunk = measure_jaxgen(watch, b, n, seeds, settings)
             rows.append(row)
             is_default = (b, n) == tuple(DEFAULT_CONFIG.values()) and not seeds
             if settings.profile and is_default:
                 progress.update(task, description=f"{label}: profile")
-                profile = profile_chunk(n, bench_config(b, settings), runner, row, settings)
-            del runner
+                config = bench_config(b, settings)
+                profile = profile_chunk(n, config, runner, chunk, settings)
+            del runner, chunk
             progress.advance(task)
         progress.update(task, description="done")
     return rows, profile
@@ -276,37 +284,85 @@ def run_jaxgen(settings: Settings, console: Console) -> tuple[list[dict[str, Any
 # ---------------------------------------------------------------------- profile
 
 
+def _timed(fn: Callable, *args: Any) -> tuple[Any, float]:
+    start = time.perf_counter()
+    out = jax.block_until_ready(fn(*args))
+    return out, time.perf_counter() - start
+
+
 def _per_step_s(step: Callable, carry: Any, *consts: Any, min_time: float) -> float:
-    """Seconds per call of ``step(carry, *consts) -> carry`` in a jitted loop, median of 3."""
+    """Seconds per ``step(carry, *consts) -> carry`` in a jitted loop of a traced length N.
+
+    The slope (T(N) - T(0)) / N, medians of 3 calls each, with N calibrated so that the N steps
+    last about ``min_time``: unlike ``bench._common.time_steps`` this removes a call's fixed cost,
+    here mostly copying a large carry (the replay buffer) into the loop.
+    """
 
     def loop(carry, num_steps, *consts):
         return jax.lax.fori_loop(0, num_steps, lambda _, c: step(c, *consts), carry)
 
     compiled, _ = compile_timed(loop, carry, jnp.int32(1), *consts)
-    timing, _ = time_steps(compiled, carry, *consts, repeats=3, min_time=min_time)
-    return timing.median_s / timing.steps_per_call
+
+    def call(steps: int) -> float:
+        start = time.perf_counter()
+        jax.block_until_ready(compiled(carry, jnp.int32(steps), *consts))
+        return time.perf_counter() - start
+
+    call(1)  # warm-up
+    fixed = statistics.median(call(0) for _ in range(3))
+    steps = 1
+    while True:
+        work = call(steps) - fixed
+        if work >= min_time or steps >= 1_000_000:
+            break
+        steps = min(1_000_000, steps * max(2, math.ceil(min_time / max(work, 1e-4))))
+    timed = statistics.median(call(steps) for _ in range(3))
+    return (timed - statistics.median(call(0) for _ in range(3))) / steps
+
+
+def _variant_times(
+    variants: dict[str, Callable], runner: Any, repeats: int
+) -> dict[str, list[float]]:
+    """Seconds per call of each (donating) chunk function, calls interleaved so that load drift
+    hits every variant alike; each variant runs on its own copy of ``runner``, after one untimed
+    call (its compile)."""
+    states = {}
+    for name, fn in variants.items():
+        states[name], _ = jax.block_until_ready(fn(jax.tree.map(jnp.copy, runner)))
+    times: dict[str, list[float]] = {name: [] for name in variants}
+    for _ in range(repeats):
+        for name, fn in variants.items():
+            (states[name], _), elapsed = _timed(fn, states[name])
+            times[name].append(elapsed)
+    return times
 
 
 def profile_chunk(
-    num_agents: int, config: DQNConfig, runner: Any, row: dict[str, Any], settings: Settings
+    num_agents: int, config: DQNConfig, runner: Any, chunk: Callable, settings: Settings
 ) -> dict[str, Any]:
-    """Where one chunk's time goes; see the module docstring."""
+    """Where one chunk's time goes; see the module docstring. ``chunk`` donates its argument.
+
+    In place, by difference: the env-step side (the chunk with ``train_every`` doubled, i.e. twice
+    the env steps for the same updates, minus the chunk) and the updates (``updates_per_train``
+    doubled minus the chunk). The env-step side is then split into parts timed alone.
+    """
     env = GridCoverage(SIDE, SIDE, num_agents)
     auto, params_env = AutoReset(env), env.default_params
     b, n = config.num_envs, num_agents
     env_steps_per_chunk = config.chunk_iterations * config.train_every  # of all B envs each
-    chunk_s = row["median_s"]
-
-    # Updates, by difference: the same chunk with twice the updates.
-    double = make_train(env, dataclasses.replace(config, updates_per_train=2))
-    compiled, _ = compile_timed(double.chunk, runner)
-    state, times = runner, []
-    for _ in range(settings.repeats):
-        start = time.perf_counter()
-        state, _ = jax.block_until_ready(compiled(state))
-        times.append(time.perf_counter() - start)
-    del state
-    updates_s = statistics.median(times) - chunk_s
+    doubled = {
+        "env_steps": dataclasses.replace(config, train_every=2 * config.train_every),
+        "updates": dataclasses.replace(config, updates_per_train=2 * config.updates_per_train),
+    }
+    variants = {"chunk": chunk} | {
+        name: jax.jit(make_train(env, c).chunk, donate_argnums=0) for name, c in doubled.items()
+    }
+    times = _variant_times(variants, runner, settings.repeats)
+    median = {name: statistics.median(t) for name, t in times.items()}
+    chunk_s = median["chunk"]
+    env_side_s = median["env_steps"] - chunk_s
+    updates_s = median["updates"] - chunk_s
+    network = make_train(env, config).network
 
     def env_step(carry, pool):
         key, state, checksum = carry
@@ -324,7 +380,7 @@ def profile_chunk(
         key, key_explore, key_random = jax.random.split(key, 3)
         # The checksum enters the input so that XLA cannot hoist the forward pass out of the loop.
         obs = obs.replace(features=obs.features + 1e-30 * checksum)
-        q = masked_q(apply_q(double.network, params, obs), obs.action_mask)
+        q = masked_q(apply_q(network, params, obs), obs.action_mask)
         greedy = jnp.argmax(q, axis=-1).astype(jnp.int32)
         random = masked_uniform(key_random, obs.action_mask.reshape(b * n, -1)).reshape(b, n)
         explore = jax.random.bernoulli(key_explore, 0.5, (b, n))
@@ -341,9 +397,6 @@ def profile_chunk(
         )
         return key, pool, count + 1
 
-    def add(buffer_state, items):
-        return replay.add(buffer_state, items)
-
     key = jax.random.key(7)
     flat_obs = jax.tree.map(lambda x: x.reshape((b * n, *x.shape[2:])), runner.obs)
     items = Transition(
@@ -354,7 +407,7 @@ def profile_chunk(
         next_obs=flat_obs,
     )
     t = settings.min_time
-    parts = {
+    alone = {
         "env step (AutoReset.step x B, with obs)": _per_step_s(
             env_step, (key, runner.env_state, jnp.float32(0)), runner.pool, min_time=t
         ),
@@ -364,45 +417,56 @@ def profile_chunk(
         "pool refresh (1 env.reset + write)": _per_step_s(
             refresh_pool, (key, runner.pool, jnp.int32(0)), min_time=t
         ),
-        "replay add (B x n transitions)": _per_step_s(add, runner.buffer, items, min_time=t),
+        "replay add (B x n transitions)": _per_step_s(replay.add, runner.buffer, items, min_time=t),
     }
-    components = [
-        {
+
+    def part(name: str, seconds: float, how: str, method: str) -> dict[str, Any]:
+        return {
             "part": name,
-            "per_env_step_s": per_step,
-            "per_chunk_s": per_step * env_steps_per_chunk,
-            "how": "own loop",
-            "method": "timed alone in its own jitted loop (per env step x env steps per chunk)",
+            "per_chunk_s": seconds,
+            "per_env_step_s": seconds / env_steps_per_chunk,
+            "share": seconds / chunk_s,
+            "how": how,
+            "method": method,
         }
-        for name, per_step in parts.items()
+
+    env_parts = [
+        part(f"  {name}", per_step * env_steps_per_chunk, "alone", "own jitted loop, slope")
+        for name, per_step in alone.items()
     ]
-    components.append(
-        {
-            "part": f"updates ({config.chunk_iterations} x batch {config.batch_size}, fwd+bwd+adam)",
-            "per_env_step_s": updates_s / env_steps_per_chunk,
-            "per_chunk_s": updates_s,
-            "how": "difference",
-            "method": "chunk with updates_per_train=2 minus the chunk with 1",
-        }
-    )
-    accounted = sum(c["per_chunk_s"] for c in components)
-    components.append(
-        {
-            "part": "rest (transitions, stats, scan, fusion)",
-            "per_env_step_s": (chunk_s - accounted) / env_steps_per_chunk,
-            "per_chunk_s": chunk_s - accounted,
-            "how": "remainder",
-            "method": "chunk minus the parts above",
-        }
-    )
-    for c in components:
-        c["share"] = c["per_chunk_s"] / chunk_s
+    components = [
+        part(
+            f"env steps ({env_steps_per_chunk} x B envs)",
+            env_side_s,
+            "difference",
+            "chunk with train_every doubled minus the chunk",
+        ),
+        *env_parts,
+        part(
+            "  other (transitions, stats, fusion)",
+            env_side_s - sum(p["per_chunk_s"] for p in env_parts),
+            "remainder",
+            "env steps in place minus the parts timed alone",
+        ),
+        part(
+            f"updates ({config.chunk_iterations} x batch {config.batch_size})",
+            updates_s,
+            "difference",
+            "chunk with updates_per_train doubled minus the chunk",
+        ),
+        part(
+            "rest (loop overhead, noise)",
+            chunk_s - env_side_s - updates_s,
+            "remainder",
+            "chunk minus env steps and updates",
+        ),
+    ]
     return {
         "num_envs": b,
         "num_agents": n,
         "chunk_s": chunk_s,
-        "double_update_chunk_s": statistics.median(times),
         "env_steps_per_chunk": env_steps_per_chunk,
+        "variant_repeat_s": times,  # chunk, env_steps doubled, updates doubled
         "components": components,
     }
 
@@ -661,12 +725,10 @@ def print_results(
             if c["num_envs"] is None
             else f"B={c['num_envs']}, n={c['num_agents']}, S={c['seeds']}"
         )
-        measured = (
-            "not measured"
-            if c["value"] is None
-            else f"{si(c['jaxgen_env_steps_per_s'])} / {si(c['sb3_env_steps_per_s'])} "
-            f"= {c['value']:.1f}x"
-        )
+        if c["value"] is None:
+            console.print(f"  {c['which']} ({where}): [{colour}]{c['status']}[/{colour}]")
+            continue
+        measured = f"{si(c['jaxgen_env_steps_per_s'])} / {si(c['sb3_env_steps_per_s'])} = {c['value']:.1f}x"
         console.print(
             f"  {c['which']} ({where}): [{colour}]{c['status']}[/{colour}] ({measured})",
             soft_wrap=True,
@@ -729,6 +791,7 @@ def main(argv: list[str] | None = None) -> int:
         )
     console = Console()
     start = time.perf_counter()
+    load_start = os.getloadavg()  # the machine may be shared: context for the numbers
 
     skipped = "--no-sb3 given" if args.no_sb3 else sb3_unavailable()
     sb3 = None
@@ -738,7 +801,7 @@ def main(argv: list[str] | None = None) -> int:
     else:
         console.print(
             f"[yellow]SB3 peer skipped ({skipped}): ratios and target checks are not measured. "
-            "Install it with pip install -e '.[peers]' (torch: the CPU build).",
+            "Install it with pip install -e '.\\[peers]' (torch: the CPU build first).",
             soft_wrap=True,
         )
     rows, profile = run_jaxgen(settings, console)
@@ -754,6 +817,7 @@ def main(argv: list[str] | None = None) -> int:
         "sb3_skipped_reason": skipped,
         "settings": dataclasses.asdict(settings),
         "wall_s": wall,
+        "load_average_1_5_15min": {"start": list(load_start), "end": list(os.getloadavg())},
         "metadata": machine_metadata(packages),
         "rows": rows,
         "sb3": sb3,
@@ -762,7 +826,10 @@ def main(argv: list[str] | None = None) -> int:
         "profile": profile,
     }
     path = write_json_atomic(args.out, result)
-    console.print(f"Total {wall:.0f} s. Results written to {path}", soft_wrap=True)
+    load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
+    console.print(
+        f"Total {wall:.0f} s (load average now {load}). Results written to {path}", soft_wrap=True
+    )
     return 0
 
 

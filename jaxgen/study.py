@@ -363,7 +363,10 @@ def _shared_maps(a: GridMap, b: GridMap) -> int:
 
 def stalled_share(result: EvalResult, window: int = STALL_WINDOW, budget: int = 100) -> float:
     """Share of maps not covered at ``budget`` steps where no new cell was covered in the last
-    ``window`` steps before it (a controller stuck in a deadlock or livelock); NaN if undefined.
+    ``window`` steps before it; NaN if undefined.
+
+    For the planners this flags a deadlock or livelock (with a frontier left, a working planner
+    reaches a new cell well within 25 steps on 10x10); a random walk can also stall by chance.
     """
     curve = np.asarray(result.coverage_curve, np.float64)  # (N, T_max + 1)
     if curve.shape[1] <= budget or budget < window or np.isnan(curve).all():

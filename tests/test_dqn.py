@@ -207,7 +207,7 @@ def test_tiny_config_learns_better_than_random():
     )
     result = run_training(env, config, seeds=(0,), progress=False)
     params = jax.tree.map(lambda x: x[0], result.params)
-    network = QNetwork(env.num_actions, config.hidden, config.conv_channels)
+    network = QNetwork(env.num_actions, config.hidden, config.conv_channels, config.use_grid)
 
     def mean_coverage(policy):
         rollout = jax.jit(jax.vmap(make_rollout(env, policy, 24), in_axes=(0, None, None)))
@@ -306,7 +306,7 @@ def test_policy_round_trip(tmp_path):
     assert meta["seed"] == 0 and meta["jaxgen_version"] and meta["config"]["hidden"] == [32]
     obs, state = env.reset_to(jax.random.key(0), grid_map, env.default_params)
     knowledge = env.agent_knowledge(state)
-    network = QNetwork(4, config.hidden, config.conv_channels)
+    network = QNetwork(4, config.hidden, config.conv_channels, config.use_grid)
     expected, _ = q_policy(network, runner.params).act(jax.random.key(1), knowledge, obs, None)
     got, _ = policy.act(jax.random.key(1), knowledge, obs, None)
     assert np.array_equal(np.asarray(expected), np.asarray(got))

@@ -122,7 +122,9 @@ def load_policy(path: str | os.PathLike) -> tuple[Policy, GridCoverage, dict[str
         raise ValueError(f"{path} has format {meta.get('format')!r}, expected {FORMAT!r}")
     config = DQNConfig.from_dict(meta["config"])
     env = GridCoverage(**meta["env"])
-    network = QNetwork(env.num_actions, tuple(config.hidden), tuple(config.conv_channels))
+    network = QNetwork(
+        env.num_actions, tuple(config.hidden), tuple(config.conv_channels), config.use_grid
+    )
     obs, _ = jax.eval_shape(env.reset, jax.random.key(0), env.default_params)
     grid = jnp.zeros(obs.grid.shape[1:], obs.grid.dtype)[None]
     feats = jnp.zeros(obs.features.shape[1:], obs.features.dtype)[None]

@@ -137,7 +137,9 @@ def make_train(
     params_env = env.default_params if env_params is None else env_params
     env.validate_params(params_env)
     auto = AutoReset(env)
-    network = QNetwork(env.num_actions, tuple(config.hidden), tuple(config.conv_channels))
+    network = QNetwork(
+        env.num_actions, tuple(config.hidden), tuple(config.conv_channels), config.use_grid
+    )
     b, n = config.num_envs, env.num_agents
     epsilon = epsilon_schedule(config)
     optimizer = optax.chain(optax.clip_by_global_norm(config.max_grad_norm), optax.adam(config.lr))
