@@ -207,7 +207,7 @@ def table_markdown(study: BaselineStudy, command: str) -> str:
         _md_table(list(GREEDY_COLUMNS), greedy_rows(study)),
         "\nmakespan/LB is the mean over maps where greedy reached 100% within T = 100.\n",
         "## Stalled maps\n",
-        f"Share of maps {study.meta['stalled_definition']}.\n",
+        "S" + study.meta["stalled_definition"][1:] + ".\n",
         _md_table(["method", *(f"n={n}" for n in study.num_agents)], stalled_rows(study)),
         "## All budgets (protocol table)\n",
         markdown_table(controllers),

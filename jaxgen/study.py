@@ -163,6 +163,18 @@ class BaselineStudy:
 # ---------------------------------------------------------------------- settings
 
 
+def ga_horizon(num_agents: int, height: int, width: int, density: float, cap: int) -> int:
+    """Rollout steps the GA scores a plan over: about the protocol's tight budget.
+
+    ``min(cap, ceil(1.3 * (1 - density) * H * W / n))``. At T = 100 almost every plan lets n >= 2
+    agents cover all training maps, and since every agent-step either covers a new cell or
+    counts as overlap, f = alpha * coverage - beta * overlap is then the same for all of them: the
+    GA has nothing to select on (measured: best fitness flat from generation 0 for n = 2..5).
+    Over a budget near the makespan lower bound, plans that spread the team score higher.
+    """
+    return int(min(cap, math.ceil(1.3 * (1.0 - density) * height * width / num_agents)))
+
+
 def waypoints_for(
     num_agents: int,
     height: int = 10,
@@ -400,6 +412,7 @@ def run_baselines(
     family: str = DEFAULT_HELDOUT["family"],
     cache_dir: str | Path | None = None,
     budgets: Sequence[str] = BUDGETS,
+    ga_tight_horizon: bool = True,
 ) -> BaselineStudy:
     """Random walk, random waypoints, GA-only, greedy and the lower bound on one held-out set.
 
@@ -419,6 +432,8 @@ def run_baselines(
       height, width, density, family: the map family (default: the protocol's paper family).
       cache_dir: where held-out sets are cached (default ``$JAXGEN_CACHE_DIR/mapsets``).
       budgets: budget names (default ``("T100", "tight", "T25", "T50")``); must include T100.
+      ga_tight_horizon: score GA plans over ``ga_horizon(n)`` steps instead of the config's
+        ``rollout_steps`` (see ``ga_horizon``).
 
     Returns:
       A ``BaselineStudy``.
@@ -444,7 +459,15 @@ def run_baselines(
             f" training maps), got {base_config.fitness!r}"
         )
     ks = {n: waypoints_for(n, height, width, num_waypoints) for n in agents}
-    configs = {n: base_config.replace(num_waypoints=ks[n]) for n in agents}
+    configs = {
+        n: base_config.replace(
+            num_waypoints=ks[n],
+            rollout_steps=ga_horizon(n, height, width, density, base_config.rollout_steps)
+            if ga_tight_horizon
+            else base_config.rollout_steps,
+        )
+        for n in agents
+    }
 
     maps, map_meta, sha256 = _load_maps(family, height, width, density, num_maps, cache_dir)
     params = EnvParams(obstacle_density=float(density), max_steps=100)

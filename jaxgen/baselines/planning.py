@@ -11,9 +11,12 @@ and the agents it currently senses are avoided. Per agent and step:
    agent takes its own nearest frontier cell (it cannot know the others' plans);
 3. the first move of a shortest path to the target (a BFS from the target that stops once the
    agent's neighbours are reached), avoiding the agents it sees when that is possible;
-4. an agent whose last move was blocked (it has not moved) takes a uniformly random allowed move
-   with probability ``unstick_prob``; this breaks the symmetric deadlocks (two agents meeting head
-   on in a corridor) that a deterministic greedy falls into under the collision rules.
+4. an agent whose last move was blocked (it has not moved), or that is back where it was two
+   steps ago (an A-B-A oscillation) while it senses another agent, takes a uniformly random allowed move with probability
+   ``unstick_prob``. This breaks the symmetric deadlocks (two agents meeting head on in a
+   corridor) and the livelocks (two agents whose avoid-each-other routes make their nearest
+   targets flip every step, so they shuttle in step without ever being blocked) that a
+   deterministic greedy falls into under the collision rules.
 An agent with no target left makes a random allowed move.
 """
 
@@ -38,11 +41,13 @@ class PlannerState:
 
     Attributes:
       previous_positions: where each agent was before its last move (to detect blocked moves).
+      older_positions: where each agent was two moves ago (to detect A-B-A oscillation).
       waypoint_agent: which agent each waypoint is assigned to (-1 when there are no agents).
       waypoint_order: the waypoint's place in its agent's visiting order.
     """
 
     previous_positions: jax.Array  # (n, 2) int32
+    older_positions: jax.Array  # (n, 2) int32
     waypoint_agent: jax.Array  # (k,) int32
     waypoint_order: jax.Array  # (k,) int32
 
@@ -160,7 +165,7 @@ def make_planner(
     def init(key: jax.Array, knowledge: Knowledge) -> PlannerState:
         del key
         agent, order = assign_waypoints(knowledge.positions, knowledge.waypoints)
-        return PlannerState(knowledge.positions, agent, order)
+        return PlannerState(knowledge.positions, knowledge.positions, agent, order)
 
     def waypoint_target(i, fields: _Fields, knowledge: Knowledge, state: PlannerState):
         wp = knowledge.waypoints
@@ -201,10 +206,18 @@ def make_planner(
         key_random, key_unstick = jax.random.split(key)
         random_moves = masked_uniform(key_random, obs.action_mask)
         stuck = jnp.all(positions == state.previous_positions, axis=1) & (knowledge.time > 0)
-        unstick = stuck & jax.random.bernoulli(key_unstick, unstick_prob, (n,))
+        # Only next to another agent: alone, A-B-A is a legitimate return from a dead end.
+        oscillating = (
+            jnp.all(positions == state.older_positions, axis=1)
+            & (knowledge.time > 1)
+            & jnp.any(knowledge.sees_agent, axis=1)
+        )
+        unstick = (stuck | oscillating) & jax.random.bernoulli(key_unstick, unstick_prob, (n,))
         use_plan = has_target & found & ~unstick
         actions = jnp.where(use_plan, planned, random_moves)
-        return actions, state.replace(previous_positions=positions)
+        return actions, state.replace(
+            previous_positions=positions, older_positions=state.previous_positions
+        )
 
     default = "waypoint_follower" if follow_waypoints else "greedy_frontier"
     return Policy(name or default, init, act)
