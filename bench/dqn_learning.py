@@ -92,8 +92,10 @@ def run_one(num_agents, minutes, num_maps, maps, sha, seed, config, console):
         "env_steps_per_second": result.env_steps / max(result.run_s, 1e-9),
         "curve": curve,
         "final_coverage_T100": curve[-1]["coverage_T100"],
-        "within_5_min": max(
-            (c["coverage_T100"] for c in curve if c["train_seconds"] <= 300), default=float("nan")
+        # The last evaluated snapshot inside 5 minutes of training (not the best one: no picking).
+        "within_5_min": next(
+            (c["coverage_T100"] for c in reversed(curve) if c["train_seconds"] <= 300.0 + 5.0),
+            float("nan"),
         ),
     }
 
@@ -164,7 +166,7 @@ def main(argv=None) -> int:
     print_table(
         console,
         "DDQN-only on held-out maps (paper protocol, T = 100)",
-        ["n", "train s", "env steps", "env-steps/s", "coverage@100 (final)", "best within 5 min"],
+        ["n", "train s", "env steps", "env-steps/s", "coverage@100 (final)", "at 5 min"],
         [
             [
                 r["num_agents"],

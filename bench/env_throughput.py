@@ -462,6 +462,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         "--min-time", type=float, default=None, help="minimum seconds per timed repeat"
     )
     parser.add_argument("--no-cleaner", action="store_true", help="skip the jumanji Cleaner peer")
+    parser.add_argument("--grids", type=int, nargs="+", help="square grid sides (default: mode's)")
+    parser.add_argument("--agents", type=int, nargs="+", help="agent counts (default: mode's)")
+    parser.add_argument("--batches", type=int, nargs="+", help="batch sizes (default: mode's)")
     return parser.parse_args(argv)
 
 
@@ -472,6 +475,13 @@ def main(argv: list[str] | None = None) -> int:
         settings = dataclasses.replace(settings, repeats=args.repeats)
     if args.min_time is not None:
         settings = dataclasses.replace(settings, min_time=args.min_time)
+    for field in ("grids", "agents", "batches"):
+        values = getattr(args, field)
+        if values is not None:
+            if any(v < 1 for v in values) or (field == "grids" and any(v < 2 for v in values)):
+                print(f"env_throughput: --{field} values must be >= 1 (grids >= 2)", file=sys.stderr)
+                return 2
+            settings = dataclasses.replace(settings, **{field: tuple(values)})
     console = Console()
     with_cleaner = not args.no_cleaner
     if with_cleaner and not jumanji_available():

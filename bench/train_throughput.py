@@ -28,10 +28,12 @@ target is jaxgen >= 100x SB3. The two defaults do not do the same learning work 
 (jaxgen: 256 samples per 2 iterations of B envs; SB3: 32 samples every 4 steps), which the JSON
 records as ``samples_per_env_step``.
 
-Profile (full mode, B=64, n=1): the update share of a chunk by difference (the chunk compiled with
-2 updates per training phase minus 1), and the env-step share split into its parts, each timed
-on its own in a jitted loop: vmapped ``AutoReset.step``, acting (Q forward + epsilon-greedy),
-the reset-pool refresh (one ``env.reset`` per env step) and the replay add.
+Profile (full mode, B=64, n=1), in place by difference: the env-step side (the chunk with
+``train_every`` doubled, i.e. twice the env steps for the same updates, minus the chunk) and the
+updates (``updates_per_train`` doubled minus the chunk), fastest of ``--repeats`` interleaved calls
+each; the env-step side is then split into parts timed alone in jitted loops: vmapped
+``AutoReset.step``, acting (Q forward + epsilon-greedy), the reset-pool refresh (one
+``env.reset`` per env step) and the replay add.
 
 Usage: ``python bench/train_throughput.py [--quick] [--out bench/results/train_throughput.json]``.
 """
@@ -358,10 +360,12 @@ def profile_chunk(
         name: jax.jit(make_train(env, c).chunk, donate_argnums=0) for name, c in doubled.items()
     }
     times = _variant_times(variants, runner, settings.repeats)
-    median = {name: statistics.median(t) for name, t in times.items()}
-    chunk_s = median["chunk"]
-    env_side_s = median["env_steps"] - chunk_s
-    updates_s = median["updates"] - chunk_s
+    # The fastest call of each: on a shared machine a difference of medians can mix a quiet call
+    # of one variant with a disturbed call of another (other work only ever adds time).
+    best = {name: min(t) for name, t in times.items()}
+    chunk_s = best["chunk"]
+    env_side_s = best["env_steps"] - chunk_s
+    updates_s = best["updates"] - chunk_s
     network = make_train(env, config).network
 
     def env_step(carry, pool):
@@ -464,7 +468,7 @@ def profile_chunk(
     return {
         "num_envs": b,
         "num_agents": n,
-        "chunk_s": chunk_s,
+        "chunk_s": chunk_s,  # fastest of the repeats, as every variant's time here
         "env_steps_per_chunk": env_steps_per_chunk,
         "variant_repeat_s": times,  # chunk, env_steps doubled, updates doubled
         "components": components,
@@ -705,6 +709,10 @@ def print_results(
             soft_wrap=True,
         )
     if sb3 is not None:
+        defaults = [
+            r for r in rows if (r["num_envs"], r["num_agents"]) == tuple(DEFAULT_CONFIG.values())
+        ]
+        reference = (defaults or rows)[0]
         probes = ", ".join(f"{t} threads {si(v)}" for t, v in sb3["thread_probe"].items())
         console.print(
             f"Peer: SB3 DQN (torch CPU, {sb3['torch_threads']} thread(s); probe: {probes} "
@@ -713,7 +721,7 @@ def print_results(
             f"{len(sb3['repeat_s'])} x {sb3['block_steps']} steps after learning_starts="
             f"{sb3['learning_starts']} (batch {sb3['batch_size']} every {sb3['train_freq']} "
             f"steps = {sb3['samples_per_env_step']:g} samples/env step; jaxgen default: "
-            f"{rows[0]['samples_per_env_step']:g} at B={rows[0]['num_envs']}). The NumPy env "
+            f"{reference['samples_per_env_step']:g} at B={reference['num_envs']}). The NumPy env "
             f"alone: {si(sb3['numpy_env_only_steps_per_s'])} steps/s.",
             soft_wrap=True,
         )
@@ -736,7 +744,7 @@ def print_results(
     if profile is not None:
         print_table(
             console,
-            f"One chunk, B={profile['num_envs']} n={profile['num_agents']}: "
+            f"One chunk (fastest call), B={profile['num_envs']} n={profile['num_agents']}: "
             f"{profile['chunk_s']:.2f} s for {profile['env_steps_per_chunk']} env steps",
             ("part", "s/chunk", "share", "how"),
             (
