@@ -43,7 +43,8 @@ class DQNConfig:
       hidden: widths of the MLP head.
       conv_channels: channels of the conv torso over the egocentric window (empty: MLP only).
       use_grid: feed the egocentric window to the network (False: the feature vector only).
-      pool_size: start states kept for auto-reset (one slot is redrawn every iteration).
+      pool_size: start states kept for auto-reset (``train_every`` slots are redrawn every
+        iteration, i.e. one per env step).
       shaping: weight c of potential-based reward shaping, Phi(s) = -c * (BFS distance from the
         agent to its nearest cell not known to be covered, read from the observation). Adding
         gamma * Phi(s') - Phi(s) to the reward leaves the optimal policy unchanged (Ng et al.,

@@ -155,7 +155,7 @@ def make_train(
         return jnp.where(explore, random, greedy)
 
     def env_step(runner: RunnerState, _) -> tuple[RunnerState, StepStats]:
-        key, key_act, key_env, key_pool = jax.random.split(runner.key, 4)
+        key, key_act, key_env = jax.random.split(runner.key, 3)
         actions = act(key_act, runner.params, runner.obs, runner.env_steps)
         obs, env_state, reward, terminated, truncated, info = jax.vmap(
             auto.step, in_axes=(0, 0, 0, None, None)
@@ -194,21 +194,29 @@ def make_train(
             buffer=buffer.add(runner.buffer, flat),
             env_state=env_state,
             obs=obs,
-            pool=_refresh_pool(key_pool, runner.pool, runner.env_steps),
             episode_return=jnp.where(done, 0.0, episode_return),
             key=key,
             env_steps=runner.env_steps + 1,
         )
         return runner, stats
 
-    def _refresh_pool(key, pool: ResetPool, env_steps) -> ResetPool:
-        # One slot per env step gets a fresh map, so training keeps seeing new maps.
-        obs, state = env.reset(key, params_env, waypoints)
-        slot = env_steps % config.pool_size
-        return ResetPool(
-            states=jax.tree.map(lambda p, x: p.at[slot].set(x), pool.states, state),
-            observations=jax.tree.map(lambda p, x: p.at[slot].set(x), pool.observations, obs),
+    def refresh_pool(runner: RunnerState) -> RunnerState:
+        # ``train_every`` slots get fresh maps once per iteration, so training keeps seeing new
+        # maps. Done outside the env-step scan: reading and writing the pool in one scan body made
+        # XLA copy the whole pool on every env step.
+        key, key_pool = jax.random.split(runner.key)
+        m = config.train_every
+        obs, state = jax.vmap(env.reset, in_axes=(0, None, None))(
+            jax.random.split(key_pool, m), params_env, waypoints
         )
+        slots = (runner.env_steps + jnp.arange(m)) % config.pool_size
+        pool = ResetPool(
+            states=jax.tree.map(lambda p, x: p.at[slots].set(x), runner.pool.states, state),
+            observations=jax.tree.map(
+                lambda p, x: p.at[slots].set(x), runner.pool.observations, obs
+            ),
+        )
+        return runner.replace(pool=pool, key=key)
 
     def loss_fn(params, target_params, batch: Transition):
         q_tm1 = apply_q(network, params, batch.obs)  # (M, A)
@@ -253,6 +261,7 @@ def make_train(
 
     def iteration(runner: RunnerState, _) -> tuple[RunnerState, tuple[StepStats, UpdateStats]]:
         runner, steps = jax.lax.scan(env_step, runner, None, length=config.train_every)
+        runner = refresh_pool(runner)
         runner, updates = jax.lax.scan(update, runner, None, length=config.updates_per_train)
         return runner, (steps, updates)
 
