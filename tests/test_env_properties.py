@@ -109,7 +109,8 @@ def test_invariants_over_random_episodes(index, seed, density, data):
 def tree_equal(a, b):
     leaves_a, leaves_b = jax.tree.leaves(a), jax.tree.leaves(b)
     return len(leaves_a) == len(leaves_b) and all(
-        np.array_equal(np.asarray(x), np.asarray(y)) for x, y in zip(leaves_a, leaves_b, strict=True)
+        np.array_equal(np.asarray(x), np.asarray(y))
+        for x, y in zip(leaves_a, leaves_b, strict=True)
     )
 
 
@@ -231,3 +232,35 @@ def test_rooms_are_all_connected():
         # Repair removed nothing: every free cell of the generated map is reachable.
         assert (np.asarray(state.obstacles) == np.asarray(grid_map.obstacles)).all()
         assert int(state.num_coverable) == gen.min_free_cells
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), density=st.floats(0.0, 0.5), slack=st.integers(0, 2))
+def test_distances_at_with_slack_keeps_the_nearest_cells_exact(seed, density, slack):
+    from jaxgen.env import grid
+
+    rng = np.random.default_rng(seed)
+    passable = rng.random((6, 8)) >= density
+    sources = rng.random((6, 8)) < 0.05
+    cells = np.stack([rng.integers(0, 6, 4), rng.integers(0, 8, 4)], axis=1).astype(np.int32)
+    valid = rng.random(4) < 0.8
+    full = np.asarray(grid.distance_field(jnp.asarray(passable), jnp.asarray(sources)))
+    exact = np.where(valid, full[cells[:, 0], cells[:, 1]], grid.UNREACHED)
+    fast = np.asarray(
+        _distances_at(jnp.asarray(passable), jnp.asarray(sources), cells, valid, slack)
+    )
+    nearest = exact.min()
+    keep = exact <= nearest + slack  # within the slack: exact; beyond: reported unreached
+    assert (fast[keep] == exact[keep]).all()
+    assert (fast[~keep] == grid.UNREACHED).all()
+    assert (
+        np.asarray(_distances_at(jnp.asarray(passable), jnp.asarray(sources), cells, valid, None))
+        == exact
+    ).all()
+
+
+@functools.partial(jax.jit, static_argnums=4)
+def _distances_at(passable, sources, cells, valid, slack):
+    from jaxgen.env import grid
+
+    return grid.distances_at(passable, sources, cells, valid, slack=slack)

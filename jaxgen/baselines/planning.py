@@ -103,9 +103,8 @@ def _first_move(
     nbr, inside = _neighbours(position, h, w)
     open_nbr = inside & passable[nbr[:, 0], nbr[:, 1]]
     source = jnp.zeros((h, w), bool).at[target[0], target[1]].set(True)
-    stop = jnp.zeros((h, w), bool).at[nbr[:, 0], nbr[:, 1]].max(open_nbr)
-    dist = grid.distance_field(passable, source, stop_when_reached=stop)
-    d = jnp.where(open_nbr, dist[nbr[:, 0], nbr[:, 1]], INF)
+    # Only the nearest neighbours matter (argmin, ties by action order): stop at their layer.
+    d = grid.distances_at(passable, source, nbr, open_nbr, slack=0)
     return jnp.argmin(d).astype(jnp.int32), jnp.min(d) < INF
 
 

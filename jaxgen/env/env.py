@@ -452,7 +452,7 @@ class GridCoverage:
         action_mask = nbr_open & ~others[safe[:, 0], safe[:, 1]]
 
         def towards(targets):  # per move: 0 on a shortest path, 0.5 one longer, 1 otherwise
-            d = grid.distances_at(passable, targets, safe, nbr_open)
+            d = grid.distances_at(passable, targets, safe, nbr_open, slack=2)  # clip is 2
             best = jnp.min(d)
             step = jnp.where(d >= grid.UNREACHED, 1.0, jnp.clip(d - best, 0, 2) / 2.0)
             distance = jnp.where(best >= grid.UNREACHED, 1.0, (best + 1.0) / (h + w))

@@ -73,7 +73,11 @@ def reachable(passable: jax.Array, sources: jax.Array) -> jax.Array:
 
 
 def distances_at(
-    passable: jax.Array, sources: jax.Array, cells: jax.Array, cells_valid: jax.Array
+    passable: jax.Array,
+    sources: jax.Array,
+    cells: jax.Array,
+    cells_valid: jax.Array,
+    slack: int | None = None,
 ) -> jax.Array:
     """BFS distance from ``sources`` to a few ``cells`` only: int32[m] (``UNREACHED`` if none).
 
@@ -86,13 +90,21 @@ def distances_at(
       sources: bool[H, W], distance 0.
       cells: int32[m, 2] in-bounds cells (row, column).
       cells_valid: bool[m]; invalid cells report ``UNREACHED`` and do not delay the stop.
+      slack: if given, also stop ``slack`` layers after the first cell is reached; cells farther
+        than (nearest + slack) then report ``UNREACHED``. Callers that only need the nearest
+        cells (an argmin, or distances relative to the nearest, clipped) lose nothing, and under
+        ``vmap`` the loop no longer runs to the farthest neighbour of the worst env.
     """
     rows, cols = cells[:, 0], cells[:, 1]
     sources = sources.astype(bool)
 
     def cond(carry):
-        _, dist, changed, _ = carry
-        return changed & jnp.any(cells_valid & (dist >= UNREACHED))
+        _, dist, changed, layer = carry
+        pending = changed & jnp.any(cells_valid & (dist >= UNREACHED))
+        if slack is None:
+            return pending
+        nearest = jnp.min(jnp.where(cells_valid, dist, UNREACHED))
+        return pending & ((nearest >= UNREACHED) | (layer < nearest + slack))
 
     def body(carry):
         reached, dist, _, layer = carry
