@@ -28,7 +28,7 @@ target is jaxgen >= 100x SB3. The two defaults do not do the same learning work 
 (jaxgen: 256 samples per 2 iterations of B envs; SB3: 32 samples every 4 steps), which the JSON
 records as ``samples_per_env_step``.
 
-Profile (full mode, B=64, n=1), in place by difference: the env-step side (the chunk with
+Profile (full mode, the default B, n=1), in place by difference: the env-step side (the chunk with
 ``train_every`` doubled, i.e. twice the env steps for the same updates, minus the chunk) and the
 updates (``updates_per_train`` doubled minus the chunk), fastest of ``--repeats`` interleaved calls
 each; the env-step side is then split into parts timed alone in jitted loops: vmapped
@@ -77,7 +77,8 @@ from jaxgen.env import AutoReset, GridCoverage, constants  # noqa: E402
 from jaxgen.evaluate.mapsets import train_key  # noqa: E402
 
 SIDE = 10
-DEFAULT_CONFIG = {"num_envs": 64, "num_agents": 1}  # DQNConfig's default B, DeepGen's single agent
+# DQNConfig's default B, DeepGen's single agent
+DEFAULT_CONFIG = {"num_envs": DQNConfig().num_envs, "num_agents": 1}
 TARGET_RATIO = 100.0  # jaxgen training env-steps/s >= 100x SB3's
 XLA_COMPILE_EVENT = "/jax/core/compile/backend_compile_duration"
 
@@ -600,7 +601,7 @@ def check_targets(rows: list[dict[str, Any]], sb3: dict[str, Any] | None) -> lis
         r for r in single if (r["num_envs"], r["num_agents"]) == tuple(DEFAULT_CONFIG.values())
     ]
     picks = [
-        ("default B=64, n=1", default[0] if default else None),
+        (f"default B={DEFAULT_CONFIG['num_envs']}, n=1", default[0] if default else None),
         ("best single-seed", max(single, key=lambda r: r["env_steps_per_s"], default=None)),
     ]
     seeded = [r for r in rows if r["vmapped_seeds"]]

@@ -17,7 +17,8 @@ class DQNConfig:
     the feature vector alone 93% / 99%, the egocentric window added 89% / 97%, a 16-channel conv
     torso on the window was 6x slower per update on this CPU; gamma 0.9 with a hard target copy
     every 1000 updates beat gamma 0.95 / every 250 (86%) and lr 3e-4 (88%); potential-based
-    shaping (``shaping``) did not help, so it is off.
+    shaping (``shaping``) did not help, so it is off. B = 256 envs learns as well as B = 64 per
+    second of training (93.7% vs 93.2% after ~55 s) at twice the env-steps/s, so it is the default.
 
     Attributes:
       num_envs: B, environments stepped in parallel (each env step adds n agent transitions).
@@ -52,7 +53,7 @@ class DQNConfig:
         coverage are always the env's own.
     """
 
-    num_envs: int = 64
+    num_envs: int = 256
     total_env_steps: int = 1_000_000
     chunk_iterations: int = 500
     buffer_size: int = 100_000
