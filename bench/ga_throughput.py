@@ -19,6 +19,7 @@ Usage: ``python bench/ga_throughput.py [--quick] [--out bench/results/ga_through
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import sys
 from dataclasses import asdict, dataclass
@@ -193,8 +194,17 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="populations 8/32, n=1, M=4, T=20")
     parser.add_argument("--out", type=Path, default=RESULTS_DIR / "ga_throughput.json")
+    parser.add_argument("--agents", type=int, nargs="+", help="agent counts (default: mode's)")
+    parser.add_argument("--populations", type=int, nargs="+", help="populations (default: mode's)")
     args = parser.parse_args(argv)
     settings = QUICK if args.quick else FULL
+    for field in ("agents", "populations"):
+        values = getattr(args, field)
+        if values is not None:
+            if any(v < (2 if field == "populations" else 1) for v in values):
+                print(f"ga_throughput: --{field} values out of range: {values}", file=sys.stderr)
+                return 2
+            settings = dataclasses.replace(settings, **{field: tuple(values)})
     console = Console()
     policy_name, factory = policy_factory()
     console.print(

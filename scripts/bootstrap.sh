@@ -12,6 +12,7 @@ fi
 STAMP="$VENV/.jaxgen-installed-${EXTRAS:-none}"
 if [ ! -f "$STAMP" ] || [ "$ROOT/pyproject.toml" -nt "$STAMP" ]; then
   echo "jaxgen: installing jaxgen${EXTRAS:+[$EXTRAS]} into $VENV" >&2
-  "$VENV/bin/python" -m pip install -q -e "$ROOT${EXTRAS:+[$EXTRAS]}"
+  # The build backend's deprecation warnings say nothing about jaxgen; keep the output short.
+  PYTHONWARNINGS=ignore "$VENV/bin/python" -m pip install -q -e "$ROOT${EXTRAS:+[$EXTRAS]}"
   touch "$STAMP"
 fi
