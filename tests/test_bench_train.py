@@ -11,6 +11,8 @@ from pathlib import Path
 
 import pytest
 
+from jaxgen.dqn import DQNConfig
+
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "bench" / "train_throughput.py"
 
@@ -64,5 +66,6 @@ def test_quick_benchmark_writes_json(tmp_path: Path) -> None:
     assert result["sb3"]["timed_steps"] == 1_000
     assert [_positive_finite(r["env_steps_ratio"]) for r in result["ratios"]] == [True]
     statuses = {t["which"]: t["status"] for t in result["targets"]}
-    assert statuses["default B=64, n=1"] == "NOT MEASURED"  # not part of --quick
+    default = f"default B={DQNConfig().num_envs}, n=1"
+    assert statuses[default] == "NOT MEASURED"  # not part of --quick
     assert statuses["best single-seed"] in ("MET", "NOT MET")
