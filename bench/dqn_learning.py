@@ -14,9 +14,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import os
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -27,6 +25,7 @@ from rich.console import Console
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from bench._common import machine_metadata, print_table, write_json_atomic  # noqa: E402
+from jaxgen._files import atomic_path  # noqa: E402
 from jaxgen.dqn import DQNConfig, QNetwork, q_policy, run_training  # noqa: E402
 from jaxgen.env import GridCoverage  # noqa: E402
 from jaxgen.evaluate import default_heldout_set, evaluate_policy  # noqa: E402
@@ -121,10 +120,8 @@ def plot(rows, path):
         ax.legend()
     fig.suptitle("DDQN-only, paper family 10x10, private knowledge")
     fig.tight_layout()
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".png")
-    os.close(fd)
-    fig.savefig(tmp, dpi=110)
-    os.replace(tmp, path)
+    with atomic_path(path, ".png") as tmp:
+        fig.savefig(tmp, dpi=110)
 
 
 def main(argv=None) -> int:

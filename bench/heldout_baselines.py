@@ -35,8 +35,8 @@ if __package__ in (None, ""):  # run as a script: make `bench` importable
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from bench._common import RESULTS_DIR, machine_metadata, print_table  # noqa: E402
+from jaxgen._files import atomic_write_bytes  # noqa: E402
 from jaxgen.evaluate import budget_steps, markdown_table, write_json  # noqa: E402
-from jaxgen.evaluate.mapsets import atomic_write_bytes  # noqa: E402
 from jaxgen.ga import GAConfig  # noqa: E402
 from jaxgen.study import DEFAULT_GA_CONFIG, METHODS, BaselineStudy, run_baselines  # noqa: E402
 

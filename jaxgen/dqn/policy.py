@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -14,6 +13,7 @@ import numpy as np
 from flax import serialization
 
 import jaxgen
+from jaxgen._files import atomic_write_bytes
 from jaxgen.baselines.base import Policy
 from jaxgen.baselines.random_walk import masked_uniform
 from jaxgen.dqn.config import DQNConfig
@@ -93,17 +93,7 @@ def save_policy(
         "meta": json.dumps(meta, sort_keys=True),
         "params": serialization.to_state_dict(jax.device_get(params)),
     }
-    data = serialization.msgpack_serialize(payload)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return atomic_write_bytes(path, serialization.msgpack_serialize(payload))
 
 
 def load_policy(path: str | os.PathLike) -> tuple[Policy, GridCoverage, dict[str, Any]]:

@@ -11,16 +11,14 @@ and only its non-interactive Agg canvas is used (no pyplot, so no global figure 
 
 from __future__ import annotations
 
-import contextlib
 import os
-import uuid
-from collections.abc import Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import jax
 import numpy as np
 
+from jaxgen._files import atomic_path
 from jaxgen.env.types import EnvState
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -241,20 +239,6 @@ def render(state: EnvState, ax: Axes | None = None, title: str | None = None) ->
     return ax.figure
 
 
-@contextlib.contextmanager
-def _atomic_target(path: str | os.PathLike, suffix: str) -> Iterator[Path]:
-    """Yields a temporary path next to ``path``; moves it onto ``path`` if the block succeeds."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex}.tmp{suffix}")
-    try:
-        yield tmp
-        os.replace(tmp, path)
-    finally:
-        with contextlib.suppress(FileNotFoundError):
-            tmp.unlink()
-
-
 def save_png(state: EnvState, path: str | os.PathLike, dpi: int = 100, **kw: Any) -> Path:
     """Renders ``state`` (see ``render``; ``kw`` goes to it) and writes a PNG atomically.
 
@@ -265,7 +249,7 @@ def save_png(state: EnvState, path: str | os.PathLike, dpi: int = 100, **kw: Any
       ``path`` as a ``Path``.
     """
     fig = render(state, **kw)
-    with _atomic_target(path, ".png") as tmp:
+    with atomic_path(path, ".png") as tmp:
         fig.savefig(tmp, format="png", dpi=dpi)
     return Path(path)
 
@@ -306,7 +290,7 @@ def animate(
     fig = _new_figure(height, width)
     picture = _Picture(fig.add_subplot(), frame_at(0))
     writer = PillowWriter(fps=int(fps))
-    with _atomic_target(path, ".gif") as tmp:
+    with atomic_path(path, ".gif") as tmp:
         with writer.saving(fig, str(tmp), dpi):
             for t in range(num_frames):
                 picture.update(frame_at(t), title)

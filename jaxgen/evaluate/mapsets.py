@@ -30,7 +30,6 @@ import io
 import json
 import os
 import re
-import tempfile
 import zipfile
 from pathlib import Path
 from typing import Any
@@ -40,6 +39,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxgen import __version__ as jaxgen_version
+from jaxgen._files import atomic_write_bytes
 from jaxgen.env.maps import MapGenerator, make_generator
 from jaxgen.env.types import EnvParams, GridMap
 
@@ -111,27 +111,6 @@ def _draw_fn(generator: MapGenerator):
         return generator(jax.random.fold_in(key, index), params)
 
     return jax.jit(jax.vmap(draw, in_axes=(None, 0, None)))
-
-
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
-    """Writes ``data`` to ``path`` via a temporary file in the same folder and ``os.replace``.
-
-    A reader never sees a half-written file; on failure the temporary file is removed.
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        os.chmod(tmp, 0o644)  # mkstemp creates 0600; results are meant to be shared
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def _npy_bytes(array: np.ndarray) -> bytes:

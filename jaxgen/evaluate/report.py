@@ -19,8 +19,8 @@ from typing import Any
 
 import numpy as np
 
+from jaxgen._files import atomic_write_bytes
 from jaxgen.evaluate.harness import EvalResult
-from jaxgen.evaluate.mapsets import atomic_write_bytes
 from jaxgen.evaluate.metrics import budget_steps
 
 ROW_KEYS = (
