@@ -479,7 +479,9 @@ def main(argv: list[str] | None = None) -> int:
         values = getattr(args, field)
         if values is not None:
             if any(v < 1 for v in values) or (field == "grids" and any(v < 2 for v in values)):
-                print(f"env_throughput: --{field} values must be >= 1 (grids >= 2)", file=sys.stderr)
+                print(
+                    f"env_throughput: --{field} values must be >= 1 (grids >= 2)", file=sys.stderr
+                )
                 return 2
             settings = dataclasses.replace(settings, **{field: tuple(values)})
     console = Console()

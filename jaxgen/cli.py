@@ -1,7 +1,8 @@
 """Command-line interface: ``jaxgen <command> ...`` (also ``python -m jaxgen``).
 
 Commands:
-  demo: roll out a masked random policy on one map and write a picture, a GIF and a summary.
+  demo: roll out a random walk (over moves not known to be blocked) on one map and write a
+    picture, a GIF and a summary.
 
 Every user mistake exits with code 2 and one line on stderr (``jaxgen: error: ...``), never a
 traceback. ``main`` returns the exit code; the console script passes it to ``sys.exit``.
@@ -11,22 +12,22 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
 import time
 import uuid
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from flax import struct
 
 import jaxgen
-from jaxgen.env import GridCoverage, Observation, constants, make_generator
-from jaxgen.env.types import EnvParams, EnvState, GridMap
+from jaxgen._files import atomic_write_text
+from jaxgen.baselines import make_rollout, random_walk
+from jaxgen.env import GridCoverage, constants, make_generator
+from jaxgen.env.types import EnvState
 
 PROG = "jaxgen"
 MAP_FAMILIES = ("random", "maze", "rooms")
@@ -45,77 +46,7 @@ class _ArgumentParser(argparse.ArgumentParser):
         raise UsageError(message)
 
 
-# ---------------------------------------------------------------------------------------- policy
-
-
-def masked_random_policy(key: jax.Array, obs: Observation) -> jax.Array:
-    """Uniformly random move per agent among those ``obs.action_mask`` allows.
-
-    An agent with no allowed move picks uniformly among all four.
-
-    Args:
-      key: PRNG key (one draw for the whole team; agents are independent rows).
-      obs: the team's observation; ``action_mask`` is bool[n, 4].
-
-    Returns:
-      int32[n] actions.
-    """
-    mask = obs.action_mask  # (n, 4)
-    mask = jnp.where(jnp.any(mask, axis=-1, keepdims=True), mask, True)
-    logits = jnp.where(mask, 0.0, -jnp.inf)
-    return jax.random.categorical(key, logits, axis=-1).astype(jnp.int32)
-
-
-@struct.dataclass
-class RolloutCarry:
-    """Scan carry of ``make_rollout``."""
-
-    key: jax.Array
-    obs: Observation
-    state: EnvState
-
-
-def make_rollout(
-    env: GridCoverage,
-    params: EnvParams,
-    num_steps: int,
-    policy: Callable[[jax.Array, Observation], jax.Array] = masked_random_policy,
-) -> Callable[[jax.Array, Observation, EnvState], tuple[EnvState, jax.Array]]:
-    """A pure ``rollout(key, obs, state) -> (states, rewards)`` of ``num_steps`` steps in one scan.
-
-    ``states`` are the states after each step (leading axis ``num_steps``); ``rewards`` is
-    float32[num_steps, n]. The episode is not reset when it ends (later steps change nothing).
-    """
-
-    def step(carry: RolloutCarry, _: None) -> tuple[RolloutCarry, tuple[EnvState, jax.Array]]:
-        key, key_act, key_step = jax.random.split(carry.key, 3)
-        actions = policy(key_act, carry.obs)
-        obs, state, reward, _, _, _ = env.step(key_step, carry.state, actions, params)
-        return RolloutCarry(key=key, obs=obs, state=state), (state, reward)
-
-    def rollout(key: jax.Array, obs: Observation, state: EnvState) -> tuple[EnvState, jax.Array]:
-        init = RolloutCarry(key=key, obs=obs, state=state)
-        _, (states, rewards) = jax.lax.scan(step, init, None, length=num_steps)
-        return states, rewards
-
-    return rollout
-
-
 # ---------------------------------------------------------------------------------------- output
-
-
-def _write_text_atomic(path: Path, text: str) -> None:
-    """Writes ``text`` to a temporary file next to ``path``, then moves it there."""
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex}.tmp")
-    try:
-        with open(tmp, "w", encoding="utf-8") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
 
 
 def _fresh_folder(parent: Path, tag: str) -> Path:
@@ -230,7 +161,7 @@ def run_demo(args: argparse.Namespace) -> int:
     _check_demo_args(args)
     out = Path(args.out) if args.out else _fresh_folder(Path("results/demo"), f"seed{args.seed}")
     started = time.perf_counter()
-    key_map, key_reset, key_rollout = jax.random.split(jax.random.key(args.seed), 3)
+    key_map, key_rollout = jax.random.split(jax.random.key(args.seed))
     try:
         extra = {"min_reachable_cells": args.agents} if args.map == "random" else {}
         generator = make_generator(args.map, args.height, args.width, **extra)
@@ -248,33 +179,20 @@ def run_demo(args: argparse.Namespace) -> int:
         raise UsageError(_with_option(str(err))) from None
     _prepare_out(out, args.force)
     console = Console()
+    # The env's constructor has already checked that its maps have room for the agents.
     with console.status(f"Drawing a {args.map} map..."):
         grid_map = jax.jit(generator)(key_map, params)
-    # reset_to checks this only when called eagerly (slow); inside jit it would place agents on
-    # obstacles, so check it here.
-    free = int(np.sum(~np.asarray(grid_map.obstacles)))
-    if free < args.agents:
-        raise UsageError(
-            f"--agents must be <= the {free} free cells of this {args.map} map, got {args.agents}"
-        )
-
-    rollout = make_rollout(env, params, args.steps)
-
-    def episode(
-        key_reset: jax.Array, key_rollout: jax.Array, grid_map: GridMap
-    ) -> tuple[EnvState, EnvState, jax.Array]:
-        obs, state = env.reset_to(key_reset, grid_map, params)
-        states, rewards = rollout(key_rollout, obs, state)
-        return state, states, rewards
+    rollout = make_rollout(env, random_walk(), args.steps, record_states=True)
 
     with console.status(f"Compiling a {args.steps}-step rollout..."):
         t0 = time.perf_counter()
-        compiled = jax.jit(episode).lower(key_reset, key_rollout, grid_map).compile()
+        compiled = jax.jit(rollout).lower(key_rollout, grid_map, params).compile()
         compile_s = time.perf_counter() - t0
     with console.status(f"Rolling out {args.steps} steps..."):
         t0 = time.perf_counter()
-        state, states, rewards = jax.block_until_ready(compiled(key_reset, key_rollout, grid_map))
+        state, _, trace = jax.block_until_ready(compiled(key_rollout, grid_map, params))
         run_s = time.perf_counter() - t0
+    states = trace.states
 
     final = jax.tree.map(lambda x: x[-1], states)
     full = jnp.all(states.covered | states.obstacles, axis=(-2, -1))  # (T,)
@@ -303,7 +221,7 @@ def run_demo(args: argparse.Namespace) -> int:
         },
         "map_family": args.map,
         "knowledge": args.knowledge,
-        "policy": "masked_random",
+        "policy": "random_walk",
         "steps": args.steps,
         "coverage_percent": round(float(jaxgen.coverage(final)) * 100.0, 4),
         "coverable_cells": int(final.num_coverable),
@@ -312,7 +230,7 @@ def run_demo(args: argparse.Namespace) -> int:
         "collisions_per_agent": [int(c) for c in final.collisions],
         "overlap": int(jnp.sum(final.overlap)),
         "overlap_per_agent": [int(c) for c in final.overlap],
-        "team_return": float(jnp.sum(rewards)),
+        "team_return": float(jnp.sum(trace.reward)),
         "gif_frames": int(frames.time.shape[0]),
         "compile_s": round(compile_s, 4),
         "run_s": round(run_s, 4),
@@ -320,7 +238,7 @@ def run_demo(args: argparse.Namespace) -> int:
         "out": str(out),
         "files": ["episode.png", "episode.gif", "summary.json"],
     }
-    _write_text_atomic(out / "summary.json", json.dumps(summary, indent=2) + "\n")
+    atomic_write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
     console.print(_summary_table(summary))
     return 0
 
@@ -336,8 +254,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     demo = commands.add_parser(
         "demo",
-        help="roll out a masked random policy and write episode.png, episode.gif, summary.json",
-        description="Roll out a masked random policy on one map; write a picture of the final "
+        help="roll out a random walk and write episode.png, episode.gif, summary.json",
+        description="Roll out a random walk (over moves not known to be blocked) on one map; write a picture of the final "
         "state, a GIF of the episode and summary.json into --out.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )

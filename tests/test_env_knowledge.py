@@ -156,3 +156,14 @@ def test_autoreset_truncation_is_not_termination():
     )
     assert bool(truncated) and not bool(terminated) and int(state.time) == 0
     assert float(info["coverage"]) == pytest.approx(3 / 8)
+
+
+@pytest.mark.parametrize("knowledge", ["private", "shared"])
+def test_sees_agent_matches_the_view_masks(knowledge):
+    env, params, _, state = start(".......\n.......\n.......\nSS..S.S", 4, knowledge=knowledge)
+    for actions in ([U, U, L, U], [R, U, U, L], [U, R, L, D]):
+        _, state, *_ = act(env, state, params, actions)
+        pos = np.asarray(state.positions)
+        in_view = np.asarray(env._in_view(state.positions))  # (n, H, W)
+        expected = in_view[:, pos[:, 0], pos[:, 1]] & ~np.eye(4, dtype=bool)
+        assert (np.asarray(env.agent_knowledge(state).sees_agent) == expected).all()

@@ -8,8 +8,9 @@ import pytest
 from matplotlib.figure import Figure
 from PIL import Image
 
-from jaxgen.cli import main, make_rollout, masked_random_policy
-from jaxgen.env import FixedMaps, GridCoverage, Observation, from_ascii, render
+from jaxgen.baselines import make_rollout, masked_uniform, random_walk
+from jaxgen.cli import main
+from jaxgen.env import FixedMaps, GridCoverage, from_ascii, render
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -34,20 +35,15 @@ TINY = ["--height", "5", "--width", "7", "--agents", "2", "--steps", "4"]
 
 
 def _episode(text: str, num_steps: int = 6, num_waypoints: int = 2):
-    """(initial state, states stacked over num_steps) of a masked random rollout on a map."""
+    """(initial state, states stacked over num_steps) of a random-walk rollout on a map."""
     grid_map = from_ascii(text)
     h, w = grid_map.obstacles.shape
     env = GridCoverage(h, w, 2, num_waypoints=num_waypoints, map_generator=FixedMaps(grid_map))
     params = env.default_params
 
-    @jax.jit
-    def episode(key):
-        key_reset, key_roll = jax.random.split(key)
-        obs, state = env.reset_to(key_reset, grid_map, params)
-        states, _ = make_rollout(env, params, num_steps)(key_roll, obs, state)
-        return state, states
-
-    return episode(jax.random.key(0))
+    rollout = jax.jit(make_rollout(env, random_walk(), num_steps, record_states=True))
+    state, _, trace = rollout(jax.random.key(0), grid_map, params)
+    return state, trace.states
 
 
 @pytest.fixture(scope="module")
@@ -72,10 +68,7 @@ def test_masked_random_policy_respects_mask():
     mask = np.zeros((n, 4), bool)
     mask[:, 2] = True  # only "left" allowed
     mask[0] = False  # no move allowed: uniform over all four
-    obs = Observation(
-        grid=np.zeros((n, 1, 1, 1), bool), features=np.zeros((n, 1)), action_mask=mask
-    )
-    actions = np.asarray(jax.jit(masked_random_policy)(jax.random.key(0), obs))
+    actions = np.asarray(jax.jit(masked_uniform)(jax.random.key(0), mask))
     assert actions.shape == (n,) and actions.dtype == np.int32
     assert np.all(actions[1:] == 2)
     assert 0 <= actions[0] < 4
@@ -166,7 +159,7 @@ def test_demo_writes_files(demo_out):
     summary = json.loads((demo_out / "summary.json").read_text())
     assert summary["seed"] == 7
     assert 0.0 <= summary["coverage_percent"] <= 100.0
-    assert summary["policy"] == "masked_random"
+    assert summary["policy"] == "random_walk"
     assert summary["steps"] == 4
     assert summary["config"]["height"] == 5 and summary["config"]["width"] == 7
     assert summary["map_family"] == "random" and summary["knowledge"] == "private"

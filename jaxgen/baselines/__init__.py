@@ -9,7 +9,7 @@ from jaxgen.baselines.planning import (
     waypoint_follower,
 )
 from jaxgen.baselines.random_walk import masked_uniform, random_walk
-from jaxgen.baselines.rollout import RolloutCarry, Trace, make_rollout
+from jaxgen.baselines.rollout import RolloutCarry, Trace, make_rollout, rollout_keys
 
 __all__ = [
     "PlannerState",
@@ -23,5 +23,6 @@ __all__ = [
     "make_rollout",
     "masked_uniform",
     "random_walk",
+    "rollout_keys",
     "waypoint_follower",
 ]

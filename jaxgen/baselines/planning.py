@@ -129,7 +129,7 @@ def _fields(position, known_obstacle, others) -> _Fields:
 
 
 def _frontier_cost(fields: _Fields, frontier: jax.Array) -> jax.Array:
-    """float-free int32[H*W] cost: paths that avoid agents first, through agents after."""
+    """int32[H*W] cost of each frontier cell: paths that avoid agents first, through agents after."""
     h, w = frontier.shape
     cost = jnp.where(fields.d_avoid < INF, fields.d_avoid, fields.d_free + h * w)
     return jnp.where(frontier & (fields.d_free < INF), cost, INF).reshape(-1)
@@ -167,14 +167,13 @@ def make_planner(
         return PlannerState(knowledge.positions, knowledge.positions, agent, order)
 
     def waypoint_target(i, fields: _Fields, knowledge: Knowledge, state: PlannerState):
+        # Only called when there are waypoints (k > 0).
         wp = knowledge.waypoints
         reachable = fields.d_free[wp[:, 0], wp[:, 1]] < INF
         mine = (state.waypoint_agent == i) & ~knowledge.known_reached[i] & reachable
         rank = jnp.where(mine, state.waypoint_order, INF)
-        best = jnp.argmin(rank) if wp.shape[0] else 0
-        has = jnp.any(mine)
-        cell = wp[best] if wp.shape[0] else jnp.zeros((2,), jnp.int32)
-        return cell[0] * w + cell[1], has
+        cell = wp[jnp.argmin(rank)]
+        return cell[0] * w + cell[1], jnp.any(mine)
 
     def act(key: jax.Array, knowledge: Knowledge, obs: Observation, state: PlannerState):
         positions = knowledge.positions

@@ -10,7 +10,7 @@ from jaxgen.env import Knowledge, Observation
 
 
 def masked_uniform(key: jax.Array, action_mask: jax.Array) -> jax.Array:
-    """int32[n]: per row of ``action_mask`` (bool[n, 4]) a uniform allowed move, any if none is."""
+    """int32[...]: per row of ``action_mask`` (bool[..., 4]) a uniform allowed move, any if none is."""
     mask = jnp.where(jnp.any(action_mask, axis=-1, keepdims=True), action_mask, True)
     logits = jnp.where(mask, 0.0, -jnp.inf)
     return jax.random.categorical(key, logits, axis=-1).astype(jnp.int32)

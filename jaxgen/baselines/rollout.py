@@ -29,6 +29,7 @@ class Trace:
     overlap: jax.Array  # (T,) int32, agent-steps ending on an already covered cell this step
     waypoints_reached: jax.Array  # (T,) int32, waypoints newly reached this step
     reward: jax.Array  # (T,) float32, team reward this step
+    states: EnvState | None = None  # (T, ...) the state after each step, if recorded
 
 
 RolloutFn = Callable[
@@ -36,13 +37,23 @@ RolloutFn = Callable[
 ]
 
 
-def make_rollout(env: GridCoverage, policy: Policy, num_steps: int) -> RolloutFn:
+def rollout_keys(key: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """(reset, policy init, steps) keys of a rollout: callers that need the same start state
+    (e.g. to compute a budget before rolling out) derive it with this."""
+    key_reset, key_init, key_run = jax.random.split(key, 3)
+    return key_reset, key_init, key_run
+
+
+def make_rollout(
+    env: GridCoverage, policy: Policy, num_steps: int, record_states: bool = False
+) -> RolloutFn:
     """Returns ``rollout(key, grid_map, params, waypoints) -> (initial_state, final_state, trace)``.
 
     The episode runs exactly ``num_steps`` steps whatever ``params.max_steps`` says (the env flags
     truncation but keeps stepping), so one rollout serves every budget T <= num_steps; coverage
     never decreases once every cell is covered. ``waypoints`` may be None (random waypoints when the
-    env has any). Pure and unbatched: ``vmap`` it over keys, maps and waypoints.
+    env has any). Pure and unbatched: ``vmap`` it over keys, maps and waypoints. With
+    ``record_states`` the trace also stacks every state (``trace.states``; for pictures, GIFs).
     """
     if isinstance(num_steps, bool) or not isinstance(num_steps, int) or num_steps < 1:
         raise ValueError(f"num_steps must be an integer >= 1, got {num_steps!r}")
@@ -50,7 +61,7 @@ def make_rollout(env: GridCoverage, policy: Policy, num_steps: int) -> RolloutFn
     def rollout(
         key: jax.Array, grid_map: GridMap, params: EnvParams, waypoints: jax.Array | None = None
     ) -> tuple[EnvState, EnvState, Trace]:
-        key_reset, key_init, key_run = jax.random.split(key, 3)
+        key_reset, key_init, key_run = rollout_keys(key)
         obs, state = env.reset_to(key_reset, grid_map, params, waypoints)
         policy_state = policy.init(key_init, env.agent_knowledge(state))
 
@@ -65,6 +76,7 @@ def make_rollout(env: GridCoverage, policy: Policy, num_steps: int) -> RolloutFn
                 overlap=jnp.sum(~info["new_cells"]).astype(jnp.int32),
                 waypoints_reached=jnp.sum(info["waypoints_reached"]).astype(jnp.int32),
                 reward=jnp.sum(reward),
+                states=state if record_states else None,
             )
             return RolloutCarry(key, obs, state, policy_state), trace
 

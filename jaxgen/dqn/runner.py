@@ -9,6 +9,7 @@ exactly the parameters of an uninterrupted run with the same seeds.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import time
@@ -150,7 +151,7 @@ def run_training(
     )
     run_started = time.perf_counter()
     snapshots, paused = [], 0.0
-    with _progress(progress, config, len(seeds)) as bar:
+    with _progress(progress) as bar:
         task = (
             bar.add_task(
                 "training", total=config.num_chunks, completed=start, sps=0.0, cov=0.0, loss=0.0
@@ -283,18 +284,10 @@ def _restore(
     return restored, history
 
 
-class _NullContext:
-    def __enter__(self):
-        return None
-
-    def __exit__(self, *exc):
-        return False
-
-
-def _progress(enabled: bool, config: DQNConfig, num_seeds: int):
-    del config, num_seeds
+def _progress(enabled: bool):
+    """A rich progress bar (description, bar, chunks, env-steps/s, coverage, loss, ETA)."""
     if not enabled:
-        return _NullContext()
+        return contextlib.nullcontext()
     from rich.progress import (
         BarColumn,
         MofNCompleteColumn,

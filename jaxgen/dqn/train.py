@@ -150,7 +150,7 @@ def make_train(
         if config.mask_actions:
             q = masked_q(q, obs.action_mask)
         greedy = jnp.argmax(q, axis=-1).astype(jnp.int32)
-        random = masked_uniform(key_random, obs.action_mask.reshape(b * n, -1)).reshape(b, n)
+        random = masked_uniform(key_random, obs.action_mask)  # (B, n)
         explore = jax.random.bernoulli(key_explore, epsilon(env_steps * b), (b, n))
         return jnp.where(explore, random, greedy)
 

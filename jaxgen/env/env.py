@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxgen.env import constants, grid
-from jaxgen.env.maps import MapGenerator, RandomObstacles, corner_mask
+from jaxgen.env.maps import MapGenerator, RandomObstacles, corner_mask, start_candidates
 from jaxgen.env.types import EnvParams, EnvState, GridMap, Knowledge, Observation, coverage
 
 
@@ -290,10 +290,17 @@ class GridCoverage:
         )
 
     def _sees_agent(self, positions: jax.Array) -> jax.Array:
-        """bool[n, n]: agent i senses agent j now (never itself)."""
-        in_view = self._in_view(positions)  # (n, H, W)
+        """bool[n, n]: agent i senses agent j now (never itself).
+
+        The same as reading ``_in_view`` at the agents' cells, from n x n position differences
+        instead of n x H x W masks: privately, j is within Chebyshev ``view_radius`` of i; shared,
+        every agent is in its own view and so in the team's.
+        """
         others = ~jnp.eye(self.num_agents, dtype=bool)
-        return in_view[:, positions[:, 0], positions[:, 1]] & others
+        if self.knowledge == "shared":
+            return others
+        gap = jnp.abs(positions[:, None, :] - positions[None, :, :])  # (n, n, 2)
+        return jnp.all(gap <= self.view_radius, axis=-1) & others
 
     def _observe(self, state: EnvState, params: EnvParams) -> Observation:
         sees_agent = self._sees_agent(state.positions)  # (n, n)
@@ -504,10 +511,8 @@ class GridCoverage:
                 f"map must be {self.height}x{self.width} (obstacles and starts), got {shape}"
                 f" and {tuple(np.shape(grid_map.starts))}"
             )
-        free = ~np.asarray(grid_map.obstacles, bool)
-        marked = np.asarray(grid_map.starts, bool) & free
-        available = int(marked.sum()) if marked.any() else int(free.sum())
-        kind = "start cells 'S'" if marked.any() else "free cells"
+        available, has_marks = start_candidates(grid_map.obstacles, grid_map.starts)
+        kind = "start cells 'S'" if has_marks else "free cells"
         if available < self.num_agents:
             raise ValueError(f"map has {available} {kind}, fewer than num_agents={self.num_agents}")
 

@@ -27,33 +27,22 @@ def dilate(mask: jax.Array) -> jax.Array:
     )
 
 
-def distance_field(
-    passable: jax.Array,
-    sources: jax.Array,
-    stop_when_reached: jax.Array | None = None,
-) -> jax.Array:
+def distance_field(passable: jax.Array, sources: jax.Array) -> jax.Array:
     """Multi-source BFS distance (4-neighbour moves) through ``passable`` cells.
 
     Args:
       passable: bool[H, W], cells a path may enter.
       sources: bool[H, W], cells at distance 0. A source need not be passable (the distance
         is defined from it; paths leave it through passable cells).
-      stop_when_reached: optional bool[H, W]; the search stops early once every cell of this
-        mask has a distance (or nothing new is reached). Distances farther than the stopping
-        layer are then reported as ``UNREACHED``.
-
     Returns:
       int32[H, W]: the number of moves from the nearest source, ``UNREACHED`` where no path
-      exists (or the search stopped before reaching the cell).
+      exists. (For the distances of a few cells only, ``distances_at`` stops earlier.)
     """
     sources = sources.astype(bool)
     passable = passable.astype(bool)
 
     def cond(carry):
-        _, reached, changed, _ = carry
-        if stop_when_reached is None:
-            return changed
-        return changed & ~jnp.all(reached | ~stop_when_reached)
+        return carry[2]  # something new was reached in the last layer
 
     def body(carry):
         dist, reached, _, layer = carry

@@ -24,6 +24,21 @@ def _check_size(height: int, width: int) -> None:
             raise ValueError(f"{name} must be an integer >= 2, got {value!r}")
 
 
+def start_candidates(obstacles: np.ndarray, starts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Host-side count of the cells agents may start on, per map (any leading axes).
+
+    The env's rule: the free cells marked ``S`` if a map marks any, else all free cells.
+
+    Returns:
+      (count int[...], whether the map marks start cells bool[...]).
+    """
+    free = ~np.asarray(obstacles, bool)
+    marked = np.asarray(starts, bool) & free
+    has_marks = marked.any(axis=(-2, -1))
+    count = np.where(has_marks, marked.sum(axis=(-2, -1)), free.sum(axis=(-2, -1)))
+    return count, has_marks
+
+
 class MapGenerator(Protocol):
     """``generator(key, params) -> GridMap`` with arrays of shape ``(height, width)``."""
 
@@ -237,9 +252,7 @@ class FixedMaps:
         _check_size(int(obstacles.shape[1]), int(obstacles.shape[2]))
         self.maps = jax.tree.map(jnp.asarray, maps)
         self.num_maps, self.height, self.width = obstacles.shape
-        free = ~obstacles
-        marked = np.asarray(maps.starts, bool).reshape(obstacles.shape) & free
-        per_map = np.where(marked.any(axis=(1, 2)), marked.sum(axis=(1, 2)), free.sum(axis=(1, 2)))
+        per_map, _ = start_candidates(obstacles, np.asarray(maps.starts).reshape(obstacles.shape))
         self.min_free_cells = int(per_map.min())
 
     def __call__(self, key: jax.Array, params: EnvParams) -> GridMap:

@@ -29,8 +29,9 @@ from flax import struct
 
 from jaxgen import __version__ as jaxgen_version
 from jaxgen.baselines.base import Policy
-from jaxgen.baselines.rollout import make_rollout
+from jaxgen.baselines.rollout import make_rollout, rollout_keys
 from jaxgen.env.env import GridCoverage
+from jaxgen.env.maps import start_candidates
 from jaxgen.env.types import EnvParams, GridMap
 from jaxgen.evaluate.lower_bound import lower_bound_from_state, tight_budget
 from jaxgen.evaluate.metrics import (
@@ -141,7 +142,7 @@ def _tight_fn(env: GridCoverage):
 
     def one_map(key, grid_map, params, waypoints):
         del waypoints  # they do not move start cells
-        key_reset = jax.random.split(key, 3)[0]  # make_rollout's reset key; checked afterwards
+        key_reset, _, _ = rollout_keys(key)  # the reset make_rollout will do; checked afterwards
         _, state = env.reset_to(key_reset, grid_map, params, None)
         return tight_budget(lower_bound_from_state(state))
 
@@ -165,9 +166,7 @@ def validate_maps(env: GridCoverage, maps: GridMap) -> int:
         )
     if obstacles.shape[0] < 1:
         raise ValueError("map set is empty")
-    free = ~obstacles.astype(bool)
-    marked = starts.astype(bool) & free
-    available = np.where(marked.any(axis=(1, 2)), marked.sum(axis=(1, 2)), free.sum(axis=(1, 2)))
+    available, _ = start_candidates(obstacles, starts)
     short = np.flatnonzero(available < env.num_agents)
     if short.size:
         raise ValueError(
