@@ -93,7 +93,9 @@ def run_training(
     """Trains ``len(seeds)`` seeds in one vmapped run.
 
     Args:
-      env, config, env_params, waypoints: as for ``make_train``.
+      env, config, env_params: as for ``make_train``.
+      waypoints: None, int32[k, 2] placed in every episode of every seed, or int32[S, k, 2],
+        one plan per seed (the hybrid: seed s trains with its own GA's W*).
       seeds: training seeds; seed s trains from ``jaxgen.evaluate.train_key(s)``.
       checkpoint_dir: where orbax checkpoints go (None: no checkpoints).
       resume: continue from the latest checkpoint in ``checkpoint_dir``; its config, seeds and env
@@ -118,11 +120,42 @@ def run_training(
         raise ValueError("seeds must not be empty")
     if checkpoint_every < 1 or keep < 1:
         raise ValueError(f"checkpoint_every and keep must be >= 1, got {checkpoint_every}, {keep}")
-    trainer = make_train(env, config, env_params, waypoints)
     keys = jnp.stack([train_key(s) for s in seeds])
-    init_fn = jax.jit(jax.vmap(trainer.init))
-    chunk_fn = jax.jit(jax.vmap(trainer.chunk), donate_argnums=0)
-    meta = _meta(config, seeds, env, tag or {})
+    per_seed = waypoints is not None and np.ndim(waypoints) == 3
+    if per_seed:
+        # One plan per seed (the hybrid's per-seed W*): the plan is a traced argument, so all
+        # seeds still share one compiled init and one compiled chunk.
+        waypoints = jnp.asarray(waypoints, jnp.int32)
+        if waypoints.shape[0] != len(seeds) or waypoints.shape[1:] != (env.num_waypoints, 2):
+            raise ValueError(
+                f"per-seed waypoints must have shape ({len(seeds)}, {env.num_waypoints}, 2),"
+                f" got {tuple(waypoints.shape)}"
+            )
+        make_train(env, config, env_params, waypoints[0])  # validates config and env_params
+
+        def init_one(key, wp):
+            return make_train(env, config, env_params, wp).init(key)
+
+        def chunk_one(runner, wp):
+            return make_train(env, config, env_params, wp).chunk(runner)
+
+        init_vmapped = jax.jit(jax.vmap(init_one))
+        chunk_vmapped = jax.jit(jax.vmap(chunk_one), donate_argnums=0)
+        wp_seeds = waypoints
+
+        def init_fn(keys):
+            return init_vmapped(keys, wp_seeds)
+
+        def chunk_fn(runner):
+            return chunk_vmapped(runner, wp_seeds)
+
+        plan = np.asarray(waypoints).tolist()
+    else:
+        trainer = make_train(env, config, env_params, waypoints)
+        init_fn = jax.jit(jax.vmap(trainer.init))
+        chunk_fn = jax.jit(jax.vmap(trainer.chunk), donate_argnums=0)
+        plan = None if waypoints is None else np.asarray(waypoints).tolist()
+    meta = _meta(config, seeds, env, {**(tag or {}), "waypoints": plan})
 
     manager, start, history = None, 0, {name: [] for name in METRIC_NAMES}
     started = time.perf_counter()
@@ -266,7 +299,7 @@ def _restore(
         ]
     except Exception as err:  # orbax raises many types for unreadable files
         raise ValueError(f"checkpoint after chunk {step} in {where} is unreadable: {err}") from None
-    for field in ("config", "seeds", "env"):
+    for field in ("config", "seeds", "env", "waypoints"):
         if saved_meta.get(field) != json.loads(json.dumps(meta[field])):
             raise ValueError(
                 f"checkpoint in {where} is incompatible: its {field} is {saved_meta.get(field)}, "

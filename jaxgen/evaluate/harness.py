@@ -19,7 +19,7 @@ import dataclasses
 import functools
 import time
 import zlib
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import jax
@@ -40,6 +40,7 @@ from jaxgen.evaluate.metrics import (
     BudgetSummary,
     EpisodeMetrics,
     PairedDifference,
+    bootstrap_ci,
     budget_steps,
     check_budgets,
     covered_curve,
@@ -102,15 +103,8 @@ class _ChunkOutput:
     metrics: dict[str, EpisodeMetrics]  # budget -> (C,) fields
 
 
-@functools.lru_cache(maxsize=16)
-def _chunk_fn(
-    env: GridCoverage,
-    policy: Policy,
-    num_steps: int,
-    budgets: tuple[str, ...],
-    waypoint_axis: int | None,
-):
-    """jit(vmap(one map -> _ChunkOutput)); cached so repeated evaluations do not recompile."""
+def _episode_fn(env: GridCoverage, policy: Policy, num_steps: int, budgets: tuple[str, ...]):
+    """(key, map, params, waypoints) -> _ChunkOutput of one episode (unbatched)."""
     rollout = make_rollout(env, policy, num_steps)
 
     def one_map(key, grid_map, params, waypoints) -> _ChunkOutput:
@@ -133,7 +127,41 @@ def _chunk_fn(
             )
         return _ChunkOutput(lower_bound, tight, covered, initial.num_coverable, metrics)
 
+    return one_map
+
+
+@functools.lru_cache(maxsize=16)
+def _chunk_fn(
+    env: GridCoverage,
+    policy: Policy,
+    num_steps: int,
+    budgets: tuple[str, ...],
+    waypoint_axis: int | None,
+):
+    """jit(vmap(one map -> _ChunkOutput)); cached so repeated evaluations do not recompile."""
+    one_map = _episode_fn(env, policy, num_steps, budgets)
     return jax.jit(jax.vmap(one_map, in_axes=(0, 0, None, waypoint_axis)))
+
+
+@functools.lru_cache(maxsize=16)
+def _seeds_chunk_fn(
+    env: GridCoverage,
+    policy_factory: Callable[[Any], Policy],
+    num_steps: int,
+    budgets: tuple[str, ...],
+    waypoint_axis: int | None,
+):
+    """jit(vmap over seeds (vmap over maps)): one compiled call for S parameter sets.
+
+    ``waypoint_axis`` is the seeds axis of the waypoints (0: one plan per seed) or None.
+    """
+
+    def one_map(key, grid_map, params, waypoints, policy_params) -> _ChunkOutput:
+        policy = policy_factory(policy_params)
+        return _episode_fn(env, policy, num_steps, budgets)(key, grid_map, params, waypoints)
+
+    over_maps = jax.vmap(one_map, in_axes=(0, 0, None, None, None))
+    return jax.jit(jax.vmap(over_maps, in_axes=(None, None, None, waypoint_axis, 0)))
 
 
 @functools.lru_cache(maxsize=16)
@@ -288,30 +316,60 @@ def evaluate_policy(
     num_maps = validate_maps(env, maps)
     waypoints, waypoint_axis = validate_waypoints(env, waypoints, num_maps)
     env.validate_params(params)
-    if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
-        raise ValueError(f"chunk_size must be an integer >= 1, got {chunk_size!r}")
-    chunk = min(chunk_size, num_maps)
-    maps = GridMap(
-        obstacles=jnp.asarray(maps.obstacles, bool), starts=jnp.asarray(maps.starts, bool)
+    maps, keys, key_stats, chunk, tight_pre, num_steps = _prepare(
+        env, maps, budgets, params, chunk_size, key, num_maps
     )
-    key_maps, key_stats = jax.random.split(key)
-    keys = jax.random.split(key_maps, num_maps)
-
-    fixed = [budget_steps(name) for name in budgets if name != TIGHT]
-    tight_pre = None
-    if TIGHT in budgets:
-        tight_pre = _run_chunks(_tight_fn(env), keys, maps, params, None, None, num_maps, chunk)
-        fixed.append(int(tight_pre.max()))
-    num_steps = max(fixed)
-
     fn = _chunk_fn(env, policy, num_steps, budgets, waypoint_axis)
     out = _run_chunks(fn, keys, maps, params, waypoints, waypoint_axis, num_maps, chunk)
-    if tight_pre is not None and not np.array_equal(tight_pre, out.tight_budget):
-        raise RuntimeError(
-            "the tight budgets from the rollout's start states differ from the pre-pass; "
-            "make_rollout's reset key derivation changed (update _tight_fn)"
-        )
+    _check_tight(tight_pre, out.tight_budget)
+    if waypoints is None:
+        waypoint_mode = "env_random" if env.num_waypoints else "none"
+    else:
+        waypoint_mode = "per_map" if waypoint_axis == 0 else "shared"
+    meta = _base_meta(env, policy.name, method, waypoint_mode, num_maps, num_steps, budgets)
+    meta.update(
+        map_set_sha256=map_set_sha256,
+        seed=seed,
+        key_data=np.asarray(jax.random.key_data(key)).ravel().tolist(),
+        params=_params_meta(params),
+        num_resamples=num_resamples,
+        chunk_size=chunk,
+        wall_time_s=time.perf_counter() - wall_start,
+    )
+    meta.update(extra_meta or {})
+    return _make_result(env, out, budgets, key_stats, num_resamples, meta)
 
+
+def _base_meta(env, policy_name, method, waypoint_mode, num_maps, num_steps, budgets) -> dict:
+    return {
+        "method": method or policy_name,
+        "policy": policy_name,
+        "num_agents": env.num_agents,
+        "knowledge": env.knowledge,
+        "height": env.height,
+        "width": env.width,
+        "num_waypoints": env.num_waypoints,
+        "view_radius": env.view_radius,
+        "start": env.start,
+        "waypoints": waypoint_mode,
+        "num_maps": num_maps,
+        "num_steps": num_steps,
+        "budgets": list(budgets),
+        "jaxgen_version": jaxgen_version,
+        "jax_version": jax.__version__,
+        "backend": jax.default_backend(),
+    }
+
+
+def _make_result(
+    env: GridCoverage,
+    out: _ChunkOutput,
+    budgets: tuple[str, ...],
+    key_stats: jax.Array,
+    num_resamples: int,
+    meta: dict[str, Any],
+) -> EvalResult:
+    """Host-side summaries of one evaluation's per-map outputs."""
     per_map = {name: out.metrics[name] for name in budgets}
     # The bootstrap key of a budget depends on its name only, not on the other budgets requested.
     summary = {
@@ -326,38 +384,6 @@ def evaluate_policy(
     coverage_curve = (
         100.0 * out.covered / np.maximum(out.num_coverable, 1)[:, None].astype(np.float64)
     ).astype(np.float32)
-    wall_time = time.perf_counter() - wall_start
-    if waypoints is None:
-        waypoint_mode = "env_random" if env.num_waypoints else "none"
-    else:
-        waypoint_mode = "per_map" if waypoint_axis == 0 else "shared"
-
-    meta = {
-        "method": method or policy.name,
-        "policy": policy.name,
-        "num_agents": env.num_agents,
-        "knowledge": env.knowledge,
-        "height": env.height,
-        "width": env.width,
-        "num_waypoints": env.num_waypoints,
-        "view_radius": env.view_radius,
-        "start": env.start,
-        "waypoints": waypoint_mode,
-        "num_maps": num_maps,
-        "num_steps": num_steps,
-        "budgets": list(budgets),
-        "map_set_sha256": map_set_sha256,
-        "seed": seed,
-        "key_data": np.asarray(jax.random.key_data(key)).ravel().tolist(),
-        "params": _params_meta(params),
-        "num_resamples": num_resamples,
-        "chunk_size": chunk,
-        "jaxgen_version": jaxgen_version,
-        "jax_version": jax.__version__,
-        "backend": jax.default_backend(),
-        "wall_time_s": wall_time,
-    }
-    meta.update(extra_meta or {})
     return EvalResult(
         method=meta["method"],
         num_agents=env.num_agents,
@@ -369,6 +395,260 @@ def evaluate_policy(
         tight_budget=out.tight_budget,
         coverage_curve=coverage_curve,
         meta=meta,
+    )
+
+
+def _prepare(env, maps, budgets, params, chunk_size, key, num_maps):
+    """Shared set-up of both entry points: maps as jax arrays, per-map keys, T_max."""
+    if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
+        raise ValueError(f"chunk_size must be an integer >= 1, got {chunk_size!r}")
+    chunk = min(chunk_size, num_maps)
+    maps = GridMap(
+        obstacles=jnp.asarray(maps.obstacles, bool), starts=jnp.asarray(maps.starts, bool)
+    )
+    key_maps, key_stats = jax.random.split(key)
+    keys = jax.random.split(key_maps, num_maps)
+    fixed = [budget_steps(name) for name in budgets if name != TIGHT]
+    tight_pre = None
+    if TIGHT in budgets:
+        tight_pre = _run_chunks(_tight_fn(env), keys, maps, params, None, None, num_maps, chunk)
+        fixed.append(int(tight_pre.max()))
+    return maps, keys, key_stats, chunk, tight_pre, max(fixed)
+
+
+def _check_tight(tight_pre, tight) -> None:
+    if tight_pre is not None and not np.array_equal(tight_pre, tight):
+        raise RuntimeError(
+            "the tight budgets from the rollout's start states differ from the pre-pass; "
+            "make_rollout's reset key derivation changed (update _tight_fn)"
+        )
+
+
+def evaluate_seeds(
+    env: GridCoverage,
+    policy_factory: Callable[[Any], Policy],
+    policy_params: Any,
+    maps: GridMap,
+    params: EnvParams,
+    key: jax.Array,
+    waypoints: jax.Array | None = None,
+    budgets: Sequence[str] = BUDGETS,
+    *,
+    method: str,
+    seeds: Sequence[int],
+    map_set_sha256: str | None = None,
+    chunk_size: int = DEFAULT_CHUNK_SIZE,
+    num_resamples: int = 1000,
+    extra_meta: dict[str, Any] | None = None,
+) -> list[EvalResult]:
+    """``evaluate_policy`` for S trained seeds at once: one compiled call, vmapped over seeds.
+
+    Every seed is evaluated on the same maps with the same per-map keys (common random numbers),
+    so seed-to-seed differences come from training only. Combine the results with
+    ``combine_seeds`` for the protocol's mean and 95% bootstrap CI over seeds.
+
+    Args:
+      env, maps, params, key, budgets, map_set_sha256, chunk_size, num_resamples, extra_meta:
+        as for ``evaluate_policy``.
+      policy_factory: ``policy_params -> Policy``, traced inside the compiled call (e.g.
+        ``lambda p: q_policy(network, p)``). It is the compilation cache key: keep one object.
+      policy_params: a pytree whose leaves have a leading seed axis S.
+      waypoints: None, int32[k, 2] shared by all seeds and maps, or int32[S, k, 2], one plan per
+        seed (shared by that seed's maps; e.g. each seed's GA W*).
+      method: the method's name in reports.
+      seeds: the S training seeds, recorded in each result's ``meta["seed"]``.
+
+    Returns:
+      One ``EvalResult`` per seed, in the order of ``seeds``.
+    """
+    wall_start = time.perf_counter()
+    seeds = tuple(int(s) for s in seeds)
+    leaves = jax.tree.leaves(policy_params)
+    sizes = {np.shape(x)[0] if np.ndim(x) else None for x in leaves}
+    if not seeds or sizes != {len(seeds)}:
+        raise ValueError(
+            f"policy_params needs a leading seed axis of size len(seeds)={len(seeds)} on every"
+            f" leaf; got leading sizes {sorted(map(str, sizes))}"
+        )
+    budgets = check_budgets(budgets)
+    num_maps = validate_maps(env, maps)
+    wp_axis = None
+    if waypoints is not None:
+        wp = np.asarray(waypoints)
+        if wp.ndim == 3:
+            if wp.shape[0] != len(seeds):
+                raise ValueError(
+                    f"per-seed waypoints must have shape ({len(seeds)}, {env.num_waypoints}, 2),"
+                    f" got {wp.shape}"
+                )
+            for plan in wp:
+                validate_waypoints(env, plan, num_maps)
+            waypoints, wp_axis = jnp.asarray(wp, jnp.int32), 0
+        else:
+            waypoints, axis = validate_waypoints(env, wp, num_maps)
+            if axis is not None:
+                raise ValueError("evaluate_seeds takes shared or per-seed waypoints, not per-map")
+    env.validate_params(params)
+    maps, keys, key_stats, chunk, tight_pre, num_steps = _prepare(
+        env, maps, budgets, params, chunk_size, key, num_maps
+    )
+    fn = _seeds_chunk_fn(env, policy_factory, num_steps, budgets, wp_axis)
+    outputs = []
+    for start in range(0, num_maps, chunk):
+        stop = min(start + chunk, num_maps)
+        out = fn(
+            _take(keys, start, stop, chunk),
+            _take(maps, start, stop, chunk),
+            params,
+            waypoints,
+            policy_params,
+        )
+        outputs.append(jax.tree.map(lambda x, n=stop - start: np.asarray(x[:, :n]), out))
+    out = jax.tree.map(lambda *xs: np.concatenate(xs, axis=1), *outputs)  # (S, N, ...)
+    wall_time = time.perf_counter() - wall_start
+    mode = "none" if waypoints is None else ("per_seed" if wp_axis == 0 else "shared")
+    if waypoints is None and env.num_waypoints:
+        mode = "env_random"
+    results = []
+    for i, seed in enumerate(seeds):
+        seed_out = jax.tree.map(lambda x, i=i: x[i], out)
+        _check_tight(tight_pre, seed_out.tight_budget)
+        meta = _base_meta(env, method, method, mode, num_maps, num_steps, budgets)
+        meta.update(
+            map_set_sha256=map_set_sha256,
+            seed=seed,
+            seeds=list(seeds),
+            key_data=np.asarray(jax.random.key_data(key)).ravel().tolist(),
+            params=_params_meta(params),
+            num_resamples=num_resamples,
+            chunk_size=chunk,
+            wall_time_s=wall_time / len(seeds),
+            wall_time_all_seeds_s=wall_time,
+        )
+        if wp_axis == 0:
+            meta["waypoints_of_seed"] = np.asarray(waypoints[i]).tolist()
+        meta.update(extra_meta or {})
+        results.append(_make_result(env, seed_out, budgets, key_stats, num_resamples, meta))
+    return results
+
+
+def combine_seeds(
+    results: Sequence[EvalResult], key: jax.Array, num_resamples: int = 1000
+) -> EvalResult:
+    """The protocol's view of S seeds: means over seeds and a 95% bootstrap CI over seeds.
+
+    Each seed contributes its mean over maps; every summary field is the mean of those S numbers
+    and ``coverage_ci`` (and ``ci[m]``) is the bootstrap CI of that mean *over seeds*. The
+    per-map arrays and the coverage curve are averaged over seeds (for plots and paired
+    comparisons on the same maps). ``meta["per_seed"]`` keeps every seed's own summary.
+
+    Raises:
+      ValueError: no results, or results from different methods, n or map sets.
+    """
+    results = list(results)
+    if not results:
+        raise ValueError("combine_seeds needs at least one result")
+    first = results[0]
+    for r in results[1:]:
+        same = (r.method, r.num_agents, r.budgets, r.num_maps) == (
+            first.method,
+            first.num_agents,
+            first.budgets,
+            first.num_maps,
+        )
+        if not same or r.meta.get("map_set_sha256") != first.meta.get("map_set_sha256"):
+            raise ValueError(
+                f"cannot combine {r.method} n={r.num_agents} ({r.num_maps} maps) with"
+                f" {first.method} n={first.num_agents} ({first.num_maps} maps)"
+            )
+    if not np.array_equal(np.stack([r.lower_bound for r in results]).min(0), first.lower_bound):
+        raise ValueError("the seeds' results were made on different maps or start cells")
+    summary = {}
+    for name in first.budgets:
+        summary[name] = _summary_over_seeds(
+            name,
+            [r.summary[name] for r in results],
+            jax.random.fold_in(key, zlib.crc32(name.encode())),
+            num_resamples,
+        )
+    per_map = {
+        name: jax.tree.map(
+            lambda *xs: np.mean(np.stack(xs).astype(np.float64), axis=0).astype(np.float32),
+            *[r.per_map[name] for r in results],
+        )
+        for name in first.budgets
+    }
+    meta = dict(first.meta)
+    meta.update(
+        seed=None,
+        seeds=[r.meta.get("seed") for r in results],
+        ci_over="seeds",
+        per_seed=[
+            {
+                "seed": r.meta.get("seed"),
+                **{name: dataclasses.asdict(r.summary[name]) for name in r.budgets},
+            }
+            for r in results
+        ],
+        wall_time_s=float(sum(r.meta.get("wall_time_s", 0.0) for r in results)),
+    )
+    meta.pop("waypoints_of_seed", None)
+    return EvalResult(
+        method=first.method,
+        num_agents=first.num_agents,
+        knowledge=first.knowledge,
+        budgets=first.budgets,
+        per_map=per_map,
+        summary=summary,
+        lower_bound=first.lower_bound,
+        tight_budget=first.tight_budget,
+        coverage_curve=np.mean(np.stack([r.coverage_curve for r in results]), axis=0).astype(
+            np.float32
+        ),
+        meta=meta,
+    )
+
+
+_SUMMARY_MEANS = (
+    "coverage_mean",
+    "steps_to_90",
+    "steps_to_100",
+    "reached_90",
+    "reached_100",
+    "overlap",
+    "collisions",
+)
+
+
+def _summary_over_seeds(
+    name: str, summaries: Sequence[BudgetSummary], key: jax.Array, num_resamples: int
+) -> BudgetSummary:
+    table = np.array([[getattr(s, f) for f in _SUMMARY_MEANS] for s in summaries], np.float64)
+    low, high = bootstrap_ci(table, key, num_resamples)
+    ci = {
+        ("coverage" if f == "coverage_mean" else f): (float(low[i]), float(high[i]))
+        for i, f in enumerate(_SUMMARY_MEANS)
+    }
+    ratio = np.array([s.makespan_over_lb for s in summaries], np.float64)
+    ratio = ratio[np.isfinite(ratio)]
+    if ratio.size:
+        r_low, r_high = bootstrap_ci(ratio, jax.random.fold_in(key, 1), num_resamples)
+        ci["makespan_over_lb"] = (float(r_low), float(r_high))
+    means = table.mean(axis=0)
+    return BudgetSummary(
+        budget=name,
+        budget_steps_mean=float(np.mean([s.budget_steps_mean for s in summaries])),
+        num_maps=summaries[0].num_maps,
+        coverage_mean=float(means[0]),
+        coverage_ci=ci["coverage"],
+        steps_to_90=float(means[1]),
+        steps_to_100=float(means[2]),
+        reached_90=float(means[3]),
+        reached_100=float(means[4]),
+        overlap=float(means[5]),
+        collisions=float(means[6]),
+        makespan_over_lb=float(ratio.mean()) if ratio.size else float("nan"),
+        ci=ci,
     )
 
 

@@ -1,0 +1,263 @@
+"""DeepGen's Algorithm 1: GA waypoints (Stage 1), then a Double DQN trained with them (Stage 2).
+
+``make_hybrid`` returns the whole algorithm as one pure function of two keys; it is jittable and
+vmappable over seeds (``jax.vmap(hybrid)(ga_keys, train_keys)`` trains S seeds in one compiled
+call). ``run_hybrid`` is its host-side runner: the GA of all seeds in one vmapped call, then the
+trainer in jitted chunks (progress bar, orbax checkpoints, exact resume) with each seed's own W*.
+Both give the same W* and the same trained parameters for the same seeds (tested).
+
+How the waypoints reach the agents (the same in training and evaluation, and recorded in every
+results file as ``WAYPOINT_PROTOCOL``):
+
+  * The plan W* (k cells) is handed to the team at t = 0: every agent knows all k positions from
+    the start (they are the plan, not a sensing result) and learns that a waypoint was reached
+    only by sensing it (within its view radius) or by reaching it; a waypoint that lies on an
+    obstacle is dropped once an agent senses the obstacle.
+  * The network sees them through the observation: channel 4 of the 9x9 egocentric window
+    (known unreached waypoints within the window), and the features ``waypoint_up..right`` (which
+    moves lie on a shortest known path to the nearest unreached waypoint) and
+    ``waypoint_distance``. DDQN-only agents run in an env with no waypoints, where these are 0.
+  * Reward: ``waypoint_reward`` (alpha) per waypoint newly reached plus ``coverage_reward`` (beta)
+    per new cell covered, minus the env's documented penalties (step cost, blocked move,
+    revisit).
+  * Unseen maps: the map is unknown when the plan is made, so the plan is made for the map
+    distribution. The GA scores plans by rollouts of the waypoint follower on M fixed training
+    maps (never in the held-out set); the ONE W* of a seed is then placed on every training
+    episode of that seed and on every held-out map, exactly as GA-only uses it. Nothing is
+    re-planned per map.
+
+Keys: seed s of agent count n uses ``jaxgen.study.ga_key(s, n)`` for Stage 1 (the same key as
+GA-only's search of that seed, so GA-only and GA+DDQN share Stage 1) and
+``jaxgen.evaluate.train_key(s)`` for Stage 2 (the same key as DDQN-only of that seed).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from jaxgen.dqn import DQNConfig, make_train, run_training
+from jaxgen.dqn.runner import TrainResult
+from jaxgen.dqn.train import ChunkMetrics
+from jaxgen.env import EnvParams, GridCoverage
+from jaxgen.evaluate import train_key
+from jaxgen.ga import FitnessFn, GAConfig, GAHistory, evolve
+from jaxgen.study import ga_key
+
+WAYPOINT_PROTOCOL = (
+    "W* (one plan per seed, from the GA on fixed training maps) is placed on every training "
+    "episode and every held-out map; agents know all waypoint positions from t=0 and learn that "
+    "one was reached by sensing it; the Q-network sees known unreached waypoints as grid "
+    "channel 4 of its 9x9 window and as shortest-path features to the nearest one; reward "
+    "alpha per waypoint newly reached + beta per new cell, minus the env's penalties"
+)
+
+
+@struct.dataclass
+class HybridOutput:
+    """What the pure hybrid returns (leading seed axis S when vmapped).
+
+    Attributes:
+      waypoints: W*, int32[k, 2].
+      ga_fitness: W*'s fitness on the GA's training maps.
+      ga_history: per-generation GA statistics (Figure 5).
+      params: the trained online Q-network parameters.
+      metrics: per-chunk training metrics (``ChunkMetrics`` with a leading chunk axis).
+    """
+
+    waypoints: jax.Array
+    ga_fitness: jax.Array
+    ga_history: GAHistory
+    params: Any
+    metrics: ChunkMetrics
+
+
+def check_hybrid(env: GridCoverage, ga_config: GAConfig, fitness_fn: FitnessFn) -> None:
+    """Checks that the env, the GA config and the fitness agree on the grid and on k.
+
+    Raises:
+      ValueError: naming the mismatch.
+    """
+    if not isinstance(ga_config, GAConfig):
+        raise ValueError(f"ga_config must be a GAConfig, got {type(ga_config).__name__}")
+    if env.num_waypoints < 1:
+        raise ValueError(
+            "the hybrid's env needs num_waypoints >= 1 (it places W* in every episode)"
+        )
+    if ga_config.num_waypoints != env.num_waypoints:
+        raise ValueError(
+            f"ga_config.num_waypoints={ga_config.num_waypoints} differs from the env's"
+            f" num_waypoints={env.num_waypoints}"
+        )
+    shape = (getattr(fitness_fn, "height", None), getattr(fitness_fn, "width", None))
+    if shape != (env.height, env.width):
+        raise ValueError(f"fitness_fn scores {shape} grids, the env is {env.height}x{env.width}")
+
+
+def make_hybrid(
+    env: GridCoverage,
+    ga_config: GAConfig,
+    dqn_config: DQNConfig,
+    fitness_fn: FitnessFn,
+    env_params: EnvParams | None = None,
+) -> Callable[[jax.Array, jax.Array], HybridOutput]:
+    """Algorithm 1 as one pure function ``hybrid(ga_key, train_key) -> HybridOutput``.
+
+    Stage 1: ``evolve(ga_key, fitness_fn, ga_config)`` -> W*. Stage 2: the Double DQN trainer
+    (``make_train(env, dqn_config, env_params, waypoints=W*)``) run for ``dqn_config.num_chunks``
+    chunks from ``train_key``. W* stays a traced value, so ``jax.vmap(hybrid)`` trains each seed
+    with its own plan in one compiled program.
+    """
+    check_hybrid(env, ga_config, fitness_fn)
+    make_train(env, dqn_config, env_params)  # validates the config and the env params now
+
+    def hybrid(key_ga: jax.Array, key_train: jax.Array) -> HybridOutput:
+        ga = evolve(key_ga, fitness_fn, ga_config)
+        trainer = make_train(env, dqn_config, env_params, waypoints=ga.best)
+        runner, metrics = trainer.train(key_train)
+        return HybridOutput(
+            waypoints=ga.best,
+            ga_fitness=ga.best_fitness,
+            ga_history=ga.history,
+            params=runner.params,
+            metrics=metrics,
+        )
+
+    return hybrid
+
+
+def hybrid_keys(seeds: Sequence[int], num_agents: int) -> tuple[jax.Array, jax.Array]:
+    """(GA keys, training keys) of ``seeds``, stacked (see the module docstring)."""
+    seeds = [int(s) for s in seeds]
+    return (
+        jnp.stack([ga_key(s, num_agents) for s in seeds]),
+        jnp.stack([train_key(s) for s in seeds]),
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class GAStage:
+    """Stage 1 of S seeds (host arrays with a leading seed axis).
+
+    Attributes:
+      seeds: the seeds.
+      best: W* per seed, int32[S, k, 2].
+      best_fitness: float[S].
+      history: GAHistory with (S, G + 1) fields.
+      wall_time_s: seconds of the vmapped search, compilation included.
+    """
+
+    seeds: tuple[int, ...]
+    best: np.ndarray
+    best_fitness: np.ndarray
+    history: GAHistory
+    wall_time_s: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "seeds": list(self.seeds),
+            "best": self.best.tolist(),
+            "best_fitness": self.best_fitness.tolist(),
+            "history_best": np.asarray(self.history.best).tolist(),
+            "history_mean": np.asarray(self.history.mean).tolist(),
+            "history_diversity": np.asarray(self.history.diversity).tolist(),
+            "wall_time_s": self.wall_time_s,
+        }
+
+
+def run_ga_stage(
+    fitness_fn: FitnessFn, ga_config: GAConfig, seeds: Sequence[int], num_agents: int
+) -> GAStage:
+    """Stage 1 for every seed in one vmapped, jitted ``evolve``."""
+    seeds = tuple(int(s) for s in seeds)
+    if not seeds:
+        raise ValueError("seeds must not be empty")
+    keys, _ = hybrid_keys(seeds, num_agents)
+    start = time.perf_counter()
+    search = jax.jit(jax.vmap(lambda k: evolve(k, fitness_fn, ga_config)))
+    result = jax.device_get(jax.block_until_ready(search(keys)))
+    return GAStage(
+        seeds=seeds,
+        best=np.asarray(result.best, np.int32),
+        best_fitness=np.asarray(result.best_fitness, np.float64),
+        history=jax.tree.map(np.asarray, result.history),
+        wall_time_s=time.perf_counter() - start,
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class HybridResult:
+    """What ``run_hybrid`` returns: Stage 1 of every seed and the Stage 2 training run."""
+
+    ga: GAStage
+    training: TrainResult
+
+    @property
+    def waypoints(self) -> np.ndarray:
+        """W* per seed, int32[S, k, 2]."""
+        return self.ga.best
+
+    @property
+    def params(self) -> Any:
+        """Trained Q-network parameters, leading seed axis S."""
+        return self.training.params
+
+
+def run_hybrid(
+    env: GridCoverage,
+    ga_config: GAConfig,
+    dqn_config: DQNConfig,
+    fitness_fn: FitnessFn,
+    seeds: Sequence[int] = (0,),
+    *,
+    env_params: EnvParams | None = None,
+    ga_stage: GAStage | None = None,
+    checkpoint_dir: str | Path | None = None,
+    resume: bool = False,
+    progress: bool = True,
+    stop_after_chunks: int | None = None,
+) -> HybridResult:
+    """Algorithm 1 for S seeds on the host: one vmapped GA, then chunked vmapped training.
+
+    Args:
+      env: env with ``num_waypoints = k`` (shapes, knowledge mode).
+      ga_config, dqn_config, fitness_fn, env_params: as for ``make_hybrid``.
+      seeds: training seeds (see the module docstring for their keys).
+      ga_stage: a Stage 1 already run for these seeds (e.g. the GA-only search, which is the same
+        computation); None runs it.
+      checkpoint_dir, resume, progress, stop_after_chunks: as for ``jaxgen.dqn.run_training``.
+
+    Raises:
+      ValueError: mismatched env/GA/fitness, a ``ga_stage`` of other seeds or k, bad training
+        arguments.
+    """
+    check_hybrid(env, ga_config, fitness_fn)
+    seeds = tuple(int(s) for s in seeds)
+    if ga_stage is None:
+        ga_stage = run_ga_stage(fitness_fn, ga_config, seeds, env.num_agents)
+    elif ga_stage.seeds != seeds or ga_stage.best.shape[1:] != (env.num_waypoints, 2):
+        raise ValueError(
+            f"ga_stage is for seeds {ga_stage.seeds} and k={ga_stage.best.shape[1]}; this run has"
+            f" seeds {seeds} and k={env.num_waypoints}"
+        )
+    training = run_training(
+        env,
+        dqn_config,
+        seeds,
+        env_params=env_params,
+        waypoints=ga_stage.best,
+        checkpoint_dir=checkpoint_dir,
+        resume=resume,
+        progress=progress,
+        stop_after_chunks=stop_after_chunks,
+        tag={"method": "ga_ddqn", "waypoint_protocol": WAYPOINT_PROTOCOL},
+    )
+    return HybridResult(ga=ga_stage, training=training)
