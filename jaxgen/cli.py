@@ -152,6 +152,19 @@ def _with_option(message: str) -> str:
     return message
 
 
+RENDER_POLICIES = ("random_walk", "greedy", "random_waypoints")
+
+
+def _render_policy(name: str, env: GridCoverage):
+    from jaxgen.baselines import greedy_frontier, waypoint_follower
+
+    if name == "random_walk":
+        return random_walk()
+    if name == "greedy":
+        return greedy_frontier(env)
+    return waypoint_follower(env)
+
+
 def run_demo(args: argparse.Namespace) -> int:
     """The ``demo`` command; raises ``UsageError`` for bad input."""
     from rich.console import Console
@@ -159,20 +172,32 @@ def run_demo(args: argparse.Namespace) -> int:
     from jaxgen.env import render
 
     _check_demo_args(args)
-    out = Path(args.out) if args.out else _fresh_folder(Path("results/demo"), f"seed{args.seed}")
+    out = (
+        Path(args.out)
+        if args.out
+        else _fresh_folder(Path("results") / args.command, f"seed{args.seed}")
+    )
     started = time.perf_counter()
     key_map, key_rollout = jax.random.split(jax.random.key(args.seed))
     try:
         extra = {"min_reachable_cells": args.agents} if args.map == "random" else {}
         generator = make_generator(args.map, args.height, args.width, **extra)
+        policy_name = getattr(args, "policy", "random_walk")
+        k = 0
+        if policy_name == "random_waypoints":
+            from jaxgen.study import waypoints_for
+
+            k = waypoints_for(args.agents, args.height, args.width)
         env = GridCoverage(
             args.height,
             args.width,
             args.agents,
+            num_waypoints=k,
             max_steps=args.steps,
             knowledge=args.knowledge,
             map_generator=generator,
         )
+        policy = _render_policy(policy_name, env)
         params = env.default_params.replace(obstacle_density=args.density)
         env.validate_params(params)
     except ValueError as err:  # the library names the bad value; say which option set it
@@ -182,7 +207,7 @@ def run_demo(args: argparse.Namespace) -> int:
     # The env's constructor has already checked that its maps have room for the agents.
     with console.status(f"Drawing a {args.map} map..."):
         grid_map = jax.jit(generator)(key_map, params)
-    rollout = make_rollout(env, random_walk(), args.steps, record_states=True)
+    rollout = make_rollout(env, policy, args.steps, record_states=True)
 
     with console.status(f"Compiling a {args.steps}-step rollout..."):
         t0 = time.perf_counter()
@@ -201,7 +226,7 @@ def run_demo(args: argparse.Namespace) -> int:
         frames = _gif_frames(state, states)
         render.animate(frames, out / "episode.gif", fps=args.fps)
     summary = {
-        "command": "demo",
+        "command": args.command,
         "seed": args.seed,
         "jaxgen_version": jaxgen.__version__,
         "jax_version": jax.__version__,
@@ -221,7 +246,7 @@ def run_demo(args: argparse.Namespace) -> int:
         },
         "map_family": args.map,
         "knowledge": args.knowledge,
-        "policy": "random_walk",
+        "policy": policy_name,
         "steps": args.steps,
         "coverage_percent": round(float(jaxgen.coverage(final)) * 100.0, 4),
         "coverable_cells": int(final.num_coverable),
@@ -259,30 +284,73 @@ def build_parser() -> argparse.ArgumentParser:
         "state, a GIF of the episode and summary.json into --out.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    demo.add_argument("--height", type=int, default=10, help="grid rows (>= 2)")
-    demo.add_argument("--width", type=int, default=10, help="grid columns (>= 2)")
-    demo.add_argument("--agents", type=int, default=3, help="number of agents")
-    demo.add_argument(
+    _episode_args(demo)
+    demo.set_defaults(handler=run_demo, policy="random_walk")
+
+    render = commands.add_parser(
+        "render",
+        help="render one episode of a baseline policy (PNG of the final state, GIF)",
+        description="Roll out a baseline policy on one map and write episode.png, episode.gif and"
+        " summary.json into --out (a trained Q-policy is rendered by `jaxgen evaluate --policy"
+        " FILE --gif`).",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    _episode_args(render)
+    render.add_argument("--policy", choices=RENDER_POLICIES, default="greedy", help="policy")
+    render.set_defaults(handler=run_demo)
+
+    from jaxgen import _cli_study
+
+    _cli_study.add_commands(commands, _common_study_args)
+    return parser
+
+
+def _episode_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--height", type=int, default=10, help="grid rows (>= 2)")
+    p.add_argument("--width", type=int, default=10, help="grid columns (>= 2)")
+    p.add_argument("--agents", type=int, default=3, help="number of agents")
+    p.add_argument(
         "--density", type=float, default=0.2, help="obstacle density in [0, 1) (random maps only)"
     )
-    demo.add_argument("--steps", type=int, default=100, help="steps to roll out")
-    demo.add_argument("--seed", type=int, default=0, help="PRNG seed")
-    demo.add_argument(
+    p.add_argument("--steps", type=int, default=100, help="steps to roll out")
+    p.add_argument("--seed", type=int, default=0, help="PRNG seed")
+    p.add_argument(
         "--knowledge",
         choices=constants.KNOWLEDGE_MODES,
         default="private",
         help="private or shared (pooled) map knowledge",
     )
-    demo.add_argument("--map", choices=MAP_FAMILIES, default="random", help="map family")
-    demo.add_argument(
+    p.add_argument("--map", choices=MAP_FAMILIES, default="random", help="map family")
+    p.add_argument(
         "--out",
         default=None,
-        help="output folder (default: a new results/demo/<date-time>-seed<seed> folder)",
+        help="output folder (default: a new results/<command>/<date-time>-seed<seed> folder)",
     )
-    demo.add_argument("--fps", type=int, default=4, help=argparse.SUPPRESS)
-    demo.add_argument("--force", action="store_true", help="write into a non-empty output folder")
-    demo.set_defaults(handler=run_demo)
-    return parser
+    p.add_argument("--fps", type=int, default=4, help=argparse.SUPPRESS)
+    p.add_argument("--force", action="store_true", help="write into a non-empty output folder")
+
+
+def _common_study_args(p: argparse.ArgumentParser, agents_default: Any = None) -> None:
+    """Options shared by reproduce / train / evaluate / ga (``agents_default`` None: several n,
+    default from the study's config; an int: one n)."""
+    many = agents_default is None
+    p.add_argument(
+        "--agents",
+        type=int,
+        nargs="+" if many else None,
+        default=agents_default,
+        help="agent counts n (default: 1..5; --quick: 1 3 5)" if many else "agent count n",
+    )
+    p.add_argument("--height", type=int, default=10, help="grid rows")
+    p.add_argument("--width", type=int, default=10, help="grid columns")
+    p.add_argument("--density", type=float, default=0.2, help="obstacle density in [0, 1)")
+    p.add_argument(
+        "--knowledge", choices=constants.KNOWLEDGE_MODES, default="private", help="map knowledge"
+    )
+    p.add_argument("--maps", type=int, default=None, help="held-out maps to evaluate on")
+    p.add_argument("--out", default=None, help="output folder (default: a new one under results/)")
+    p.add_argument("--force", action="store_true", help="overwrite a non-empty output folder")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -92,7 +92,7 @@ SCHEMA_DOC = {
     "makespan_over_lb": "steps to 100% / LB on the maps that reach 100% (null if none)",
     "meta": "run metadata: config, seeds, map-set SHA-256, versions, wall times, waypoint protocol",
 }
-TRAIN_ENV_STEPS_EXPONENT = 0.7
+TRAIN_ENV_STEPS_EXPONENT = 0.35
 
 
 def _ga_default() -> GAConfig:
@@ -113,8 +113,9 @@ class ReproduceConfig:
       ga: Stage 1 settings; ``num_waypoints`` becomes k(n) and ``rollout_steps`` the GA horizon.
       dqn: Stage 2 settings; ``total_env_steps`` becomes ``train_env_steps(n)``.
       train_env_steps: env steps per seed at n = 1; n agents get
-        ``train_env_steps / n ** 0.7`` (rounded to whole chunks): each env step gives n
-        transitions to the shared network.
+        ``train_env_steps / n ** 0.35`` (rounded to whole chunks): each env step gives n
+        transitions to the shared network, but a larger team needs a policy that also handles
+        the other agents (measured: DDQN-only n = 3 needs ~2.8M env steps for 99%, n = 5 ~1M).
       eval_seed: seed of the held-out rollout keys (shared by all methods at one n).
     """
 
@@ -203,10 +204,14 @@ class ReproduceConfig:
 
 
 def quick_config(**overrides: Any) -> ReproduceConfig:
-    """The ``--quick`` study: 2 seeds, 200 maps, a small GA and short training (a first look)."""
+    """The ``--quick`` study: n = 1, 3, 5, 2 seeds, 100 maps, a small GA, short training.
+
+    A first look in a few minutes; its learned methods are far from converged (see the full run).
+    """
     settings: dict[str, Any] = dict(
+        num_agents=(1, 3, 5),
         seeds=(0, 1),
-        num_maps=200,
+        num_maps=100,
         ga=GAConfig(population_size=8, generations=4, num_maps=2, rollout_steps=100),
         dqn=DQNConfig(chunk_iterations=100, learning_starts=5_000, epsilon_decay_steps=100_000),
         train_env_steps=600_000,
@@ -675,12 +680,12 @@ def _figures(result: ReproduceResult, out: Path) -> list[Path]:
 
     for name, label, wp in (
         ("fig3_random_waypoints.png", "random waypoints", None),
-        ("fig4_ga_waypoints.png", f"GA waypoints (W*, seed {config.seeds[0]})",
+        ("fig4_ga_waypoints.png", f"GA W* (seed {config.seeds[0]})",
          result.ga_stages[n_fig].best[0]),
     ):  # fmt: skip
         _, final, _ = episode(follower, wp)
         cov = 100.0 * float(jaxgen.coverage(final))
-        title = f"{label}, n={n_fig}, k={k}: coverage {cov:.1f}% at T=100"
+        title = f"{label}\nn={n_fig}, k={k}: coverage {cov:.1f}% at T=100"
         paths.append(render.save_png(final, out / name, title=title))
 
     fig = Figure(figsize=(7.0, 4.5), dpi=120)

@@ -1,0 +1,521 @@
+"""The study commands of the CLI: reproduce, train, evaluate, ga, bench (see ``jaxgen.cli``).
+
+Every handler checks its arguments first and raises ``UsageError`` (exit 2, one line on stderr)
+naming the option; only then does it import the heavy modules and start work.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from jaxgen.cli import MAX_SEED, UsageError, _fresh_folder, _prepare_out
+
+REPRODUCE_OUTPUTS = (
+    "table1.md",
+    "table1.csv",
+    "results.json",
+    "fig3_random_waypoints.png",
+    "fig4_ga_waypoints.png",
+    "fig5_ga_fitness.png",
+    "fig6_coverage_vs_agents.png",
+    "coverage_vs_steps.png",
+    "hybrid_episode.gif",
+)
+EVALUATE_METHODS = ("random_walk", "random_waypoints", "greedy", "policy")
+BENCHES = (
+    "env_throughput",
+    "ga_throughput",
+    "train_throughput",
+    "heldout_baselines",
+    "dqn_learning",
+)
+
+
+def add_commands(commands: Any, common: Any) -> None:
+    fmt = argparse.ArgumentDefaultsHelpFormatter
+
+    rep = commands.add_parser(
+        "reproduce",
+        help="the Table 1 / Figures 3-6 study: every method on the held-out maps, n = 1..5",
+        description="Run random walk, random waypoints, GA-only, DDQN-only, GA+DDQN, greedy"
+        " frontier and the lower bound on the protocol's held-out maps; write table1.md,"
+        " table1.csv, results.json and the figures into --out. Defaults: the full study (5 seeds,"
+        " 1000 maps); --quick: n = 1, 3, 5, 2 seeds, 100 maps, short training.",
+        formatter_class=fmt,
+    )
+    common(rep)
+    rep.add_argument("--quick", action="store_true", help="small first-look version")
+    rep.add_argument("--seeds", type=int, nargs="+", default=None, help="training seeds")
+    rep.add_argument("--train-steps", type=int, default=None, help="env steps per seed at n=1")
+    rep.add_argument("--ga-population", type=int, default=None, help="GA population P")
+    rep.add_argument("--ga-generations", type=int, default=None, help="GA generations G")
+    rep.add_argument("--ga-maps", type=int, default=None, help="GA training maps M")
+    rep.add_argument("--num-envs", type=int, default=None, help="parallel training envs B")
+    rep.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
+    rep.add_argument("--no-figures", action="store_true", help="tables and results.json only")
+    rep.set_defaults(handler=run_reproduce)
+
+    train = commands.add_parser(
+        "train",
+        help="train the Double DQN (optionally with GA waypoints) and save the policies",
+        formatter_class=fmt,
+    )
+    common(train, agents_default=1)
+    train.add_argument("--seeds", type=int, nargs="+", default=[0], help="training seeds")
+    train.add_argument("--train-steps", type=int, default=1_000_000, help="env steps per seed")
+    train.add_argument("--num-envs", type=int, default=256, help="parallel training envs B")
+    train.add_argument(
+        "--waypoints", choices=("none", "ga"), default="none", help="none: DDQN; ga: GA+DDQN"
+    )
+    train.add_argument("--resume", action="store_true", help="resume from --out's checkpoints")
+    train.set_defaults(handler=run_train)
+
+    ev = commands.add_parser(
+        "evaluate",
+        help="evaluate a baseline or a saved policy on the held-out maps",
+        formatter_class=fmt,
+    )
+    common(ev, agents_default=1)
+    ev.add_argument("--method", default="greedy", help=f"one of {', '.join(EVALUATE_METHODS)}")
+    ev.add_argument("--policy", default=None, help="policy file from `jaxgen train`")
+    ev.add_argument("--seed", type=int, default=0, help="evaluation seed")
+    ev.set_defaults(handler=run_evaluate)
+
+    ga = commands.add_parser(
+        "ga", help="run Stage 1 (the GA) and write W*, its fitness history and plots",
+        formatter_class=fmt,
+    )  # fmt: skip
+    common(ga, agents_default=1)
+    ga.add_argument("--seeds", type=int, nargs="+", default=[0], help="GA seeds (vmapped)")
+    ga.add_argument("--population", type=int, default=32, help="population P")
+    ga.add_argument("--generations", type=int, default=20, help="generations G")
+    ga.add_argument("--ga-maps", type=int, default=8, help="training maps M")
+    ga.set_defaults(handler=run_ga)
+
+    bench = commands.add_parser(
+        "bench", help="run the benchmark scripts of bench/ (source checkout)", formatter_class=fmt
+    )
+    bench.add_argument("names", nargs="*", default=[], help=f"subset of {', '.join(BENCHES)}")
+    bench.add_argument("--quick", action="store_true", help="each script's --quick mode")
+    bench.set_defaults(handler=run_bench)
+
+
+# ------------------------------------------------------------------------------------ checks
+
+
+def _positive(name: str, value: Any, low: int = 1) -> None:
+    if value is not None and value < low:
+        raise UsageError(f"{name} must be >= {low}, got {value}")
+
+
+def _check_common(args: argparse.Namespace) -> tuple[int, ...]:
+    agents = args.agents if isinstance(args.agents, list) else [args.agents]
+    for n in agents:
+        if n < 1:
+            raise UsageError(f"--agents must be >= 1, got {n}")
+    if len(set(agents)) != len(agents):
+        raise UsageError(f"--agents must be distinct, got {agents}")
+    _positive("--height", args.height, 2)
+    _positive("--width", args.width, 2)
+    cells = args.height * args.width
+    if max(agents) > cells // 2:
+        raise UsageError(
+            f"--agents {max(agents)} is too many for a {args.height}x{args.width} grid"
+            f" (at most {cells // 2})"
+        )
+    if not 0.0 <= args.density < 1.0:
+        raise UsageError(f"--density must be in [0, 1), got {args.density}")
+    _positive("--maps", args.maps)
+    return tuple(agents)
+
+
+def _check_seeds(seeds: list[int] | None) -> None:
+    if seeds is None:
+        return
+    for s in seeds:
+        if not 0 <= s <= MAX_SEED:
+            raise UsageError(f"--seeds must be in [0, 2**63 - 1], got {s}")
+    if len(set(seeds)) != len(seeds):
+        raise UsageError(f"--seeds must be distinct, got {seeds}")
+
+
+def _out(args: argparse.Namespace, command: str, tag: str) -> Path:
+    out = Path(args.out) if args.out else _fresh_folder(Path("results") / command, tag)
+    return out
+
+
+def _console():
+    from rich.console import Console
+
+    return Console()
+
+
+# ------------------------------------------------------------------------------------ reproduce
+
+
+def run_reproduce(args: argparse.Namespace) -> int:
+    from jaxgen.reproduce import ReproduceConfig, quick_config
+
+    base = quick_config() if args.quick else ReproduceConfig()
+    if args.agents is None:
+        args.agents = list(base.num_agents)
+    agents = _check_common(args)
+    _check_seeds(args.seeds)
+    for name in ("train_steps", "ga_population", "ga_generations", "ga_maps", "num_envs"):
+        _positive("--" + name.replace("_", "-"), getattr(args, name))
+    if args.ga_generations is not None and args.ga_generations < 1:
+        raise UsageError(f"--ga-generations must be >= 1, got {args.ga_generations}")
+    if args.resume and args.force:
+        raise UsageError("--resume and --force exclude each other")
+    if args.resume and not args.out:
+        raise UsageError("--resume needs --out (the folder of the run to continue)")
+
+    import dataclasses
+
+    try:
+        ga = base.ga
+        if args.ga_population is not None:
+            ga = ga.replace(population_size=args.ga_population)
+        if args.ga_generations is not None:
+            ga = ga.replace(generations=args.ga_generations)
+        if args.ga_maps is not None:
+            ga = ga.replace(num_maps=args.ga_maps)
+        dqn = base.dqn
+        if args.num_envs is not None:
+            dqn = dataclasses.replace(dqn, num_envs=args.num_envs, pool_size=max(args.num_envs, 8))
+        config = dataclasses.replace(
+            base,
+            num_agents=agents,
+            seeds=tuple(args.seeds) if args.seeds else base.seeds,
+            num_maps=args.maps or base.num_maps,
+            knowledge=args.knowledge,
+            height=args.height,
+            width=args.width,
+            density=args.density,
+            ga=ga,
+            dqn=dqn,
+            train_env_steps=args.train_steps or base.train_env_steps,
+        )
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+
+    tag = ("quick-" if args.quick else "") + f"seed{config.seeds[0]}"
+    out = _out(args, "reproduce", tag)
+    if args.resume:
+        if not (out / "parts" / "config.json").exists():
+            raise UsageError(f"--resume: {out} holds no run to continue (no parts/config.json)")
+    else:
+        if args.force and out.is_dir():
+            _clear_reproduce(out)
+        _prepare_out(out, args.force)
+
+    from jaxgen.reproduce import run_reproduce as study
+    from jaxgen.reproduce import summary_table, write_outputs
+
+    console = _console()
+    console.print(f"[bold]jaxgen reproduce[/] -> {out}")
+    started = time.perf_counter()
+    try:
+        result = study(
+            config,
+            out,
+            resume=args.resume,
+            progress=not args.no_progress,
+            log=console.print if args.no_progress else None,
+        )
+    except ValueError as err:
+        if "another config" in str(err) or "earlier run" in str(err):
+            raise UsageError(str(err)) from None
+        raise
+    with console.status("Writing tables and figures..."):
+        write_outputs(result, out, figures=not args.no_figures)
+    console.print(summary_table(result))
+    console.print(
+        f"wrote {out}/table1.md, table1.csv, results.json"
+        + ("" if args.no_figures else " and figures")
+        + f" in {time.perf_counter() - started:.0f} s"
+    )
+    return 0
+
+
+def _clear_reproduce(out: Path) -> None:
+    """--force: removes what an earlier reproduce wrote there (and only that)."""
+    if (out / "parts").is_dir():
+        shutil.rmtree(out / "parts")
+    for name in REPRODUCE_OUTPUTS:
+        (out / name).unlink(missing_ok=True)
+
+
+# ------------------------------------------------------------------------------------ train
+
+
+def run_train(args: argparse.Namespace) -> int:
+    (n,) = _check_common(args)
+    _check_seeds(args.seeds)
+    _positive("--train-steps", args.train_steps)
+    _positive("--num-envs", args.num_envs)
+    if args.resume and not args.out:
+        raise UsageError("--resume needs --out (the folder of the run to continue)")
+
+    import dataclasses
+
+    import jax
+
+    from jaxgen.dqn import DQNConfig, run_training, save_policy
+    from jaxgen.env import EnvParams
+    from jaxgen.pipeline import run_ga_stage, run_hybrid
+    from jaxgen.reproduce import ReproduceConfig
+    from jaxgen.study import _controllers, _fitness, _follower, waypoints_for
+
+    try:
+        dqn = DQNConfig(num_envs=args.num_envs, pool_size=max(args.num_envs, 8))
+        warm, chunk = dqn.warmup_env_steps, dqn.chunk_env_steps
+        chunks = max(1, round((args.train_steps - warm) / chunk))
+        dqn = dataclasses.replace(dqn, total_env_steps=warm + chunks * chunk)
+    except ValueError as err:
+        raise UsageError(f"--num-envs/--train-steps: {err}") from None
+    out = _out(args, "train", f"n{n}-seed{args.seeds[0]}")
+    if not args.resume:
+        _prepare_out(out, args.force)
+    params = EnvParams(obstacle_density=float(args.density), max_steps=100)
+    seeds = tuple(args.seeds)
+    started = time.perf_counter()
+    extra: dict[str, Any] = {}
+    if args.waypoints == "none":
+        env, _, _ = _controllers(args.height, args.width, n, args.knowledge)
+        result = run_training(
+            env, dqn, seeds, env_params=params, checkpoint_dir=out / "checkpoints",
+            resume=args.resume, progress=not args.no_progress, tag={"method": "ddqn"},
+        )  # fmt: skip
+        waypoints = None
+    else:
+        study = ReproduceConfig(num_agents=(n,), height=args.height, width=args.width,
+                                density=args.density, knowledge=args.knowledge)  # fmt: skip
+        k = waypoints_for(n, args.height, args.width)
+        env, _ = _follower(args.height, args.width, n, k, args.knowledge)
+        ga_config = study.ga_config(n)
+        fitness = _fitness(env, ga_config, seeds[0], "random", args.height, args.width, params)
+        stage = run_ga_stage(fitness, ga_config, seeds, n)
+        hybrid = run_hybrid(
+            env, ga_config, dqn, fitness, seeds, env_params=params, ga_stage=stage,
+            checkpoint_dir=out / "checkpoints", resume=args.resume,
+            progress=not args.no_progress,
+        )  # fmt: skip
+        result, waypoints = hybrid.training, stage.best
+        extra["ga"] = stage.to_dict()
+    files = []
+    for i, seed in enumerate(seeds):
+        one = jax.tree.map(lambda x, i=i: x[i], result.params)
+        meta = {"method": "ddqn" if waypoints is None else "ga_ddqn"}
+        if waypoints is not None:
+            meta["waypoints"] = waypoints[i].tolist()
+        files.append(save_policy(out / f"policy-seed{seed}.msgpack", one, dqn, env, seed, meta))
+    summary = {
+        "command": "train",
+        "method": "ddqn" if waypoints is None else "ga_ddqn",
+        "num_agents": n,
+        "seeds": list(seeds),
+        "config": dqn.to_dict(),
+        "env_steps_per_seed": result.env_steps,
+        "compile_s": result.compile_s,
+        "run_s": result.run_s,
+        "env_steps_per_s": result.env_steps * len(seeds) / max(result.run_s, 1e-9),
+        "final_train_coverage": [float(x) for x in result.metrics["episode_coverage"][-1]],
+        "policies": [f.name for f in files],
+        "wall_time_s": time.perf_counter() - started,
+        **extra,
+    }
+    from jaxgen._files import atomic_write_text
+
+    atomic_write_text(out / "training.json", json.dumps(summary, indent=1) + "\n")
+    _console().print(
+        f"trained {len(seeds)} seed(s), {result.env_steps} env steps each,"
+        f" {summary['env_steps_per_s']:.0f} env-steps/s -> {out}"
+    )
+    return 0
+
+
+# ------------------------------------------------------------------------------------ evaluate
+
+
+def run_evaluate(args: argparse.Namespace) -> int:
+    if args.method not in EVALUATE_METHODS:
+        raise UsageError(
+            f"--method must be one of {', '.join(EVALUATE_METHODS)}, got {args.method!r}"
+        )
+    (n,) = _check_common(args)
+    if args.method == "policy" and not args.policy:
+        raise UsageError("--method policy needs --policy FILE")
+    if args.policy and args.method != "policy":
+        args.method = "policy"
+    if not 0 <= args.seed <= MAX_SEED:
+        raise UsageError(f"--seed must be in [0, 2**63 - 1], got {args.seed}")
+    policy_path = Path(args.policy) if args.policy else None
+    if policy_path is not None and not policy_path.is_file():
+        raise UsageError(f"--policy {policy_path} is not a file")
+
+    import numpy as np
+
+    from jaxgen.dqn import load_policy
+    from jaxgen.env import EnvParams
+    from jaxgen.evaluate import evaluate_policy, plot_coverage, write_json, write_markdown
+    from jaxgen.study import _controllers, _follower, _load_maps, eval_key, waypoints_for
+
+    waypoints = None
+    if policy_path is not None:
+        try:
+            policy, env, meta = load_policy(policy_path)
+        except ValueError as err:
+            raise UsageError(f"--policy: {err}") from None
+        if (env.height, env.width) != (args.height, args.width):
+            raise UsageError(
+                f"--policy was trained on {env.height}x{env.width}; pass --height/--width to match"
+            )
+        n = env.num_agents
+        method = meta.get("method", "policy")
+        if env.num_waypoints:
+            waypoints = np.asarray(meta.get("waypoints"), np.int32)
+    else:
+        method = args.method
+        if method == "random_waypoints":
+            k = waypoints_for(n, args.height, args.width)
+            env, policy = _follower(args.height, args.width, n, k, args.knowledge)
+        else:
+            env, walk, greedy = _controllers(args.height, args.width, n, args.knowledge)
+            policy = walk if method == "random_walk" else greedy
+    out = _out(args, "evaluate", f"{method}-n{n}")
+    _prepare_out(out, args.force)
+    num_maps = args.maps or 1000
+    maps, map_meta, sha = _load_maps(
+        "random", args.height, args.width, args.density, num_maps, None
+    )
+    params = EnvParams(obstacle_density=float(args.density), max_steps=100)
+    console = _console()
+    with console.status(f"Evaluating {method} (n={n}) on {num_maps} held-out maps..."):
+        result = evaluate_policy(
+            env, policy, maps, params, eval_key(args.seed, n), waypoints, method=method,
+            map_set_sha256=sha, seed=args.seed, extra_meta={"map_set": map_meta},
+        )  # fmt: skip
+    write_json(out / "results.json", result)
+    write_markdown(out / "results.md", result, title=f"{method}, n={n}")
+    plot_coverage(out / "coverage.png", result)
+    s = result.summary["T100"]
+    console.print(
+        f"{method} n={n}: coverage@T100 {s.coverage_mean:.1f}% [{s.coverage_ci[0]:.1f},"
+        f" {s.coverage_ci[1]:.1f}] on {num_maps} maps (sha256 {sha[:12]}...) -> {out}"
+    )
+    return 0
+
+
+# ------------------------------------------------------------------------------------ ga
+
+
+def run_ga(args: argparse.Namespace) -> int:
+    (n,) = _check_common(args)
+    _check_seeds(args.seeds)
+    _positive("--population", args.population, 2)
+    _positive("--generations", args.generations)
+    _positive("--ga-maps", args.ga_maps)
+
+    import numpy as np
+
+    from jaxgen._files import atomic_write_text
+    from jaxgen.env import EnvParams
+    from jaxgen.ga import GAConfig
+    from jaxgen.pipeline import run_ga_stage
+    from jaxgen.study import _fitness, _follower, ga_horizon, waypoints_for
+
+    try:
+        k = waypoints_for(n, args.height, args.width)
+        config = GAConfig(
+            population_size=args.population, generations=args.generations, num_maps=args.ga_maps,
+            num_waypoints=k, fitness="rollout",
+            rollout_steps=ga_horizon(n, args.height, args.width, args.density, 100),
+        )  # fmt: skip
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+    out = _out(args, "ga", f"n{n}-seed{args.seeds[0]}")
+    _prepare_out(out, args.force)
+    params = EnvParams(obstacle_density=float(args.density), max_steps=100)
+    env, _ = _follower(args.height, args.width, n, k, args.knowledge)
+    fitness = _fitness(env, config, args.seeds[0], "random", args.height, args.width, params)
+    console = _console()
+    with console.status(
+        f"GA: P={args.population}, G={args.generations}, M={args.ga_maps}, k={k},"
+        f" {len(args.seeds)} seed(s) vmapped..."
+    ):
+        stage = run_ga_stage(fitness, config, args.seeds, n)
+    doc = {"command": "ga", "num_agents": n, "config": _ga_dict(config), **stage.to_dict()}
+    atomic_write_text(out / "ga.json", json.dumps(doc, indent=1) + "\n")
+    _plot_history(stage, out / "fitness.png", n)
+    best = np.asarray(stage.best_fitness)
+    console.print(
+        f"W* fitness {best.mean():.3f} (seeds {list(args.seeds)}) in {stage.wall_time_s:.1f} s"
+        f" -> {out}/ga.json, fitness.png"
+    )
+    return 0
+
+
+def _ga_dict(config: Any) -> dict[str, Any]:
+    import dataclasses
+
+    return {k: (v if not isinstance(v, float) or math.isfinite(v) else None)
+            for k, v in dataclasses.asdict(config).items()}  # fmt: skip
+
+
+def _plot_history(stage: Any, path: Path, n: int) -> None:
+    import io
+
+    import numpy as np
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from jaxgen._files import atomic_write_bytes
+
+    fig = Figure(figsize=(6.0, 4.0), dpi=110)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 1, 1)
+    for i, seed in enumerate(stage.seeds):
+        (line,) = ax.plot(np.asarray(stage.history.best)[i], label=f"seed {seed} best")
+        ax.plot(np.asarray(stage.history.mean)[i], "--", color=line.get_color())
+    ax.set_xlabel("generation")
+    ax.set_ylabel("fitness")
+    ax.set_title(f"GA fitness, n={n} (dashed: population mean)")
+    ax.legend(fontsize=8)
+    buffer = io.BytesIO()
+    fig.tight_layout()
+    fig.savefig(buffer, format="png")
+    atomic_write_bytes(path, buffer.getvalue())
+
+
+# ------------------------------------------------------------------------------------ bench
+
+
+def bench_dir() -> Path:
+    return Path(__file__).resolve().parent.parent / "bench"
+
+
+def run_bench(args: argparse.Namespace) -> int:
+    unknown = [name for name in args.names if name not in BENCHES]
+    if unknown:
+        raise UsageError(f"unknown benchmark {unknown[0]!r}; allowed: {', '.join(BENCHES)}")
+    folder = bench_dir()
+    if not folder.is_dir():
+        raise UsageError(f"{folder} not found: `jaxgen bench` runs from a source checkout")
+    names = args.names or list(BENCHES)
+    for name in names:
+        command = [sys.executable, str(folder / f"{name}.py")] + (["--quick"] if args.quick else [])
+        print(f"$ {' '.join(command)}", flush=True)
+        code = subprocess.call(command)
+        if code != 0:
+            print(f"jaxgen: error: {name} exited with {code}", file=sys.stderr)
+            return 1
+    return 0

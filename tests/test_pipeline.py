@@ -1,0 +1,139 @@
+"""The hybrid pipeline (Algorithm 1), per-seed waypoints, and evaluation over seeds."""
+
+import jax
+import numpy as np
+import pytest
+from test_dqn import tiny_config
+
+from jaxgen.dqn import QNetwork, q_policy, run_training
+from jaxgen.env import GridCoverage
+from jaxgen.evaluate import (
+    combine_seeds,
+    evaluate_policy,
+    evaluate_seeds,
+    family_generator,
+    make_map_set,
+    train_key,
+)
+from jaxgen.ga import GAConfig, make_fitness
+from jaxgen.pipeline import hybrid_keys, make_hybrid, run_ga_stage, run_hybrid
+from jaxgen.reproduce import ReproduceConfig
+
+SEEDS = (0, 1)
+
+
+@pytest.fixture(scope="module")
+def setup():
+    env = GridCoverage(6, 6, 2, num_waypoints=3)
+    params = env.default_params
+    maps = make_map_set(train_key(99), family_generator("random", 6, 6), params, 2)
+    ga = GAConfig(population_size=4, num_waypoints=3, generations=2, num_maps=2, rollout_steps=20)
+    fitness = make_fitness(ga, env=env, maps=maps, params=params)
+    return env, params, ga, fitness, tiny_config()
+
+
+@pytest.fixture(scope="module")
+def hybrid_run(setup):
+    env, params, ga, fitness, config = setup
+    return run_hybrid(env, ga, config, fitness, SEEDS, progress=False)
+
+
+def test_pure_hybrid_equals_host_runner_and_seeds_differ(setup, hybrid_run):
+    env, params, ga, fitness, config = setup
+    hybrid = make_hybrid(env, ga, config, fitness)
+    ga_keys, train_keys = hybrid_keys(SEEDS, env.num_agents)
+    pure = jax.jit(jax.vmap(hybrid))(ga_keys, train_keys)
+    np.testing.assert_array_equal(np.asarray(pure.waypoints), hybrid_run.waypoints)
+    # Same math, chunked vs one scan: equal up to float reassociation.
+    for a, b in zip(jax.tree.leaves(pure.params), jax.tree.leaves(hybrid_run.params), strict=True):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=0, atol=1e-5)
+    assert not np.array_equal(hybrid_run.waypoints[0], hybrid_run.waypoints[1])
+    first = jax.tree.leaves(hybrid_run.params)[0]
+    assert not np.allclose(first[0], first[1])
+    assert pure.metrics.loss.shape == (len(SEEDS), config.num_chunks)
+
+
+def test_hybrid_reuses_a_given_ga_stage_and_is_deterministic(setup, hybrid_run):
+    env, params, ga, fitness, config = setup
+    stage = run_ga_stage(fitness, ga, SEEDS, env.num_agents)
+    np.testing.assert_array_equal(stage.best, hybrid_run.waypoints)
+    again = run_hybrid(env, ga, config, fitness, SEEDS, ga_stage=stage, progress=False)
+    for a, b in zip(jax.tree.leaves(again.params), jax.tree.leaves(hybrid_run.params), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    with pytest.raises(ValueError, match="ga_stage is for seeds"):
+        run_hybrid(env, ga, config, fitness, (0, 1, 2), ga_stage=stage, progress=False)
+
+
+def test_hybrid_rejects_mismatched_parts(setup):
+    env, params, ga, fitness, config = setup
+    with pytest.raises(ValueError, match="num_waypoints"):
+        make_hybrid(env, ga.replace(num_waypoints=4), config, fitness)
+    with pytest.raises(ValueError, match="num_waypoints >= 1"):
+        make_hybrid(GridCoverage(6, 6, 2), ga, config, fitness)
+
+
+def test_per_seed_waypoints_shape_is_checked(setup):
+    env, params, ga, fitness, config = setup
+    with pytest.raises(ValueError, match=r"per-seed waypoints must have shape \(2, 3, 2\)"):
+        run_training(env, config, SEEDS, waypoints=np.zeros((3, 3, 2), np.int32), progress=False)
+
+
+def test_evaluate_seeds_matches_one_seed_at_a_time_and_combines_over_seeds(setup, hybrid_run):
+    env, params, ga, fitness, config = setup
+    network = QNetwork(env.num_actions, config.hidden, config.conv_channels, config.use_grid)
+
+    def factory(p):
+        return q_policy(network, p)
+
+    maps = make_map_set(jax.random.key(5), family_generator("random", 6, 6), params, 6)
+    key = jax.random.key(1)
+    results = evaluate_seeds(
+        env, factory, hybrid_run.params, maps, params, key, hybrid_run.waypoints,
+        method="ga_ddqn", seeds=SEEDS, chunk_size=4,
+    )  # fmt: skip
+    assert [r.meta["seed"] for r in results] == list(SEEDS)
+    for i, result in enumerate(results):
+        one = jax.tree.map(lambda x, i=i: x[i], hybrid_run.params)
+        single = evaluate_policy(
+            env, q_policy(network, one), maps, params, key, hybrid_run.waypoints[i]
+        )
+        for budget in result.budgets:
+            np.testing.assert_allclose(
+                result.per_map[budget].coverage, single.per_map[budget].coverage, atol=1e-3
+            )
+        np.testing.assert_array_equal(result.lower_bound, single.lower_bound)
+    combined = combine_seeds(results, jax.random.key(2))
+    seed_means = [r.summary["T100"].coverage_mean for r in results]
+    s = combined.summary["T100"]
+    assert s.coverage_mean == pytest.approx(np.mean(seed_means))
+    assert min(seed_means) - 1e-9 <= s.coverage_ci[0] <= s.coverage_ci[1] <= max(seed_means) + 1e-9
+    assert combined.meta["ci_over"] == "seeds" and len(combined.meta["per_seed"]) == 2
+    with pytest.raises(ValueError, match="leading seed axis"):
+        evaluate_seeds(env, factory, hybrid_run.params, maps, params, key, method="x", seeds=(0,))
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"num_agents": (0,)}, "num_agents"),
+        ({"num_agents": (1, 1)}, "distinct"),
+        ({"num_agents": (60,)}, "too many"),
+        ({"seeds": ()}, "seeds"),
+        ({"num_maps": 0}, "num_maps"),
+        ({"knowledge": "psychic"}, "knowledge"),
+        ({"budgets": ("T25",)}, "T100"),
+        ({"train_env_steps": 0}, "train_env_steps"),
+    ],
+)
+def test_reproduce_config_rejects_bad_values(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        ReproduceConfig(**kwargs)
+
+
+def test_reproduce_config_scales_training_with_agents():
+    config = ReproduceConfig()
+    steps = [config.dqn_config(n).env_steps for n in (1, 2, 5)]
+    assert steps[0] > steps[1] > steps[2] > 0
+    chunk = config.dqn.chunk_env_steps
+    assert all((s - config.dqn.warmup_env_steps) % chunk == 0 for s in steps)
+    assert config.ga_config(5).num_waypoints == 12 and config.ga_config(1).num_waypoints == 4

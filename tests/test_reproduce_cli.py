@@ -1,0 +1,166 @@
+"""The study commands end to end on a tiny config: reproduce (--force / --resume), train,
+evaluate, ga, render, bench, and their argument errors."""
+
+import csv
+import json
+
+import pytest
+
+from jaxgen.cli import main
+from jaxgen.evaluate import BUDGETS as REPRODUCE_BUDGETS
+from jaxgen.reproduce import METHODS
+
+# One agent count, 8 held-out maps, a 4 x 1 GA on 2 maps, B = 8 envs, ~18k env steps per seed.
+TINY = [
+    "--agents", "1", "--maps", "8", "--seeds", "0", "1", "--train-steps", "18000",
+    "--ga-population", "4", "--ga-generations", "1", "--ga-maps", "2", "--num-envs", "8",
+    "--no-progress",
+]  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def reproduced(tmp_path_factory):
+    out = tmp_path_factory.mktemp("reproduce") / "run"
+    assert main(["reproduce", *TINY, "--out", str(out)]) == 0
+    return out
+
+
+def _rows(out):
+    return json.loads((out / "results.json").read_text())["rows"]
+
+
+def test_reproduce_writes_every_output(reproduced):
+    for name in (
+        "table1.md", "table1.csv", "results.json", "fig3_random_waypoints.png",
+        "fig4_ga_waypoints.png", "fig5_ga_fitness.png", "fig6_coverage_vs_agents.png",
+        "coverage_vs_steps.png", "hybrid_episode.gif",
+    ):  # fmt: skip
+        assert (reproduced / name).stat().st_size > 0, name
+    doc = json.loads((reproduced / "results.json").read_text())
+    assert doc["schema"] == "jaxgen-reproduce-v1"
+    rows = doc["rows"]
+    assert {(r["method"], r["budget"]) for r in rows} == {
+        (m, b) for m in METHODS for b in REPRODUCE_BUDGETS
+    }
+    assert {r["num_agents"] for r in rows} == {1}
+    for row in rows:
+        assert set(row) >= {
+            "coverage_mean", "coverage_ci", "steps_to_90", "steps_to_100", "overlap",
+            "collisions", "makespan_over_lb",
+        }  # fmt: skip
+        if row["method"] == "lower_bound":
+            assert row["coverage_mean"] is None
+        else:
+            low, high = row["coverage_ci"]
+            assert 0.0 <= low <= row["coverage_mean"] <= high <= 100.0
+        assert row["ci_over"] == ("seeds" if row["method"] in ("ga", "ddqn", "ga_ddqn") else "maps")
+    meta = doc["meta"]
+    assert meta["seeds"] == [0, 1] and len(meta["map_set_sha256"]) == 64
+    assert meta["jaxgen_version"] and meta["jax_version"] and "waypoint_protocol" in meta
+    assert len(doc["per_seed"]["ga_ddqn-n1"]) == 2
+    with open(reproduced / "table1.csv") as f:
+        table = list(csv.DictReader(f))
+    assert len(table) == len(rows)
+    text = (reproduced / "table1.md").read_text()
+    assert "ga_ddqn" in text and "(paper)" in text and meta["map_set_sha256"] in text
+
+
+def test_existing_folder_is_not_overwritten_without_force(reproduced, capsys):
+    before = (reproduced / "results.json").read_bytes()
+    assert main(["reproduce", *TINY, "--out", str(reproduced)]) == 2
+    err = capsys.readouterr().err
+    assert "--force" in err and err.count("\n") == 1
+    assert (reproduced / "results.json").read_bytes() == before
+
+
+def test_resume_reuses_finished_pieces_and_retrains_lost_ones(reproduced, capsys):
+    rows = _rows(reproduced)
+    # As if killed after Stage 1: the trained hybrid and its evaluation are gone.
+    for name in ("train_ga_ddqn-n1.pkl", "ga_ddqn-n1.pkl"):
+        (reproduced / "parts" / name).unlink()
+    assert main(["reproduce", *TINY, "--out", str(reproduced), "--resume", "--no-figures"]) == 0
+    out = capsys.readouterr().out
+    assert "reused" in out
+    assert _rows(reproduced) == rows  # same seeds, same numbers
+
+
+def test_resume_with_other_options_is_refused(reproduced, capsys):
+    args = [*TINY, "--out", str(reproduced), "--resume"]
+    args[args.index("--maps") + 1] = "9"
+    assert main(["reproduce", *args]) == 2
+    assert "another config" in capsys.readouterr().err
+
+
+def test_force_reruns_from_scratch_with_the_same_numbers(reproduced, tmp_path):
+    rows = _rows(reproduced)
+    out = tmp_path / "again"
+    out.mkdir()
+    (out / "user-notes.txt").write_text("keep me")
+    assert main(["reproduce", *TINY, "--out", str(out), "--force", "--no-figures"]) == 0
+    assert _rows(out) == rows
+    assert (out / "user-notes.txt").read_text() == "keep me"
+
+
+@pytest.mark.parametrize(
+    "args, name",
+    [
+        (["reproduce", "--agents", "0"], "--agents"),
+        (["reproduce", "--agents", "60"], "--agents"),
+        (["reproduce", "--agents", "1", "1"], "--agents"),
+        (["reproduce", "--maps", "0"], "--maps"),
+        (["reproduce", "--density", "1.5"], "--density"),
+        (["reproduce", "--seeds", "-1"], "--seeds"),
+        (["reproduce", "--ga-population", "0"], "--ga-population"),
+        (["reproduce", "--resume"], "--resume"),
+        (["reproduce", "--knowledge", "psychic"], "--knowledge"),
+        (["evaluate", "--method", "oracle"], "--method"),
+        (["evaluate", "--agents", "0"], "--agents"),
+        (["evaluate", "--policy", "/nonexistent/p.msgpack"], "--policy"),
+        (["train", "--train-steps", "0"], "--train-steps"),
+        (["ga", "--population", "1"], "--population"),
+        (["bench", "nosuchbench"], "nosuchbench"),
+        (["nosuchcommand"], "nosuchcommand"),
+    ],
+)
+def test_bad_arguments_exit_2_with_one_line(args, name, tmp_path, capsys):
+    assert main([*args, "--out", str(tmp_path / "o")] if args[0] != "bench" else args) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("jaxgen: error:") and name in err and err.count("\n") == 1
+    assert not (tmp_path / "o").exists()
+
+
+def test_unwritable_output_folder_exits_2(tmp_path, capsys):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    assert main(["reproduce", *TINY, "--out", str(blocker / "sub")]) == 2
+    assert "--out" in capsys.readouterr().err
+
+
+def test_ga_train_evaluate_render_commands(tmp_path, capsys):
+    ga_out = tmp_path / "ga"
+    args = ["--agents", "2", "--population", "4", "--generations", "1", "--ga-maps", "2"]
+    assert main(["ga", *args, "--seeds", "0", "1", "--out", str(ga_out)]) == 0
+    doc = json.loads((ga_out / "ga.json").read_text())
+    assert len(doc["best"]) == 2 and len(doc["best"][0]) == 8  # k(2) = 8 waypoints per seed
+    assert (ga_out / "fitness.png").stat().st_size > 0
+
+    train_out = tmp_path / "train"
+    train = ["--agents", "1", "--train-steps", "18000", "--num-envs", "8", "--no-progress"]
+    assert main(["train", *train, "--out", str(train_out)]) == 0
+    summary = json.loads((train_out / "training.json").read_text())
+    assert summary["method"] == "ddqn" and summary["policies"] == ["policy-seed0.msgpack"]
+
+    eval_out = tmp_path / "eval"
+    policy = str(train_out / "policy-seed0.msgpack")
+    assert main(["evaluate", "--policy", policy, "--maps", "8", "--out", str(eval_out)]) == 0
+    rows = json.loads((eval_out / "results.json").read_text())["rows"]
+    assert {r["method"] for r in rows} == {"ddqn"} and len(rows) == 4
+    greedy_out = tmp_path / "greedy"
+    assert main(["evaluate", "--method", "greedy", "--maps", "8", "--out", str(greedy_out)]) == 0
+    assert (greedy_out / "coverage.png").exists()
+
+    render_out = tmp_path / "render"
+    render = ["render", "--policy", "greedy", "--agents", "2", "--steps", "20"]
+    assert main([*render, "--out", str(render_out)]) == 0
+    assert json.loads((render_out / "summary.json").read_text())["policy"] == "greedy"
+    assert (render_out / "episode.gif").stat().st_size > 0
