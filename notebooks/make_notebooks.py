@@ -131,7 +131,7 @@ elif SIZE == "quick":
     config = quick_config()
 else:
     config = ReproduceConfig(
-        num_agents=(1, 2), seeds=(0, 1), num_maps=16,
+        num_agents=(2,), seeds=(0, 1), num_maps=16,
         ga=GAConfig(population_size=4, generations=1, num_maps=2, rollout_steps=100),
         dqn=DQNConfig(num_envs=8, chunk_iterations=25, buffer_size=2000, batch_size=32,
                       learning_starts=400, epsilon_decay_steps=1000, target_update_period=20,
