@@ -1,0 +1,14 @@
+"""jaxgen's jitted env behind other libraries' interfaces (optional extras).
+
+  * ``jaxgen.adapters.gymnasium_env``: ``CoverageEnv`` (a ``gymnasium.Env``: the team is one
+    agent with a ``MultiDiscrete([4] * n)`` action, ``Discrete(4)`` for n = 1) and
+    ``CoverageVectorEnv`` (a ``gymnasium.vector.VectorEnv`` of B envs in one jitted, vmapped
+    step with same-step auto-reset). Extra: ``pip install 'jaxgen[gym]'``.
+  * ``jaxgen.adapters.pettingzoo_env``: ``CoverageParallelEnv`` (a PettingZoo ``ParallelEnv``,
+    one agent per robot). Extra: ``pip install 'jaxgen[pettingzoo]'``.
+
+Both pass their library's own API checker (tested). Observations are numpy copies of jaxgen's
+``Observation`` (grid window as uint8 0/1, features float32 in [0, 1], action mask as int8 (PettingZoo's mask dtype)).
+The step is jaxgen's jitted step; the per-call host transfer is the adapter's cost (use
+``CoverageVectorEnv`` with a large B, or jaxgen's own API, for throughput).
+"""

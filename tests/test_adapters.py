@@ -1,0 +1,54 @@
+"""The Gymnasium and PettingZoo adapters pass their libraries' own API checkers."""
+
+import numpy as np
+import pytest
+
+gym = pytest.importorskip("gymnasium")
+pytest.importorskip("pettingzoo")
+
+from gymnasium.utils.env_checker import check_env  # noqa: E402
+from pettingzoo.test import parallel_api_test  # noqa: E402
+
+from jaxgen.adapters.gymnasium_env import CoverageEnv, CoverageVectorEnv  # noqa: E402
+from jaxgen.adapters.pettingzoo_env import CoverageParallelEnv  # noqa: E402
+
+
+@pytest.mark.parametrize("kwargs", [{}, {"num_agents": 3}, {"flatten": True}])
+def test_gymnasium_env_passes_check_env(kwargs):
+    env = CoverageEnv(6, 7, max_steps=20, **kwargs)
+    check_env(env, skip_render_check=True)
+
+
+def test_gymnasium_env_same_seed_same_episode_and_bad_action():
+    env = CoverageEnv(6, 7, num_agents=2, max_steps=10)
+    runs = []
+    for _ in range(2):
+        obs, _ = env.reset(seed=3)
+        rewards = [env.step([t % 4, (t + 1) % 4])[1] for t in range(10)]
+        runs.append((obs["features"].copy(), rewards))
+    np.testing.assert_array_equal(runs[0][0], runs[1][0])
+    assert runs[0][1] == runs[1][1]
+    with pytest.raises(ValueError, match="2 move"):
+        env.step([0, 7])
+    *_, truncated, info = env.step([0, 0])
+    assert 0.0 < info["coverage"] <= 1.0
+
+
+def test_vector_env_autoresets_in_the_same_step():
+    env = CoverageVectorEnv(num_envs=4, height=6, width=7, num_agents=2, max_steps=5, pool_size=8)
+    obs, _ = env.reset(seed=0)
+    assert env.observation_space.contains(obs)
+    for _ in range(5):
+        obs, reward, term, trunc, infos = env.step(env.action_space.sample())
+    assert reward.shape == (4,) and (term | trunc).all()  # every episode ends at T = 5
+    assert infos["_final_obs"].all() and infos["final_obs"][0]["grid"].shape == obs["grid"][0].shape
+    assert env.observation_space.contains(obs)
+
+
+def test_pettingzoo_parallel_env_passes_parallel_api_test():
+    env = CoverageParallelEnv(6, 7, 3, max_steps=30)
+    parallel_api_test(env, num_cycles=100)
+    obs, _ = env.reset(seed=1)
+    assert set(obs) == {"agent_0", "agent_1", "agent_2"}
+    with pytest.raises(ValueError, match="missing"):
+        env.step({"agent_0": 0})
