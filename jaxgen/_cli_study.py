@@ -61,6 +61,9 @@ def add_commands(commands: Any, common: Any) -> None:
     rep.add_argument("--num-envs", type=int, default=None, help="parallel training envs B")
     rep.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
     rep.add_argument("--no-figures", action="store_true", help="tables and results.json only")
+    rep.add_argument(
+        "--devices", type=int, default=None, help="split training seeds over this many devices"
+    )
     rep.set_defaults(handler=run_reproduce)
 
     train = commands.add_parser(
@@ -76,6 +79,9 @@ def add_commands(commands: Any, common: Any) -> None:
         "--waypoints", choices=("none", "ga"), default="none", help="none: DDQN; ga: GA+DDQN"
     )
     train.add_argument("--resume", action="store_true", help="resume from --out's checkpoints")
+    train.add_argument(
+        "--devices", type=int, default=None, help="split the seeds over this many devices"
+    )
     train.set_defaults(handler=run_train)
 
     ev = commands.add_parser(
@@ -147,6 +153,24 @@ def _check_seeds(seeds: list[int] | None) -> None:
         raise UsageError(f"--seeds must be distinct, got {seeds}")
 
 
+def _mesh(args: argparse.Namespace, num_seeds: int) -> Any:
+    """The mesh of ``--devices`` (None: one device), checked against the seeds."""
+    if args.devices is None:
+        return None
+    import jax
+
+    from jaxgen.distributed import make_mesh
+
+    available = jax.device_count()
+    if not 1 <= args.devices <= available:
+        raise UsageError(
+            f"--devices must be in [1, {available}] (devices JAX sees), got {args.devices}"
+        )
+    if num_seeds % args.devices:
+        raise UsageError(f"--devices {args.devices} must divide the number of seeds ({num_seeds})")
+    return make_mesh(args.devices)
+
+
 def _out(args: argparse.Namespace, command: str, tag: str) -> Path:
     out = Path(args.out) if args.out else _fresh_folder(Path("results") / command, tag)
     return out
@@ -207,6 +231,7 @@ def run_reproduce(args: argparse.Namespace) -> int:
     except ValueError as err:
         raise UsageError(str(err)) from None
 
+    mesh = _mesh(args, len(config.seeds))
     tag = ("quick-" if args.quick else "") + f"seed{config.seeds[0]}"
     out = _out(args, "reproduce", tag)
     if args.resume:
@@ -230,6 +255,7 @@ def run_reproduce(args: argparse.Namespace) -> int:
             resume=args.resume,
             progress=not args.no_progress,
             log=console.print if args.no_progress else None,
+            mesh=mesh,
         )
     except ValueError as err:
         if "another config" in str(err) or "earlier run" in str(err):
@@ -282,6 +308,7 @@ def run_train(args: argparse.Namespace) -> int:
         dqn = dataclasses.replace(dqn, total_env_steps=warm + chunks * chunk)
     except ValueError as err:
         raise UsageError(f"--num-envs/--train-steps: {err}") from None
+    mesh = _mesh(args, len(args.seeds))
     out = _out(args, "train", f"n{n}-seed{args.seeds[0]}")
     if not args.resume:
         _prepare_out(out, args.force)
@@ -293,7 +320,7 @@ def run_train(args: argparse.Namespace) -> int:
         env, _, _ = _controllers(args.height, args.width, n, args.knowledge)
         result = run_training(
             env, dqn, seeds, env_params=params, checkpoint_dir=out / "checkpoints",
-            resume=args.resume, progress=not args.no_progress, tag={"method": "ddqn"},
+            resume=args.resume, progress=not args.no_progress, tag={"method": "ddqn"}, mesh=mesh,
         )  # fmt: skip
         waypoints = None
     else:
@@ -307,7 +334,7 @@ def run_train(args: argparse.Namespace) -> int:
         hybrid = run_hybrid(
             env, ga_config, dqn, fitness, seeds, env_params=params, ga_stage=stage,
             checkpoint_dir=out / "checkpoints", resume=args.resume,
-            progress=not args.no_progress,
+            progress=not args.no_progress, mesh=mesh,
         )  # fmt: skip
         result, waypoints = hybrid.training, stage.best
         extra["ga"] = stage.to_dict()

@@ -224,6 +224,7 @@ def run_hybrid(
     resume: bool = False,
     progress: bool = True,
     stop_after_chunks: int | None = None,
+    mesh: Any = None,
 ) -> HybridResult:
     """Algorithm 1 for S seeds on the host: one vmapped GA, then chunked vmapped training.
 
@@ -233,7 +234,8 @@ def run_hybrid(
       seeds: training seeds (see the module docstring for their keys).
       ga_stage: a Stage 1 already run for these seeds (e.g. the GA-only search, which is the same
         computation); None runs it.
-      checkpoint_dir, resume, progress, stop_after_chunks: as for ``jaxgen.dqn.run_training``.
+      checkpoint_dir, resume, progress, stop_after_chunks, mesh: as for
+        ``jaxgen.dqn.run_training`` (``mesh`` splits the seeds across devices).
 
     Raises:
       ValueError: mismatched env/GA/fitness, a ``ga_stage`` of other seeds or k, bad training
@@ -258,6 +260,7 @@ def run_hybrid(
         resume=resume,
         progress=progress,
         stop_after_chunks=stop_after_chunks,
+        mesh=mesh,
         tag={"method": "ga_ddqn", "waypoint_protocol": WAYPOINT_PROTOCOL},
     )
     return HybridResult(ga=ga_stage, training=training)

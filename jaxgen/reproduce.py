@@ -292,6 +292,7 @@ def run_reproduce(
     progress: bool = True,
     cache_dir: str | Path | None = None,
     log: Callable[[str], None] | None = None,
+    mesh: Any = None,
 ) -> ReproduceResult:
     """Runs the study into ``out`` (pieces in ``out/parts``; see the module docstring).
 
@@ -303,6 +304,8 @@ def run_reproduce(
       progress: rich progress bars.
       cache_dir: held-out map cache (default ``$JAXGEN_CACHE_DIR/mapsets``).
       log: called with one line per finished piece (default: the progress console).
+      mesh: a ``jaxgen.distributed.make_mesh`` mesh: training seeds are split across its devices
+        (the numbers do not depend on it, up to float32 round-off).
 
     Raises:
       ValueError: ``resume`` with a different saved config, or pieces left from another run
@@ -421,12 +424,12 @@ def run_reproduce(
                     if method == "ddqn":
                         tr = run_training(
                             env_m, dqn_config, seeds, env_params=params, checkpoint_dir=ckpt,
-                            resume=True, progress=progress, tag={"method": "ddqn"},
+                            resume=True, progress=progress, tag={"method": "ddqn"}, mesh=mesh,
                         )  # fmt: skip
                     else:
                         tr = run_hybrid(
                             env_m, ga_config, dqn_config, fitness_fn, seeds, env_params=params,
-                            ga_stage=stage, checkpoint_dir=ckpt, resume=True, progress=progress,
+                            ga_stage=stage, checkpoint_dir=ckpt, resume=True, progress=progress, mesh=mesh,
                         ).training  # fmt: skip
                     return {
                         "params": jax.device_get(tr.params),

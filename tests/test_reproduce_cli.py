@@ -118,6 +118,7 @@ def test_force_reruns_from_scratch_with_the_same_numbers(reproduced, tmp_path):
         (["evaluate", "--policy", "/nonexistent/p.msgpack"], "--policy"),
         (["train", "--train-steps", "0"], "--train-steps"),
         (["ga", "--population", "1"], "--population"),
+        (["reproduce", "--devices", "99"], "--devices"),
         (["bench", "nosuchbench"], "nosuchbench"),
         (["nosuchcommand"], "nosuchcommand"),
     ],

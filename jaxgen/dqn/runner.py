@@ -89,6 +89,7 @@ def run_training(
     tag: dict | None = None,
     time_budget_s: float | None = None,
     snapshot_every: int | None = None,
+    mesh: Any = None,
 ) -> TrainResult:
     """Trains ``len(seeds)`` seeds in one vmapped run.
 
@@ -110,6 +111,9 @@ def run_training(
         (compilation excluded); the result says how many chunks ran.
       snapshot_every: keep a host copy of the parameters every this many chunks (learning
         curves); the time spent copying is not counted as training time.
+      mesh: a ``jaxgen.distributed.make_mesh`` mesh: the seeds axis of the whole training state
+        is split across its devices (``len(seeds)`` must be a multiple of the device count);
+        each seed's numbers are the same as on one device.
 
     Raises:
       ValueError: bad arguments, or an incompatible / corrupted checkpoint.
@@ -174,6 +178,13 @@ def run_training(
             start = resumed_from = latest
     if start == 0:
         runner = init_fn(keys)
+    if mesh is not None:
+        from jaxgen.distributed import check_divisible, shard_leading
+
+        check_divisible(len(seeds), mesh, "len(seeds)")
+        runner = shard_leading(runner, mesh)
+        if per_seed:
+            wp_seeds = shard_leading(wp_seeds, mesh)
     jax.block_until_ready(runner)
     compile_s = time.perf_counter() - started
 

@@ -1,0 +1,159 @@
+"""Scale-out on JAX's own machinery: a 1-D ``Mesh`` over devices, ``NamedSharding`` of batch axes.
+
+Everything jaxgen batches is embarrassingly parallel along one leading axis (envs, GA
+individuals, training seeds), so one mesh axis ``"batch"`` serves all of them: arrays are split
+along their leading axis, parameters stay replicated, and ``jit`` (GSPMD) partitions the
+vmapped computation; no code changes inside the jitted functions.
+
+  * ``make_mesh(num_devices)``: the mesh (all devices by default).
+  * ``shard_leading(tree, mesh)``: device_put every leaf split along axis 0 (size must divide).
+  * ``replicate(tree, mesh)``: every leaf on every device.
+  * ``sharded_fitness(fitness_fn, mesh)``: a GA fitness whose population is sharded across the
+    mesh inside ``evolve`` (``with_sharding_constraint``): the population is scored in parallel.
+  * ``jaxgen.dqn.run_training(..., mesh=mesh)`` shards the vmapped seeds (S % devices == 0).
+  * ``initialize()``: ``jax.distributed.initialize`` from environment variables, for several
+    hosts (see the README, "Several devices and hosts").
+
+Per-element results are the same bits as on one device: every env, individual or seed is
+computed by the same program on one device; only the placement differs (tested with
+``--xla_force_host_platform_device_count``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from typing import Any
+
+import jax
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+from jaxgen.ga.fitness import FitnessFn
+
+AXIS = "batch"
+ENV_COORDINATOR = "JAXGEN_COORDINATOR"  # host:port of process 0
+ENV_NUM_PROCESSES = "JAXGEN_NUM_PROCESSES"
+ENV_PROCESS_ID = "JAXGEN_PROCESS_ID"
+
+
+def make_mesh(num_devices: int | None = None) -> Mesh:
+    """A 1-D mesh with axis ``"batch"`` over the first ``num_devices`` devices (None: all).
+
+    Raises:
+      ValueError: ``num_devices`` is not in [1, jax.device_count()].
+    """
+    devices = jax.devices()
+    if num_devices is None:
+        num_devices = len(devices)
+    if (
+        isinstance(num_devices, bool)
+        or not isinstance(num_devices, int)
+        or not (1 <= num_devices <= len(devices))
+    ):
+        raise ValueError(
+            f"num_devices must be an integer in [1, {len(devices)}] (the devices JAX sees), got"
+            f" {num_devices!r}"
+        )
+    return Mesh(np.array(devices[:num_devices]), (AXIS,))
+
+
+def batch_sharding(mesh: Mesh) -> NamedSharding:
+    """Split along the leading axis."""
+    return NamedSharding(mesh, PartitionSpec(AXIS))
+
+
+def replicated(mesh: Mesh) -> NamedSharding:
+    return NamedSharding(mesh, PartitionSpec())
+
+
+def check_divisible(size: int, mesh: Mesh, what: str) -> None:
+    devices = mesh.devices.size
+    if size % devices:
+        raise ValueError(f"{what} = {size} must be a multiple of the {devices} devices of the mesh")
+
+
+def shard_leading(tree: Any, mesh: Mesh) -> Any:
+    """``device_put`` of every leaf split along its leading axis (which the device count divides).
+
+    Raises:
+      ValueError: a leaf is a scalar or its leading axis is not a multiple of the devices.
+    """
+    for leaf in jax.tree.leaves(tree):
+        if np.ndim(leaf) == 0:
+            raise ValueError("shard_leading needs arrays with a leading batch axis, got a scalar")
+        check_divisible(np.shape(leaf)[0], mesh, "the leading axis")
+    return jax.device_put(tree, batch_sharding(mesh))
+
+
+def replicate(tree: Any, mesh: Mesh) -> Any:
+    """``device_put`` of every leaf to every device of the mesh."""
+    return jax.device_put(tree, replicated(mesh))
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class _ShardedScore:
+    fitness_fn: FitnessFn
+    mesh: Mesh
+
+    def __call__(self, key: jax.Array, population: jax.Array) -> jax.Array:
+        population = jax.lax.with_sharding_constraint(population, batch_sharding(self.mesh))
+        scores = self.fitness_fn(key, population)
+        return jax.lax.with_sharding_constraint(scores, batch_sharding(self.mesh))
+
+
+def sharded_fitness(fitness_fn: FitnessFn, mesh: Mesh) -> FitnessFn:
+    """``fitness_fn`` with its population split across ``mesh`` (P must divide by the devices).
+
+    Use it in place of ``fitness_fn`` in ``jaxgen.ga.evolve``; the scores are the same numbers.
+    """
+    return FitnessFn(
+        name=f"{fitness_fn.name}@{mesh.devices.size}dev",
+        score=_ShardedScore(fitness_fn, mesh),
+        height=fitness_fn.height,
+        width=fitness_fn.width,
+        num_waypoints=fitness_fn.num_waypoints,
+    )
+
+
+def initialize(
+    coordinator: str | None = None,
+    num_processes: int | None = None,
+    process_id: int | None = None,
+) -> bool:
+    """``jax.distributed.initialize`` from arguments or the environment; True if it ran.
+
+    Reads ``JAXGEN_COORDINATOR`` (``host:port`` of process 0), ``JAXGEN_NUM_PROCESSES`` and
+    ``JAXGEN_PROCESS_ID`` when the arguments are None. With none of them set it does nothing and
+    returns False (one host). Call it before any other JAX call.
+
+    Raises:
+      ValueError: only some of the three are set, or the numbers are not valid.
+    """
+    coordinator = coordinator or os.environ.get(ENV_COORDINATOR)
+    num = num_processes if num_processes is not None else os.environ.get(ENV_NUM_PROCESSES)
+    pid = process_id if process_id is not None else os.environ.get(ENV_PROCESS_ID)
+    given = [v is not None and v != "" for v in (coordinator, num, pid)]
+    if not any(given):
+        return False
+    if not all(given):
+        raise ValueError(
+            f"multi-host needs all of {ENV_COORDINATOR}, {ENV_NUM_PROCESSES} and {ENV_PROCESS_ID}"
+            f" (got coordinator={coordinator!r}, num_processes={num!r}, process_id={pid!r})"
+        )
+    try:
+        num, pid = int(num), int(pid)
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"{ENV_NUM_PROCESSES} and {ENV_PROCESS_ID} must be integers, got {num!r}, {pid!r}"
+        ) from None
+    if num < 1 or not 0 <= pid < num:
+        raise ValueError(
+            f"need num_processes >= 1 and 0 <= process_id < num_processes, got {num}, {pid}"
+        )
+    if ":" not in str(coordinator):
+        raise ValueError(f"{ENV_COORDINATOR} must be host:port, got {coordinator!r}")
+    # CPU processes need a collectives backend for cross-process sums (no effect on GPU/TPU).
+    jax.config.update("jax_cpu_collectives_implementation", "gloo")
+    jax.distributed.initialize(coordinator_address=coordinator, num_processes=num, process_id=pid)
+    return True
