@@ -490,15 +490,33 @@ def sb3_unavailable() -> str | None:
     return None
 
 
+SB3_ENV = {"kind": "adapter"}  # set by --sb3-env
+
+
+def _sb3_env() -> Any:
+    """The env SB3 trains on: jaxgen's Gymnasium adapter (default) or the plain NumPy env."""
+    if SB3_ENV["kind"] == "adapter":
+        from jaxgen.adapters.gymnasium_env import CoverageEnv
+
+        return CoverageEnv(SIDE, SIDE, num_agents=1, flatten=True)
+    from bench.numpy_grid_env import NumpyGridCoverage
+
+    return NumpyGridCoverage(SIDE, SIDE)
+
+
+def _sb3_env_name() -> str:
+    if SB3_ENV["kind"] == "adapter":
+        return f"jaxgen.adapters.gymnasium_env.CoverageEnv({SIDE}, {SIDE}, flatten=True)"
+    return f"bench.numpy_grid_env.NumpyGridCoverage({SIDE}, {SIDE})"
+
+
 def _sb3_model(settings: Settings, seed: int) -> Any:
     """A fresh SB3 DQN with its defaults except ``learning_starts``, past its warm-up."""
     from stable_baselines3 import DQN
 
-    from bench.numpy_grid_env import NumpyGridCoverage
-
     model = DQN(
         "MlpPolicy",
-        NumpyGridCoverage(SIDE, SIDE),
+        _sb3_env(),
         learning_starts=settings.sb3_learning_starts,
         seed=seed,
         device="cpu",
@@ -516,8 +534,6 @@ def measure_sb3(settings: Settings, seed: int = 0) -> dict[str, Any]:
     whichever is faster.
     """
     import torch
-
-    from bench.numpy_grid_env import NumpyGridCoverage
 
     probe = {}
     for threads in sorted({1, torch.get_num_threads()}):
@@ -539,9 +555,9 @@ def measure_sb3(settings: Settings, seed: int = 0) -> dict[str, Any]:
         times.append(time.perf_counter() - start)
     median_s = statistics.median(times)
 
-    # The NumPy env alone, uniformly random actions, for scale.
+    # The env alone, uniformly random actions, for scale.
     rng = np.random.default_rng(seed)
-    env = NumpyGridCoverage(SIDE, SIDE)
+    env = _sb3_env()
     env.reset(seed=seed)
     env_only_steps = 5_000
     start = time.perf_counter()
@@ -552,7 +568,7 @@ def measure_sb3(settings: Settings, seed: int = 0) -> dict[str, Any]:
     env_only_s = time.perf_counter() - start
     return {
         "algorithm": "stable_baselines3.DQN('MlpPolicy')",
-        "env": "bench.numpy_grid_env.NumpyGridCoverage(10, 10)",
+        "env": _sb3_env_name(),
         "observation_size": int(env.observation_space.shape[0]),
         "learning_starts": settings.sb3_learning_starts,
         "batch_size": model.batch_size,
@@ -717,12 +733,12 @@ def print_results(
         probes = ", ".join(f"{t} threads {si(v)}" for t, v in sb3["thread_probe"].items())
         console.print(
             f"Peer: SB3 DQN (torch CPU, {sb3['torch_threads']} thread(s); probe: {probes} "
-            f"steps/s) on NumpyGridCoverage (obs {sb3['observation_size']} floats): "
+            f"steps/s) on {sb3['env']} (obs {sb3['observation_size']} floats): "
             f"[bold]{si(sb3['env_steps_per_s'])} env-steps/s[/bold], median of "
             f"{len(sb3['repeat_s'])} x {sb3['block_steps']} steps after learning_starts="
             f"{sb3['learning_starts']} (batch {sb3['batch_size']} every {sb3['train_freq']} "
             f"steps = {sb3['samples_per_env_step']:g} samples/env step; jaxgen default: "
-            f"{reference['samples_per_env_step']:g} at B={reference['num_envs']}). The NumPy env "
+            f"{reference['samples_per_env_step']:g} at B={reference['num_envs']}). The env "
             f"alone: {si(sb3['numpy_env_only_steps_per_s'])} steps/s.",
             soft_wrap=True,
         )
@@ -770,6 +786,12 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--repeats", type=int, default=None, help="timed chunks per config")
     parser.add_argument("--sb3-steps", type=int, default=None, help="timed SB3 steps")
     parser.add_argument("--no-sb3", action="store_true", help="skip the Stable-Baselines3 peer")
+    parser.add_argument(
+        "--sb3-env",
+        choices=("adapter", "numpy"),
+        default="adapter",
+        help="SB3 trains on jaxgen's Gymnasium adapter (same env) or the plain NumPy env",
+    )
     parser.add_argument("--no-profile", action="store_true", help="skip the chunk profile")
     parser.add_argument(
         "--chunk-iterations",
@@ -782,6 +804,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
+    SB3_ENV["kind"] = args.sb3_env
     settings = QUICK if args.quick else FULL
     overrides: dict[str, Any] = {}
     if args.repeats is not None:

@@ -34,6 +34,9 @@ BENCHES = (
     "env_throughput",
     "ga_throughput",
     "train_throughput",
+    "device_scaling",
+    "numpy_peer",
+    "suite",
     "heldout_baselines",
     "dqn_learning",
 )
@@ -107,10 +110,14 @@ def add_commands(commands: Any, common: Any) -> None:
     ga.set_defaults(handler=run_ga)
 
     bench = commands.add_parser(
-        "bench", help="run the benchmark scripts of bench/ (source checkout)", formatter_class=fmt
+        "bench",
+        help="run the benchmark suite (bench/suite.py) or single bench/ scripts (source checkout)",
+        description="Without names: the whole suite (env, GA, training, device scaling, peers)"
+        " -> bench/results/<date>.json, <date>.md and a PNG. With names: those scripts only.",
+        formatter_class=fmt,
     )
     bench.add_argument("names", nargs="*", default=[], help=f"subset of {', '.join(BENCHES)}")
-    bench.add_argument("--quick", action="store_true", help="each script's --quick mode")
+    bench.add_argument("--quick", action="store_true", help="the small version of each")
     bench.set_defaults(handler=run_bench)
 
 
@@ -537,7 +544,7 @@ def run_bench(args: argparse.Namespace) -> int:
     folder = bench_dir()
     if not folder.is_dir():
         raise UsageError(f"{folder} not found: `jaxgen bench` runs from a source checkout")
-    names = args.names or list(BENCHES)
+    names = args.names or ["suite"]
     for name in names:
         command = [sys.executable, str(folder / f"{name}.py")] + (["--quick"] if args.quick else [])
         print(f"$ {' '.join(command)}", flush=True)

@@ -1,0 +1,41 @@
+"""The benchmark suite runs end to end in --quick mode and writes its JSON, Markdown and plot."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from bench import numpy_peer
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_numpy_peer_follows_the_same_rules_as_jaxgen():
+    assert numpy_peer.check_against_jaxgen(num_episodes=6, num_steps=25) == 0
+
+
+@pytest.mark.slow
+def test_suite_quick_end_to_end(tmp_path):
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "bench" / "suite.py"), "--quick", "--out-dir", str(tmp_path)],
+        capture_output=True, text=True, timeout=1800, cwd=ROOT,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
+    (doc_path,) = tmp_path.glob("*-quick.json")
+    doc = json.loads(doc_path.read_text())
+    assert doc["mode"] == "quick" and doc["numpy_peer_mismatching_steps"] == 0
+    assert set(doc["parts"]) == {
+        "env_throughput",
+        "ga_throughput",
+        "train_throughput",
+        "device_scaling",
+    }
+    for name in doc["parts"]:
+        assert "error" not in doc["results"][name], doc["results"][name]
+    assert [r["devices"] for r in doc["results"]["device_scaling"]["rows"]] == [1, 2]
+    numpy_checks = [c for c in doc["checks"] if "NumPy peer" in c["comparison"]]
+    assert numpy_checks and all(c["ratio"] > 0 for c in numpy_checks)
+    assert doc_path.with_suffix(".md").read_text().startswith("# jaxgen benchmark suite")
+    assert doc_path.with_suffix(".png").stat().st_size > 0
