@@ -52,3 +52,25 @@ def test_pettingzoo_parallel_env_passes_parallel_api_test():
     assert set(obs) == {"agent_0", "agent_1", "agent_2"}
     with pytest.raises(ValueError, match="missing"):
         env.step({"agent_0": 0})
+
+
+def test_jumanji_wrapper_is_jittable_vmappable_and_matches_its_specs():
+    pytest.importorskip("jumanji")
+    import jax
+    import jax.numpy as jnp
+
+    from jaxgen.adapters.jumanji_env import JumanjiCoverage
+    from jaxgen.env import GridCoverage
+
+    env = JumanjiCoverage(GridCoverage(6, 7, 2, max_steps=5))
+    state, ts = jax.jit(env.reset)(jax.random.key(0))
+    env.observation_spec.validate(ts.observation)
+    step = jax.jit(env.step)
+    types = []
+    for _ in range(5):
+        state, ts = step(state, env.action_spec.generate_value())
+        types.append(int(ts.step_type))
+    assert types == [1, 1, 1, 1, 2]  # MID x 4, then LAST at T = 5
+    states, tss = jax.vmap(env.reset)(jax.random.split(jax.random.key(1), 8))
+    states, tss = jax.vmap(env.step)(states, jnp.zeros((8, 2), jnp.int32))
+    assert tss.reward.shape == (8,) and tss.observation.features.shape == (8, 2, 13)

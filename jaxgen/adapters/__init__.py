@@ -6,6 +6,8 @@
     step with same-step auto-reset). Extra: ``pip install 'jaxgen[gym]'``.
   * ``jaxgen.adapters.pettingzoo_env``: ``CoverageParallelEnv`` (a PettingZoo ``ParallelEnv``,
     one agent per robot). Extra: ``pip install 'jaxgen[pettingzoo]'``.
+  * ``jaxgen.adapters.jumanji_env``: ``JumanjiCoverage``, a jumanji ``Environment`` (jittable,
+    vmappable; the ``bench`` extra has jumanji). gymnax-style code uses ``GridCoverage`` as is.
 
 Both pass their library's own API checker (tested). Observations are numpy copies of jaxgen's
 ``Observation`` (grid window as uint8 0/1, features float32 in [0, 1], action mask as int8 (PettingZoo's mask dtype)).
