@@ -572,7 +572,8 @@ def table1_markdown(result: ReproduceResult) -> str:
             "",
             "## Tight protocol (T = ceil(1.3 LB) per map)",
             "",
-            "coverage % [95% CI]; makespan / LB on the maps reaching 100% (share reaching 100%).",
+            "coverage % [95% CI]; makespan / LB on the maps reaching 100% within the budget (<= 1.3"
+            " by construction) and the share of maps that do.",
             "",
             "| method | " + " | ".join(f"n={n}" for n in agents) + " |",
             "|---|" + "---|" * len(agents),
