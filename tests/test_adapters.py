@@ -74,3 +74,12 @@ def test_jumanji_wrapper_is_jittable_vmappable_and_matches_its_specs():
     states, tss = jax.vmap(env.reset)(jax.random.split(jax.random.key(1), 8))
     states, tss = jax.vmap(env.step)(states, jnp.zeros((8, 2), jnp.int32))
     assert tss.reward.shape == (8,) and tss.observation.features.shape == (8, 2, 13)
+
+
+def test_render_returns_an_rgb_picture_and_bad_render_mode_is_refused():
+    env = CoverageEnv(6, 7, num_agents=2, render_mode="rgb_array")
+    env.reset(seed=0)
+    picture = env.render()
+    assert picture.ndim == 3 and picture.shape[-1] == 3 and picture.dtype == np.uint8
+    with pytest.raises(ValueError, match="render_mode"):
+        CoverageParallelEnv(6, 7, 2, render_mode="human")

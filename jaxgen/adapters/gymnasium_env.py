@@ -13,6 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 from gymnasium import spaces
 
+from jaxgen.adapters._core import check_render_mode, make_core, render_rgb
 from jaxgen.env import AutoReset, GridCoverage, constants
 from jaxgen.env.types import Observation
 
@@ -90,16 +91,10 @@ class CoverageEnv(gym.Env):
         flatten: bool = False,
         render_mode: str | None = None,
     ):
-        if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
-        self.core = GridCoverage(
-            height, width, num_agents, num_waypoints=num_waypoints, view_radius=view_radius,
-            max_steps=max_steps, knowledge=knowledge,
-        )  # fmt: skip
-        self.params = self.core.default_params.replace(
-            obstacle_density=float(density), max_steps=int(max_steps)
+        check_render_mode(render_mode)
+        self.core, self.params = make_core(
+            height, width, num_agents, num_waypoints, knowledge, max_steps, density, view_radius
         )
-        self.core.validate_params(self.params)
         self.flatten = bool(flatten)
         self.render_mode = render_mode
         self.observation_space = observation_space(self.core, self.flatten)
@@ -150,11 +145,7 @@ class CoverageEnv(gym.Env):
     def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array" or self._state is None:
             return None
-        from jaxgen.env import render
-
-        fig = render.render(self._state)
-        fig.canvas.draw()
-        return np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
+        return render_rgb(self._state)
 
 
 class CoverageVectorEnv(gym.vector.VectorEnv):
@@ -183,14 +174,9 @@ class CoverageVectorEnv(gym.vector.VectorEnv):
     ):
         if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
-        self.core = GridCoverage(
-            height, width, num_agents, num_waypoints=num_waypoints, max_steps=max_steps,
-            knowledge=knowledge,
-        )  # fmt: skip
-        self.params = self.core.default_params.replace(
-            obstacle_density=float(density), max_steps=int(max_steps)
+        self.core, self.params = make_core(
+            height, width, num_agents, num_waypoints, knowledge, max_steps, density
         )
-        self.core.validate_params(self.params)
         self.num_envs = num_envs
         self.flatten = bool(flatten)
         self.pool_size = pool_size

@@ -14,7 +14,8 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from jaxgen.env import GridCoverage, constants
+from jaxgen.adapters._core import check_render_mode, make_core, render_rgb
+from jaxgen.env import constants
 
 
 class CoverageParallelEnv(ParallelEnv):
@@ -42,14 +43,10 @@ class CoverageParallelEnv(ParallelEnv):
         density: float = 0.2,
         render_mode: str | None = None,
     ):
-        self.core = GridCoverage(
-            height, width, num_agents, num_waypoints=num_waypoints, max_steps=max_steps,
-            knowledge=knowledge,
-        )  # fmt: skip
-        self.params = self.core.default_params.replace(
-            obstacle_density=float(density), max_steps=int(max_steps)
+        check_render_mode(render_mode)
+        self.core, self.params = make_core(
+            height, width, num_agents, num_waypoints, knowledge, max_steps, density
         )
-        self.core.validate_params(self.params)
         self.render_mode = render_mode
         self.possible_agents = [f"agent_{i}" for i in range(num_agents)]
         self.agents: list[str] = []
@@ -119,11 +116,7 @@ class CoverageParallelEnv(ParallelEnv):
     def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array" or self._state is None:
             return None
-        from jaxgen.env import render
-
-        fig = render.render(self._state)
-        fig.canvas.draw()
-        return np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
+        return render_rgb(self._state)
 
     def state(self) -> np.ndarray:
         """The global state (obstacles, covered, agent positions) as a uint8 (3, H, W) array."""
