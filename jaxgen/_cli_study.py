@@ -298,8 +298,6 @@ def run_train(args: argparse.Namespace) -> int:
     if args.resume and not args.out:
         raise UsageError("--resume needs --out (the folder of the run to continue)")
 
-    import dataclasses
-
     import jax
 
     from jaxgen.dqn import DQNConfig, run_training, save_policy
@@ -310,9 +308,7 @@ def run_train(args: argparse.Namespace) -> int:
 
     try:
         dqn = DQNConfig(num_envs=args.num_envs, pool_size=max(args.num_envs, 8))
-        warm, chunk = dqn.warmup_env_steps, dqn.chunk_env_steps
-        chunks = max(1, round((args.train_steps - warm) / chunk))
-        dqn = dataclasses.replace(dqn, total_env_steps=warm + chunks * chunk)
+        dqn = dqn.with_env_steps(args.train_steps)
     except ValueError as err:
         raise UsageError(f"--num-envs/--train-steps: {err}") from None
     mesh = _mesh(args, len(args.seeds))

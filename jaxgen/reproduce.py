@@ -178,12 +178,7 @@ class ReproduceConfig:
 
     def dqn_config(self, num_agents: int) -> DQNConfig:
         """Stage 2 config for n agents (``total_env_steps`` scaled, whole chunks)."""
-        base = self.dqn
-        steps = self.train_env_steps / num_agents**TRAIN_ENV_STEPS_EXPONENT
-        chunks = max(1, round((steps - base.warmup_env_steps) / base.chunk_env_steps))
-        return dataclasses.replace(
-            base, total_env_steps=base.warmup_env_steps + chunks * base.chunk_env_steps
-        )
+        return self.dqn.with_env_steps(self.train_env_steps / num_agents**TRAIN_ENV_STEPS_EXPONENT)
 
     def ga_config(self, num_agents: int) -> GAConfig:
         """Stage 1 config for n agents (k(n), the GA horizon)."""

@@ -163,6 +163,14 @@ class DQNConfig:
         """Env steps the run really takes."""
         return self.warmup_env_steps + self.num_chunks * self.chunk_env_steps
 
+    def with_env_steps(self, env_steps: float) -> DQNConfig:
+        """This config with ``total_env_steps`` = warm-up + the whole chunks nearest to
+        ``env_steps`` (at least one chunk)."""
+        chunks = max(1, round((env_steps - self.warmup_env_steps) / self.chunk_env_steps))
+        return dataclasses.replace(
+            self, total_env_steps=self.warmup_env_steps + chunks * self.chunk_env_steps
+        )
+
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
 

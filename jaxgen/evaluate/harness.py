@@ -36,6 +36,7 @@ from jaxgen.env.types import EnvParams, GridMap
 from jaxgen.evaluate.lower_bound import lower_bound_from_state, tight_budget
 from jaxgen.evaluate.metrics import (
     BUDGETS,
+    CI_METRICS,
     TIGHT,
     BudgetSummary,
     EpisodeMetrics,
@@ -322,11 +323,8 @@ def evaluate_policy(
     fn = _chunk_fn(env, policy, num_steps, budgets, waypoint_axis)
     out = _run_chunks(fn, keys, maps, params, waypoints, waypoint_axis, num_maps, chunk)
     _check_tight(tight_pre, out.tight_budget)
-    if waypoints is None:
-        waypoint_mode = "env_random" if env.num_waypoints else "none"
-    else:
-        waypoint_mode = "per_map" if waypoint_axis == 0 else "shared"
-    meta = _base_meta(env, policy.name, method, waypoint_mode, num_maps, num_steps, budgets)
+    mode = _waypoint_mode(env, waypoints, waypoint_axis, "per_map")
+    meta = _base_meta(env, policy.name, method, mode, num_maps, num_steps, budgets)
     meta.update(
         map_set_sha256=map_set_sha256,
         seed=seed,
@@ -338,6 +336,13 @@ def evaluate_policy(
     )
     meta.update(extra_meta or {})
     return _make_result(env, out, budgets, key_stats, num_resamples, meta)
+
+
+def _waypoint_mode(env: GridCoverage, waypoints: Any, axis: int | None, batched: str) -> str:
+    """How waypoints were placed, for ``meta["waypoints"]``; ``batched`` names axis 0."""
+    if waypoints is None:
+        return "env_random" if env.num_waypoints else "none"
+    return batched if axis == 0 else "shared"
 
 
 def _base_meta(env, policy_name, method, waypoint_mode, num_maps, num_steps, budgets) -> dict:
@@ -506,9 +511,7 @@ def evaluate_seeds(
         outputs.append(jax.tree.map(lambda x, n=stop - start: np.asarray(x[:, :n]), out))
     out = jax.tree.map(lambda *xs: np.concatenate(xs, axis=1), *outputs)  # (S, N, ...)
     wall_time = time.perf_counter() - wall_start
-    mode = "none" if waypoints is None else ("per_seed" if wp_axis == 0 else "shared")
-    if waypoints is None and env.num_waypoints:
-        mode = "env_random"
+    mode = _waypoint_mode(env, waypoints, wp_axis, "per_seed")
     results = []
     for i, seed in enumerate(seeds):
         seed_out = jax.tree.map(lambda x, i=i: x[i], out)
@@ -609,44 +612,26 @@ def combine_seeds(
     )
 
 
-_SUMMARY_MEANS = (
-    "coverage_mean",
-    "steps_to_90",
-    "steps_to_100",
-    "reached_90",
-    "reached_100",
-    "overlap",
-    "collisions",
-)
-
-
 def _summary_over_seeds(
     name: str, summaries: Sequence[BudgetSummary], key: jax.Array, num_resamples: int
 ) -> BudgetSummary:
-    table = np.array([[getattr(s, f) for f in _SUMMARY_MEANS] for s in summaries], np.float64)
+    # BudgetSummary holds CI_METRICS' means under the same names, "coverage" as coverage_mean.
+    fields = ["coverage_mean" if m == "coverage" else m for m in CI_METRICS]
+    table = np.array([[getattr(s, f) for f in fields] for s in summaries], np.float64)
     low, high = bootstrap_ci(table, key, num_resamples)
-    ci = {
-        ("coverage" if f == "coverage_mean" else f): (float(low[i]), float(high[i]))
-        for i, f in enumerate(_SUMMARY_MEANS)
-    }
+    ci = {m: (float(low[i]), float(high[i])) for i, m in enumerate(CI_METRICS)}
+    means = dict(zip(fields, table.mean(axis=0).tolist(), strict=True))
     ratio = np.array([s.makespan_over_lb for s in summaries], np.float64)
     ratio = ratio[np.isfinite(ratio)]
     if ratio.size:
         r_low, r_high = bootstrap_ci(ratio, jax.random.fold_in(key, 1), num_resamples)
         ci["makespan_over_lb"] = (float(r_low), float(r_high))
-    means = table.mean(axis=0)
     return BudgetSummary(
         budget=name,
         budget_steps_mean=float(np.mean([s.budget_steps_mean for s in summaries])),
         num_maps=summaries[0].num_maps,
-        coverage_mean=float(means[0]),
+        **means,
         coverage_ci=ci["coverage"],
-        steps_to_90=float(means[1]),
-        steps_to_100=float(means[2]),
-        reached_90=float(means[3]),
-        reached_100=float(means[4]),
-        overlap=float(means[5]),
-        collisions=float(means[6]),
         makespan_over_lb=float(ratio.mean()) if ratio.size else float("nan"),
         ci=ci,
     )
