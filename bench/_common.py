@@ -128,6 +128,29 @@ def time_steps(
     return timing, carry
 
 
+# ---------------------------------------------------------------------- random actions
+
+
+def random_actions(key: jax.Array, shape: tuple[int, ...], num_actions: int = 4) -> jax.Array:
+    """Uniform random actions int32[shape] for a benchmark step, from one 32-bit draw of ``key``.
+
+    Why not ``jax.random.randint(key, shape, ...)``: threefry for 12288 values (B=4096, n=3) costs
+    more than a 10x10 env step itself (it alone caps a loop near 12M env-steps/s on this CPU), so
+    the loop would time the RNG. Here the key gives one word, and each action is the top bits of
+    an integer hash (``lowbias32``, Chris Wellons' hash-prospector) of (that word, flat index):
+    one fused elementwise pass, deterministic from the key. The NumPy peer draws its actions
+    before its timer starts, so this keeps the peers on an equal footing.
+    """
+    u32 = jnp.uint32
+    size = math.prod(shape)
+    x = jnp.arange(size, dtype=u32) ^ (jax.random.bits(key, (), u32) * u32(0x9E3779B1))
+    x = (x ^ (x >> 16)) * u32(0x7FEB352D)
+    x = (x ^ (x >> 15)) * u32(0x846CA68B)
+    x = x ^ (x >> 16)
+    # Multiply-shift maps the top 16 bits onto 0..num_actions-1 (exactly uniform for powers of 2).
+    return (((x >> 16) * u32(num_actions)) >> 16).astype(jnp.int32).reshape(shape)
+
+
 # ---------------------------------------------------------------------- files
 
 

@@ -27,6 +27,7 @@ def worker(batch: int, population: int, steps: int) -> dict:
     import jax
     import numpy as np
 
+    from bench._common import random_actions
     from jaxgen.distributed import make_mesh, shard_leading, sharded_fitness
     from jaxgen.env import GridCoverage
     from jaxgen.evaluate import family_generator, make_map_set, train_key
@@ -41,8 +42,9 @@ def worker(batch: int, population: int, steps: int) -> dict:
         _, states = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
 
         def body(states, t):
-            k = jax.vmap(lambda k: jax.random.fold_in(k, t))(keys)
-            actions = jax.vmap(lambda k: jax.random.randint(k, (3,), 0, 4))(k)
+            k = jax.vmap(lambda k: jax.random.fold_in(k, t))(keys)  # unused by step_core
+            # One cheap hash per action (see bench._common.random_actions), not threefry per env.
+            actions = random_actions(jax.random.fold_in(jax.random.key(3), t), (batch, 3))
             states, *_ = jax.vmap(env.step_core, in_axes=(0, 0, 0, None))(
                 k, states, actions, params
             )

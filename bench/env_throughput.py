@@ -1,7 +1,8 @@
 """Environment throughput: jaxgen ``GridCoverage`` against jumanji's ``Cleaner``.
 
 Measures env-steps/s and agent-steps/s of a batch of B environments stepped with uniformly random
-actions (drawn inside the jitted loop), for three jaxgen paths and two Cleaner paths:
+actions (drawn inside the jitted loop by ``bench._common.random_actions``, one integer hash per
+action, the same source for every peer, so the loop times the env and not threefry), for three jaxgen paths and two Cleaner paths:
 
   core               vmapped ``GridCoverage.step_core`` (moves, collisions, coverage, sensing)
   full               vmapped ``GridCoverage.step`` (core + observation)
@@ -44,6 +45,7 @@ from bench._common import (  # noqa: E402
     machine_metadata,
     make_progress,
     print_table,
+    random_actions,
     si,
     time_steps,
     write_json_atomic,
@@ -142,9 +144,7 @@ def jaxgen_batch_step(path: str, env: GridCoverage, batch: int) -> BatchStep:
 
     def batch_step(key, state, params, pool):
         key_actions, key_env = jax.random.split(key)
-        actions = jax.random.randint(
-            key_actions, (batch, env.num_agents), 0, constants.NUM_ACTIONS, dtype=jnp.int32
-        )
+        actions = random_actions(key_actions, (batch, env.num_agents), constants.NUM_ACTIONS)
         keys = jax.random.split(key_env, batch)
         if path == "core":
             step = jax.vmap(env.step_core, in_axes=(0, 0, 0, None))
@@ -192,7 +192,7 @@ def cleaner_batch_step(env: Any, batch: int, num_agents: int) -> BatchStep:
     """Random actions for the batch, then one vmapped ``env.step`` (Cleaner, raw or wrapped)."""
 
     def batch_step(key, state):
-        actions = jax.random.randint(key, (batch, num_agents), 0, 4, dtype=jnp.int32)
+        actions = random_actions(key, (batch, num_agents), 4)
         state, timestep = jax.vmap(env.step)(state, actions)
         obs = timestep.observation
         checksum = _total(

@@ -56,3 +56,30 @@ def test_quick_benchmark_writes_json(tmp_path: Path) -> None:
         assert math.isfinite(r["value"]) and r["value"] > 0, r
     # The target config (B=4096) is not part of --quick: reported, not hidden.
     assert [t["status"] for t in result["targets"]] == ["NOT MEASURED"] * 3
+
+
+def test_random_actions_uniform_and_keyed() -> None:
+    """The benchmarks' cheap action source: in range, uniform, a function of the key only."""
+    import jax
+    import numpy as np
+
+    sys.path.insert(0, str(ROOT))
+    from bench._common import random_actions
+
+    a = np.asarray(random_actions(jax.random.key(0), (4096, 3), 4))
+    assert a.shape == (4096, 3) and a.dtype == np.int32
+    assert a.min() == 0 and a.max() == 3
+    counts = np.bincount(a.ravel(), minlength=4)
+    expected = a.size / 4
+    chi2 = float(np.sum((counts - expected) ** 2 / expected))
+    assert chi2 < 16.3, f"counts {counts} (chi2 {chi2:.1f}, 3 dof, p=0.001 bound)"
+    # Neighbouring agents and envs are not correlated: pairs (a[b, 0], a[b, 1]) are uniform too.
+    pairs = np.bincount((4 * a[:, 0] + a[:, 1]), minlength=16)
+    chi2_pairs = float(np.sum((pairs - 256) ** 2 / 256))
+    assert chi2_pairs < 37.7, f"pair counts {pairs} (chi2 {chi2_pairs:.1f}, 15 dof, p=0.001)"
+    again = np.asarray(random_actions(jax.random.key(0), (4096, 3), 4))
+    other = np.asarray(random_actions(jax.random.key(1), (4096, 3), 4))
+    assert np.array_equal(a, again)
+    assert np.mean(a == other) < 0.3  # independent draws agree on about 1/4
+    five = np.asarray(random_actions(jax.random.key(2), (10000,), 5))
+    assert set(np.unique(five)) == {0, 1, 2, 3, 4}
