@@ -83,7 +83,11 @@ def shard_leading(tree: Any, mesh: Mesh) -> Any:
         if np.ndim(leaf) == 0:
             raise ValueError("shard_leading needs arrays with a leading batch axis, got a scalar")
         check_divisible(np.shape(leaf)[0], mesh, "the leading axis")
-    return jax.device_put(tree, batch_sharding(mesh))
+    split, whole = batch_sharding(mesh), replicated(mesh)
+    # Zero-size leaves (e.g. no waypoints: int32[B, 0, 2]) are replicated: XLA gives them that
+    # sharding on output, so a loop fed its own output would otherwise see a new input sharding
+    # (a recompile under jit, an error for an AOT-compiled function).
+    return jax.tree.map(lambda x: jax.device_put(x, split if np.size(x) else whole), tree)
 
 
 def replicate(tree: Any, mesh: Mesh) -> Any:

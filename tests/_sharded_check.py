@@ -47,6 +47,15 @@ out["env_equal"] = all(
     for a, b in zip(jax.tree.leaves(single), jax.tree.leaves(sharded), strict=True)
 )
 
+# 1b. a sharded state batch (no waypoints: zero-size leaves) fed back into an AOT-compiled step
+_, states = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
+states = shard_leading(states, mesh)
+actions = np.zeros((8, 2), np.int32)
+step = jax.jit(lambda s: jax.vmap(env.step_core, in_axes=(0, 0, 0, None))(keys, s, actions, params)[0])
+compiled = step.lower(states).compile()
+again = compiled(compiled(states))  # raises if the output shardings differ from the inputs'
+out["aot_roundtrip_devices"] = len(again.positions.sharding.device_set)
+
 # 2. GA population scored across devices
 ga_env = GridCoverage(6, 7, 2, num_waypoints=3)
 maps = make_map_set(train_key(1), family_generator("random", 6, 7), params, 2)

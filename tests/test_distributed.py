@@ -25,6 +25,7 @@ def test_sharded_results_match_one_device(devices):
     out = json.loads(proc.stdout.strip().splitlines()[-1])
     assert out["devices"] == devices
     assert out["env_sharded_devices"] == devices and out["env_equal"]  # same bits
+    assert out["aot_roundtrip_devices"] == devices
     assert out["ga_best_equal"] and out["ga_scores_equal"]  # same bits per individual
     assert out["ga_mean_max_abs_diff"] <= 1e-6  # the population mean: a cross-device sum
     assert out["train_devices"] == min(devices, 4)
