@@ -178,6 +178,37 @@ def _mesh(args: argparse.Namespace, num_seeds: int) -> Any:
     return make_mesh(args.devices)
 
 
+def _host_variables() -> list[str]:
+    """The ``JAXGEN_*`` multi-host variables that are set."""
+    import os
+
+    from jaxgen.distributed import HOST_VARIABLES
+
+    return [name for name in HOST_VARIABLES if os.environ.get(name)]
+
+
+def _start_hosts(command: str) -> bool:
+    """``jax.distributed`` from the ``JAXGEN_*`` variables; True when this is a multi-host run.
+
+    Only ``jaxgen train`` runs on several hosts (its seeds are split over all their devices);
+    the other study commands refuse the variables rather than run once per host unawares.
+    """
+    from jaxgen.distributed import initialize
+
+    if command != "train":
+        given = _host_variables()
+        if given:
+            raise UsageError(
+                f"{given[0]} is set, but only `jaxgen train` runs on several hosts;"
+                f" unset {', '.join(given)} for `jaxgen {command}`"
+            )
+        return False
+    try:
+        return initialize()
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+
+
 def _out(args: argparse.Namespace, command: str, tag: str) -> Path:
     out = Path(args.out) if args.out else _fresh_folder(Path("results") / command, tag)
     return out
@@ -193,6 +224,7 @@ def _console():
 
 
 def run_reproduce(args: argparse.Namespace) -> int:
+    _start_hosts("reproduce")
     from jaxgen.reproduce import ReproduceConfig, quick_config
 
     base = quick_config() if args.quick else ReproduceConfig()
@@ -297,9 +329,13 @@ def run_train(args: argparse.Namespace) -> int:
     _positive("--num-envs", args.num_envs)
     if args.resume and not args.out:
         raise UsageError("--resume needs --out (the folder of the run to continue)")
+    if _host_variables() and not args.out:
+        raise UsageError("a multi-host run needs --out (one folder that every host sees)")
+    hosts = _start_hosts("train")  # before any other JAX call
 
     import jax
 
+    from jaxgen.distributed import is_main_process
     from jaxgen.dqn import DQNConfig, run_training, save_policy
     from jaxgen.env import EnvParams
     from jaxgen.pipeline import run_ga_stage, run_hybrid
@@ -311,10 +347,18 @@ def run_train(args: argparse.Namespace) -> int:
         dqn = dqn.with_env_steps(args.train_steps)
     except ValueError as err:
         raise UsageError(f"--num-envs/--train-steps: {err}") from None
+    if hosts and args.devices is None:
+        args.devices = jax.device_count()  # several hosts: split the seeds over all devices
     mesh = _mesh(args, len(args.seeds))
+    main = is_main_process()  # process 0 prepares the folder and writes the results
     out = _out(args, "train", f"n{n}-seed{args.seeds[0]}")
-    if not args.resume:
+    if not args.resume and main:
         _prepare_out(out, args.force)
+    if hosts:
+        from jax.experimental import multihost_utils
+
+        multihost_utils.sync_global_devices("jaxgen train: output folder ready")
+    show = not args.no_progress and main
     params = EnvParams(obstacle_density=float(args.density), max_steps=100)
     seeds = tuple(args.seeds)
     started = time.perf_counter()
@@ -323,7 +367,7 @@ def run_train(args: argparse.Namespace) -> int:
         env, _, _ = _controllers(args.height, args.width, n, args.knowledge)
         result = run_training(
             env, dqn, seeds, env_params=params, checkpoint_dir=out / "checkpoints",
-            resume=args.resume, progress=not args.no_progress, tag={"method": "ddqn"}, mesh=mesh,
+            resume=args.resume, progress=show, tag={"method": "ddqn"}, mesh=mesh,
         )  # fmt: skip
         waypoints = None
     else:
@@ -336,11 +380,12 @@ def run_train(args: argparse.Namespace) -> int:
         stage = run_ga_stage(fitness, ga_config, seeds, n)
         hybrid = run_hybrid(
             env, ga_config, dqn, fitness, seeds, env_params=params, ga_stage=stage,
-            checkpoint_dir=out / "checkpoints", resume=args.resume,
-            progress=not args.no_progress, mesh=mesh,
+            checkpoint_dir=out / "checkpoints", resume=args.resume, progress=show, mesh=mesh,
         )  # fmt: skip
         result, waypoints = hybrid.training, stage.best
         extra["ga"] = stage.to_dict()
+    if not main:
+        return 0  # every process holds the same result; process 0 writes it
     files = []
     for i, seed in enumerate(seeds):
         one = jax.tree.map(lambda x, i=i: x[i], result.params)
@@ -377,6 +422,7 @@ def run_train(args: argparse.Namespace) -> int:
 
 
 def run_evaluate(args: argparse.Namespace) -> int:
+    _start_hosts("evaluate")
     if args.method not in EVALUATE_METHODS:
         raise UsageError(
             f"--method must be one of {', '.join(EVALUATE_METHODS)}, got {args.method!r}"
@@ -449,6 +495,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
 
 
 def run_ga(args: argparse.Namespace) -> int:
+    _start_hosts("ga")
     (n,) = _check_common(args)
     _check_seeds(args.seeds)
     _positive("--population", args.population, 2)

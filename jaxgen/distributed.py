@@ -12,11 +12,14 @@ vmapped computation; no code changes inside the jitted functions.
     mesh inside ``evolve`` (``with_sharding_constraint``): the population is scored in parallel.
   * ``jaxgen.dqn.run_training(..., mesh=mesh)`` shards the vmapped seeds (S % devices == 0).
   * ``initialize()``: ``jax.distributed.initialize`` from environment variables, for several
-    hosts (see the README, "Several devices and hosts").
+    hosts (see the README, "Several devices and hosts"); ``to_host(tree)`` fetches results
+    whose shards live on other hosts; ``is_main_process()`` says who writes files.
 
-Per-element results are the same bits as on one device: every env, individual or seed is
-computed by the same program on one device; only the placement differs (tested with
-``--xla_force_host_platform_device_count``).
+Env steps and GA scores are the same bits as on one device (tested with
+``--xla_force_host_platform_device_count``). Trained parameters round differently in the
+partitioned program and drift apart as training goes on (within 1e-5 after 100 updates; about 1%
+relative after 18k env steps); on the same number of devices they are the same bits, whether the
+devices are local or spread over hosts (tested with two local processes).
 """
 
 from __future__ import annotations
@@ -35,6 +38,7 @@ AXIS = "batch"
 ENV_COORDINATOR = "JAXGEN_COORDINATOR"  # host:port of process 0
 ENV_NUM_PROCESSES = "JAXGEN_NUM_PROCESSES"
 ENV_PROCESS_ID = "JAXGEN_PROCESS_ID"
+HOST_VARIABLES = (ENV_COORDINATOR, ENV_NUM_PROCESSES, ENV_PROCESS_ID)
 
 
 def make_mesh(num_devices: int | None = None) -> Mesh:
@@ -88,6 +92,29 @@ def shard_leading(tree: Any, mesh: Mesh) -> Any:
     # sharding on output, so a loop fed its own output would otherwise see a new input sharding
     # (a recompile under jit, an error for an AOT-compiled function).
     return jax.tree.map(lambda x: jax.device_put(x, split if np.size(x) else whole), tree)
+
+
+def to_host(tree: Any) -> Any:
+    """``jax.device_get`` that also works on several hosts.
+
+    An array spread over other processes' devices (a mesh spanning hosts) cannot be fetched
+    directly; it is gathered first (``multihost_utils.process_allgather``, a collective: every
+    process must make the same call). On one host this is exactly ``jax.device_get``.
+    """
+
+    def one(x: Any) -> Any:
+        if isinstance(x, jax.Array) and not x.is_fully_addressable:
+            from jax.experimental import multihost_utils
+
+            return np.asarray(multihost_utils.process_allgather(x, tiled=True))
+        return jax.device_get(x)
+
+    return jax.tree.map(one, tree)
+
+
+def is_main_process() -> bool:
+    """True on process 0 (the one that writes result files in a multi-host run)."""
+    return jax.process_index() == 0
 
 
 def replicate(tree: Any, mesh: Mesh) -> Any:

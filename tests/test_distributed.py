@@ -93,3 +93,66 @@ def test_two_local_processes_form_one_runtime():
     )
     # each process holds 2 values (1s on process 0, 2s on process 1): the global sum is 6
     assert results == [["0", "2", "2", "6.0"], ["1", "2", "2", "6.0"]]
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("localhost", 0))
+        return s.getsockname()[1]
+
+
+def _policy_leaves(path: Path) -> list:
+    import numpy as np
+    from flax import serialization
+
+    payload = serialization.msgpack_restore(path.read_bytes())
+    return [np.asarray(x) for x in jax.tree.leaves(payload["params"])]
+
+
+@pytest.mark.slow
+def test_jaxgen_train_on_two_hosts_equals_two_local_devices(tmp_path):
+    """`jaxgen train` as two processes (one CPU device each) == one process on 2 forced devices."""
+    root = Path(__file__).resolve().parent.parent
+    args = ["-m", "jaxgen", "train", "--agents", "1", "--seeds", "0", "1", "--train-steps",
+            "18000", "--num-envs", "8", "--no-progress"]  # fmt: skip
+    base = dict(
+        os.environ, PYTHONPATH=os.pathsep.join([str(root), os.environ.get("PYTHONPATH", "")])
+    )
+    base.pop("XLA_FLAGS", None)
+    port = _free_port()
+    procs = []
+    for pid in range(2):
+        env = dict(base, JAXGEN_COORDINATOR=f"localhost:{port}", JAXGEN_NUM_PROCESSES="2",
+                   JAXGEN_PROCESS_ID=str(pid))  # fmt: skip
+        cmd = [sys.executable, *args, "--out", str(tmp_path / "hosts")]
+        procs.append(subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                      text=True))  # fmt: skip
+    forced = dict(base, XLA_FLAGS="--xla_force_host_platform_device_count=2")
+    local = subprocess.run([sys.executable, *args, "--devices", "2", "--out", str(tmp_path / "local")],
+                           env=forced, capture_output=True, text=True, timeout=600)  # fmt: skip
+    assert local.returncode == 0, local.stderr[-2000:]
+    outs = [p.communicate(timeout=600) for p in procs]
+    for p, (_, err) in zip(procs, outs, strict=True):
+        assert p.returncode == 0, err[-2000:]
+    assert "trained 2 seed(s)" in outs[0][0] and "trained" not in outs[1][0]  # process 0 reports
+    for seed in (0, 1):
+        a = _policy_leaves(tmp_path / "hosts" / f"policy-seed{seed}.msgpack")
+        b = _policy_leaves(tmp_path / "local" / f"policy-seed{seed}.msgpack")
+        assert len(a) == len(b) > 0
+        assert all(x.shape == y.shape and (x == y).all() for x, y in zip(a, b, strict=True))
+    hosts = json.loads((tmp_path / "hosts" / "training.json").read_text())
+    local_summary = json.loads((tmp_path / "local" / "training.json").read_text())
+    assert hosts["final_train_coverage"] == local_summary["final_train_coverage"]
+    assert (tmp_path / "hosts" / "checkpoints").is_dir()  # orbax wrote them collectively
+
+
+def test_study_commands_refuse_host_variables(monkeypatch, capsys):
+    from jaxgen.cli import main
+
+    monkeypatch.setenv("JAXGEN_NUM_PROCESSES", "2")
+    assert main(["ga", "--agents", "1"]) == 2
+    assert "only `jaxgen train` runs on several hosts" in capsys.readouterr().err
+    assert main(["train", "--agents", "1"]) == 2  # no --out
+    assert "needs --out" in capsys.readouterr().err

@@ -22,6 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxgen
+from jaxgen.distributed import to_host
 from jaxgen.dqn.config import DQNConfig
 from jaxgen.dqn.train import ChunkMetrics, RunnerState, make_train
 from jaxgen.env import EnvParams, GridCoverage
@@ -206,7 +207,7 @@ def run_training(
         for c in range(start, total):
             t0 = time.perf_counter()
             runner, metrics = chunk_fn(runner)
-            metrics = jax.device_get(metrics)
+            metrics = to_host(metrics)
             if not np.all(metrics.finite):
                 last = manager.latest_step() if manager else None
                 steps = int(np.max(metrics.env_steps))
@@ -220,7 +221,7 @@ def run_training(
                 t_pause = time.perf_counter()
                 trained_s = t_pause - run_started - paused
                 env_steps = config.warmup_env_steps + (c + 1) * config.chunk_env_steps
-                snapshots.append((c + 1, env_steps, trained_s, jax.device_get(runner.params)))
+                snapshots.append((c + 1, env_steps, trained_s, to_host(runner.params)))
                 paused += time.perf_counter() - t_pause
             if on_chunk is not None:
                 on_chunk(c, {k: v[-1] for k, v in history.items()})
@@ -251,8 +252,11 @@ def run_training(
     ):
         _save(manager, total, runner, history, meta)  # a stopped run keeps its progress
     run_s = time.perf_counter() - run_started - paused
+    params = runner.params
+    if not all(x.is_fully_addressable for x in jax.tree.leaves(params)):
+        params = jax.device_put(to_host(params))  # several hosts: each process gets all seeds
     return TrainResult(
-        params=runner.params,
+        params=params,
         metrics={k: np.stack(v) if v else np.zeros((0, len(seeds))) for k, v in history.items()},
         seeds=seeds,
         config=config,
@@ -286,7 +290,7 @@ def _unflat(abstract, flat: dict[str, Any]):
 def _save(manager, step: int, runner: RunnerState, history: dict, meta: dict) -> None:
     import orbax.checkpoint as ocp
 
-    runner = _flat(jax.device_get(runner))
+    runner = _flat(to_host(runner))
 
     hist = {k: np.stack(v).tolist() for k, v in history.items() if v}
     manager.save(
