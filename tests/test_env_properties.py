@@ -264,3 +264,62 @@ def _distances_at(passable, sources, cells, valid, slack):
     from jaxgen.env import grid
 
     return grid.distances_at(passable, sources, cells, valid, slack=slack)
+
+
+def _reference_distance_field(passable: np.ndarray, sources: np.ndarray) -> np.ndarray:
+    """BFS on booleans, one dilation per layer (the formulation before rows were bit-packed)."""
+    from jaxgen.env import grid
+
+    dist = np.where(sources, 0, grid.UNREACHED).astype(np.int64)
+    reached, layer = sources.copy(), 0
+    while True:
+        grown = np.asarray(grid.dilate(jnp.asarray(reached))) & passable & ~reached
+        if not grown.any():
+            return dist
+        layer += 1
+        dist[grown] = layer
+        reached |= grown
+
+
+# Widths around the 32-cell word: one word, exactly one, spilling into a second, a third.
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    height=st.sampled_from([1, 2, 7]),
+    width=st.sampled_from([1, 5, 31, 32, 33, 64, 70]),
+    density=st.floats(0.0, 0.6),
+)
+def test_packed_bfs_equals_the_boolean_reference(seed, height, width, density):
+    from jaxgen.env import grid
+
+    rng = np.random.default_rng(seed)
+    passable = rng.random((height, width)) >= density
+    sources = rng.random((height, width)) < 0.05
+    mask = rng.random((height, width)) < 0.5
+    assert (np.asarray(grid.unpack_rows(grid.pack_rows(jnp.asarray(mask)), width)) == mask).all()
+    expected = _reference_distance_field(passable, sources)
+    field = np.asarray(_distance_field(jnp.asarray(passable), jnp.asarray(sources)))
+    assert (field == expected).all()
+    reach = np.asarray(_reachable(jnp.asarray(passable), jnp.asarray(sources)))
+    assert (reach == (expected < grid.UNREACHED)).all()
+    cells = np.stack([rng.integers(0, height, 4), rng.integers(0, width, 4)], 1).astype(np.int32)
+    valid = rng.random(4) < 0.8
+    exact = np.where(valid, expected[cells[:, 0], cells[:, 1]], grid.UNREACHED)
+    fast = np.asarray(
+        _distances_at(jnp.asarray(passable), jnp.asarray(sources), cells, valid, None)
+    )
+    assert (fast == exact).all()
+
+
+@jax.jit
+def _distance_field(passable, sources):
+    from jaxgen.env import grid
+
+    return grid.distance_field(passable, sources)
+
+
+@jax.jit
+def _reachable(passable, sources):
+    from jaxgen.env import grid
+
+    return grid.reachable(passable, sources)

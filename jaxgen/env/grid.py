@@ -1,8 +1,15 @@
 """Vectorised grid primitives: 4-neighbour dilation and BFS distance fields.
 
 Everything here works on a single ``(H, W)`` grid; callers ``vmap`` over agents, maps or
-environments. BFS is repeated dilation inside ``lax.while_loop`` (one array op per BFS
-layer), never a Python loop over cells.
+environments. BFS is repeated dilation inside ``lax.while_loop`` (one step per BFS layer),
+never a Python loop over cells.
+
+The BFS runs on bit-packed rows (``pack_rows``: 32 cells per uint32 word, so a 10x10 grid is 10
+words and a 64x64 grid 128): a layer is a few shifts and ORs per word instead of several passes
+over H x W booleans. It is the observation's main cost (two BFS per agent per step), and packing
+made the full env step about 2x faster at 10x10 and 2.5x at 32x32 (``bench/env_throughput.py``).
+Results are the same integers as the boolean formulation (``dilate``), which the tests keep as
+the reference.
 """
 
 from __future__ import annotations
@@ -27,6 +34,45 @@ def dilate(mask: jax.Array) -> jax.Array:
     )
 
 
+WORD = 32  # cells per packed word
+
+
+def pack_rows(mask: jax.Array) -> jax.Array:
+    """bool[H, W] -> uint32[H, ceil(W / 32)]: bit j of word k of row r is cell (r, 32 k + j)."""
+    h, w = mask.shape
+    words = -(-w // WORD)
+    bits = jnp.pad(mask.astype(jnp.uint32), ((0, 0), (0, words * WORD - w)))
+    bits = bits.reshape(h, words, WORD) << jnp.arange(WORD, dtype=jnp.uint32)[None, None, :]
+    return jnp.sum(bits, axis=-1, dtype=jnp.uint32)  # distinct bits: the sum is their OR
+
+
+def unpack_rows(packed: jax.Array, width: int) -> jax.Array:
+    """The inverse of ``pack_rows``: uint32[H, ceil(W / 32)] -> bool[H, width]."""
+    h = packed.shape[0]
+    bits = (packed[:, :, None] >> jnp.arange(WORD, dtype=jnp.uint32)[None, None, :]) & 1
+    return bits.reshape(h, -1)[:, :width].astype(bool)
+
+
+def dilate_packed(packed: jax.Array) -> jax.Array:
+    """``dilate`` on packed rows. Bits past the grid's width may come out set: mask them (e.g.
+    with a packed ``passable``, whose padding bits are 0)."""
+    zero_row = jnp.zeros_like(packed[:1])
+    zero_word = jnp.zeros_like(packed[:, :1])
+    below = jnp.concatenate([packed[1:], zero_row])  # row r gets row r + 1
+    above = jnp.concatenate([zero_row, packed[:-1]])  # row r gets row r - 1
+    # Column c gets c - 1 (a left shift within the word, plus bit 31 of the previous word) and
+    # c + 1 (a right shift, plus bit 0 of the next word).
+    from_left = (packed << 1) | jnp.concatenate([zero_word, packed[:, :-1] >> 31], axis=1)
+    from_right = (packed >> 1) | jnp.concatenate([packed[:, 1:] << 31, zero_word], axis=1)
+    return packed | below | above | from_left | from_right
+
+
+def _bfs_layer(reached: jax.Array, passable: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """(newly reached cells, anything new?) of one BFS layer on packed rows."""
+    grown = dilate_packed(reached) & passable & ~reached
+    return grown, jnp.any(grown != 0)
+
+
 def distance_field(passable: jax.Array, sources: jax.Array) -> jax.Array:
     """Multi-source BFS distance (4-neighbour moves) through ``passable`` cells.
 
@@ -38,27 +84,37 @@ def distance_field(passable: jax.Array, sources: jax.Array) -> jax.Array:
       int32[H, W]: the number of moves from the nearest source, ``UNREACHED`` where no path
       exists. (For the distances of a few cells only, ``distances_at`` stops earlier.)
     """
+    width = passable.shape[1]
     sources = sources.astype(bool)
-    passable = passable.astype(bool)
+    open_bits = pack_rows(passable.astype(bool))
 
     def cond(carry):
         return carry[2]  # something new was reached in the last layer
 
     def body(carry):
         dist, reached, _, layer = carry
-        grown = dilate(reached) & passable & ~reached
-        dist = jnp.where(grown, layer + 1, dist)
-        return dist, reached | grown, jnp.any(grown), layer + 1
+        grown, changed = _bfs_layer(reached, open_bits)
+        dist = jnp.where(unpack_rows(grown, width), layer + 1, dist)
+        return dist, reached | grown, changed, layer + 1
 
     dist0 = jnp.where(sources, 0, UNREACHED).astype(jnp.int32)
-    init = (dist0, sources, jnp.array(True), jnp.int32(0))
+    init = (dist0, pack_rows(sources), jnp.array(True), jnp.int32(0))
     dist, _, _, _ = jax.lax.while_loop(cond, body, init)
     return dist
 
 
 def reachable(passable: jax.Array, sources: jax.Array) -> jax.Array:
     """bool[H, W]: passable cells connected to ``sources`` (sources included)."""
-    return distance_field(passable, sources) < UNREACHED
+    open_bits = pack_rows(passable.astype(bool))
+
+    def body(carry):
+        reached, _ = carry
+        grown, changed = _bfs_layer(reached, open_bits)
+        return reached | grown, changed
+
+    init = (pack_rows(sources.astype(bool)), jnp.array(True))
+    reached, _ = jax.lax.while_loop(lambda carry: carry[1], body, init)
+    return unpack_rows(reached, passable.shape[1])
 
 
 def distances_at(
@@ -84,8 +140,20 @@ def distances_at(
         cells (an argmin, or distances relative to the nearest, clipped) lose nothing, and under
         ``vmap`` the loop no longer runs to the farthest neighbour of the worst env.
     """
+    h, w = passable.shape
     rows, cols = cells[:, 0], cells[:, 1]
-    sources = sources.astype(bool)
+    open_bits = pack_rows(passable.astype(bool))
+    # Reading m cells of packed rows: a one-hot select of (row, word), then the bit. Under vmap a
+    # gather of m words per env and layer costs more on CPU than this masked OR-reduction.
+    select = (rows[:, None, None] == jnp.arange(h)[None, :, None]) & (
+        (cols // WORD)[:, None, None] == jnp.arange(open_bits.shape[1])[None, None, :]
+    )  # (m, H, words)
+    bit = (cols % WORD).astype(jnp.uint32)
+
+    def read(packed):  # bool[m]: whether each cell is set in ``packed``
+        words = jnp.where(select, packed[None], jnp.uint32(0))
+        word = jax.lax.reduce(words, jnp.uint32(0), jax.lax.bitwise_or, (1, 2))
+        return ((word >> bit) & 1).astype(bool)
 
     def cond(carry):
         _, dist, changed, layer = carry
@@ -97,10 +165,12 @@ def distances_at(
 
     def body(carry):
         reached, dist, _, layer = carry
-        grown = dilate(reached) & passable & ~reached
-        dist = jnp.where(grown[rows, cols] & (dist >= UNREACHED), layer + 1, dist)
-        return reached | grown, dist, jnp.any(grown), layer + 1
+        grown, changed = _bfs_layer(reached, open_bits)
+        dist = jnp.where(read(grown) & (dist >= UNREACHED), layer + 1, dist)
+        return reached | grown, dist, changed, layer + 1
 
-    dist0 = jnp.where(sources[rows, cols], 0, UNREACHED).astype(jnp.int32)
-    _, dist, _, _ = jax.lax.while_loop(cond, body, (sources, dist0, jnp.array(True), jnp.int32(0)))
+    source_bits = pack_rows(sources.astype(bool))
+    dist0 = jnp.where(read(source_bits), 0, UNREACHED).astype(jnp.int32)
+    init = (source_bits, dist0, jnp.array(True), jnp.int32(0))
+    _, dist, _, _ = jax.lax.while_loop(cond, body, init)
     return jnp.where(cells_valid, dist, UNREACHED)
