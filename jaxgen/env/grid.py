@@ -41,15 +41,17 @@ def pack_rows(mask: jax.Array) -> jax.Array:
     """bool[H, W] -> uint32[H, ceil(W / 32)]: bit j of word k of row r is cell (r, 32 k + j)."""
     h, w = mask.shape
     words = -(-w // WORD)
-    bits = jnp.pad(mask.astype(jnp.uint32), ((0, 0), (0, words * WORD - w)))
-    bits = bits.reshape(h, words, WORD) << jnp.arange(WORD, dtype=jnp.uint32)[None, None, :]
+    per_word = min(w, WORD)  # a grid narrower than a word is not padded to 32 columns
+    bits = jnp.pad(mask.astype(jnp.uint32), ((0, 0), (0, words * per_word - w)))
+    bits = bits.reshape(h, words, per_word) << jnp.arange(per_word, dtype=jnp.uint32)[None, None, :]
     return jnp.sum(bits, axis=-1, dtype=jnp.uint32)  # distinct bits: the sum is their OR
 
 
 def unpack_rows(packed: jax.Array, width: int) -> jax.Array:
     """The inverse of ``pack_rows``: uint32[H, ceil(W / 32)] -> bool[H, width]."""
     h = packed.shape[0]
-    bits = (packed[:, :, None] >> jnp.arange(WORD, dtype=jnp.uint32)[None, None, :]) & 1
+    per_word = min(width, WORD)
+    bits = (packed[:, :, None] >> jnp.arange(per_word, dtype=jnp.uint32)[None, None, :]) & 1
     return bits.reshape(h, -1)[:, :width].astype(bool)
 
 
