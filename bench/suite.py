@@ -181,7 +181,7 @@ def fmt(x: float | None) -> str:
 
 def markdown(document: dict, png: str) -> str:
     lines = [f"# jaxgen benchmark suite, {document['date']} ({document['mode']})", "",
-             f"jaxgen {document['metadata'].get('jaxgen_version', '?')}; wall time"
+             f"jaxgen {document['metadata'].get('jaxgen', '?')}; wall time"
              f" {document['wall_s']:.0f} s. Parts: " + ", ".join(document["parts"]) + ".", "",
              "## Peer ratios", "", "| comparison | ratio | target | met |", "|---|---|---|---|"]  # fmt: skip
     for c in document["checks"]:

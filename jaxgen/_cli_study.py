@@ -39,6 +39,7 @@ BENCHES = (
     "suite",
     "heldout_baselines",
     "dqn_learning",
+    "core_ceiling",
 )
 
 

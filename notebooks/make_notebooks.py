@@ -28,7 +28,6 @@ QUICKSTART = [
     new_code_cell(SIZE_CELL),
     new_code_cell(
         """import jax
-import jax.numpy as jnp
 import numpy as np
 from IPython.display import Image, display
 
@@ -115,15 +114,20 @@ REPRODUCE = [
     ),
     new_code_cell(SIZE_CELL),
     new_code_cell(
-        """import dataclasses
-import tempfile
+        """import tempfile
 from pathlib import Path
 
 from IPython.display import Image, Markdown, display
 
 from jaxgen.dqn import DQNConfig
 from jaxgen.ga import GAConfig
-from jaxgen.reproduce import ReproduceConfig, quick_config, run_reproduce, table1_markdown, write_outputs
+from jaxgen.reproduce import (
+    ReproduceConfig,
+    quick_config,
+    run_reproduce,
+    table1_markdown,
+    write_outputs,
+)
 
 if SIZE == "full":
     config = ReproduceConfig()
@@ -153,6 +157,7 @@ print("wall time:", round(result.meta["wall_time_s"]), "s; results in", out)"""
     new_code_cell(
         """# Paired comparison on the same maps: GA+DDQN minus greedy frontier, coverage at T=100.
 import jax
+
 from jaxgen.evaluate import compare
 
 for n in config.num_agents:
@@ -212,7 +217,6 @@ plt.show()"""
 import time
 
 import jax
-import jax.numpy as jnp
 
 from jaxgen.env import GridCoverage
 

@@ -51,7 +51,9 @@ out["env_equal"] = all(
 _, states = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
 states = shard_leading(states, mesh)
 actions = np.zeros((8, 2), np.int32)
-step = jax.jit(lambda s: jax.vmap(env.step_core, in_axes=(0, 0, 0, None))(keys, s, actions, params)[0])
+step = jax.jit(
+    lambda s: jax.vmap(env.step_core, in_axes=(0, 0, 0, None))(keys, s, actions, params)[0]
+)
 compiled = step.lower(states).compile()
 again = compiled(compiled(states))  # raises if the output shardings differ from the inputs'
 out["aot_roundtrip_devices"] = len(again.positions.sharding.device_set)

@@ -83,3 +83,22 @@ def test_random_actions_uniform_and_keyed() -> None:
     assert np.mean(a == other) < 0.3  # independent draws agree on about 1/4
     five = np.asarray(random_actions(jax.random.key(2), (10000,), 5))
     assert set(np.unique(five)) == {0, 1, 2, 3, 4}
+
+
+@pytest.mark.slow
+def test_core_ceiling_sketch_agrees_with_jaxgen_and_reports_three_rates(tmp_path: Path) -> None:
+    out = tmp_path / "ceiling.json"
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "bench" / "core_ceiling.py"), "--quick", "--out", str(out)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert proc.returncode == 0, f"stdout:\n{proc.stdout}\nstderr:\n{proc.stderr}"
+    result = json.loads(out.read_text())
+    assert result["sketch_mismatching_envs"] == 0  # same moves, coverage and knowledge as jaxgen
+    rates = {r["step"]: r["env_steps_per_s"] for r in result["rows"]}
+    assert set(rates) == {"jaxgen-core", "cleaner-raw", "packed-sketch"}
+    assert all(math.isfinite(v) and v > 0 for v in rates.values())
+    assert result["ten_x_cleaner_env_steps_per_s"] == pytest.approx(10 * rates["cleaner-raw"])

@@ -1,0 +1,245 @@
+"""How fast could a core step be on this CPU? A bit-packed sketch beside jaxgen's core and Cleaner.
+
+The env-core target (>= 10x jumanji's Cleaner) is not met. This script estimates how far an
+XLA-CPU step of the same kind could go: ``sketch_step`` is a stripped-down core step written for
+speed, not the library's (no ``covered_by``, no waypoints, no info dict, no truncation), with
+every (H, W) mask bit-packed into one uint32 per row (W <= 32) and the batch as the *last* axis
+(no vmap), so XLA's loops vectorise across environments. It keeps the moves (rules 1-4 of
+``GridCoverage``), coverage, private sensing of ``seen`` / ``known_covered`` and termination.
+
+Before timing, the sketch is checked against ``GridCoverage.step_core``: both start from the same
+states (jaxgen's reset pool, packed) and take the same 20 random steps; positions, coverage,
+``seen`` and ``known_covered`` must agree in every env. All three are then timed in one run with the same action source (``bench._common.random_actions``),
+batch, grid and agent count, through the same timing loop as ``env_throughput.py``:
+
+  jaxgen-core    vmapped ``GridCoverage.step_core``
+  cleaner-raw    vmapped ``Cleaner.step``
+  packed-sketch  the sketch (an upper-bound estimate, not an implementation of jaxgen's env)
+
+    python bench/core_ceiling.py [--quick] [--agents 3] [--batch 4096] [--out FILE.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+from rich.console import Console
+
+if __package__ in (None, ""):
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from bench._common import (  # noqa: E402
+    RESULTS_DIR,
+    machine_metadata,
+    print_table,
+    random_actions,
+    si,
+    write_json_atomic,
+)
+from bench.env_throughput import (  # noqa: E402
+    CleanerCase,
+    JaxgenCase,
+    Settings,
+    cleaner_batch_step,
+    jaxgen_batch_step,
+    make_loop,
+    measure,
+)
+
+U32 = jnp.uint32
+SIDE = 10
+
+
+def sketch_loop(num_agents: int, batch: int):
+    """(state, num_steps, key) -> state: ``num_steps`` packed, batch-last steps."""
+    n, h, w, v = num_agents, SIDE, SIDE, 1
+    full = U32((1 << w) - 1)
+    row_ids = jnp.arange(h, dtype=jnp.int32)[:, None]  # (H, 1)
+    lower = jnp.tril(jnp.ones((n, n), bool), -1)[..., None]  # [i, j]: j < i
+
+    def row_of(rows, r):  # rows uint32[H, B], r int32[n, B] -> the row each agent is on
+        picked = jnp.where(row_ids[None] == r[:, None], rows[None], U32(0))
+        return jax.lax.reduce(picked, U32(0), jax.lax.bitwise_or, (1,))
+
+    def step(state, actions):  # actions int32[n, B]
+        obstacles, covered, seen, known, r0, c0, checksum = state
+        tr = r0 + jnp.where(actions == 0, -1, jnp.where(actions == 1, 1, 0))
+        tc = c0 + jnp.where(actions == 2, -1, jnp.where(actions == 3, 1, 0))
+        inside = (tr >= 0) & (tr < h) & (tc >= 0) & (tc < w)
+        blocked_cell = (row_of(obstacles, tr) >> jnp.clip(tc, 0, w - 1).astype(U32)) & 1
+        proposes = inside & (blocked_cell == 0)  # rule 1
+        same = (tr[:, None] == tr[None]) & (tc[:, None] == tc[None])  # (n, n, B)
+        moving = proposes & ~jnp.any(same & lower & proposes[None], 1)  # rule 2
+        enters = (tr[:, None] == r0[None]) & (tc[:, None] == c0[None])
+        moving = moving & ~jnp.any(enters & jnp.swapaxes(enters, 0, 1) & proposes[None], 1)
+        for _ in range(n):  # rule 4 to its fixed point (n is small and static)
+            moving = moving & ~jnp.any(enters & ~moving[None], 1)
+        r, c = jnp.where(moving, tr, r0), jnp.where(moving, tc, c0)
+        was = (row_of(covered, r) >> c.astype(U32)) & 1
+        mark = jnp.where(row_ids[None] == r[:, None], (U32(1) << c.astype(U32))[:, None], U32(0))
+        covered = covered | jax.lax.reduce(mark, U32(0), jax.lax.bitwise_or, (0,))
+        window, shift = U32((1 << (2 * v + 1)) - 1), c - v
+        cols = jnp.where(
+            shift >= 0,
+            window << jnp.maximum(shift, 0).astype(U32),
+            window >> jnp.maximum(-shift, 0).astype(U32),
+        )
+        view = jnp.where(jnp.abs(row_ids[None] - r[:, None]) <= v, (cols & full)[:, None], U32(0))
+        seen = seen | view
+        known = (known & ~view) | (covered[None] & view)
+        terminated = jnp.all((covered | obstacles) == full, axis=0)
+        reward = (1 - was).astype(jnp.float32) - 0.01 - 0.1 * ~moving
+        checksum = checksum + jnp.sum(reward) + jnp.sum(terminated)
+        return obstacles, covered, seen, known, r, c, checksum
+
+    def loop(state, num_steps, key):
+        def body(t, state):
+            actions = random_actions(jax.random.fold_in(key, t), (n, batch))
+            return step(state, actions)
+
+        return jax.lax.fori_loop(0, num_steps, body, state)
+
+    return loop
+
+
+def pack(mask: jax.Array) -> jax.Array:
+    """bool[..., W] -> uint32[...]: bit c is column c."""
+    width = mask.shape[-1]
+    shifts = jnp.arange(width, dtype=U32).reshape((1,) * (mask.ndim - 1) + (width,))
+    return jnp.sum(mask.astype(U32) << shifts, axis=-1, dtype=U32)
+
+
+def sketch_state(states):
+    """The sketch's batch-last packed state from a batch of jaxgen ``EnvState`` (leading B)."""
+    last = lambda x: jnp.moveaxis(x, 0, -1)  # noqa: E731
+    rows, cols = states.positions[..., 0], states.positions[..., 1]  # (B, n)
+    return (
+        last(pack(states.obstacles)),  # (H, B)
+        last(pack(states.covered)),
+        last(pack(states.seen)),  # (n, H, B)
+        last(pack(states.known_covered)),
+        last(rows),  # (n, B)
+        last(cols),
+        jnp.float32(0),
+    )
+
+
+def check_against_jaxgen(env, states, num_steps: int = 20) -> int:
+    """Steps jaxgen's core and the sketch with the same actions; returns mismatching envs."""
+    n, batch = env.num_agents, states.positions.shape[0]
+    key = jax.random.key(7)
+    sketch = jax.jit(sketch_loop(n, batch), static_argnums=1)(sketch_state(states), num_steps, key)
+
+    def body(t, states):
+        actions = random_actions(jax.random.fold_in(key, t), (n, batch)).T
+        step = jax.vmap(env.step_core, in_axes=(None, 0, 0, None))
+        return step(key, states, actions, env.default_params)[0]
+
+    states = jax.jit(lambda s: jax.lax.fori_loop(0, num_steps, body, s))(states)
+    expected = sketch_state(states)
+    same = jnp.ones((batch,), bool)
+    for got, want in zip(sketch[:6], expected[:6], strict=True):
+        same &= jnp.all((got == want).reshape(-1, batch), axis=0)
+    return int(batch - jnp.sum(same))
+
+
+def time_sketch(states, min_time: float, repeats: int) -> float:
+    num_agents, batch = states.positions.shape[1], states.positions.shape[0]
+    loop = jax.jit(sketch_loop(num_agents, batch))
+    state = sketch_state(states)
+    key = jax.random.key(1)
+    steps = 8
+    while True:  # calibrate to min_time per call (the first call compiles)
+        jax.block_until_ready(loop(state, steps, key))
+        start = time.perf_counter()
+        jax.block_until_ready(loop(state, steps, key))
+        if time.perf_counter() - start >= min_time / 2 or steps > 1 << 20:
+            break
+        steps *= 2
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        jax.block_until_ready(loop(state, steps, key))
+        times.append(time.perf_counter() - start)
+    return batch * steps / sorted(times)[len(times) // 2]
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--agents", type=int, default=3)
+    parser.add_argument("--batch", type=int, default=4096)
+    parser.add_argument("--min-time", type=float, default=0.5)
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--out", type=Path, default=RESULTS_DIR / "core_ceiling.json")
+    parser.add_argument("--quick", action="store_true", help="B=256, short timings (CI)")
+    args = parser.parse_args(argv)
+    if args.quick:
+        args.batch, args.min_time, args.repeats = 256, 0.05, 1
+    if args.agents < 1 or args.batch < 1:
+        print(f"error: --agents and --batch must be >= 1, got {args.agents}, {args.batch}",
+              file=sys.stderr)  # fmt: skip
+        return 2
+    n, batch = args.agents, args.batch
+    settings = Settings(grids=(SIDE,), agents=(n,), batches=(batch,), repeats=args.repeats,
+                        min_time=args.min_time, long_call_s=10.0, pool_size=256)  # fmt: skip
+    key = jax.random.key(0)
+    jaxgen_case = JaxgenCase(key, SIDE, n, settings.pool_size)
+    rates = {
+        "jaxgen-core": measure(
+            make_loop(jaxgen_batch_step("core", jaxgen_case.env, batch)),
+            jaxgen_case.initial_carry(key, batch), jaxgen_case.constants(),
+            settings=settings, batch=batch, num_agents=n,
+        )["env_steps_per_s"],
+    }  # fmt: skip
+    cleaner = CleanerCase(key, SIDE, n, settings.pool_size)
+    rates["cleaner-raw"] = measure(
+        make_loop(cleaner_batch_step(cleaner.raw, batch, n)), cleaner.initial_carry(key, batch),
+        (), settings=settings, batch=batch, num_agents=n,
+    )["env_steps_per_s"]  # fmt: skip
+    start_states = jaxgen_case.initial_carry(key, batch).state
+    mismatches = check_against_jaxgen(jaxgen_case.env, start_states)
+    if mismatches:
+        print(f"error: the sketch disagrees with jaxgen's core step on {mismatches} envs",
+              file=sys.stderr)  # fmt: skip
+        return 1
+    rates["packed-sketch"] = time_sketch(start_states, args.min_time, args.repeats)
+    rows = [
+        {"step": name, "env_steps_per_s": rate, "vs_cleaner": rate / rates["cleaner-raw"]}
+        for name, rate in rates.items()
+    ]
+    print_table(
+        Console(),
+        f"Core step at {SIDE}x{SIDE}, n={n}, B={batch} (same actions, same loop)",
+        ["step", "env-steps/s", "x Cleaner"],
+        [[r["step"], si(r["env_steps_per_s"]), f"{r['vs_cleaner']:.2f}x"] for r in rows],
+        numeric=("env-steps/s", "x Cleaner"),
+    )
+    need = 10 * rates["cleaner-raw"]
+    print(f"10x Cleaner would be {si(need)} env-steps/s; the packed sketch reaches"
+          f" {rates['packed-sketch'] / need:.0%} of that.")  # fmt: skip
+    document = {
+        "benchmark": "core_ceiling",
+        "settings": {
+            "grid": SIDE,
+            "num_agents": n,
+            "batch": batch,
+            "min_time": args.min_time,
+            "repeats": args.repeats,
+        },  # fmt: skip
+        "rows": rows,
+        "sketch_mismatching_envs": mismatches,
+        "ten_x_cleaner_env_steps_per_s": need,
+        "metadata": machine_metadata(("jumanji",)),
+    }
+    write_json_atomic(args.out, document)
+    print(f"written to {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
