@@ -94,6 +94,19 @@ def shard_leading(tree: Any, mesh: Mesh) -> Any:
     return jax.tree.map(lambda x: jax.device_put(x, split if np.size(x) else whole), tree)
 
 
+def per_device(fn: Any, mesh: Mesh, num_args: int = 1) -> Any:
+    """``fn`` (batched along the leading axis of every argument and output) run by each device
+    on its own slice (``jax.shard_map``; no collectives).
+
+    For programs with data-dependent loops (BFS, episodes): partitioned by GSPMD instead, every
+    iteration of such a loop would agree on its condition across devices.
+    """
+    spec = PartitionSpec(AXIS)
+    return jax.shard_map(
+        fn, mesh=mesh, in_specs=(spec,) * num_args, out_specs=spec, check_vma=False
+    )
+
+
 def to_host(tree: Any) -> Any:
     """``jax.device_get`` that also works on several hosts.
 
@@ -128,9 +141,19 @@ class _ShardedScore:
     mesh: Mesh
 
     def __call__(self, key: jax.Array, population: jax.Array) -> jax.Array:
-        population = jax.lax.with_sharding_constraint(population, batch_sharding(self.mesh))
-        scores = self.fitness_fn(key, population)
-        return jax.lax.with_sharding_constraint(scores, batch_sharding(self.mesh))
+        # shard_map, not a sharding constraint: the rollouts are data-dependent while-loops
+        # (BFS layers, episodes), and a GSPMD-partitioned while-loop agrees on its condition
+        # across devices every iteration; here each device runs its own loops on its slice.
+        # The fitness scores every individual on the same maps with the same key, so a slice
+        # gets the same numbers as the whole population would.
+        score = jax.shard_map(
+            self.fitness_fn,
+            mesh=self.mesh,
+            in_specs=(PartitionSpec(), PartitionSpec(AXIS)),
+            out_specs=PartitionSpec(AXIS),
+            check_vma=False,  # no collectives inside; the loops' carries need no vma typing
+        )
+        return score(key, population)
 
 
 def sharded_fitness(fitness_fn: FitnessFn, mesh: Mesh) -> FitnessFn:

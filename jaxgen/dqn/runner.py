@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxgen
-from jaxgen.distributed import to_host
+from jaxgen.distributed import per_device, to_host
 from jaxgen.dqn.config import DQNConfig
 from jaxgen.dqn.train import ChunkMetrics, RunnerState, make_train
 from jaxgen.env import EnvParams, GridCoverage
@@ -145,7 +145,7 @@ def run_training(
             return make_train(env, config, env_params, wp).chunk(runner)
 
         init_vmapped = jax.jit(jax.vmap(init_one))
-        chunk_vmapped = jax.jit(jax.vmap(chunk_one), donate_argnums=0)
+        chunk_vmapped = jax.jit(_split(jax.vmap(chunk_one), mesh, 2), donate_argnums=0)
         wp_seeds = waypoints
 
         def init_fn(keys):
@@ -158,7 +158,7 @@ def run_training(
     else:
         trainer = make_train(env, config, env_params, waypoints)
         init_fn = jax.jit(jax.vmap(trainer.init))
-        chunk_fn = jax.jit(jax.vmap(trainer.chunk), donate_argnums=0)
+        chunk_fn = jax.jit(_split(jax.vmap(trainer.chunk), mesh, 1), donate_argnums=0)
         plan = None if waypoints is None else np.asarray(waypoints).tolist()
     meta = _meta(config, seeds, env, {**(tag or {}), "waypoints": plan})
 
@@ -267,6 +267,11 @@ def run_training(
         resumed_from=resumed_from,
         snapshots=snapshots,
     )
+
+
+def _split(fn: Callable, mesh: Any, num_args: int) -> Callable:
+    """With a mesh, each device trains its own seeds (``distributed.per_device``)."""
+    return fn if mesh is None else per_device(fn, mesh, num_args)
 
 
 def _flat(tree) -> dict[str, Any]:
