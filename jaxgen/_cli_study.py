@@ -348,17 +348,31 @@ def run_train(args: argparse.Namespace) -> int:
         dqn = dqn.with_env_steps(args.train_steps)
     except ValueError as err:
         raise UsageError(f"--num-envs/--train-steps: {err}") from None
-    if hosts and args.devices is None:
-        args.devices = jax.device_count()  # several hosts: split the seeds over all devices
+    if hosts and args.devices is None:  # several hosts: split the seeds over all devices
+        args.devices = jax.device_count()
+        if len(args.seeds) % args.devices:
+            raise UsageError(
+                f"a multi-host run splits --seeds over all {args.devices} devices of its hosts;"
+                f" give a multiple of {args.devices} seeds (got {len(args.seeds)})"
+            )
     mesh = _mesh(args, len(args.seeds))
     main = is_main_process()  # process 0 prepares the folder and writes the results
     out = _out(args, "train", f"n{n}-seed{args.seeds[0]}")
+    problem = None
     if not args.resume and main:
-        _prepare_out(out, args.force)
-    if hosts:
+        try:
+            _prepare_out(out, args.force)
+        except UsageError as err:
+            problem = err
+    if hosts:  # every process learns whether process 0 could prepare the folder (and waits)
+        import numpy as np
         from jax.experimental import multihost_utils
 
-        multihost_utils.sync_global_devices("jaxgen train: output folder ready")
+        ready = multihost_utils.broadcast_one_to_all(np.int32(problem is None))
+        if problem is None and not int(ready):
+            problem = UsageError(f"--out {out}: process 0 could not prepare it (see its error)")
+    if problem is not None:
+        raise problem
     show = not args.no_progress and main
     params = EnvParams(obstacle_density=float(args.density), max_steps=100)
     seeds = tuple(args.seeds)

@@ -148,6 +148,51 @@ def test_jaxgen_train_on_two_hosts_equals_two_local_devices(tmp_path):
     assert (tmp_path / "hosts" / "checkpoints").is_dir()  # orbax wrote them collectively
 
 
+def test_two_hosts_both_stop_when_out_is_not_empty(tmp_path):
+    """Process 0 refuses a non-empty --out; process 1 learns it and stops too (no hang)."""
+    root = Path(__file__).resolve().parent.parent
+    out = tmp_path / "taken"
+    out.mkdir()
+    (out / "something").write_text("x")
+    base = dict(
+        os.environ, PYTHONPATH=os.pathsep.join([str(root), os.environ.get("PYTHONPATH", "")])
+    )
+    base.pop("XLA_FLAGS", None)
+    port = _free_port()
+    procs = [
+        subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "jaxgen",
+                "train",
+                "--agents",
+                "1",
+                "--seeds",
+                "0",
+                "1",
+                "--out",
+                str(out),
+            ],
+            env=dict(
+                base,
+                JAXGEN_COORDINATOR=f"localhost:{port}",
+                JAXGEN_NUM_PROCESSES="2",
+                JAXGEN_PROCESS_ID=str(pid),
+            ),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )  # fmt: skip
+        for pid in range(2)
+    ]
+    outs = [p.communicate(timeout=300) for p in procs]
+    assert [p.returncode for p in procs] == [2, 2], [err[-1500:] for _, err in outs]
+    assert "is not empty" in outs[0][1]
+    assert "process 0 could not prepare it" in outs[1][1]
+    assert sorted(p.name for p in out.iterdir()) == ["something"]  # nothing written
+
+
 def test_study_commands_refuse_host_variables(monkeypatch, capsys):
     from jaxgen.cli import main
 
