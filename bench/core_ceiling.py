@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from pathlib import Path
 
 import jax
@@ -35,10 +34,12 @@ if __package__ in (None, ""):
 
 from bench._common import (  # noqa: E402
     RESULTS_DIR,
+    compile_timed,
     machine_metadata,
     print_table,
     random_actions,
     si,
+    time_steps,
     write_json_atomic,
 )
 from bench.env_throughput import (  # noqa: E402
@@ -50,6 +51,7 @@ from bench.env_throughput import (  # noqa: E402
     make_loop,
     measure,
 )
+from jaxgen.env import grid  # noqa: E402
 
 U32 = jnp.uint32
 SIDE = 10
@@ -108,10 +110,8 @@ def sketch_loop(num_agents: int, batch: int):
 
 
 def pack(mask: jax.Array) -> jax.Array:
-    """bool[..., W] -> uint32[...]: bit c is column c."""
-    width = mask.shape[-1]
-    shifts = jnp.arange(width, dtype=U32).reshape((1,) * (mask.ndim - 1) + (width,))
-    return jnp.sum(mask.astype(U32) << shifts, axis=-1, dtype=U32)
+    """bool[..., H, W] -> uint32[..., H] (W <= 32): ``jaxgen.env.grid.pack_rows``' one word."""
+    return jnp.vectorize(lambda m: grid.pack_rows(m)[:, 0], signature="(h,w)->(h)")(mask)
 
 
 def sketch_state(states):
@@ -149,24 +149,13 @@ def check_against_jaxgen(env, states, num_steps: int = 20) -> int:
 
 
 def time_sketch(states, min_time: float, repeats: int) -> float:
-    num_agents, batch = states.positions.shape[1], states.positions.shape[0]
-    loop = jax.jit(sketch_loop(num_agents, batch))
-    state = sketch_state(states)
-    key = jax.random.key(1)
-    steps = 8
-    while True:  # calibrate to min_time per call (the first call compiles)
-        jax.block_until_ready(loop(state, steps, key))
-        start = time.perf_counter()
-        jax.block_until_ready(loop(state, steps, key))
-        if time.perf_counter() - start >= min_time / 2 or steps > 1 << 20:
-            break
-        steps *= 2
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        jax.block_until_ready(loop(state, steps, key))
-        times.append(time.perf_counter() - start)
-    return batch * steps / sorted(times)[len(times) // 2]
+    """Env-steps/s of the sketch, calibrated and timed like every loop here (``time_steps``)."""
+    batch = states.positions.shape[0]
+    loop = sketch_loop(states.positions.shape[1], batch)
+    state, key = sketch_state(states), jax.random.key(1)
+    compiled, _ = compile_timed(loop, state, jnp.int32(1), key)
+    timing, _ = time_steps(compiled, state, key, repeats=repeats, min_time=min_time)
+    return timing.rate(batch)
 
 
 def main(argv: list[str] | None = None) -> int:

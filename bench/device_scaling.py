@@ -42,11 +42,12 @@ def worker(batch: int, population: int, steps: int) -> dict:
         _, states = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
 
         def body(states, t):
-            k = jax.vmap(lambda k: jax.random.fold_in(k, t))(keys)  # unused by step_core
-            # One cheap hash per action (see bench._common.random_actions), not threefry per env.
-            actions = random_actions(jax.random.fold_in(jax.random.key(3), t), (batch, 3))
-            states, *_ = jax.vmap(env.step_core, in_axes=(0, 0, 0, None))(
-                k, states, actions, params
+            # One cheap hash per action (see bench._common.random_actions), not threefry per env;
+            # step_core's dynamics are deterministic, so one (unused) key serves the batch.
+            key = jax.random.fold_in(jax.random.key(3), t)
+            actions = random_actions(key, (batch, 3))
+            states, *_ = jax.vmap(env.step_core, in_axes=(None, 0, 0, None))(
+                key, states, actions, params
             )
             return states, None
 

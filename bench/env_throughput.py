@@ -1,8 +1,9 @@
 """Environment throughput: jaxgen ``GridCoverage`` against jumanji's ``Cleaner``.
 
 Measures env-steps/s and agent-steps/s of a batch of B environments stepped with uniformly random
-actions (drawn inside the jitted loop by ``bench._common.random_actions``, one integer hash per
-action, the same source for every peer, so the loop times the env and not threefry), for three jaxgen paths and two Cleaner paths:
+actions (drawn inside the jitted loop by ``bench._common.random_actions``: one integer hash per
+action, the same source for every peer, so the loop times the env and not threefry), for three
+jaxgen paths and two Cleaner paths:
 
   core               vmapped ``GridCoverage.step_core`` (moves, collisions, coverage, sensing)
   full               vmapped ``GridCoverage.step`` (core + observation)

@@ -2,15 +2,17 @@
 
 Everything jaxgen batches is embarrassingly parallel along one leading axis (envs, GA
 individuals, training seeds), so one mesh axis ``"batch"`` serves all of them: arrays are split
-along their leading axis, parameters stay replicated, and ``jit`` (GSPMD) partitions the
-vmapped computation; no code changes inside the jitted functions.
+along their leading axis, parameters stay replicated, and either ``jit`` (GSPMD) partitions the
+vmapped computation or, for programs with data-dependent loops, each device runs it on its own
+slice (``per_device``, ``shard_map``); no code changes inside the jitted functions.
 
   * ``make_mesh(num_devices)``: the mesh (all devices by default).
   * ``shard_leading(tree, mesh)``: device_put every leaf split along axis 0 (size must divide).
   * ``replicate(tree, mesh)``: every leaf on every device.
-  * ``sharded_fitness(fitness_fn, mesh)``: a GA fitness whose population is sharded across the
-    mesh inside ``evolve`` (``with_sharding_constraint``): the population is scored in parallel.
-  * ``jaxgen.dqn.run_training(..., mesh=mesh)`` shards the vmapped seeds (S % devices == 0).
+  * ``per_device(fn, mesh, split)``: ``fn`` run by each device on its slice of the split arguments.
+  * ``sharded_fitness(fitness_fn, mesh)``: a GA fitness whose population is scored per device
+    inside ``evolve``: the population is scored in parallel.
+  * ``jaxgen.dqn.run_training(..., mesh=mesh)`` trains the seeds per device (S % devices == 0).
   * ``initialize()``: ``jax.distributed.initialize`` from environment variables, for several
     hosts (see the README, "Several devices and hosts"); ``to_host(tree)`` fetches results
     whose shards live on other hosts; ``is_main_process()`` says who writes files.
@@ -94,16 +96,21 @@ def shard_leading(tree: Any, mesh: Mesh) -> Any:
     return jax.tree.map(lambda x: jax.device_put(x, split if np.size(x) else whole), tree)
 
 
-def per_device(fn: Any, mesh: Mesh, num_args: int = 1) -> Any:
-    """``fn`` (batched along the leading axis of every argument and output) run by each device
-    on its own slice (``jax.shard_map``; no collectives).
+def per_device(fn: Any, mesh: Mesh, split: tuple[bool, ...] = (True,)) -> Any:
+    """``fn`` run by each device on its own slice (``jax.shard_map``; no collectives).
 
+    ``split[i]`` says whether argument i is split along its leading axis (else every device gets
+    all of it, e.g. a key); every output is batched along its leading axis and comes back split.
     For programs with data-dependent loops (BFS, episodes): partitioned by GSPMD instead, every
     iteration of such a loop would agree on its condition across devices.
     """
-    spec = PartitionSpec(AXIS)
+    batched, whole = PartitionSpec(AXIS), PartitionSpec()
     return jax.shard_map(
-        fn, mesh=mesh, in_specs=(spec,) * num_args, out_specs=spec, check_vma=False
+        fn,
+        mesh=mesh,
+        in_specs=tuple(batched if s else whole for s in split),
+        out_specs=batched,
+        check_vma=False,  # no collectives inside; the loops' carries need no vma typing
     )
 
 
@@ -141,19 +148,10 @@ class _ShardedScore:
     mesh: Mesh
 
     def __call__(self, key: jax.Array, population: jax.Array) -> jax.Array:
-        # shard_map, not a sharding constraint: the rollouts are data-dependent while-loops
-        # (BFS layers, episodes), and a GSPMD-partitioned while-loop agrees on its condition
-        # across devices every iteration; here each device runs its own loops on its slice.
-        # The fitness scores every individual on the same maps with the same key, so a slice
-        # gets the same numbers as the whole population would.
-        score = jax.shard_map(
-            self.fitness_fn,
-            mesh=self.mesh,
-            in_specs=(PartitionSpec(), PartitionSpec(AXIS)),
-            out_specs=PartitionSpec(AXIS),
-            check_vma=False,  # no collectives inside; the loops' carries need no vma typing
-        )
-        return score(key, population)
+        # Per device, not a sharding constraint: the rollouts are data-dependent loops. The
+        # fitness scores every individual on the same maps with the same key, so a slice gets
+        # the same numbers as the whole population would.
+        return per_device(self.fitness_fn, self.mesh, split=(False, True))(key, population)
 
 
 def sharded_fitness(fitness_fn: FitnessFn, mesh: Mesh) -> FitnessFn:

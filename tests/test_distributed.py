@@ -12,12 +12,12 @@ import pytest
 from jaxgen.distributed import initialize, make_mesh, shard_leading
 
 CHECK = Path(__file__).resolve().parent / "_sharded_check.py"
+ROOT = CHECK.parent.parent
 
 
 @pytest.mark.parametrize("devices", [4, 8])
 def test_sharded_results_match_one_device(devices):
-    env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={devices}")
-    env["PYTHONPATH"] = os.pathsep.join([str(CHECK.parent.parent), env.get("PYTHONPATH", "")])
+    env = _repo_env(XLA_FLAGS=f"--xla_force_host_platform_device_count={devices}")
     proc = subprocess.run(
         [sys.executable, str(CHECK)], env=env, capture_output=True, text=True, timeout=900
     )
@@ -57,31 +57,46 @@ def test_initialize_reads_the_environment(monkeypatch):
         initialize()
 
 
-def test_two_local_processes_form_one_runtime():
+def _repo_env(**extra: str) -> dict[str, str]:
+    """This environment with the repository importable (and ``extra`` variables) for a child."""
+    path = os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])
+    return dict(os.environ, PYTHONPATH=path, **extra)
+
+
+def _free_port() -> int:
     import socket
 
     with socket.socket() as s:
         s.bind(("localhost", 0))
-        port = s.getsockname()[1]
+        return s.getsockname()[1]
+
+
+def _launch_hosts(cmd: list[str], num: int = 2) -> list[subprocess.Popen]:
+    """``cmd`` as ``num`` processes of one multi-host run (localhost coordinator, no forced
+    devices, the repository importable)."""
+    base = _repo_env()
+    base.pop("XLA_FLAGS", None)
+    port = _free_port()
+    return [
+        subprocess.Popen(
+            cmd,
+            env=dict(
+                base,
+                JAXGEN_COORDINATOR=f"localhost:{port}",
+                JAXGEN_NUM_PROCESSES=str(num),
+                JAXGEN_PROCESS_ID=str(pid),
+            ),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for pid in range(num)
+    ]
+
+
+def test_two_local_processes_form_one_runtime():
     script = Path(__file__).resolve().parent / "_multihost_check.py"
-    procs = []
-    for pid in range(2):
-        env = dict(
-            os.environ,
-            JAXGEN_COORDINATOR=f"localhost:{port}",
-            JAXGEN_NUM_PROCESSES="2",
-            JAXGEN_PROCESS_ID=str(pid),
-        )
-        env.pop("XLA_FLAGS", None)
-        procs.append(
-            subprocess.Popen(
-                [sys.executable, str(script)],
-                env=env,
-                stdout=subprocess.PIPE,
-                stderr=subprocess.PIPE,
-                text=True,
-            )  # fmt: skip
-        )
+    procs = _launch_hosts([sys.executable, str(script)])
     outs = [p.communicate(timeout=300) for p in procs]
     for p, (_, err) in zip(procs, outs, strict=True):
         assert p.returncode == 0, err[-2000:]
@@ -95,14 +110,6 @@ def test_two_local_processes_form_one_runtime():
     assert results == [["0", "2", "2", "6.0"], ["1", "2", "2", "6.0"]]
 
 
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("localhost", 0))
-        return s.getsockname()[1]
-
-
 def _policy_leaves(path: Path) -> list:
     import numpy as np
     from flax import serialization
@@ -114,22 +121,10 @@ def _policy_leaves(path: Path) -> list:
 @pytest.mark.slow
 def test_jaxgen_train_on_two_hosts_equals_two_local_devices(tmp_path):
     """`jaxgen train` as two processes (one CPU device each) == one process on 2 forced devices."""
-    root = Path(__file__).resolve().parent.parent
     args = ["-m", "jaxgen", "train", "--agents", "1", "--seeds", "0", "1", "--train-steps",
             "18000", "--num-envs", "8", "--no-progress"]  # fmt: skip
-    base = dict(
-        os.environ, PYTHONPATH=os.pathsep.join([str(root), os.environ.get("PYTHONPATH", "")])
-    )
-    base.pop("XLA_FLAGS", None)
-    port = _free_port()
-    procs = []
-    for pid in range(2):
-        env = dict(base, JAXGEN_COORDINATOR=f"localhost:{port}", JAXGEN_NUM_PROCESSES="2",
-                   JAXGEN_PROCESS_ID=str(pid))  # fmt: skip
-        cmd = [sys.executable, *args, "--out", str(tmp_path / "hosts")]
-        procs.append(subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                      text=True))  # fmt: skip
-    forced = dict(base, XLA_FLAGS="--xla_force_host_platform_device_count=2")
+    procs = _launch_hosts([sys.executable, *args, "--out", str(tmp_path / "hosts")])
+    forced = _repo_env(XLA_FLAGS="--xla_force_host_platform_device_count=2")
     local = subprocess.run([sys.executable, *args, "--devices", "2", "--out", str(tmp_path / "local")],
                            env=forced, capture_output=True, text=True, timeout=600)  # fmt: skip
     assert local.returncode == 0, local.stderr[-2000:]
@@ -150,42 +145,12 @@ def test_jaxgen_train_on_two_hosts_equals_two_local_devices(tmp_path):
 
 def test_two_hosts_both_stop_when_out_is_not_empty(tmp_path):
     """Process 0 refuses a non-empty --out; process 1 learns it and stops too (no hang)."""
-    root = Path(__file__).resolve().parent.parent
     out = tmp_path / "taken"
     out.mkdir()
     (out / "something").write_text("x")
-    base = dict(
-        os.environ, PYTHONPATH=os.pathsep.join([str(root), os.environ.get("PYTHONPATH", "")])
-    )
-    base.pop("XLA_FLAGS", None)
-    port = _free_port()
-    procs = [
-        subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "jaxgen",
-                "train",
-                "--agents",
-                "1",
-                "--seeds",
-                "0",
-                "1",
-                "--out",
-                str(out),
-            ],
-            env=dict(
-                base,
-                JAXGEN_COORDINATOR=f"localhost:{port}",
-                JAXGEN_NUM_PROCESSES="2",
-                JAXGEN_PROCESS_ID=str(pid),
-            ),
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-        )  # fmt: skip
-        for pid in range(2)
-    ]
+    cmd = [sys.executable, "-m", "jaxgen", "train", "--agents", "1", "--seeds", "0", "1",
+           "--out", str(out)]  # fmt: skip
+    procs = _launch_hosts(cmd)
     outs = [p.communicate(timeout=300) for p in procs]
     assert [p.returncode for p in procs] == [2, 2], [err[-1500:] for _, err in outs]
     assert "is not empty" in outs[0][1]

@@ -271,7 +271,7 @@ def run_training(
 
 def _split(fn: Callable, mesh: Any, num_args: int) -> Callable:
     """With a mesh, each device trains its own seeds (``distributed.per_device``)."""
-    return fn if mesh is None else per_device(fn, mesh, num_args)
+    return fn if mesh is None else per_device(fn, mesh, split=(True,) * num_args)
 
 
 def _flat(tree) -> dict[str, Any]:
