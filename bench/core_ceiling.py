@@ -79,8 +79,11 @@ def sketch_loop(num_agents: int, batch: int):
         moving = proposes & ~jnp.any(same & lower & proposes[None], 1)  # rule 2
         enters = (tr[:, None] == r0[None]) & (tc[:, None] == c0[None])
         moving = moving & ~jnp.any(enters & jnp.swapaxes(enters, 0, 1) & proposes[None], 1)
-        for _ in range(n):  # rule 4 to its fixed point (n is small and static)
-            moving = moving & ~jnp.any(enters & ~moving[None], 1)
+
+        def stay_blocks(_, moving):  # rule 4, to its fixed point (n rounds), as in the env
+            return moving & ~jnp.any(enters & ~moving[None], 1)
+
+        moving = jax.lax.fori_loop(0, n, stay_blocks, moving)
         r, c = jnp.where(moving, tr, r0), jnp.where(moving, tc, c0)
         was = (row_of(covered, r) >> c.astype(U32)) & 1
         mark = jnp.where(row_ids[None] == r[:, None], (U32(1) << c.astype(U32))[:, None], U32(0))
