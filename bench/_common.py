@@ -151,6 +151,38 @@ def random_actions(key: jax.Array, shape: tuple[int, ...], num_actions: int = 4)
     return (((x >> 16) * u32(num_actions)) >> 16).astype(jnp.int32).reshape(shape)
 
 
+# ---------------------------------------------------------------------- peers
+
+# Each peer of the ``bench`` extra: the modules a benchmark imports from it, and the install hint.
+# (jumanji 1.1 imports dm-tree's ``tree`` without declaring it, so importing only ``jumanji`` is
+# not enough to know the Cleaner peer will run: the check imports what the benchmark uses.)
+PEER_MODULES: dict[str, tuple[str, ...]] = {
+    "jumanji": (
+        "jumanji",
+        "jumanji.environments",
+        "jumanji.environments.routing.cleaner.generator",
+        "jumanji.wrappers",
+    ),
+}
+PEER_INSTALL = "pip install -e '.[bench]'"
+
+
+def peer_unavailable(name: str) -> str | None:
+    """Why the peer ``name`` cannot run, as one line naming the missing module (None: it can).
+
+    E.g. "not measured: tree not installed (pip install -e '.[bench]')".
+    """
+    import importlib
+
+    for module in PEER_MODULES[name]:
+        try:
+            importlib.import_module(module)
+        except ImportError as err:
+            missing = getattr(err, "name", None) or module
+            return f"not measured: {missing} not installed ({PEER_INSTALL})"
+    return None
+
+
 # ---------------------------------------------------------------------- files
 
 

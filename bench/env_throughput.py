@@ -36,6 +36,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 from rich.console import Console
+from rich.markup import escape
 
 if __package__ in (None, ""):  # run as a script: make `bench` importable
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -45,6 +46,7 @@ from bench._common import (  # noqa: E402
     compile_timed,
     machine_metadata,
     make_progress,
+    peer_unavailable,
     print_table,
     random_actions,
     si,
@@ -439,14 +441,6 @@ def print_results(
         )
 
 
-def jumanji_available() -> bool:
-    try:
-        import jumanji  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument(
@@ -486,17 +480,14 @@ def main(argv: list[str] | None = None) -> int:
                 return 2
             settings = dataclasses.replace(settings, **{field: tuple(values)})
     console = Console()
-    with_cleaner = not args.no_cleaner
-    if with_cleaner and not jumanji_available():
-        if not args.quick:
-            console.print(
-                "[bold red]jumanji is not installed; the Cleaner peer is required "
-                "outside --quick (pip install -e '.[bench]')."
-            )
-            return 2
-        with_cleaner = False
+    skipped = "not measured: --no-cleaner given" if args.no_cleaner else peer_unavailable("jumanji")
+    if skipped is not None and not args.quick and not args.no_cleaner:
+        console.print(f"[bold red]Cleaner peer {escape(skipped)}; it is required outside --quick.")
+        return 2
+    with_cleaner = skipped is None
     if not with_cleaner:
-        console.print("[yellow]Cleaner peer skipped: ratios and target checks are not measured.")
+        console.print(f"[yellow]Cleaner peer {escape(skipped)}: the ratios and target checks are not measured.",
+                      soft_wrap=True)  # fmt: skip
     start = time.perf_counter()
     rows = run_matrix(settings, with_cleaner, console)
     ratios = compute_ratios(rows)
@@ -508,6 +499,7 @@ def main(argv: list[str] | None = None) -> int:
         "benchmark": "env_throughput",
         "mode": "quick" if args.quick else "full",
         "cleaner_included": with_cleaner,
+        "cleaner_skipped_reason": skipped,
         "settings": dataclasses.asdict(settings),
         "wall_s": wall,
         "metadata": machine_metadata(packages),

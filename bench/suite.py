@@ -100,11 +100,15 @@ def summarise(results: dict, numpy_rows: list[dict], quick: bool) -> list[dict]:
                 "ratio": rate / row["env_steps_per_s"], "target": TARGETS["core_vs_numpy"],
             })  # fmt: skip
     for t in env.get("targets", []):  # env_throughput's own target checks (vs Cleaner)
+        note = None
+        if t["value"] is None:
+            note = env.get("cleaner_skipped_reason") or "config not in this run"
         checks.append({"comparison": f"env {t['ratio']}, {t['grid']}, n={t['num_agents']}, B={t['batch']}",
-                       "ratio": t["value"], "target": t["minimum"]})  # fmt: skip
+                       "ratio": t["value"], "target": t["minimum"], "note": note})  # fmt: skip
     if not env.get("cleaner_included", False):
         checks.append({"comparison": "env core vs jumanji Cleaner", "ratio": None,
-                       "target": TARGETS["core_vs_cleaner"], "note": "Cleaner not run"})  # fmt: skip
+                       "target": TARGETS["core_vs_cleaner"],
+                       "note": env.get("cleaner_skipped_reason") or "Cleaner not run"})  # fmt: skip
     train = results.get("train_throughput", {})
     for t in train.get("targets", []):
         checks.append({"comparison": f"training vs SB3 DQN ({t['which']})", "ratio": t["value"],
@@ -115,7 +119,11 @@ def summarise(results: dict, numpy_rows: list[dict], quick: bool) -> list[dict]:
                        "note": train.get("sb3_skipped_reason") or "SB3 not run"})  # fmt: skip
     for c in checks:
         r, t = c.get("ratio"), c.get("target")
-        c["met"] = bool(isinstance(r, (int, float)) and isinstance(t, (int, float)) and r >= t)
+        measured = isinstance(r, (int, float)) and math.isfinite(r)
+        c["met"] = bool(measured and isinstance(t, (int, float)) and r >= t)
+        # Unmeasured is not failed: "not measured: <why>", never "NOT MET".
+        why = (c.get("note") or "not run").removeprefix("not measured: ")
+        c["status"] = ("met" if c["met"] else "NOT MET") if measured else f"not measured: {why}"
     return checks
 
 
@@ -183,10 +191,10 @@ def markdown(document: dict, png: str) -> str:
     lines = [f"# jaxgen benchmark suite, {document['date']} ({document['mode']})", "",
              f"jaxgen {document['metadata'].get('jaxgen', '?')}; wall time"
              f" {document['wall_s']:.0f} s. Parts: " + ", ".join(document["parts"]) + ".", "",
-             "## Peer ratios", "", "| comparison | ratio | target | met |", "|---|---|---|---|"]  # fmt: skip
+             "## Peer ratios", "", "| comparison | ratio | target | status |", "|---|---|---|---|"]  # fmt: skip
     for c in document["checks"]:
-        lines.append(f"| {c['comparison']} | {fmt(c.get('ratio'))}x | {fmt(c.get('target'))}x |"
-                     f" {'yes' if c['met'] else 'NO'}{' — ' + c['note'] if c.get('note') else ''} |")  # fmt: skip
+        ratio = "—" if c.get("ratio") is None else f"{fmt(c['ratio'])}x"
+        lines.append(f"| {c['comparison']} | {ratio} | {fmt(c.get('target'))}x | {c['status']} |")
     lines += ["", "## NumPy peer (plain NumPy, same rules; Python loop over envs)", "",
               "| n | env-steps/s |", "|---|---|"]  # fmt: skip
     for row in document["numpy_peer"]:
@@ -241,8 +249,8 @@ def main(argv: list[str] | None = None) -> int:
     atomic_write_text(args.out_dir / f"{stem}.md", markdown(document, png.name))
     print()
     for c in checks:
-        print(f"{c['comparison']}: {fmt(c.get('ratio'))}x (target {fmt(c.get('target'))}x)"
-              f" {'met' if c['met'] else 'NOT MET'}")  # fmt: skip
+        ratio = "—" if c.get("ratio") is None else f"{fmt(c['ratio'])}x"
+        print(f"{c['comparison']}: {ratio} (target {fmt(c.get('target'))}x) {c['status']}")
     print(f"written {json_path}, {stem}.md, {png.name} in {document['wall_s']:.0f} s")
     return 1 if mismatches else 0
 

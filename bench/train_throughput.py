@@ -57,6 +57,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from rich.console import Console
+from rich.markup import escape
 
 if __package__ in (None, ""):  # run as a script: make `bench` importable
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -486,7 +487,8 @@ def sb3_unavailable() -> str | None:
         import stable_baselines3  # noqa: F401
         import torch  # noqa: F401
     except ImportError as err:
-        return f"{err}"
+        missing = getattr(err, "name", None) or str(err)
+        return f"not measured: {missing} not installed (pip install -e '.[peers]'; torch: the CPU build first)"
     return None
 
 
@@ -825,17 +827,14 @@ def main(argv: list[str] | None = None) -> int:
     start = time.perf_counter()
     load_start = os.getloadavg()  # the machine may be shared: context for the numbers
 
-    skipped = "--no-sb3 given" if args.no_sb3 else sb3_unavailable()
+    skipped = "not measured: --no-sb3 given" if args.no_sb3 else sb3_unavailable()
     sb3 = None
     if skipped is None:
         with console.status("SB3 DQN peer"):
             sb3 = measure_sb3(settings)
     else:
-        console.print(
-            f"[yellow]SB3 peer skipped ({skipped}): ratios and target checks are not measured. "
-            "Install it with pip install -e '.\\[peers]' (torch: the CPU build first).",
-            soft_wrap=True,
-        )
+        console.print(f"[yellow]SB3 peer {escape(skipped)}: the ratios and target checks are not measured.",
+                      soft_wrap=True)  # fmt: skip
     rows, profile = run_jaxgen(settings, console)
     ratios = compute_ratios(rows, sb3)
     checks = check_targets(rows, sb3)

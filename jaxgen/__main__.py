@@ -1,8 +1,6 @@
 """``python -m jaxgen``: the command-line interface (see ``jaxgen.cli``)."""
 
-import sys
-
-from jaxgen.cli import main
+from jaxgen.cli import entry
 
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

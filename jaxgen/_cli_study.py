@@ -7,8 +7,10 @@ naming the option; only then does it import the heavy modules and start work.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
+import shlex
 import shutil
 import subprocess
 import sys
@@ -16,7 +18,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from jaxgen.cli import MAX_SEED, UsageError, _fresh_folder, _prepare_out
+from jaxgen.cli import MAX_SEED, HelpFormatter, UsageError, _fresh_folder, _prepare_out
 
 REPRODUCE_OUTPUTS = (
     "table1.md",
@@ -44,7 +46,7 @@ BENCHES = (
 
 
 def add_commands(commands: Any, common: Any) -> None:
-    fmt = argparse.ArgumentDefaultsHelpFormatter
+    fmt = HelpFormatter
 
     rep = commands.add_parser(
         "reproduce",
@@ -64,6 +66,12 @@ def add_commands(commands: Any, common: Any) -> None:
     rep.add_argument("--ga-maps", type=int, default=None, help="GA training maps M")
     rep.add_argument("--num-envs", type=int, default=None, help="parallel training envs B")
     rep.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
+    rep.add_argument(
+        "--keep-checkpoints",
+        action="store_true",
+        help="keep each training piece's checkpoints in --out/parts (default: deleted once the"
+        " piece is stored)",
+    )
     rep.add_argument("--no-figures", action="store_true", help="tables and results.json only")
     rep.add_argument(
         "--devices", type=int, default=None, help="split training seeds over this many devices"
@@ -73,16 +81,39 @@ def add_commands(commands: Any, common: Any) -> None:
     train = commands.add_parser(
         "train",
         help="train the Double DQN (optionally with GA waypoints) and save the policies",
+        description="Train the shared Double DQN for n agents on random maps of the training"
+        " stream (--waypoints ga: first the GA's W* per seed, then GA+DDQN) and write"
+        " policy-seed<S>.msgpack and training.json into --out. Progress is checkpointed every"
+        " --checkpoint-every seconds; Ctrl-C (or SIGTERM) saves at the next chunk and exits 130,"
+        " and --resume continues bit-identically. The budget is rounded to whole chunks (said"
+        " at the start).",
         formatter_class=fmt,
     )
-    common(train, agents_default=1)
+    common(train, agents_default=1, maps=False)
     train.add_argument("--seeds", type=int, nargs="+", default=[0], help="training seeds")
-    train.add_argument("--train-steps", type=int, default=1_000_000, help="env steps per seed")
+    train.add_argument(
+        "--train-steps",
+        type=int,
+        default=1_000_000,
+        help="env steps per seed, rounded to the warm-up plus whole chunks",
+    )
     train.add_argument("--num-envs", type=int, default=256, help="parallel training envs B")
     train.add_argument(
         "--waypoints", choices=("none", "ga"), default="none", help="none: DDQN; ga: GA+DDQN"
     )
     train.add_argument("--resume", action="store_true", help="resume from --out's checkpoints")
+    train.add_argument(
+        "--checkpoint-every",
+        type=float,
+        default=60.0,
+        metavar="SECONDS",
+        help="save a checkpoint after the first chunk that ends this long after the last one",
+    )
+    train.add_argument(
+        "--keep-checkpoints",
+        action="store_true",
+        help="keep --out/checkpoints when the run completes (default: deleted; the policies stay)",
+    )
     train.add_argument(
         "--devices", type=int, default=None, help="split the seeds over this many devices"
     )
@@ -91,19 +122,30 @@ def add_commands(commands: Any, common: Any) -> None:
     ev = commands.add_parser(
         "evaluate",
         help="evaluate a baseline or a saved policy on the held-out maps",
+        description="Evaluate a baseline (--method) or a policy file from `jaxgen train`"
+        " (--policy) on the first --maps maps of the protocol's held-out set, with n agents for"
+        " T=100 steps; write results.json, results.md and coverage.png into --out. A policy runs"
+        " with the agent count and grid it was trained for (--agents must match it).",
         formatter_class=fmt,
     )
     common(ev, agents_default=1)
-    ev.add_argument("--method", default="greedy", help=f"one of {', '.join(EVALUATE_METHODS)}")
+    ev.add_argument(
+        "--method",
+        default="greedy",
+        help=f"one of {', '.join(EVALUATE_METHODS)} (policy: with --policy)",
+    )
     ev.add_argument("--policy", default=None, help="policy file from `jaxgen train`")
     ev.add_argument("--seed", type=int, default=0, help="evaluation seed")
     ev.set_defaults(handler=run_evaluate)
 
     ga = commands.add_parser(
         "ga", help="run Stage 1 (the GA) and write W*, its fitness history and plots",
+        description="Evolve waypoint configurations (k cells) on M training maps under the"
+        " rollout fitness alpha * Wc - beta * Wo; write W* per seed and the fitness history to"
+        " ga.json and fitness.png in --out.",
         formatter_class=fmt,
     )  # fmt: skip
-    common(ga, agents_default=1)
+    common(ga, agents_default=1, maps=False)
     ga.add_argument("--seeds", type=int, nargs="+", default=[0], help="GA seeds (vmapped)")
     ga.add_argument("--population", type=int, default=32, help="population P")
     ga.add_argument("--generations", type=int, default=20, help="generations G")
@@ -114,11 +156,19 @@ def add_commands(commands: Any, common: Any) -> None:
         "bench",
         help="run the benchmark suite (bench/suite.py) or single bench/ scripts (source checkout)",
         description="Without names: the whole suite (env, GA, training, device scaling, peers)"
-        " -> bench/results/<date>.json, <date>.md and a PNG. With names: those scripts only.",
+        " -> <out>/<date>.json, <date>.md and a PNG. With names: those scripts only, each"
+        " writing into --out. Peers that are not installed are reported as 'not measured'.",
         formatter_class=fmt,
     )
     bench.add_argument("names", nargs="*", default=[], help=f"subset of {', '.join(BENCHES)}")
     bench.add_argument("--quick", action="store_true", help="the small version of each")
+    bench.add_argument(
+        "--out",
+        default=None,
+        help="output folder (default: a new results/bench/<date-time>[-quick] folder, git-ignored;"
+        " the committed record lives in bench/results/)",
+    )
+    bench.add_argument("--force", action="store_true", help="write into a non-empty output folder")
     bench.set_defaults(handler=run_bench)
 
 
@@ -147,7 +197,7 @@ def _check_common(args: argparse.Namespace) -> tuple[int, ...]:
         )
     if not 0.0 <= args.density < 1.0:
         raise UsageError(f"--density must be in [0, 1), got {args.density}")
-    _positive("--maps", args.maps)
+    _positive("--maps", getattr(args, "maps", None))
     return tuple(agents)
 
 
@@ -282,6 +332,7 @@ def run_reproduce(args: argparse.Namespace) -> int:
             _clear_reproduce(out)
         _prepare_out(out, args.force)
 
+    from jaxgen._signals import Interrupted, StopRequest
     from jaxgen.reproduce import run_reproduce as study
     from jaxgen.reproduce import summary_table, write_outputs
 
@@ -289,14 +340,20 @@ def run_reproduce(args: argparse.Namespace) -> int:
     console.print(f"[bold]jaxgen reproduce[/] -> {out}")
     started = time.perf_counter()
     try:
-        result = study(
-            config,
-            out,
-            resume=args.resume,
-            progress=not args.no_progress,
-            log=console.print if args.no_progress else None,
-            mesh=mesh,
-        )
+        with StopRequest("stopping after the current piece or training chunk") as stop:
+            result = study(
+                config,
+                out,
+                resume=args.resume,
+                progress=not args.no_progress,
+                log=console.print if args.no_progress else None,
+                mesh=mesh,
+                should_stop=stop,
+                keep_checkpoints=args.keep_checkpoints,
+            )
+    except Interrupted as err:
+        _say_interrupted(err, args, out)
+        return 130
     except ValueError as err:
         if "another config" in str(err) or "earlier run" in str(err):
             raise UsageError(str(err)) from None
@@ -328,8 +385,14 @@ def run_train(args: argparse.Namespace) -> int:
     _check_seeds(args.seeds)
     _positive("--train-steps", args.train_steps)
     _positive("--num-envs", args.num_envs)
+    if not (args.checkpoint_every > 0 and math.isfinite(args.checkpoint_every)):
+        raise UsageError(
+            f"--checkpoint-every must be a number of seconds > 0, got {args.checkpoint_every}"
+        )
     if args.resume and not args.out:
         raise UsageError("--resume needs --out (the folder of the run to continue)")
+    if args.resume and args.force:
+        raise UsageError("--resume and --force exclude each other")
     if _host_variables() and not args.out:
         raise UsageError("a multi-host run needs --out (one folder that every host sees)")
     hosts = _start_hosts("train")  # before any other JAX call
@@ -337,11 +400,14 @@ def run_train(args: argparse.Namespace) -> int:
     import jax
 
     from jaxgen.distributed import is_main_process
-    from jaxgen.dqn import DQNConfig, run_training, save_policy
+    from jaxgen.dqn import (
+        DQNConfig,
+        StopRequest,
+        TrainingInterrupted,
+        latest_checkpoint,
+        save_policy,
+    )
     from jaxgen.env import EnvParams
-    from jaxgen.pipeline import run_ga_stage, run_hybrid
-    from jaxgen.reproduce import ReproduceConfig
-    from jaxgen.study import _controllers, _fitness, _follower, waypoints_for
 
     try:
         dqn = DQNConfig(num_envs=args.num_envs, pool_size=max(args.num_envs, 8))
@@ -358,10 +424,21 @@ def run_train(args: argparse.Namespace) -> int:
     mesh = _mesh(args, len(args.seeds))
     main = is_main_process()  # process 0 prepares the folder and writes the results
     out = _out(args, "train", f"n{n}-seed{args.seeds[0]}")
+    checkpoints = out / "checkpoints"
+    resumed = None
+    if args.resume:
+        resumed = latest_checkpoint(checkpoints)
+        if resumed is None:
+            raise UsageError(
+                f"--resume: nothing to resume in {out} (no checkpoint in {checkpoints}; a completed"
+                " run keeps none unless --keep-checkpoints)"
+            )
     problem = None
     if not args.resume and main:
         try:
             _prepare_out(out, args.force)
+            if args.force:  # --force replaces what an earlier train wrote (and only that)
+                shutil.rmtree(checkpoints, ignore_errors=True)
         except UsageError as err:
             problem = err
     if hosts:  # every process learns whether process 0 could prepare the folder (and waits)
@@ -374,31 +451,32 @@ def run_train(args: argparse.Namespace) -> int:
     if problem is not None:
         raise problem
     show = not args.no_progress and main
+    console = _console()
+    if main:
+        _say_budget(console, args.train_steps, dqn)
+        if resumed is not None:
+            steps = dqn.warmup_env_steps + resumed * dqn.chunk_env_steps
+            console.print(
+                f"resuming from {steps:,} env steps per seed (chunk {resumed} of {dqn.num_chunks})"
+            )
     params = EnvParams(obstacle_density=float(args.density), max_steps=100)
     seeds = tuple(args.seeds)
     started = time.perf_counter()
     extra: dict[str, Any] = {}
-    if args.waypoints == "none":
-        env, _, _ = _controllers(args.height, args.width, n, args.knowledge)
-        result = run_training(
-            env, dqn, seeds, env_params=params, checkpoint_dir=out / "checkpoints",
-            resume=args.resume, progress=show, tag={"method": "ddqn"}, mesh=mesh,
-        )  # fmt: skip
-        waypoints = None
-    else:
-        study = ReproduceConfig(num_agents=(n,), height=args.height, width=args.width,
-                                density=args.density, knowledge=args.knowledge)  # fmt: skip
-        k = waypoints_for(n, args.height, args.width)
-        env, _ = _follower(args.height, args.width, n, k, args.knowledge)
-        ga_config = study.ga_config(n)
-        fitness = _fitness(env, ga_config, seeds[0], "random", args.height, args.width, params)
-        stage = run_ga_stage(fitness, ga_config, seeds, n)
-        hybrid = run_hybrid(
-            env, ga_config, dqn, fitness, seeds, env_params=params, ga_stage=stage,
-            checkpoint_dir=out / "checkpoints", resume=args.resume, progress=show, mesh=mesh,
-        )  # fmt: skip
-        result, waypoints = hybrid.training, stage.best
-        extra["ga"] = stage.to_dict()
+    # Ctrl-C / SIGTERM set a flag that the loop reads at chunk boundaries (see jaxgen._signals).
+    # Several hosts would each see their own signal and disagree on when to stop, so a multi-host
+    # run keeps the default handlers.
+    stop = StopRequest("saving at the next chunk boundary")
+    training_options = dict(
+        checkpoint_dir=checkpoints, resume=args.resume, progress=show, mesh=mesh,
+        checkpoint_interval_s=args.checkpoint_every, should_stop=None if hosts else stop,
+    )  # fmt: skip
+    try:
+        with contextlib.nullcontext() if hosts else stop:
+            result, waypoints, env = _train(args, n, dqn, seeds, params, extra, training_options)
+    except TrainingInterrupted as err:
+        _say_interrupted(err, args, out)
+        return 130
     if not main:
         return 0  # every process holds the same result; process 0 writes it
     files = []
@@ -415,9 +493,14 @@ def run_train(args: argparse.Namespace) -> int:
         "seeds": list(seeds),
         "config": dqn.to_dict(),
         "env_steps_per_seed": result.env_steps,
+        "requested_env_steps_per_seed": args.train_steps,
+        "resumed_from_env_steps": None
+        if result.resumed_from is None
+        else dqn.warmup_env_steps + result.resumed_from * dqn.chunk_env_steps,
         "compile_s": result.compile_s,
         "run_s": result.run_s,
-        "env_steps_per_s": result.env_steps * len(seeds) / max(result.run_s, 1e-9),
+        # this call's steps only: a resumed run did not train the restored ones
+        "env_steps_per_s": result.env_steps_this_run * len(seeds) / max(result.run_s, 1e-9),
         "final_train_coverage": [float(x) for x in result.metrics["episode_coverage"][-1]],
         "policies": [f.name for f in files],
         "wall_time_s": time.perf_counter() - started,
@@ -426,11 +509,67 @@ def run_train(args: argparse.Namespace) -> int:
     from jaxgen._files import atomic_write_text
 
     atomic_write_text(out / "training.json", json.dumps(summary, indent=1) + "\n")
-    _console().print(
-        f"trained {len(seeds)} seed(s), {result.env_steps} env steps each,"
-        f" {summary['env_steps_per_s']:.0f} env-steps/s -> {out}"
+    if not args.keep_checkpoints:
+        shutil.rmtree(checkpoints, ignore_errors=True)  # the policies above hold the result
+    console.print(
+        f"trained {len(seeds)} seed(s), {result.env_steps:,} env steps each,"
+        f" {summary['env_steps_per_s']:,.0f} env-steps/s -> {out}",
+        soft_wrap=True,
     )
     return 0
+
+
+def _train(args, n, dqn, seeds, params, extra, options) -> tuple[Any, Any, Any]:
+    """DDQN (``--waypoints none``) or the GA stage then GA+DDQN: (TrainResult, W* or None, env)."""
+    from jaxgen.dqn import run_training
+    from jaxgen.pipeline import run_ga_stage, run_hybrid
+    from jaxgen.reproduce import ReproduceConfig
+    from jaxgen.study import _controllers, _fitness, _follower, waypoints_for
+
+    if args.waypoints == "none":
+        env, _, _ = _controllers(args.height, args.width, n, args.knowledge)
+        result = run_training(env, dqn, seeds, env_params=params, tag={"method": "ddqn"}, **options)
+        return result, None, env
+    study = ReproduceConfig(num_agents=(n,), height=args.height, width=args.width,
+                            density=args.density, knowledge=args.knowledge)  # fmt: skip
+    k = waypoints_for(n, args.height, args.width)
+    env, _ = _follower(args.height, args.width, n, k, args.knowledge)
+    ga_config = study.ga_config(n)
+    fitness = _fitness(env, ga_config, seeds[0], "random", args.height, args.width, params)
+    stage = run_ga_stage(fitness, ga_config, seeds, n)
+    hybrid = run_hybrid(
+        env, ga_config, dqn, fitness, seeds, env_params=params, ga_stage=stage, **options
+    )
+    extra["ga"] = stage.to_dict()
+    return hybrid.training, stage.best, env
+
+
+def _say_budget(console: Any, requested: int, dqn: Any) -> None:
+    """Says how ``--train-steps`` was rounded to the warm-up plus whole chunks (if it was)."""
+    if dqn.env_steps == requested:
+        return
+    console.print(
+        f"--train-steps {requested:,} rounded to {dqn.env_steps:,} env steps per seed: warm-up"
+        f" {dqn.warmup_env_steps:,} + {dqn.num_chunks} chunk(s) of {dqn.chunk_env_steps:,}"
+        f" (a chunk is {dqn.chunk_iterations} iterations x {dqn.train_every} steps x"
+        f" {dqn.num_envs} envs)",
+        soft_wrap=True,
+    )
+
+
+def _say_interrupted(err: Any, args: argparse.Namespace, out: Path) -> None:
+    """One line on stderr: where the run stopped and the exact command that resumes it."""
+    argv = [a for a in getattr(args, "argv", None) or sys.argv[1:] if a != "--force"]
+    if not args.out:
+        argv += ["--out", str(out)]
+    if "--resume" not in argv:
+        argv.append("--resume")
+    if getattr(err, "env_steps", None) is not None:
+        saved = f" (saved in {err.checkpoint_dir})" if err.checkpoint_dir else ""
+        what = f"interrupted at {err.env_steps:,} env steps per seed{saved}"
+    else:
+        what = str(err)
+    print(f"jaxgen: {what}; resume with: jaxgen {shlex.join(argv)}", file=sys.stderr)
 
 
 # ------------------------------------------------------------------------------------ evaluate
@@ -470,7 +609,11 @@ def run_evaluate(args: argparse.Namespace) -> int:
             raise UsageError(
                 f"--policy was trained on {env.height}x{env.width}; pass --height/--width to match"
             )
-        n = env.num_agents
+        if env.num_agents != n:
+            raise UsageError(
+                f"--agents {n} does not match the policy, which was trained for"
+                f" {env.num_agents} agent(s); pass --agents {env.num_agents}"
+            )
         method = meta.get("method", "policy")
         if env.num_waypoints:
             waypoints = np.asarray(meta.get("waypoints"), np.int32)
@@ -595,6 +738,19 @@ def bench_dir() -> Path:
     return Path(__file__).resolve().parent.parent / "bench"
 
 
+# Where each bench script writes when `jaxgen bench --out DIR` runs it: a file or a folder.
+_BENCH_OUT = {"suite": ("--out-dir", ""), "heldout_baselines": ("--out", "heldout_baselines"),
+              "dqn_learning": ("--out", "dqn_learning"), "numpy_peer": None}  # fmt: skip
+
+
+def _bench_out_args(name: str, out: Path) -> list[str]:
+    how = _BENCH_OUT.get(name, ("--out", f"{name}.json"))
+    if how is None:  # prints only
+        return []
+    flag, leaf = how
+    return [flag, str(out / leaf) if leaf else str(out)]
+
+
 def run_bench(args: argparse.Namespace) -> int:
     unknown = [name for name in args.names if name not in BENCHES]
     if unknown:
@@ -602,12 +758,16 @@ def run_bench(args: argparse.Namespace) -> int:
     folder = bench_dir()
     if not folder.is_dir():
         raise UsageError(f"{folder} not found: `jaxgen bench` runs from a source checkout")
+    out = _out(args, "bench", "quick" if args.quick else "full")
+    _prepare_out(out, args.force)
     names = args.names or ["suite"]
     for name in names:
         command = [sys.executable, str(folder / f"{name}.py")] + (["--quick"] if args.quick else [])
+        command += _bench_out_args(name, out)
         print(f"$ {' '.join(command)}", flush=True)
         code = subprocess.call(command)
         if code != 0:
             print(f"jaxgen: error: {name} exited with {code}", file=sys.stderr)
             return 1
+    print(f"jaxgen bench: results in {out}")
     return 0

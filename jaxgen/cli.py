@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 import uuid
@@ -37,6 +38,17 @@ MAX_SEED = 2**63 - 1
 
 class UsageError(Exception):
     """A mistake in the command line; ``main`` prints it as one line and returns 2."""
+
+
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows each option's default once: not where the help text already says it, and not for
+    flags (False) or options whose default is "not given" (None)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        text = action.help or ""
+        if "default" in text or action.default in (None, False, argparse.SUPPRESS):
+            return text
+        return super()._get_help_string(action)
 
 
 class _ArgumentParser(argparse.ArgumentParser):
@@ -108,7 +120,7 @@ def _summary_table(summary: dict[str, Any]) -> Any:
     from rich.table import Table
 
     config = summary["config"]
-    table = Table(title="jaxgen demo", show_header=False, title_justify="left")
+    table = Table(title=f"jaxgen {summary['command']}", show_header=False, title_justify="left")
     table.add_column(style="bold")
     table.add_column()
     rows = [
@@ -282,7 +294,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="roll out a random walk and write episode.png, episode.gif, summary.json",
         description="Roll out a random walk (over moves not known to be blocked) on one map; write a picture of the final "
         "state, a GIF of the episode and summary.json into --out.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=HelpFormatter,
     )
     _episode_args(demo)
     demo.set_defaults(handler=run_demo, policy="random_walk")
@@ -293,7 +305,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Roll out a baseline policy on one map and write episode.png, episode.gif and"
         " summary.json into --out (a trained Q-policy is rendered by `jaxgen evaluate --policy"
         " FILE --gif`).",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=HelpFormatter,
     )
     _episode_args(render)
     render.add_argument("--policy", choices=RENDER_POLICIES, default="greedy", help="policy")
@@ -330,9 +342,12 @@ def _episode_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--force", action="store_true", help="write into a non-empty output folder")
 
 
-def _common_study_args(p: argparse.ArgumentParser, agents_default: Any = None) -> None:
+def _common_study_args(
+    p: argparse.ArgumentParser, agents_default: Any = None, maps: bool = True
+) -> None:
     """Options shared by reproduce / train / evaluate / ga (``agents_default`` None: several n,
-    default from the study's config; an int: one n)."""
+    default from the study's config; an int: one n; ``maps``: the command evaluates on
+    held-out maps and takes ``--maps``)."""
     many = agents_default is None
     p.add_argument(
         "--agents",
@@ -347,8 +362,17 @@ def _common_study_args(p: argparse.ArgumentParser, agents_default: Any = None) -
     p.add_argument(
         "--knowledge", choices=constants.KNOWLEDGE_MODES, default="private", help="map knowledge"
     )
-    p.add_argument("--maps", type=int, default=None, help="held-out maps to evaluate on")
-    p.add_argument("--out", default=None, help="output folder (default: a new one under results/)")
+    if maps:
+        p.add_argument(
+            "--maps",
+            type=int,
+            default=None,
+            help="held-out maps to evaluate on, the first M of the protocol's set (default:"
+            " 1000; reproduce --quick: 100)",
+        )
+    p.add_argument(
+        "--out", default=None, help="output folder (default: a new one under results/<command>/)"
+    )
     p.add_argument("--force", action="store_true", help="overwrite a non-empty output folder")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
 
@@ -358,6 +382,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
+        args.argv = list(sys.argv[1:] if argv is None else argv)  # e.g. for a resume hint
         if getattr(args, "fps", 1) < 1:
             raise UsageError(f"--fps must be >= 1, got {args.fps}")
         return int(args.handler(args))
@@ -373,3 +398,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted", file=sys.stderr)
         return 130
+
+
+def entry() -> None:
+    """The console script: ``main`` with its exit code.
+
+    After an interruption (130) the process ends with ``os._exit``: a ``KeyboardInterrupt``
+    that unwound out of a jitted call can leave XLA threads running, and the interpreter's
+    shutdown then segfaulted (exit -11). Everything the command writes is written atomically
+    before it returns, so skipping the shutdown loses nothing.
+    """
+    code = main()
+    if code == 130:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)

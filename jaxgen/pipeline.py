@@ -225,6 +225,8 @@ def run_hybrid(
     progress: bool = True,
     stop_after_chunks: int | None = None,
     mesh: Any = None,
+    checkpoint_interval_s: float | None = None,
+    should_stop: Callable[[], bool] | None = None,
 ) -> HybridResult:
     """Algorithm 1 for S seeds on the host: one vmapped GA, then chunked vmapped training.
 
@@ -234,8 +236,9 @@ def run_hybrid(
       seeds: training seeds (see the module docstring for their keys).
       ga_stage: a Stage 1 already run for these seeds (e.g. the GA-only search, which is the same
         computation); None runs it.
-      checkpoint_dir, resume, progress, stop_after_chunks, mesh: as for
-        ``jaxgen.dqn.run_training`` (``mesh`` splits the seeds across devices).
+      checkpoint_dir, resume, progress, stop_after_chunks, mesh, checkpoint_interval_s,
+        should_stop: as for ``jaxgen.dqn.run_training`` (``mesh`` splits the seeds across
+        devices; ``should_stop`` is read first after the GA stage).
 
     Raises:
       ValueError: mismatched env/GA/fitness, a ``ga_stage`` of other seeds or k, bad training
@@ -262,5 +265,7 @@ def run_hybrid(
         stop_after_chunks=stop_after_chunks,
         mesh=mesh,
         tag={"method": "ga_ddqn", "waypoint_protocol": WAYPOINT_PROTOCOL},
+        checkpoint_interval_s=checkpoint_interval_s,
+        should_stop=should_stop,
     )
     return HybridResult(ga=ga_stage, training=training)

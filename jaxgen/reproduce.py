@@ -32,6 +32,7 @@ import io
 import json
 import math
 import pickle
+import shutil
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -42,6 +43,7 @@ import numpy as np
 
 import jaxgen
 from jaxgen._files import atomic_write_bytes, atomic_write_text
+from jaxgen._signals import Interrupted
 from jaxgen.baselines import make_rollout
 from jaxgen.dqn import DQNConfig, QNetwork, q_policy, run_training
 from jaxgen.env import EnvParams
@@ -71,6 +73,19 @@ from jaxgen.study import (
 
 METHODS = ("random_walk", "random_waypoints", "ga", "ddqn", "ga_ddqn", "greedy", "lower_bound")
 LEARNED = ("ga", "ddqn", "ga_ddqn")
+# Readable method names for table1.md and the figures; table1.csv and results.json keep the code
+# names. The DDQN rows see only the 13 hand-made hint features (``jaxgen.env.constants.FEATURES``)
+# unless ``DQNConfig.use_grid`` (then ``GRID_METHOD_LABELS``): not the paper's grid state.
+METHOD_LABELS = {
+    "random_walk": "random walk",
+    "random_waypoints": "random waypoints",
+    "ga": "GA (W* + follower)",
+    "ddqn": "DDQN (hints obs.)",
+    "ga_ddqn": "GA+DDQN (hints obs.)",
+    "greedy": "greedy frontier",
+    "lower_bound": "lower bound",
+}
+GRID_METHOD_LABELS = {"ddqn": "DDQN (grid + hints obs.)", "ga_ddqn": "GA+DDQN (grid + hints obs.)"}
 RESULTS_SCHEMA = "jaxgen-reproduce-v1"
 # The paper's Table 1 (10x10, coverage % at T = 100): ranges over n = 1..5 as the brief gives
 # them; per-n values are not given, so none are invented here.
@@ -288,6 +303,8 @@ def run_reproduce(
     cache_dir: str | Path | None = None,
     log: Callable[[str], None] | None = None,
     mesh: Any = None,
+    should_stop: Callable[[], bool] | None = None,
+    keep_checkpoints: bool = False,
 ) -> ReproduceResult:
     """Runs the study into ``out`` (pieces in ``out/parts``; see the module docstring).
 
@@ -301,6 +318,11 @@ def run_reproduce(
       log: called with one line per finished piece (default: the progress console).
       mesh: a ``jaxgen.distributed.make_mesh`` mesh: training seeds are split across its devices
         (the numbers do not depend on it, up to float32 round-off).
+      should_stop: read before every piece and at every training chunk boundary (e.g.
+        ``jaxgen._signals.StopRequest``); when True the run keeps what it has (finished pieces,
+        a training checkpoint) and raises ``jaxgen._signals.Interrupted``.
+      keep_checkpoints: keep each training piece's orbax checkpoints (``parts/ckpt-*``) after
+        the piece is stored; by default they are deleted then (the piece holds the result).
 
     Raises:
       ValueError: ``resume`` with a different saved config, or pieces left from another run
@@ -338,6 +360,8 @@ def run_reproduce(
         def piece(name: str, n: int, fn: Callable[[], Any]) -> Any:
             tag = f"{name}-n{n}"
             value = parts.get(tag) if resume else None
+            if value is None and should_stop is not None and should_stop():
+                raise Interrupted(f"interrupted before n={n} {name}; finished pieces are kept")
             if value is None:
                 bar.start(f"n={n} {name}")
                 t0 = time.perf_counter()
@@ -420,11 +444,13 @@ def run_reproduce(
                         tr = run_training(
                             env_m, dqn_config, seeds, env_params=params, checkpoint_dir=ckpt,
                             resume=True, progress=progress, tag={"method": "ddqn"}, mesh=mesh,
+                            should_stop=should_stop, checkpoint_interval_s=60.0,
                         )  # fmt: skip
                     else:
                         tr = run_hybrid(
                             env_m, ga_config, dqn_config, fitness_fn, seeds, env_params=params,
                             ga_stage=stage, checkpoint_dir=ckpt, resume=True, progress=progress, mesh=mesh,
+                            should_stop=should_stop, checkpoint_interval_s=60.0,
                         ).training  # fmt: skip
                     return {
                         "params": jax.device_get(tr.params),
@@ -437,6 +463,8 @@ def run_reproduce(
                     }
 
                 training = piece(f"train_{method}", n, train)
+                if not keep_checkpoints:  # the stored piece holds the trained parameters
+                    shutil.rmtree(ckpt, ignore_errors=True)
                 trained[method, n] = training
 
                 def learned_eval(method=method, env_m=env_m, training=training, stage=stage,
@@ -522,6 +550,13 @@ def _describe(name: str, n: int, value: Any, seconds: float) -> str:
 # ------------------------------------------------------------------------------------ outputs
 
 
+def _label(method: str, config: ReproduceConfig) -> str:
+    """The readable name of ``method`` (``METHOD_LABELS``; DDQN rows say what they observe)."""
+    if config.dqn.use_grid and method in GRID_METHOD_LABELS:
+        return GRID_METHOD_LABELS[method]
+    return METHOD_LABELS.get(method, method)
+
+
 def _fmt_cov(row: dict[str, Any] | None) -> str:
     if row is None or row["coverage_mean"] is None or not math.isfinite(row["coverage_mean"]):
         return "—"
@@ -529,21 +564,48 @@ def _fmt_cov(row: dict[str, Any] | None) -> str:
     return f"{row['coverage_mean']:.1f} [{low:.1f}, {high:.1f}]"
 
 
+def _fmt_makespan(row: dict[str, Any] | None, unit: str = "") -> str:
+    """``1.21x (37%)``: makespan / LB and the share of maps reaching 100%; "—" when none does."""
+    share = row["reached_100"] if row else None
+    ratio = row["makespan_over_lb"] if row else None
+    if not share or ratio is None or not math.isfinite(ratio):
+        return "— (no map at 100%)"
+    percent = 100.0 * share
+    share_text = f"{percent:.0f}%" if percent >= 1.0 else f"{percent:.2g}%"
+    return f"{ratio:.2f}{unit} ({share_text})"
+
+
 def table1_markdown(result: ReproduceResult) -> str:
     """Table 1 (coverage@T100) with the paper's ranges beside ours, then the tight protocol."""
     rows = {(r["method"], r["num_agents"], r["budget"]): r for r in result.rows()}
-    agents = result.config.num_agents
+    config = result.config
+    agents = config.num_agents
     meta = result.meta
+    key = ", ".join(f"{_label(m, config)} (`{m}`)" for m in METHODS)
+    if config.dqn.use_grid:
+        obs = (
+            "the DDQN rows (`ddqn`, `ga_ddqn`) observe the egocentric grid window and the 13"
+            " hint features of `jaxgen.env.constants.FEATURES`"
+        )
+    else:
+        obs = (
+            '"hints obs.": the DDQN rows (`ddqn`, `ga_ddqn`) feed the Q-network only the 13'
+            " hand-made hint features of `jaxgen.env.constants.FEATURES` (shortest-path hints"
+            " towards the nearest uncovered cell and waypoint, their distances, position, share"
+            " known covered; `DQNConfig.use_grid=False`), not the paper's grid state"
+        )
     lines = [
         "# Table 1 — coverage (%) of the coverable cells, 10x10 paper family"
-        if (result.config.height, result.config.width) == (10, 10)
-        else f"# Table 1 — coverage (%), {result.config.height}x{result.config.width}",
+        if (config.height, config.width) == (10, 10)
+        else f"# Table 1 — coverage (%), {config.height}x{config.width}",
         "",
-        f"jaxgen {meta['jaxgen_version']}, jax {meta['jax_version']}; {result.config.num_maps}"
+        f"jaxgen {meta['jaxgen_version']}, jax {meta['jax_version']}; {config.num_maps}"
         f" held-out maps, SHA-256 `{meta['map_set_sha256']}`; knowledge"
-        f" {result.config.knowledge}; seeds {list(result.config.seeds)} (learned methods: mean"
+        f" {config.knowledge}; seeds {list(config.seeds)} (learned methods: mean"
         f" over seeds, 95% bootstrap CI over seeds; others: CI over maps); eval seed"
-        f" {result.config.eval_seed}; wall time {meta['wall_time_s']:.0f} s.",
+        f" {config.eval_seed}; wall time {meta['wall_time_s']:.0f} s.",
+        "",
+        f"Methods (code name in the CSV and JSON): {key}; {obs}.",
         "",
         "## Paper protocol (T = 100)",
         "",
@@ -556,19 +618,32 @@ def table1_markdown(result: ReproduceResult) -> str:
         paper = PAPER_TABLE1.get(method)
         paper_text = f"{paper[0]:g}–{paper[1]:g} (paper)" if paper else ""
         cells = [_fmt_cov(rows.get((method, n, "T100"))) for n in agents]
-        lines.append(f"| {method} | " + " | ".join(cells) + f" | {paper_text} |")
+        lines.append(f"| {_label(method, config)} | " + " | ".join(cells) + f" | {paper_text} |")
     lines.append(
         "| mean LB (steps) | "
         + " | ".join(f"{result.result('lower_bound', n).meta['lb_mean']:.1f}" for n in agents)
         + " | |"
     )
-    if "tight" in result.config.budgets:
+    if "tight" in config.budgets:
+        # Per map, steps to 100% <= T = max(ceil(1.3 LB), 1), so makespan / LB <= ceil(1.3 LB) / LB:
+        # above 1.3 whenever 1.3 LB is not a whole number (LB = 7: T = 10, up to 1.43).
+        bounds = []
+        for n in agents:
+            lb = result.result("lower_bound", n)
+            positive = lb.lower_bound > 0
+            if np.any(positive):
+                bounds.append(float(np.max(lb.tight_budget[positive] / lb.lower_bound[positive])))
+        bound_text = f"; on these maps at most {max(bounds):.2f}" if bounds else ""
         lines += [
             "",
             "## Tight protocol (T = ceil(1.3 LB) per map)",
             "",
-            "coverage % [95% CI]; makespan / LB on the maps reaching 100% within the budget (<= 1.3"
-            " by construction) and the share of maps that do.",
+            "coverage % [95% CI]; then makespan / LB: the mean over the maps that reach 100%"
+            " within the budget (learned methods: the mean of the seeds' means), with the share"
+            " of maps that do in brackets (learned: mean over seeds); — where no map does. On one"
+            " map makespan / LB <= ceil(1.3 LB) / LB, which is above 1.3 when 1.3 LB is not a"
+            f" whole number (e.g. LB = 7 gives T = 10, up to 1.43{bound_text}), so values"
+            " above 1.3 are possible.",
             "",
             "| method | " + " | ".join(f"n={n}" for n in agents) + " |",
             "|---|" + "---|" * len(agents),
@@ -577,27 +652,27 @@ def table1_markdown(result: ReproduceResult) -> str:
             cells = []
             for n in agents:
                 row = rows.get((method, n, "tight"))
-                ratio = row["makespan_over_lb"] if row else None
-                ratio_text = (
-                    f"{ratio:.2f}x LB ({100 * row['reached_100']:.0f}%)"
-                    if ratio is not None and math.isfinite(ratio)
-                    else "— (0%)"
-                )
-                cells.append(f"{_fmt_cov(row)}; {ratio_text}")
-            lines.append(f"| {method} | " + " | ".join(cells) + " |")
-        lines += ["", "Makespan / LB at T = 100 (maps reaching 100%):", ""]
+                cells.append(f"{_fmt_cov(row)}; {_fmt_makespan(row, 'x LB')}")
+            lines.append(f"| {_label(method, config)} | " + " | ".join(cells) + " |")
+        lines += [
+            "",
+            "Makespan / LB at T = 100 (mean over the maps reaching 100%; share of maps that do):",
+            "",
+        ]
         lines.append("| method | " + " | ".join(f"n={n}" for n in agents) + " |")
         lines.append("|---|" + "---|" * len(agents))
         for method in METHODS[:-1]:
-            cells = []
-            for n in agents:
-                row = rows.get((method, n, "T100"))
-                ratio = row["makespan_over_lb"] if row else None
-                cells.append(f"{ratio:.2f}" if ratio is not None and math.isfinite(ratio) else "—")
-            lines.append(f"| {method} | " + " | ".join(cells) + " |")
+            cells = [_fmt_makespan(rows.get((method, n, "T100"))) for n in agents]
+            lines.append(f"| {_label(method, config)} | " + " | ".join(cells) + " |")
+    grid_note = (
+        ""
+        if config.dqn.use_grid
+        else " (this run: `DQNConfig.use_grid=False`, so the Q-network gets the waypoints through"
+        " the shortest-path features only, not through a grid channel)"
+    )
     lines += [
         "",
-        f"Waypoints: {WAYPOINT_PROTOCOL}.",
+        f"Waypoints: {WAYPOINT_PROTOCOL}{grid_note}.",
         "",
         "The paper's numbers are the ranges over n = 1..5 given for its Table 1; they come from"
         " the paper, not from this run.",
@@ -658,8 +733,11 @@ def write_outputs(result: ReproduceResult, out: str | Path, figures: bool = True
 def _figures(result: ReproduceResult, out: Path) -> list[Path]:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
+    from matplotlib.ticker import MaxNLocator
 
     from jaxgen.env import render
+    from jaxgen.evaluate import bootstrap_ci
 
     config = result.config
     maps, _, _ = _load_maps(
@@ -671,6 +749,8 @@ def _figures(result: ReproduceResult, out: Path) -> list[Path]:
     k = waypoints_for(n_fig, config.height, config.width)
     env_wp, follower = _follower(config.height, config.width, n_fig, k, config.knowledge)
     key = jax.random.fold_in(eval_key(config.eval_seed, n_fig), 0)
+    methods = METHODS[:-1]
+    colours = {m: f"C{i}" for i, m in enumerate(methods)}
     paths = []
 
     def episode(policy, waypoints, env=env_wp, record=False):
@@ -678,66 +758,114 @@ def _figures(result: ReproduceResult, out: Path) -> list[Path]:
         return jax.jit(rollout)(key, grid_map, params, waypoints)
 
     for name, label, wp in (
-        ("fig3_random_waypoints.png", "random waypoints", None),
-        ("fig4_ga_waypoints.png", f"GA W* (seed {config.seeds[0]})",
+        ("fig3_random_waypoints.png", f"{k} random waypoints + follower", None),
+        ("fig4_ga_waypoints.png", f"GA W* (seed {config.seeds[0]}) + follower",
          result.ga_stages[n_fig].best[0]),
     ):  # fmt: skip
         _, final, _ = episode(follower, wp)
         cov = 100.0 * float(jaxgen.coverage(final))
-        title = f"{label}\nn={n_fig}, k={k}: coverage {cov:.1f}% at T=100"
-        paths.append(render.save_png(final, out / name, title=title))
+        title = f"{label}\nheld-out map 0, n={n_fig}: coverage {cov:.1f}% at T=100"
+        paths.append(render.save_png(final, out / name, title=title, legend=True))
 
+    # fig5: GA fitness per generation, mean over seeds.
     fig = Figure(figsize=(7.0, 4.5), dpi=120)
     FigureCanvasAgg(fig)
     ax = fig.add_subplot(1, 1, 1)
+    handles = []
     for n in config.num_agents:
         hist = result.ga_stages[n].history
-        best = np.asarray(hist.best, np.float64)  # (S, G + 1)
-        (line,) = ax.plot(best.mean(0), label=f"n={n} best")
-        ax.plot(np.asarray(hist.mean, np.float64).mean(0), linestyle="--", color=line.get_color())
-    ax.set_xlabel("generation")
-    ax.set_ylabel("fitness (training maps)")
-    ax.set_title(
-        f"GA fitness vs generation (solid: best so far, dashed: mean; {len(config.seeds)} seeds)"
+        best = np.asarray(hist.best, np.float64).mean(0)  # (G + 1,), mean over seeds
+        mean = np.asarray(hist.mean, np.float64).mean(0)
+        generations = np.arange(best.shape[0])
+        (line,) = ax.plot(generations, best, marker="o", markersize=3, label=f"n={n}")
+        ax.plot(generations, mean, linestyle="--", color=line.get_color())
+        handles.append(line)
+    handles += [
+        Line2D([], [], color="0.3", linestyle="-", label="best so far (solid)"),
+        Line2D([], [], color="0.3", linestyle="--", label="population mean (dashed)"),
+    ]
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.set_xlabel("generation (0 = initial population)")
+    ax.set_ylabel(
+        f"fitness = {config.ga.alpha:g} coverage − {config.ga.beta:g} overlap (training maps)"
     )
-    ax.legend(fontsize=8)
+    ax.set_title(f"GA fitness vs generation (mean over {len(config.seeds)} seeds)")
+    ax.legend(handles=handles, fontsize=8, loc="lower right")
     path = out / "fig5_ga_fitness.png"
     _save_fig(fig, path)
     paths.append(path)
 
+    # fig6: coverage vs n per budget; one legend for the figure, below the panels.
     rows = {(r["method"], r["num_agents"], r["budget"]): r for r in result.rows()}
     budgets = [b for b in ("T100", "tight") if b in config.budgets]
-    fig = Figure(figsize=(6.0 * len(budgets), 4.5), dpi=120)
+    budget_text = {"T100": "T = 100", "tight": "T = ceil(1.3 LB) per map"}
+    fig = Figure(figsize=(5.5 * len(budgets), 4.8), dpi=120, layout="constrained")
     FigureCanvasAgg(fig)
-    for i, budget in enumerate(budgets):
-        ax = fig.add_subplot(1, len(budgets), i + 1)
-        for method in METHODS[:-1]:
+    axes = fig.subplots(1, len(budgets), sharey=True, squeeze=False)[0]
+    for ax, budget in zip(axes, budgets, strict=True):
+        for method in methods:
             mean = np.array([rows[method, n, budget]["coverage_mean"] for n in config.num_agents])
             ci = np.array([rows[method, n, budget]["coverage_ci"] for n in config.num_agents])
             ax.errorbar(config.num_agents, mean, yerr=[mean - ci[:, 0], ci[:, 1] - mean],
-                        marker="o", capsize=3, label=method)  # fmt: skip
+                        marker="o", capsize=3, color=colours[method],
+                        label=_label(method, config))  # fmt: skip
         ax.set_xlabel("agents n")
-        ax.set_ylabel(f"coverage % at {budget}")
         ax.set_xticks(list(config.num_agents))
-        ax.set_title(f"coverage vs agents ({budget}, 95% CI)")
-        ax.legend(fontsize=7)
+        ax.set_title(f"budget {budget_text.get(budget, budget)}")
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("coverage % (mean, 95% CI)")
+    fig.suptitle(
+        "Coverage vs team size (CI over seeds for GA, DDQN, GA+DDQN; over maps otherwise)",
+        fontsize=10,
+    )
+    fig.legend(*axes[0].get_legend_handles_labels(), loc="outside lower center", ncol=3,
+               fontsize=8, frameon=False)  # fmt: skip
     path = out / "fig6_coverage_vs_agents.png"
     _save_fig(fig, path)
     paths.append(path)
 
-    fig = Figure(figsize=(4.0 * len(config.num_agents), 3.8), dpi=100)
+    # coverage_vs_steps: mean curve over maps and a 95% bootstrap band over maps. The rollouts
+    # run to each n's longest budget (T = 100, or max ceil(1.3 LB) when larger), so all panels
+    # share the x-range 0..100, the paper's budget.
+    x_max = 100
+    fig = Figure(figsize=(3.6 * len(config.num_agents) + 0.4, 4.2), dpi=110, layout="constrained")
     FigureCanvasAgg(fig)
-    for i, n in enumerate(config.num_agents):
-        ax = fig.add_subplot(1, len(config.num_agents), i + 1)
-        for method in METHODS[:-1]:
-            ax.plot(result.result(method, n).mean_coverage_curve(), label=method)
-        ax.axvline(100, color="0.6", linestyle=":")
+    axes = fig.subplots(1, len(config.num_agents), sharey=True, squeeze=False)[0]
+    band_key = jax.random.key(config.eval_seed)
+    for ax, n in zip(axes, config.num_agents, strict=True):
+        for method in methods:
+            r = result.result(method, n)
+            curve = r.coverage_curve[:, : x_max + 1].astype(np.float64)  # (N, T + 1)
+            steps = np.arange(curve.shape[1])
+            low, high = bootstrap_ci(curve, jax.random.fold_in(band_key, n))
+            ax.fill_between(steps, low, high, color=colours[method], alpha=0.2, linewidth=0)
+            ax.plot(steps, curve.mean(0), color=colours[method], lw=1.3,
+                    label=_label(method, config))  # fmt: skip
+        if "tight" in config.budgets:
+            tight = float(result.result("lower_bound", n).tight_budget.mean())
+            if tight <= x_max:
+                ax.axvline(tight, color="0.4", linestyle=":", lw=1.0)
+            else:
+                ax.text(0.98, 0.03, f"mean ceil(1.3 LB) = {tight:.0f} > {x_max}",
+                        transform=ax.transAxes, ha="right", va="bottom", fontsize=7,
+                        color="0.3")  # fmt: skip
         ax.set_title(f"n={n}")
-        ax.set_xlabel("step")
+        ax.set_xlabel("step t")
+        ax.set_xlim(0, x_max)
         ax.set_ylim(0, 101)
-        if i == 0:
-            ax.set_ylabel("mean coverage %")
-            ax.legend(fontsize=7)
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("coverage % (mean over maps)")
+    handles, labels = axes[0].get_legend_handles_labels()
+    if "tight" in config.budgets:
+        handles.append(Line2D([], [], color="0.4", linestyle=":", lw=1.0))
+        labels.append("mean tight budget ceil(1.3 LB)")
+    fig.suptitle(
+        f"Coverage vs steps, {config.num_maps} held-out maps (x: steps 0..{x_max}, the paper's"
+        " budget); bands: 95% bootstrap CI over maps\n(GA, DDQN, GA+DDQN: curve averaged over"
+        f" {len(config.seeds)} seeds per map first; seed-to-seed spread is in Table 1)",
+        fontsize=9,
+    )
+    fig.legend(handles, labels, loc="outside lower center", ncol=4, fontsize=8, frameon=False)
     path = out / "coverage_vs_steps.png"
     _save_fig(fig, path)
     paths.append(path)
@@ -752,15 +880,16 @@ def _figures(result: ReproduceResult, out: Path) -> list[Path]:
     frames = jax.tree.map(
         lambda a, b: np.concatenate([np.asarray(a)[None], np.asarray(b)]), initial, trace.states
     )
-    path = render.animate(frames, out / "hybrid_episode.gif", fps=6,
-                          title=f"GA+DDQN, n={n_fig}, seed {config.seeds[0]}")  # fmt: skip
+    title = f"{_label('ga_ddqn', config)}, n={n_fig}, seed {config.seeds[0]}"
+    path = render.animate(frames, out / "hybrid_episode.gif", fps=6, title=title, legend=True)
     paths.append(path)
     return paths
 
 
 def _save_fig(fig: Any, path: Path) -> None:
     buffer = io.BytesIO()
-    fig.tight_layout()
+    if fig.get_layout_engine() is None:
+        fig.tight_layout()
     fig.savefig(buffer, format="png")
     atomic_write_bytes(path, buffer.getvalue())
 
@@ -788,6 +917,7 @@ def summary_table(result: ReproduceResult) -> Any:
 __all__ = [
     "LEARNED",
     "METHODS",
+    "METHOD_LABELS",
     "PAPER_TABLE1",
     "RESULTS_SCHEMA",
     "SCHEMA_DOC",

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
 import subprocess
@@ -45,11 +44,10 @@ def test_quick_benchmark_writes_json(tmp_path: Path) -> None:
             assert r["agent_steps_per_s"] == pytest.approx(r["env_steps_per_s"] * r["num_agents"])
             assert r["compile_s"] > 0
 
-    if importlib.util.find_spec("jumanji") is None:
-        assert not result["cleaner_included"]
-        assert "skipped" in proc.stdout
-        return
-    assert result["cleaner_included"]
+    # The bench extra installs jumanji and what it imports (test_bench_peers checks that), so
+    # the quick run must measure the Cleaner peer.
+    assert result["cleaner_included"], result["cleaner_skipped_reason"]
+    assert result["cleaner_skipped_reason"] is None
     names = {r["ratio"] for r in result["ratios"]}
     assert names == set(RATIOS)
     for r in result["ratios"]:

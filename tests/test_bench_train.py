@@ -58,7 +58,7 @@ def test_quick_benchmark_writes_json(tmp_path: Path) -> None:
     if not have_sb3:
         assert not result["sb3_included"]
         assert result["sb3"] is None and result["ratios"] == []
-        assert "skipped" in proc.stdout
+        assert "SB3 peer not measured:" in proc.stdout and "not installed" in proc.stdout
         assert {t["status"] for t in result["targets"]} == {"NOT MEASURED"}
         return
     assert result["sb3_included"]

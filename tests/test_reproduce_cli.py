@@ -117,6 +117,9 @@ def test_force_reruns_from_scratch_with_the_same_numbers(reproduced, tmp_path):
         (["evaluate", "--agents", "0"], "--agents"),
         (["evaluate", "--policy", "/nonexistent/p.msgpack"], "--policy"),
         (["train", "--train-steps", "0"], "--train-steps"),
+        (["train", "--checkpoint-every", "0"], "--checkpoint-every"),
+        (["train", "--resume"], "--resume"),  # nothing to resume in the (missing) folder
+        (["train", "--maps", "5"], "--maps"),  # train evaluates on no held-out maps
         (["ga", "--population", "1"], "--population"),
         (["reproduce", "--devices", "99"], "--devices"),
         (["bench", "nosuchbench"], "nosuchbench"),
@@ -150,12 +153,24 @@ def test_ga_train_evaluate_render_commands(tmp_path, capsys):
     assert main(["train", *train, "--out", str(train_out)]) == 0
     summary = json.loads((train_out / "training.json").read_text())
     assert summary["method"] == "ddqn" and summary["policies"] == ["policy-seed0.msgpack"]
+    # 18000 = warm-up 10000 + one chunk of 500 x 2 x 8 = 8000: exact, so no rounding notice
+    assert summary["env_steps_per_seed"] == summary["requested_env_steps_per_seed"] == 18000
+    assert "rounded" not in capsys.readouterr().out
+    assert not (train_out / "checkpoints").exists()  # deleted on completion by default
+    assert main(["train", *train, "--out", str(train_out), "--resume"]) == 2
+    assert "nothing to resume" in capsys.readouterr().err
 
     eval_out = tmp_path / "eval"
     policy = str(train_out / "policy-seed0.msgpack")
     assert main(["evaluate", "--policy", policy, "--maps", "8", "--out", str(eval_out)]) == 0
     rows = json.loads((eval_out / "results.json").read_text())["rows"]
     assert {r["method"] for r in rows} == {"ddqn"} and len(rows) == 4
+    capsys.readouterr()
+    other = ["evaluate", "--policy", policy, "--agents", "3", "--out", str(tmp_path / "e3")]
+    assert main(other) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--agents 3" in err and "trained for 1 agent" in err and "\n" not in err
+    assert not (tmp_path / "e3").exists()
     greedy_out = tmp_path / "greedy"
     assert main(["evaluate", "--method", "greedy", "--maps", "8", "--out", str(greedy_out)]) == 0
     assert (greedy_out / "coverage.png").exists()
@@ -164,4 +179,6 @@ def test_ga_train_evaluate_render_commands(tmp_path, capsys):
     render = ["render", "--policy", "greedy", "--agents", "2", "--steps", "20"]
     assert main([*render, "--out", str(render_out)]) == 0
     assert json.loads((render_out / "summary.json").read_text())["policy"] == "greedy"
+    shown = capsys.readouterr().out
+    assert "jaxgen render" in shown and "jaxgen demo" not in shown  # the summary's title
     assert (render_out / "episode.gif").stat().st_size > 0

@@ -1,10 +1,11 @@
 """Stage 2 of DeepGen: a Double DQN shared by all agents (Flax network, optax, replay buffer)."""
 
+from jaxgen._signals import StopRequest, TrainingInterrupted
 from jaxgen.dqn.config import DQNConfig
 from jaxgen.dqn.losses import double_q_loss, double_q_target, masked_q
 from jaxgen.dqn.network import QNetwork, apply_q
 from jaxgen.dqn.policy import load_policy, q_policy, save_policy
-from jaxgen.dqn.runner import TrainingDiverged, TrainResult, run_training
+from jaxgen.dqn.runner import TrainingDiverged, TrainResult, latest_checkpoint, run_training
 from jaxgen.dqn.train import (
     ChunkMetrics,
     RunnerState,
@@ -19,14 +20,17 @@ __all__ = [
     "DQNConfig",
     "QNetwork",
     "RunnerState",
+    "StopRequest",
     "TrainResult",
     "Trainer",
     "TrainingDiverged",
+    "TrainingInterrupted",
     "Transition",
     "apply_q",
     "double_q_loss",
     "double_q_target",
     "epsilon_schedule",
+    "latest_checkpoint",
     "load_policy",
     "make_train",
     "masked_q",

@@ -1,10 +1,12 @@
 """Host-side training runner: jitted chunks, rich progress, orbax checkpoints, exact resume.
 
 ``run_training`` trains S seeds at once (``vmap`` over seeds of the pure trainer), chunk by
-chunk. After every ``checkpoint_every`` chunks it saves the whole carry (networks, optimiser,
-replay buffer, envs, keys) with orbax — written to a temporary folder and renamed, keeping the
-last ``keep`` — so a run killed at any point and resumed from its last checkpoint ends with
-exactly the parameters of an uninterrupted run with the same seeds.
+chunk. After every ``checkpoint_every`` chunks, or once ``checkpoint_interval_s`` seconds have
+passed since the last save, it saves the whole carry (networks, optimiser, replay buffer, envs,
+keys) with orbax — written to a temporary folder and renamed, keeping the last ``keep`` — so a
+run killed at any point and resumed from its last checkpoint ends with exactly the parameters of
+an uninterrupted run with the same seeds. ``should_stop`` (e.g. ``jaxgen._signals.StopRequest``
+on Ctrl-C) is read at every chunk boundary: the run saves and raises ``TrainingInterrupted``.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxgen
+from jaxgen._signals import TrainingInterrupted
 from jaxgen.distributed import per_device, to_host
 from jaxgen.dqn.config import DQNConfig
 from jaxgen.dqn.train import ChunkMetrics, RunnerState, make_train
@@ -50,6 +53,7 @@ class TrainResult:
     resumed_from: int | None
     # (chunks done, env steps per seed, training seconds so far, params) every snapshot_every chunks
     snapshots: list = dataclasses.field(default_factory=list)
+    env_steps_this_run: int = 0  # per seed, trained by this call (less than env_steps on resume)
 
 
 def _checkpoint_manager(directory: Path, keep: int):
@@ -91,6 +95,8 @@ def run_training(
     time_budget_s: float | None = None,
     snapshot_every: int | None = None,
     mesh: Any = None,
+    checkpoint_interval_s: float | None = None,
+    should_stop: Callable[[], bool] | None = None,
 ) -> TrainResult:
     """Trains ``len(seeds)`` seeds in one vmapped run.
 
@@ -103,6 +109,10 @@ def run_training(
       resume: continue from the latest checkpoint in ``checkpoint_dir``; its config, seeds and env
         must match. Without ``resume`` an existing checkpoint is an error, never overwritten.
       checkpoint_every: chunks between checkpoints (the last chunk is always saved).
+      checkpoint_interval_s: also save after the first chunk that ends this many seconds after
+        the last save (or the start); None: by chunk count only.
+      should_stop: read before the first chunk and after every chunk; when it returns True the
+        run saves a checkpoint (if ``checkpoint_dir``) and raises ``TrainingInterrupted``.
       keep: checkpoints kept.
       progress: show a rich progress bar.
       stop_after_chunks: stop (as if killed) after this many chunks in total; for tests.
@@ -119,12 +129,15 @@ def run_training(
     Raises:
       ValueError: bad arguments, or an incompatible / corrupted checkpoint.
       TrainingDiverged: a non-finite loss; names the chunk and env steps.
+      TrainingInterrupted: ``should_stop`` asked to stop; the progress is saved.
     """
     seeds = tuple(int(s) for s in seeds)
     if not seeds:
         raise ValueError("seeds must not be empty")
     if checkpoint_every < 1 or keep < 1:
         raise ValueError(f"checkpoint_every and keep must be >= 1, got {checkpoint_every}, {keep}")
+    if checkpoint_interval_s is not None and not checkpoint_interval_s > 0:
+        raise ValueError(f"checkpoint_interval_s must be > 0 or None, got {checkpoint_interval_s}")
     keys = jnp.stack([train_key(s) for s in seeds])
     per_seed = waypoints is not None and np.ndim(waypoints) == 3
     if per_seed:
@@ -196,6 +209,20 @@ def run_training(
     )
     run_started = time.perf_counter()
     snapshots, paused = [], 0.0
+    last_save = run_started
+
+    def stop_here(done: int) -> None:
+        """Saves after ``done`` chunks (unless that checkpoint exists) and raises."""
+        if manager is not None and manager.latest_step() != done:
+            _save(manager, done, runner, history, meta)
+        raise TrainingInterrupted(
+            done,
+            config.warmup_env_steps + done * config.chunk_env_steps,
+            None if checkpoint_dir is None else str(checkpoint_dir),
+        )
+
+    if should_stop is not None and should_stop():  # e.g. Ctrl-C during compilation
+        stop_here(start)
     with _progress(progress) as bar:
         task = (
             bar.add_task(
@@ -225,10 +252,12 @@ def run_training(
                 paused += time.perf_counter() - t_pause
             if on_chunk is not None:
                 on_chunk(c, {k: v[-1] for k, v in history.items()})
-            if manager is not None and (
-                (c + 1) % checkpoint_every == 0 or c + 1 == config.num_chunks
-            ):
+            due = (c + 1) % checkpoint_every == 0 or c + 1 == config.num_chunks
+            if checkpoint_interval_s is not None:
+                due = due or time.perf_counter() - last_save >= checkpoint_interval_s
+            if manager is not None and due:
                 _save(manager, c + 1, runner, history, meta)
+                last_save = time.perf_counter()
             if bar:
                 dt = time.perf_counter() - t0
                 bar.update(
@@ -238,6 +267,8 @@ def run_training(
                     cov=float(np.nanmean(metrics.episode_coverage)),
                     loss=float(np.mean(metrics.loss)),
                 )
+            if should_stop is not None and should_stop() and c + 1 < config.num_chunks:
+                stop_here(c + 1)
             if (
                 time_budget_s is not None
                 and time.perf_counter() - run_started - paused > time_budget_s
@@ -266,7 +297,20 @@ def run_training(
         env_steps=config.warmup_env_steps + total * config.chunk_env_steps,
         resumed_from=resumed_from,
         snapshots=snapshots,
+        env_steps_this_run=(total - start) * config.chunk_env_steps
+        + (config.warmup_env_steps if resumed_from is None else 0),
     )
+
+
+def latest_checkpoint(checkpoint_dir: str | Path) -> int | None:
+    """Chunks done by the latest checkpoint in ``checkpoint_dir`` (None: there is none)."""
+    directory = Path(checkpoint_dir)
+    if not directory.is_dir():
+        return None
+    import orbax.checkpoint as ocp
+
+    options = ocp.CheckpointManagerOptions(create=False, enable_async_checkpointing=False)
+    return ocp.CheckpointManager(directory.resolve(), options=options).latest_step()
 
 
 def _split(fn: Callable, mesh: Any, num_args: int) -> Callable:
