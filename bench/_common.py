@@ -245,7 +245,9 @@ def machine_metadata(packages: Iterable[str] = ()) -> dict[str, Any]:
 
 def make_progress(console: Console | None = None) -> Progress:
     """A rich progress bar: description (the config being measured), bar, M/N, elapsed, ETA."""
-    return Progress(
+    from jaxgen._progress import progress
+
+    return progress(
         SpinnerColumn(),
         TextColumn("[progress.description]{task.description}"),
         BarColumn(),
@@ -255,6 +257,7 @@ def make_progress(console: Console | None = None) -> Progress:
         TimeRemainingColumn(),
         console=console,
         transient=False,
+        interval=0.0,
     )
 
 

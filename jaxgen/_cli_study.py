@@ -334,7 +334,7 @@ def run_reproduce(args: argparse.Namespace) -> int:
 
     from jaxgen._signals import Interrupted, StopRequest
     from jaxgen.reproduce import run_reproduce as study
-    from jaxgen.reproduce import summary_table, write_outputs
+    from jaxgen.reproduce import summary_key, summary_table, write_outputs
 
     console = _console()
     console.print(f"[bold]jaxgen reproduce[/] -> {out}")
@@ -361,10 +361,12 @@ def run_reproduce(args: argparse.Namespace) -> int:
     with console.status("Writing tables and figures..."):
         write_outputs(result, out, figures=not args.no_figures)
     console.print(summary_table(result))
+    console.print(summary_key(result), soft_wrap=True, highlight=False)
     console.print(
         f"wrote {out}/table1.md, table1.csv, results.json"
         + ("" if args.no_figures else " and figures")
-        + f" in {time.perf_counter() - started:.0f} s"
+        + f" in {time.perf_counter() - started:.0f} s",
+        soft_wrap=True,
     )
     return 0
 

@@ -894,21 +894,63 @@ def _save_fig(fig: Any, path: Path) -> None:
     atomic_write_bytes(path, buffer.getvalue())
 
 
+# Short names for the terminal table (80 columns); the key under it gives the full labels.
+SHORT_LABELS = {
+    "random_walk": "walk",
+    "random_waypoints": "rand wp",
+    "ga": "GA",
+    "ddqn": "DDQN",
+    "ga_ddqn": "GA+DDQN",
+    "greedy": "greedy",
+}
+
+
+def _fmt_short(row: dict[str, Any] | None) -> str:
+    """``mean±h`` with h the larger side of the 95% interval (bootstrap intervals need not be
+    symmetric, so h never understates either side)."""
+    if row is None or row["coverage_mean"] is None or not math.isfinite(row["coverage_mean"]):
+        return "—"
+    mean = row["coverage_mean"]
+    low, high = row["coverage_ci"]
+    return f"{mean:.1f}±{max(mean - low, high - mean):.1f}"
+
+
+def summary_key(result: ReproduceResult) -> str:
+    """The key of ``summary_table``'s short names, one line."""
+    key = ", ".join(f"{SHORT_LABELS[m]} = {_label(m, result.config)}" for m in METHODS[:-1])
+    return (
+        f"Key: {key}; h = the larger side of the 95% CI (seeds for GA, DDQN, GA+DDQN; maps"
+        " otherwise); paper = the range over n = 1..5 that the paper reports."
+    )
+
+
 def summary_table(result: ReproduceResult) -> Any:
-    """A rich table of coverage@T100 (method x n) with the paper's ranges, for the terminal."""
+    """A rich table of coverage@T100 (method x n) with the paper's ranges, for the terminal.
+
+    Fits 80 columns for n = 1..5 (a log file or a narrow terminal gets no wrapped cells):
+    short method names (``summary_key`` gives the full ones), cells ``mean±h`` (the exact
+    intervals are in table1.md / results.json).
+    """
+    from rich import box
     from rich.table import Table
 
     rows = {(r["method"], r["num_agents"], r["budget"]): r for r in result.rows()}
-    table = Table(title="Table 1 — coverage % at T=100 [95% CI]")
-    table.add_column("method")
+    methods = METHODS[:-1]
+    table = Table(
+        title="Table 1: coverage % at T=100, mean±h",
+        box=box.SIMPLE_HEAD,
+        title_justify="left",
+        pad_edge=False,
+    )
+    table.add_column("method", no_wrap=True)
     for n in result.config.num_agents:
-        table.add_column(f"n={n}", justify="right")
-    table.add_column("paper (n=1..5)", justify="right")
-    for method in METHODS[:-1]:
+        table.add_column(f"n={n}", justify="right", no_wrap=True)
+    table.add_column("paper", justify="right", no_wrap=True)
+    for method in methods:
         paper = PAPER_TABLE1.get(method)
         table.add_row(
-            method,
-            *[_fmt_cov(rows.get((method, n, "T100"))) for n in result.config.num_agents],
+            SHORT_LABELS[method],
+            *[_fmt_short(rows.get((method, n, "T100"))) for n in result.config.num_agents],
             f"{paper[0]:g}–{paper[1]:g}" if paper else "",
         )
     return table
@@ -926,6 +968,7 @@ __all__ = [
     "quick_config",
     "results_json",
     "run_reproduce",
+    "summary_key",
     "summary_table",
     "table1_csv",
     "table1_markdown",

@@ -298,14 +298,15 @@ class _Progress:
             from rich.console import Console
             from rich.progress import (
                 BarColumn,
-                Progress,
                 SpinnerColumn,
                 TextColumn,
                 TimeElapsedColumn,
                 TimeRemainingColumn,
             )
 
-            self._bar = Progress(
+            from jaxgen._progress import progress
+
+            self._bar = progress(
                 SpinnerColumn(),
                 TextColumn("[progress.description]{task.description}"),
                 BarColumn(),
@@ -315,6 +316,8 @@ class _Progress:
                 TimeRemainingColumn(),
                 console=Console(log_path=False),
                 transient=False,
+                interval=0.0,  # in a log: one line per finished piece
+                unit=" pieces",
             )
             self._task = self._bar.add_task("starting", total=total)
 

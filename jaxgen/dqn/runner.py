@@ -382,26 +382,33 @@ def _restore(
 
 
 def _progress(enabled: bool):
-    """A rich progress bar (description, bar, chunks, env-steps/s, coverage, loss, ETA)."""
+    """Progress over chunks (env-steps/s, coverage, loss, ETA): a rich bar on a terminal, plain
+    lines in a log (``jaxgen._progress``)."""
     if not enabled:
         return contextlib.nullcontext()
     from rich.progress import (
         BarColumn,
         MofNCompleteColumn,
-        Progress,
         TextColumn,
         TimeElapsedColumn,
         TimeRemainingColumn,
     )
 
-    return Progress(
+    from jaxgen._progress import progress
+
+    def describe(f: dict) -> str:
+        return f"{f['sps']:,.0f} env-steps/s | cov {f['cov']:.3f} | loss {f['loss']:.4f}"
+
+    return progress(
         TextColumn("[bold]{task.description}"),
-        BarColumn(),
+        BarColumn(bar_width=20),
         MofNCompleteColumn(),
-        TextColumn("{task.fields[sps]:>10,.0f} env-steps/s"),
+        TextColumn("{task.fields[sps]:>9,.0f} env-steps/s"),
         TextColumn("cov {task.fields[cov]:.3f}"),
         TextColumn("loss {task.fields[loss]:.4f}"),
         TimeElapsedColumn(),
         TextColumn("eta"),
         TimeRemainingColumn(),
+        describe=describe,
+        unit=" chunks",
     )

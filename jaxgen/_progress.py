@@ -1,0 +1,142 @@
+"""Progress for long runs: a rich bar on a terminal, plain lines in a log file or a pipe.
+
+Piped into a file or a CI log, a rich ``Progress`` renders once into 80 columns and cuts its
+fields (``12/…``, ``eta 0:00…``). ``progress(...)`` returns rich's bar when the console is a
+terminal and otherwise ``LogProgress``: the same ``add_task`` / ``update`` / ``advance`` calls,
+written as one whole line per update (at most every ``interval`` seconds, and always the last),
+never cut, e.g. ``training: 3/20 (15%) | 120,431 env-steps/s | elapsed 0:00:31 | eta 0:02:40``.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import time
+from collections.abc import Callable
+from typing import Any
+
+
+def _clock(seconds: float | None) -> str:
+    if seconds is None:
+        return "-:--:--"
+    return str(_dt.timedelta(seconds=int(round(seconds))))
+
+
+class _Task:
+    def __init__(self, description: str, total: float | None, completed: float, fields: dict):
+        self.description = description
+        self.total = total
+        self.completed = completed
+        self.fields = fields
+        self.started = time.perf_counter()
+        self.start_completed = completed
+        self.last_print = -float("inf")
+
+
+class LogProgress:
+    """A rich-``Progress``-like object that prints whole lines instead of a live bar.
+
+    ``describe(fields) -> str`` renders the task's extra fields (e.g. env-steps/s); the line
+    then ends with elapsed time and an ETA from the rate of this run.
+    """
+
+    def __init__(
+        self,
+        console: Any = None,
+        describe: Callable[[dict], str] | None = None,
+        interval: float = 10.0,
+        unit: str = "",
+    ) -> None:
+        from rich.console import Console
+
+        self.console = console if console is not None else Console()
+        self._describe = describe
+        self._interval = interval
+        self._unit = unit
+        self._tasks: list[_Task] = []
+
+    def __enter__(self) -> LogProgress:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def start(self) -> None:
+        pass
+
+    def stop(self) -> None:
+        for task in self._tasks:
+            if task.last_print < task.started:  # nothing printed yet: say where it ended
+                self._print(task)
+
+    def add_task(
+        self, description: str, total: float | None = None, completed: float = 0, **fields: Any
+    ) -> int:
+        self._tasks.append(_Task(description, total, completed, fields))
+        return len(self._tasks) - 1
+
+    def update(
+        self,
+        task_id: int,
+        *,
+        advance: float | None = None,
+        completed: float | None = None,
+        description: str | None = None,
+        **fields: Any,
+    ) -> None:
+        task = self._tasks[task_id]
+        if description is not None:
+            task.description = description
+        if completed is not None:
+            task.completed = completed
+        if advance:
+            task.completed += advance
+        task.fields.update(fields)
+        now = time.perf_counter()
+        finished = task.total is not None and task.completed >= task.total
+        if (advance or completed is not None) and (
+            finished or now - task.last_print >= self._interval
+        ):
+            self._print(task)
+            task.last_print = now
+
+    def advance(self, task_id: int, advance: float = 1) -> None:
+        self.update(task_id, advance=advance)
+
+    def _print(self, task: _Task) -> None:
+        elapsed = time.perf_counter() - task.started
+        done = task.completed - task.start_completed
+        parts = [f"{task.description}: {task.completed:g}"]
+        if task.total:
+            parts[0] += f"/{task.total:g}{self._unit} ({100 * task.completed / task.total:.0f}%)"
+        if self._describe is not None:
+            parts.append(self._describe(task.fields))
+        eta = None
+        if task.total and done > 0:
+            eta = elapsed / done * max(task.total - task.completed, 0)
+        parts += [f"elapsed {_clock(elapsed)}", f"eta {_clock(eta)}"]
+        self.console.print(" | ".join(parts), soft_wrap=True, markup=False, highlight=False)
+
+
+def is_terminal(console: Any = None) -> bool:
+    """Whether ``console`` (default: a new rich Console on stdout) draws live displays."""
+    from rich.console import Console
+
+    return (console if console is not None else Console()).is_terminal
+
+
+def progress(
+    *columns: Any,
+    console: Any = None,
+    describe: Callable[[dict], str] | None = None,
+    interval: float = 10.0,
+    unit: str = "",
+    **kwargs: Any,
+) -> Any:
+    """rich ``Progress(*columns, **kwargs)`` on a terminal, else ``LogProgress``."""
+    from rich.console import Console
+    from rich.progress import Progress
+
+    console = console if console is not None else Console()
+    if console.is_terminal:
+        return Progress(*columns, console=console, **kwargs)
+    return LogProgress(console, describe=describe, interval=interval, unit=unit)
