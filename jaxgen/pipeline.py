@@ -13,10 +13,11 @@ results file as ``WAYPOINT_PROTOCOL``):
     the start (they are the plan, not a sensing result) and learns that a waypoint was reached
     only by sensing it (within its view radius) or by reaching it; a waypoint that lies on an
     obstacle is dropped once an agent senses the obstacle.
-  * The network sees them through the observation: channel 4 of the 9x9 egocentric window
-    (known unreached waypoints within the window), and the features ``waypoint_up..right`` (which
+  * The network sees them through the observation's features ``waypoint_up..right`` (which
     moves lie on a shortest known path to the nearest unreached waypoint) and
-    ``waypoint_distance``. DDQN-only agents run in an env with no waypoints, where these are 0.
+    ``waypoint_distance``; only with ``DQNConfig.use_grid=True`` (not the default) also as
+    channel 4 of the 9x9 egocentric window. DDQN-only agents run in an env with no waypoints,
+    where these are 0.
   * Reward: ``waypoint_reward`` (alpha) per waypoint newly reached plus ``coverage_reward`` (beta)
     per new cell covered, minus the env's documented penalties (step cost, blocked move,
     revisit).
@@ -55,8 +56,9 @@ from jaxgen.study import ga_key
 WAYPOINT_PROTOCOL = (
     "W* (one plan per seed, from the GA on fixed training maps) is placed on every training "
     "episode and every held-out map; agents know all waypoint positions from t=0 and learn that "
-    "one was reached by sensing it; the Q-network sees known unreached waypoints as grid "
-    "channel 4 of its 9x9 window and as shortest-path features to the nearest one; reward "
+    "one was reached by sensing it; the Q-network sees the nearest known unreached waypoint "
+    "through shortest-path hint features (and, only with DQNConfig.use_grid, as channel 4 of "
+    "its 9x9 window); reward "
     "alpha per waypoint newly reached + beta per new cell, minus the env's penalties"
 )
 

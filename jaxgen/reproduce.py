@@ -352,7 +352,12 @@ def run_reproduce(
     results: dict[tuple[str, int], EvalResult] = {}
     ga_stages: dict[int, GAStage] = {}
     trained: dict[tuple[str, int], Any] = {}
+    # Seconds per piece, kept in parts/ so that a resumed run still reports what each reused
+    # piece took when it was computed.
+    timings_path = out / "parts" / "timings.json"
+    saved_timings = json.loads(timings_path.read_text()) if resume and timings_path.exists() else {}
     timings: dict[str, float] = {}
+    reused: list[str] = []
     seeds = config.seeds
     num_pieces = len(config.num_agents) * 6
     with _Progress(progress, float(num_pieces)) as bar:
@@ -367,9 +372,12 @@ def run_reproduce(
                 t0 = time.perf_counter()
                 value = parts.put(tag, fn())
                 timings[tag] = time.perf_counter() - t0
+                saved_timings[tag] = timings[tag]
+                atomic_write_text(timings_path, json.dumps(saved_timings, indent=1) + "\n")
                 text = _describe(name, n, value, timings[tag])
             else:
-                timings[tag] = 0.0
+                timings[tag] = float(saved_timings.get(tag, 0.0))
+                reused.append(tag)
                 text = f"n={n} {name}: reused from {parts.path(tag).name}"
             bar.done(1.0, text)
             if log is not None:
@@ -506,7 +514,9 @@ def run_reproduce(
             for (m, n), t in trained.items()
         },
         "ga": {str(n): s.to_dict() for n, s in ga_stages.items()},
-        "piece_wall_time_s": timings,
+        "piece_wall_time_s": timings,  # reused pieces: the time they took when computed
+        "pieces_reused": reused,
+        "study_time_s": sum(timings.values()),
         "resumed": resume,
         "ci": "95% bootstrap; over seeds for ga, ddqn, ga_ddqn; over maps for the others",
         "q_policy": "greedy (epsilon 0), invalid moves masked",
@@ -603,7 +613,13 @@ def table1_markdown(result: ReproduceResult) -> str:
         f" held-out maps, SHA-256 `{meta['map_set_sha256']}`; knowledge"
         f" {config.knowledge}; seeds {list(config.seeds)} (learned methods: mean"
         f" over seeds, 95% bootstrap CI over seeds; others: CI over maps); eval seed"
-        f" {config.eval_seed}; wall time {meta['wall_time_s']:.0f} s.",
+        f" {config.eval_seed}; wall time {meta['wall_time_s']:.0f} s"
+        + (
+            f" (this run, which reused {len(meta['pieces_reused'])} finished pieces; all pieces"
+            f" took {meta['study_time_s']:.0f} s when computed)."
+            if meta.get("pieces_reused")
+            else "."
+        ),
         "",
         f"Methods (code name in the CSV and JSON): {key}; {obs}.",
         "",
@@ -941,6 +957,8 @@ def summary_table(result: ReproduceResult) -> Any:
         box=box.SIMPLE_HEAD,
         title_justify="left",
         pad_edge=False,
+        show_edge=False,
+        padding=(0, 1, 0, 0),  # one space + the divider: 5 agent counts fit 80 columns
     )
     table.add_column("method", no_wrap=True)
     for n in result.config.num_agents:

@@ -267,6 +267,50 @@ def test_kill_and_resume_gives_exactly_the_uninterrupted_parameters(tmp_path):
         )
 
 
+def test_stop_request_saves_and_resumes_exactly(tmp_path):
+    """``should_stop`` (Ctrl-C in ``jaxgen train``) before the first chunk and after chunk 1:
+    each saves, raises TrainingInterrupted, and the resumed run ends with the same bits."""
+    from jaxgen.dqn import TrainingInterrupted, latest_checkpoint
+
+    env, _ = tiny_env()
+    config = tiny_config()
+    assert config.num_chunks >= 3
+    full = run_training(env, config, seeds=(0,), progress=False)
+    ckpt = tmp_path / "c"
+    with pytest.raises(TrainingInterrupted) as before:  # e.g. during compilation
+        run_training(env, config, seeds=(0,), checkpoint_dir=ckpt, progress=False,
+                     should_stop=lambda: True)  # fmt: skip
+    assert before.value.chunks_done == 0 == latest_checkpoint(ckpt)
+    assert before.value.env_steps == config.warmup_env_steps
+    calls = []
+
+    def after_first_chunk() -> bool:  # read once before the loop, then after every chunk
+        calls.append(1)
+        return len(calls) >= 2
+
+    with pytest.raises(TrainingInterrupted) as after:
+        run_training(env, config, seeds=(0,), checkpoint_dir=ckpt, progress=False, resume=True,
+                     should_stop=after_first_chunk, checkpoint_every=100)  # fmt: skip
+    assert after.value.chunks_done == 1 == latest_checkpoint(ckpt)  # saved although not due
+    resumed = run_training(env, config, seeds=(0,), checkpoint_dir=ckpt, progress=False,
+                           resume=True)  # fmt: skip
+    assert resumed.resumed_from == 1
+    assert resumed.env_steps_this_run == (config.num_chunks - 1) * config.chunk_env_steps
+    chex.assert_trees_all_equal(full.params, resumed.params)
+
+
+def test_checkpoints_by_wall_time(tmp_path):
+    env, _ = tiny_env()
+    config = tiny_config()
+    # checkpoint_every=100 chunks would save only the last one; a tiny interval saves each.
+    run_training(env, config, seeds=(0,), checkpoint_dir=tmp_path / "t", progress=False,
+                 checkpoint_every=100, checkpoint_interval_s=1e-6, keep=100)  # fmt: skip
+    saved = sorted(int(p.name) for p in (tmp_path / "t").iterdir() if p.name.isdigit())
+    assert saved == list(range(1, config.num_chunks + 1))
+    with pytest.raises(ValueError, match="checkpoint_interval_s"):
+        run_training(env, config, seeds=(0,), progress=False, checkpoint_interval_s=0)
+
+
 def test_corrupted_checkpoint_gives_a_clear_error(tmp_path):
     env, _ = tiny_env()
     config = tiny_config()
