@@ -1,4 +1,15 @@
-"""Helpers shared by the benchmark scripts: timing, atomic JSON, rich tables, machine metadata.
+"""The skeleton every benchmark script shares: command line, settings, a run's clock and JSON,
+timing, random actions, peers, machine metadata and terminal output.
+
+A script is run from the repository root as ``python -m bench.NAME [--quick] [--out PATH]``
+(``bench`` is a package; nothing here edits ``sys.path``). Its shape:
+
+    parser = bench_parser(__doc__, "NAME", quick="what --quick runs")   # --quick, --out
+    args = parser.parse_args(argv)
+    settings = settings_from(args, QUICK, FULL, ("repeats", ...))      # mode + overrides
+    run = BenchRun("NAME", args.quick)                                  # console, clock, load
+    ...measure, print tables...
+    run.finish(args.out, {"rows": rows, ...}, settings=settings)       # JSON + one line
 
 The benchmarks time a jitted loop ``(carry, num_steps, *constants) -> carry`` whose step count is
 a traced argument: it is lowered and compiled once (``compile_timed``), then calibrated and timed
@@ -8,7 +19,10 @@ costs, without recompiling for a longer loop and without per-call dispatch overh
 
 from __future__ import annotations
 
+import argparse
+import dataclasses
 import datetime as _dt
+import importlib
 import json
 import math
 import os
@@ -16,11 +30,11 @@ import platform
 import statistics
 import sys
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from importlib import metadata as _metadata
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import jax
 import jax.numpy as jnp
@@ -36,9 +50,126 @@ from rich.progress import (
 )
 from rich.table import Table
 
-from jaxgen._files import atomic_write_text
+import jaxgen
+from jaxgen._io import atomic_write_text, json_safe, progress
 
 RESULTS_DIR = Path(__file__).resolve().parent / "results"
+S = TypeVar("S")
+T = TypeVar("T")
+
+
+# ---------------------------------------------------------------------- command line
+
+
+def bench_parser(
+    doc: str | None,
+    name: str,
+    *,
+    quick: str,
+    out: Path | None = None,
+    out_help: str = "JSON results file (written atomically)",
+) -> argparse.ArgumentParser:
+    """The parser of ``python -m bench.<name>``: ``--quick`` and ``--out`` (default
+    ``bench/results/<name>.json``); the description is the first paragraph of ``doc``."""
+    parser = argparse.ArgumentParser(
+        prog=f"python -m bench.{name}", description=(doc or name).split("\n\n")[0]
+    )
+    parser.add_argument("--quick", action="store_true", help=quick)
+    parser.add_argument(
+        "--out", type=Path, default=RESULTS_DIR / f"{name}.json" if out is None else out,
+        help=out_help,
+    )  # fmt: skip
+    return parser
+
+
+def at_least(minimum: int) -> Callable[[str], int]:
+    """An argparse ``type``: an int >= ``minimum`` (else a usage error, exit status 2)."""
+
+    def parse(text: str) -> int:
+        value = int(text)
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"must be >= {minimum}, got {value}")
+        return value
+
+    return parse
+
+
+def settings_from(args: argparse.Namespace, quick: S, full: S, fields: Iterable[str] = ()) -> S:
+    """``quick`` or ``full`` (by ``--quick``), with every field in ``fields`` that the command
+    line gives (not None) replaced; lists become tuples."""
+    settings = quick if args.quick else full
+    changes = {field: getattr(args, field) for field in fields}
+    changes = {
+        k: tuple(v) if isinstance(v, list) else v for k, v in changes.items() if v is not None
+    }
+    return dataclasses.replace(settings, **changes)
+
+
+# ---------------------------------------------------------------------- one run
+
+
+class BenchRun:
+    """One run of a benchmark script: its console, wall clock, load average and JSON document.
+
+    The document is ``{"benchmark", "mode", "settings", "wall_s", "load_average_1_5_15min",
+    "metadata", **fields}``; ``finish`` writes it atomically and prints one line naming the file.
+    """
+
+    def __init__(self, name: str, quick: bool, console: Console | None = None) -> None:
+        self.name = name
+        self.mode = "quick" if quick else "full"
+        self.console = Console() if console is None else console
+        self._start = time.perf_counter()
+        self._load_start = os.getloadavg()  # the machine may be shared: context for the numbers
+
+    def elapsed(self) -> float:
+        """Seconds since the run started."""
+        return time.perf_counter() - self._start
+
+    def document(
+        self,
+        fields: dict[str, Any],
+        *,
+        settings: Any = None,
+        packages: Iterable[str] = (),
+        wall_s: float | None = None,
+    ) -> dict[str, Any]:
+        """The JSON document of the run (``wall_s``: now, unless given)."""
+        head: dict[str, Any] = {"benchmark": self.name, "mode": self.mode}
+        if settings is not None:
+            head["settings"] = dataclasses.asdict(settings)
+        return {
+            **head,
+            "wall_s": self.elapsed() if wall_s is None else wall_s,
+            "load_average_1_5_15min": {
+                "start": list(self._load_start),
+                "end": list(os.getloadavg()),
+            },
+            "metadata": machine_metadata(packages),
+            **fields,
+        }
+
+    def finish(self, out: str | os.PathLike, fields: dict[str, Any], **document: Any) -> Path:
+        """Writes ``document(fields, **document)`` to ``out`` and prints where; returns the path."""
+        doc = self.document(fields, **document)
+        path = write_json_atomic(out, doc)
+        load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
+        self.console.print(
+            f"Total {doc['wall_s']:.0f} s (load average now {load}). Results written to {path}",
+            soft_wrap=True,
+        )
+        return path
+
+    def track(self, items: Iterable[T], describe: Callable[[T], str]) -> Iterator[T]:
+        """Yields ``items`` under a progress bar showing ``describe(item)`` for the current one."""
+        items = list(items)
+        with make_progress(self.console) as bar:
+            task = bar.add_task("starting", total=len(items))
+            for item in items:
+                bar.update(task, description=describe(item))
+                yield item
+                bar.advance(task)
+            bar.update(task, description="done")
 
 
 # ---------------------------------------------------------------------- timing
@@ -172,8 +303,6 @@ def peer_unavailable(name: str) -> str | None:
 
     E.g. "not measured: tree not installed (pip install -e '.[bench]')".
     """
-    import importlib
-
     for module in PEER_MODULES[name]:
         try:
             importlib.import_module(module)
@@ -192,18 +321,15 @@ def write_json_atomic(path: str | os.PathLike, obj: Any) -> Path:
     A reader never sees a half-written file, and an interrupted run leaves the old file intact.
     Non-finite floats are written as ``null`` (strict JSON has no NaN / Infinity).
     """
-    text = json.dumps(_finite_or_none(obj), indent=2, sort_keys=False, allow_nan=False)
+    text = json.dumps(json_safe(obj), indent=2, sort_keys=False, allow_nan=False)
     return atomic_write_text(path, text + "\n")
 
 
-def _finite_or_none(obj: Any) -> Any:
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {str(k): _finite_or_none(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_finite_or_none(v) for v in obj]
-    return obj
+def md_table(columns: Sequence[str], rows: Iterable[Sequence[Any]]) -> str:
+    """A Markdown table (header, rule, one line per row), ending with a newline."""
+    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+    lines += ["| " + " | ".join(str(cell) for cell in row) + " |" for row in rows]
+    return "\n".join(lines) + "\n"
 
 
 # ---------------------------------------------------------------------- metadata
@@ -219,8 +345,6 @@ def package_version(name: str) -> str | None:
 
 def machine_metadata(packages: Iterable[str] = ()) -> dict[str, Any]:
     """Where and with what a benchmark ran: versions, CPU count, platform, devices, date (UTC)."""
-    import jaxgen
-
     devices = jax.devices()
     return {
         "date_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
@@ -245,8 +369,6 @@ def machine_metadata(packages: Iterable[str] = ()) -> dict[str, Any]:
 
 def make_progress(console: Console | None = None) -> Progress:
     """A rich progress bar: description (the config being measured), bar, M/N, elapsed, ETA."""
-    from jaxgen._progress import progress
-
     return progress(
         SpinnerColumn(),
         TextColumn("[progress.description]{task.description}"),

@@ -16,33 +16,29 @@ batch, grid and agent count, through the same timing loop as ``env_throughput.py
   cleaner-raw    vmapped ``Cleaner.step``
   packed-sketch  the sketch (an upper-bound estimate, not an implementation of jaxgen's env)
 
-    python bench/core_ceiling.py [--quick] [--agents 3] [--batch 4096] [--out FILE.json]
+    python -m bench.core_ceiling [--quick] [--agents 3] [--batch 4096] [--out FILE.json]
+
+(from the repository root).
 """
 
 from __future__ import annotations
 
-import argparse
 import sys
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
-from rich.console import Console
 
-if __package__ in (None, ""):
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from bench._common import (  # noqa: E402
-    RESULTS_DIR,
+from bench._common import (
+    BenchRun,
+    at_least,
+    bench_parser,
     compile_timed,
-    machine_metadata,
     print_table,
     random_actions,
     si,
     time_steps,
-    write_json_atomic,
 )
-from bench.env_throughput import (  # noqa: E402
+from bench.env_throughput import (
     CleanerCase,
     JaxgenCase,
     Settings,
@@ -51,7 +47,7 @@ from bench.env_throughput import (  # noqa: E402
     make_loop,
     measure,
 )
-from jaxgen.env import grid  # noqa: E402
+from jaxgen.env import grid
 
 U32 = jnp.uint32
 SIDE = 10
@@ -161,24 +157,11 @@ def time_sketch(states, min_time: float, repeats: int) -> float:
     return timing.rate(batch)
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--agents", type=int, default=3)
-    parser.add_argument("--batch", type=int, default=4096)
-    parser.add_argument("--min-time", type=float, default=0.5)
-    parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--out", type=Path, default=RESULTS_DIR / "core_ceiling.json")
-    parser.add_argument("--quick", action="store_true", help="B=256, short timings (CI)")
-    args = parser.parse_args(argv)
-    if args.quick:
-        args.batch, args.min_time, args.repeats = 256, 0.05, 1
-    if args.agents < 1 or args.batch < 1:
-        print(f"error: --agents and --batch must be >= 1, got {args.agents}, {args.batch}",
-              file=sys.stderr)  # fmt: skip
-        return 2
-    n, batch = args.agents, args.batch
-    settings = Settings(grids=(SIDE,), agents=(n,), batches=(batch,), repeats=args.repeats,
-                        min_time=args.min_time, long_call_s=10.0, pool_size=256)  # fmt: skip
+def measure_rates(n: int, batch: int, min_time: float, repeats: int) -> tuple[dict, int]:
+    """({step: env-steps/s} for jaxgen's core, Cleaner and the sketch, sketch mismatches);
+    the sketch is timed only if it agrees with jaxgen (no mismatching env)."""
+    settings = Settings(grids=(SIDE,), agents=(n,), batches=(batch,), repeats=repeats,
+                        min_time=min_time, long_call_s=10.0, pool_size=256)  # fmt: skip
     key = jax.random.key(0)
     jaxgen_case = JaxgenCase(key, SIDE, n, settings.pool_size)
     rates = {
@@ -195,43 +178,52 @@ def main(argv: list[str] | None = None) -> int:
     )["env_steps_per_s"]  # fmt: skip
     start_states = jaxgen_case.initial_carry(key, batch).state
     mismatches = check_against_jaxgen(jaxgen_case.env, start_states)
+    if not mismatches:
+        rates["packed-sketch"] = time_sketch(start_states, min_time, repeats)
+    return rates, mismatches
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = bench_parser(__doc__, "core_ceiling", quick="B=256, short timings (CI)")
+    parser.add_argument("--agents", type=at_least(1), default=3)
+    parser.add_argument("--batch", type=at_least(1), default=4096)
+    parser.add_argument("--min-time", type=float, default=0.5)
+    parser.add_argument("--repeats", type=at_least(1), default=5)
+    args = parser.parse_args(argv)
+    if args.quick:
+        args.batch, args.min_time, args.repeats = 256, 0.05, 1
+    n, batch = args.agents, args.batch
+    run = BenchRun("core_ceiling", args.quick)
+    rates, mismatches = measure_rates(n, batch, args.min_time, args.repeats)
     if mismatches:
         print(f"error: the sketch disagrees with jaxgen's core step on {mismatches} envs",
               file=sys.stderr)  # fmt: skip
         return 1
-    rates["packed-sketch"] = time_sketch(start_states, args.min_time, args.repeats)
     rows = [
         {"step": name, "env_steps_per_s": rate, "vs_cleaner": rate / rates["cleaner-raw"]}
         for name, rate in rates.items()
     ]
     print_table(
-        Console(),
+        run.console,
         f"Core step at {SIDE}x{SIDE}, n={n}, B={batch} (same actions, same loop)",
         ["step", "env-steps/s", "x Cleaner"],
         [[r["step"], si(r["env_steps_per_s"]), f"{r['vs_cleaner']:.2f}x"] for r in rows],
         numeric=("env-steps/s", "x Cleaner"),
     )
     need = 10 * rates["cleaner-raw"]
-    print(f"10x Cleaner would be {si(need)} env-steps/s; the packed sketch reaches"
-          f" {rates['packed-sketch'] / need:.0%} of that.")  # fmt: skip
-    document = {
-        "benchmark": "core_ceiling",
-        "settings": {
-            "grid": SIDE,
-            "num_agents": n,
-            "batch": batch,
-            "min_time": args.min_time,
-            "repeats": args.repeats,
-        },  # fmt: skip
+    run.console.print(f"10x Cleaner would be {si(need)} env-steps/s; the packed sketch reaches"
+                      f" {rates['packed-sketch'] / need:.0%} of that.")  # fmt: skip
+    settings = {"grid": SIDE, "num_agents": n, "batch": batch, "min_time": args.min_time,
+                "repeats": args.repeats}  # fmt: skip
+    fields = {
+        "settings": settings,
         "rows": rows,
         "sketch_mismatching_envs": mismatches,
         "ten_x_cleaner_env_steps_per_s": need,
-        "metadata": machine_metadata(("jumanji",)),
     }
-    write_json_atomic(args.out, document)
-    print(f"written to {args.out}")
+    run.finish(args.out, fields, packages=("jumanji",))
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    raise SystemExit(main())

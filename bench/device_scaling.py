@@ -3,10 +3,10 @@
 Each device count runs in its own process with ``XLA_FLAGS=--xla_force_host_platform_device_count=D``
 (the device count is fixed when JAX starts). On a CPU, forced host devices split the same cores,
 so this measures the partitioning overhead and shows the curve; on a machine with D accelerators
-the same code spreads the batch over them.
+the same code spreads the batch over them. From the repository root:
 
-    python bench/device_scaling.py            # D = 1, 2, 4, 8; B = 4096 envs; P = 64 individuals
-    python bench/device_scaling.py --quick    # D = 1, 2; B = 256; P = 8
+    python -m bench.device_scaling            # D = 1, 2, 4, 8; B = 4096 envs; P = 64 individuals
+    python -m bench.device_scaling --quick    # D = 1, 2; B = 256; P = 8
 """
 
 from __future__ import annotations
@@ -19,21 +19,20 @@ import sys
 import time
 from pathlib import Path
 
+import jax
+import numpy as np
+
+from bench._common import BenchRun, bench_parser, random_actions
+from jaxgen.distributed import make_mesh, shard_leading
+from jaxgen.env import GridCoverage
+from jaxgen.evaluate import family_generator, make_map_set, train_key
+from jaxgen.ga import GAConfig, make_fitness, sharded_fitness
+
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
 
 
-def worker(batch: int, population: int, steps: int) -> dict:
-    import jax
-    import numpy as np
-
-    from bench._common import random_actions
-    from jaxgen.distributed import make_mesh, shard_leading, sharded_fitness
-    from jaxgen.env import GridCoverage
-    from jaxgen.evaluate import family_generator, make_map_set, train_key
-    from jaxgen.ga import GAConfig, make_fitness
-
-    mesh = make_mesh()
+def _env_rate(mesh, batch: int, steps: int) -> float:
+    """Env-steps/s of B envs (sharded over ``mesh``) stepped ``steps`` times; second call timed."""
     env = GridCoverage(10, 10, 3)
     params = env.default_params
 
@@ -58,8 +57,12 @@ def worker(batch: int, population: int, steps: int) -> dict:
     jax.block_until_ready(run(keys))
     t0 = time.perf_counter()
     jax.block_until_ready(run(keys))
-    env_rate = batch * steps / (time.perf_counter() - t0)
+    return batch * steps / (time.perf_counter() - t0)
 
+
+def _ga_rate(mesh, population: int) -> float:
+    """Individuals/s of the sharded rollout fitness (P individuals, 4 maps); second call timed."""
+    params = GridCoverage(10, 10, 3).default_params
     ga_env = GridCoverage(10, 10, 3, num_waypoints=12)
     config = GAConfig(population_size=population, num_waypoints=12, num_maps=4, rollout_steps=44)
     maps = make_map_set(train_key(0), family_generator("random", 10, 10), params, 4)
@@ -69,7 +72,14 @@ def worker(batch: int, population: int, steps: int) -> dict:
     jax.block_until_ready(score(jax.random.key(2), population_cells))
     t0 = time.perf_counter()
     jax.block_until_ready(score(jax.random.key(2), population_cells))
-    ga_rate = population / (time.perf_counter() - t0)
+    return population / (time.perf_counter() - t0)
+
+
+def worker(batch: int, population: int, steps: int) -> dict:
+    """One device count's row (this process's devices, set by XLA_FLAGS)."""
+    mesh = make_mesh()
+    env_rate = _env_rate(mesh, batch, steps)
+    ga_rate = _ga_rate(mesh, population)
     return {
         "devices": jax.device_count(),
         "env_steps_per_s": env_rate,
@@ -78,13 +88,13 @@ def worker(batch: int, population: int, steps: int) -> dict:
     }
 
 
-def run(devices: list[int], batch: int, population: int, steps: int) -> list[dict]:
+def run_devices(devices: list[int], batch: int, population: int, steps: int) -> list[dict]:
     rows = []
     for d in devices:
         env = dict(os.environ, XLA_FLAGS=f"--xla_force_host_platform_device_count={d}")
-        env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")])
-        cmd = [sys.executable, __file__, "--worker", str(batch), str(population), str(steps)]
-        proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=1200)
+        cmd = [sys.executable, "-m", "bench.device_scaling", "--worker", str(batch),
+               str(population), str(steps)]  # fmt: skip
+        proc = subprocess.run(cmd, env=env, cwd=ROOT, capture_output=True, text=True, timeout=1200)
         if proc.returncode:
             raise RuntimeError(f"device_scaling worker (D={d}) failed:\n{proc.stderr[-2000:]}")
         row = json.loads(proc.stdout.strip().splitlines()[-1])
@@ -99,39 +109,25 @@ def run(devices: list[int], batch: int, population: int, steps: int) -> list[dic
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true")
-    parser.add_argument(
-        "--out", type=Path, default=ROOT / "bench" / "results" / "device_scaling.json"
-    )
+    parser = bench_parser(__doc__, "device_scaling", quick="D = 1, 2; B = 256; P = 8")
     parser.add_argument("--worker", nargs=3, type=int, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.worker:
         print(json.dumps(worker(*args.worker)))
         return 0
-    from bench._common import machine_metadata, write_json_atomic
-
+    run = BenchRun("device_scaling", args.quick)
     devices, batch, population, steps = (
         ([1, 2], 256, 8, 20) if args.quick else ([1, 2, 4, 8], 4096, 64, 50)
     )
-    rows = run(devices, batch, population, steps)
+    rows = run_devices(devices, batch, population, steps)
     base = rows[0]
     for row in rows:
         row["env_speedup"] = row["env_steps_per_s"] / base["env_steps_per_s"]
         row["ga_speedup"] = row["individuals_per_s"] / base["individuals_per_s"]
-    write_json_atomic(
-        args.out,
-        {
-            "benchmark": "device_scaling",
-            "mode": "quick" if args.quick else "full",
-            "rows": rows,
-            "note": "forced host devices share this machine's CPU cores",
-            "metadata": machine_metadata(("jaxlib", "numpy")),
-        },
-    )
-    print(f"written to {args.out}")
+    fields = {"rows": rows, "note": "forced host devices share this machine's CPU cores"}
+    run.finish(args.out, fields, packages=("jaxlib", "numpy"))
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    raise SystemExit(main())

@@ -4,31 +4,26 @@ Trains the Double DQN (no waypoints, private knowledge, paper family) for a fixe
 budget, keeping a copy of the parameters every few chunks, then evaluates every snapshot's greedy
 policy on the held-out maps (coverage@T=100, the paper protocol). Training time excludes
 compilation, snapshot copies and evaluation. Target (issue): n = 1 reaches >= 90% within 5
-minutes of training on the 2-core CPU. Writes JSON, a Markdown table and a PNG curve.
+minutes of training on the 2-core CPU. Writes JSON and a PNG curve.
 
-    python bench/dqn_learning.py                      # n = 1, 3, 5, 5 minutes each, 1000 maps
-    python bench/dqn_learning.py --quick              # n = 1, 20 s, 100 maps
+    python -m bench.dqn_learning                  # n = 1, 3, 5, 5 minutes each, 1000 maps
+    python -m bench.dqn_learning --quick          # n = 1, 20 s, 100 maps
+
+(from the repository root; ``--out DIR``: ``results.json`` and ``curve.png`` in that folder).
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
-import sys
-import time
-from pathlib import Path
 
 import jax
 import numpy as np
-from rich.console import Console
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from bench._common import machine_metadata, print_table, write_json_atomic  # noqa: E402
-from jaxgen._files import atomic_path  # noqa: E402
-from jaxgen.dqn import DQNConfig, QNetwork, q_policy, run_training  # noqa: E402
-from jaxgen.env import GridCoverage  # noqa: E402
-from jaxgen.evaluate import default_heldout_set, evaluate_policy  # noqa: E402
+from bench._common import RESULTS_DIR, BenchRun, at_least, bench_parser, print_table
+from jaxgen._io import atomic_path
+from jaxgen.dqn import DQNConfig, QNetwork, q_policy, run_training
+from jaxgen.env import GridCoverage
+from jaxgen.evaluate import default_heldout_set, evaluate_policy
 
 TARGET = 90.0
 
@@ -124,44 +119,9 @@ def plot(rows, path):
         fig.savefig(tmp, dpi=110)
 
 
-def main(argv=None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--quick", action="store_true")
-    parser.add_argument("--agents", type=int, nargs="+", default=None)
-    parser.add_argument("--minutes", type=float, default=None)
-    parser.add_argument("--maps", type=int, default=None, help="held-out maps (<= 1000)")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", default="bench/results/dqn_learning")
-    args = parser.parse_args(argv)
-    agents = args.agents or ([1] if args.quick else [1, 3, 5])
-    minutes = args.minutes or (0.33 if args.quick else 5.0)
-    num_maps = args.maps or (100 if args.quick else 1000)
-    config = DQNConfig(total_env_steps=20_000_000)  # the wall budget stops it
-    if args.quick:
-        config = dataclasses.replace(config, learning_starts=2_000, buffer_size=20_000)
-    console = Console()
-    maps, meta, sha = default_heldout_set()
-    maps = _take(maps, num_maps)
-    console.print(f"held-out set: {num_maps} maps of {meta.get('num_maps')}, sha256 {sha}")
-    started = time.time()
-    rows = [run_one(n, minutes, num_maps, maps, sha, args.seed, config, console) for n in agents]
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    report = {
-        "benchmark": "dqn_learning",
-        "target": f"n=1 held-out coverage@T100 >= {TARGET}% within 5 minutes of training",
-        "map_set_sha256": sha,
-        "num_maps": num_maps,
-        "knowledge": "private",
-        "config": config.to_dict(),
-        "rows": rows,
-        "wall_seconds": round(time.time() - started, 1),
-        "machine": machine_metadata(["flax", "optax"]),
-    }
-    write_json_atomic(out / "results.json", report)
-    plot(rows, out / "curve.png")
+def print_rows(run: BenchRun, rows: list[dict], agents: list[int]) -> None:
     print_table(
-        console,
+        run.console,
         "DDQN-only on held-out maps (paper protocol, T = 100)",
         ["n", "train s", "env steps", "env-steps/s", "coverage@100 (final)", "at 5 min"],
         [
@@ -180,8 +140,47 @@ def main(argv=None) -> int:
     if 1 in agents:
         r = next(r for r in rows if r["num_agents"] == 1)
         status = "MET" if r["within_5_min"] >= TARGET else "NOT MET"
-        console.print(f"target n=1 >= {TARGET}% within 5 min: {status} ({r['within_5_min']:.1f}%)")
-    console.print(f"results in {out}/results.json, {out}/curve.png")
+        run.console.print(
+            f"target n=1 >= {TARGET}% within 5 min: {status} ({r['within_5_min']:.1f}%)"
+        )
+
+
+def main(argv=None) -> int:
+    parser = bench_parser(
+        __doc__, "dqn_learning", quick="n = 1, 20 s, 100 maps", out=RESULTS_DIR / "dqn_learning",
+        out_help="output folder (results.json, curve.png)",
+    )  # fmt: skip
+    parser.add_argument("--agents", type=at_least(1), nargs="+", default=None)
+    parser.add_argument("--minutes", type=float, default=None)
+    parser.add_argument("--maps", type=at_least(1), default=None, help="held-out maps (<= 1000)")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    agents = args.agents or ([1] if args.quick else [1, 3, 5])
+    minutes = args.minutes or (0.33 if args.quick else 5.0)
+    num_maps = args.maps or (100 if args.quick else 1000)
+    config = DQNConfig(total_env_steps=20_000_000)  # the wall budget stops it
+    if args.quick:
+        config = dataclasses.replace(config, learning_starts=2_000, buffer_size=20_000)
+    run = BenchRun("dqn_learning", args.quick)
+    maps, meta, sha = default_heldout_set()
+    maps = _take(maps, num_maps)
+    run.console.print(f"held-out set: {num_maps} maps of {meta.get('num_maps')}, sha256 {sha}")
+    rows = [
+        run_one(n, minutes, num_maps, maps, sha, args.seed, config, run.console) for n in agents
+    ]
+    args.out.mkdir(parents=True, exist_ok=True)
+    fields = {
+        "target": f"n=1 held-out coverage@T100 >= {TARGET}% within 5 minutes of training",
+        "map_set_sha256": sha,
+        "num_maps": num_maps,
+        "knowledge": "private",
+        "config": config.to_dict(),
+        "rows": rows,
+    }
+    run.finish(args.out / "results.json", fields, packages=["flax", "optax"])
+    plot(rows, args.out / "curve.png")
+    print_rows(run, rows, agents)
+    run.console.print(f"curve in {args.out / 'curve.png'}")
     return 0
 
 

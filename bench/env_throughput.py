@@ -17,19 +17,15 @@ recorded separately), calibrates S so that one call lasts at least ``--min-time`
 observation field into a checksum carried from step to step, and returns its whole carry (states
 included), so XLA cannot drop the work being measured as dead code.
 
-Usage: ``python bench/env_throughput.py [--quick] [--out bench/results/env_throughput.json]``.
+Usage (from the repository root): ``python -m bench.env_throughput [--quick] [--out FILE.json]``.
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import math
-import sys
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import jax
@@ -38,22 +34,19 @@ from flax import struct
 from rich.console import Console
 from rich.markup import escape
 
-if __package__ in (None, ""):  # run as a script: make `bench` importable
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from bench._common import (  # noqa: E402
-    RESULTS_DIR,
+from bench._common import (
+    BenchRun,
+    at_least,
+    bench_parser,
     compile_timed,
-    machine_metadata,
-    make_progress,
     peer_unavailable,
     print_table,
     random_actions,
+    settings_from,
     si,
     time_steps,
-    write_json_atomic,
 )
-from jaxgen.env import AutoReset, EnvParams, GridCoverage, constants  # noqa: E402
+from jaxgen.env import AutoReset, EnvParams, GridCoverage, constants
 
 JAXGEN_PATHS = ("core", "full", "autoreset")
 CLEANER_PATHS = ("cleaner-raw", "cleaner-autoreset")
@@ -92,15 +85,10 @@ FULL = Settings(
     long_call_s=2.0,
     pool_size=256,
 )
-QUICK = Settings(
-    grids=(10,),
-    agents=(1, 3),
-    batches=(1, 64),
-    repeats=2,
-    min_time=0.03,
-    long_call_s=2.0,
-    pool_size=32,
+QUICK = dataclasses.replace(
+    FULL, grids=(10,), agents=(1, 3), batches=(1, 64), repeats=2, min_time=0.03, pool_size=32
 )
+PACKAGES = ("jumanji", "flax", "numpy", "rich")
 
 
 @struct.dataclass
@@ -278,7 +266,12 @@ def measure(
     }
 
 
-def run_matrix(settings: Settings, with_cleaner: bool, console: Console) -> list[dict[str, Any]]:
+def _describe(config: tuple[int, int, int, str]) -> str:
+    side, n, batch, path = config
+    return f"{side}x{side} n={n} B={batch} {path:<17}"
+
+
+def run_matrix(settings: Settings, with_cleaner: bool, run: BenchRun) -> list[dict[str, Any]]:
     paths = JAXGEN_PATHS + (CLEANER_PATHS if with_cleaner else ())
     configs = [
         (side, n, batch, path)
@@ -290,44 +283,38 @@ def run_matrix(settings: Settings, with_cleaner: bool, console: Console) -> list
     key = jax.random.key(0)
     rows: list[dict[str, Any]] = []
     cases: dict[tuple[str, int, int], Any] = {}
-    with make_progress(console) as progress:
-        task = progress.add_task("starting", total=len(configs))
-        for side, n, batch, path in configs:
-            grid = f"{side}x{side}"
-            progress.update(task, description=f"{grid} n={n} B={batch} {path:<17}")
-            env_name = "jaxgen" if path in JAXGEN_PATHS else "cleaner"
-            key, key_case, key_carry = jax.random.split(key, 3)
-            case_key = (env_name, side, n)
-            if case_key not in cases:
-                # Keep the jaxgen and Cleaner cases of the current (grid, agents) only: their
-                # pools are built (and compiled) once, then reused for every batch size.
-                cases = {k: v for k, v in cases.items() if k[1:] == (side, n)}
-                case_cls = JaxgenCase if env_name == "jaxgen" else CleanerCase
-                cases[case_key] = case_cls(key_case, side, n, settings.pool_size)
-            case = cases[case_key]
-            if env_name == "jaxgen":
-                batch_step = jaxgen_batch_step(path, case.env, batch)
-                constants_ = case.constants()
-            else:
-                batch_step = cleaner_batch_step(case.env(path), batch, n)
-                constants_ = ()
-            carry = case.initial_carry(key_carry, batch)
-            loop = make_loop(batch_step)
-            result = measure(loop, carry, constants_, settings=settings, batch=batch, num_agents=n)
-            rows.append(
-                {
-                    "grid": grid,
-                    "height": side,
-                    "width": side,
-                    "num_agents": n,
-                    "batch": batch,
-                    "path": path,
-                    "env": env_name,
-                    **result,
-                }
-            )
-            progress.advance(task)
-        progress.update(task, description="done")
+    for side, n, batch, path in run.track(configs, _describe):
+        env_name = "jaxgen" if path in JAXGEN_PATHS else "cleaner"
+        key, key_case, key_carry = jax.random.split(key, 3)
+        case_key = (env_name, side, n)
+        if case_key not in cases:
+            # Keep the jaxgen and Cleaner cases of the current (grid, agents) only: their
+            # pools are built (and compiled) once, then reused for every batch size.
+            cases = {k: v for k, v in cases.items() if k[1:] == (side, n)}
+            case_cls = JaxgenCase if env_name == "jaxgen" else CleanerCase
+            cases[case_key] = case_cls(key_case, side, n, settings.pool_size)
+        case = cases[case_key]
+        if env_name == "jaxgen":
+            batch_step = jaxgen_batch_step(path, case.env, batch)
+            constants_ = case.constants()
+        else:
+            batch_step = cleaner_batch_step(case.env(path), batch, n)
+            constants_ = ()
+        carry = case.initial_carry(key_carry, batch)
+        loop = make_loop(batch_step)
+        result = measure(loop, carry, constants_, settings=settings, batch=batch, num_agents=n)
+        rows.append(
+            {
+                "grid": f"{side}x{side}",
+                "height": side,
+                "width": side,
+                "num_agents": n,
+                "batch": batch,
+                "path": path,
+                "env": env_name,
+                **result,
+            }
+        )
     return rows
 
 
@@ -441,45 +428,28 @@ def print_results(
         )
 
 
-def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument(
-        "--quick", action="store_true", help="10x10, n in {1, 3}, B in {1, 64}, short timings"
-    )
-    parser.add_argument(
-        "--out",
-        type=Path,
-        default=RESULTS_DIR / "env_throughput.json",
-        help="JSON results file (written atomically)",
-    )
-    parser.add_argument("--repeats", type=int, default=None, help="timed repeats per config")
-    parser.add_argument(
-        "--min-time", type=float, default=None, help="minimum seconds per timed repeat"
-    )
-    parser.add_argument("--no-cleaner", action="store_true", help="skip the jumanji Cleaner peer")
-    parser.add_argument("--grids", type=int, nargs="+", help="square grid sides (default: mode's)")
-    parser.add_argument("--agents", type=int, nargs="+", help="agent counts (default: mode's)")
-    parser.add_argument("--batches", type=int, nargs="+", help="batch sizes (default: mode's)")
-    return parser.parse_args(argv)
-
-
 def main(argv: list[str] | None = None) -> int:
-    args = parse_args(argv)
-    settings = QUICK if args.quick else FULL
-    if args.repeats is not None:
-        settings = dataclasses.replace(settings, repeats=args.repeats)
-    if args.min_time is not None:
-        settings = dataclasses.replace(settings, min_time=args.min_time)
-    for field in ("grids", "agents", "batches"):
-        values = getattr(args, field)
-        if values is not None:
-            if any(v < 1 for v in values) or (field == "grids" and any(v < 2 for v in values)):
-                print(
-                    f"env_throughput: --{field} values must be >= 1 (grids >= 2)", file=sys.stderr
-                )
-                return 2
-            settings = dataclasses.replace(settings, **{field: tuple(values)})
-    console = Console()
+    parser = bench_parser(
+        __doc__, "env_throughput", quick="10x10, n in {1, 3}, B in {1, 64}, short timings"
+    )
+    parser.add_argument("--repeats", type=at_least(1), help="timed repeats per config")
+    parser.add_argument("--min-time", type=float, help="minimum seconds per timed repeat")
+    parser.add_argument("--no-cleaner", action="store_true", help="skip the jumanji Cleaner peer")
+    parser.add_argument(
+        "--grids", type=at_least(2), nargs="+", help="square grid sides (default: mode's)"
+    )
+    parser.add_argument(
+        "--agents", type=at_least(1), nargs="+", help="agent counts (default: mode's)"
+    )
+    parser.add_argument(
+        "--batches", type=at_least(1), nargs="+", help="batch sizes (default: mode's)"
+    )
+    args = parser.parse_args(argv)
+    settings = settings_from(
+        args, QUICK, FULL, ("repeats", "min_time", "grids", "agents", "batches")
+    )
+    run = BenchRun("env_throughput", args.quick)
+    console = run.console
     skipped = "not measured: --no-cleaner given" if args.no_cleaner else peer_unavailable("jumanji")
     if skipped is not None and not args.quick and not args.no_cleaner:
         console.print(f"[bold red]Cleaner peer {escape(skipped)}; it is required outside --quick.")
@@ -488,29 +458,21 @@ def main(argv: list[str] | None = None) -> int:
     if not with_cleaner:
         console.print(f"[yellow]Cleaner peer {escape(skipped)}: the ratios and target checks are not measured.",
                       soft_wrap=True)  # fmt: skip
-    start = time.perf_counter()
-    rows = run_matrix(settings, with_cleaner, console)
+    rows = run_matrix(settings, with_cleaner, run)
     ratios = compute_ratios(rows)
     checks = check_targets(ratios)
-    wall = time.perf_counter() - start
+    wall = run.elapsed()
     print_results(console, rows, ratios, checks)
-    packages = ("jumanji", "flax", "numpy", "rich")
-    result = {
-        "benchmark": "env_throughput",
-        "mode": "quick" if args.quick else "full",
+    fields = {
         "cleaner_included": with_cleaner,
         "cleaner_skipped_reason": skipped,
-        "settings": dataclasses.asdict(settings),
-        "wall_s": wall,
-        "metadata": machine_metadata(packages),
         "rows": rows,
         "ratios": ratios,
         "targets": checks,
     }
-    path = write_json_atomic(args.out, result)
-    console.print(f"Total {wall:.0f} s. Results written to {path}", soft_wrap=True)
+    run.finish(args.out, fields, settings=settings, packages=PACKAGES, wall_s=wall)
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    raise SystemExit(main())

@@ -2,50 +2,42 @@
 
 One generation = ``jaxgen.ga.next_generation``: tournaments, crossover, mutation and repair of the
 population, then rollout fitness of every individual on M maps drawn from the env's generator
-(the paper family, 10x10, density 0.2), T steps each, with the waypoint follower (the random walk
-if the follower is missing; the policy used is printed and recorded). Compile time is measured
-separately. Generations are run by a jitted ``fori_loop`` whose trip count is traced, calibrated
-(``bench._common.time_steps``) so that each timed call lasts at least ``--min-time`` seconds;
-the median of ``--repeats`` calls is reported.
+(the paper family, 10x10, density 0.2), T steps each, with the waypoint follower (printed, and recorded as
+``policy``). Compile time is measured separately. Generations are run by a jitted ``fori_loop``
+whose trip count is traced, calibrated (``bench._common.time_steps``) so that each timed call
+lasts at least ``min_time`` seconds; the median of ``repeats`` calls is reported.
 
 The last column compares growth: how much longer a generation takes than at the smallest
 population (same n), against how much larger the population is. On an accelerator the first
 grows far slower than the second while the population does not yet fill the device; on a CPU
 with few cores it grows about as fast (every individual's rollouts are real work).
 
-Usage: ``python bench/ga_throughput.py [--quick] [--out bench/results/ga_throughput.json]``.
+Usage (from the repository root): ``python -m bench.ga_throughput [--quick] [--out FILE.json]``.
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import math
-import sys
-from dataclasses import asdict, dataclass
-from pathlib import Path
+from dataclasses import dataclass
 from typing import Any
 
 import jax
 import jax.numpy as jnp
-from rich.console import Console
 
-if __package__ in (None, ""):  # run as a script: make `bench` importable
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from bench._common import (  # noqa: E402
-    RESULTS_DIR,
+from bench._common import (
+    BenchRun,
+    at_least,
+    bench_parser,
     compile_timed,
-    machine_metadata,
-    make_progress,
     print_table,
+    settings_from,
     si,
     time_steps,
-    write_json_atomic,
 )
-from jaxgen.baselines import Policy, random_walk  # noqa: E402
-from jaxgen.env import GridCoverage  # noqa: E402
-from jaxgen.ga import (  # noqa: E402
+from jaxgen.baselines import waypoint_follower
+from jaxgen.env import GridCoverage
+from jaxgen.ga import (
     EvolveCarry,
     FitnessFn,
     GAConfig,
@@ -54,6 +46,8 @@ from jaxgen.ga import (  # noqa: E402
     make_rollout_fitness,
     next_generation,
 )
+
+POLICY = "waypoint_follower"  # the controller the rollout fitness scores waypoints with
 
 
 @dataclass(frozen=True)
@@ -80,31 +74,16 @@ FULL = Settings(
     min_time=1.0,
     long_call_s=10.0,
 )
-QUICK = Settings(
-    side=10,
+QUICK = dataclasses.replace(
+    FULL,
     populations=(8, 32),
     agents=(1,),
     num_maps=4,
     num_steps=20,
-    num_waypoints=8,
     repeats=2,
     min_time=0.2,
     long_call_s=5.0,
 )
-
-
-def policy_factory() -> tuple[str, Any]:
-    """The waypoint follower if it exists, else the random walk: (name, ``env -> Policy``)."""
-    try:
-        from jaxgen.baselines import waypoint_follower
-    except ImportError:
-
-        def walk(env: GridCoverage) -> Policy:
-            del env
-            return random_walk()
-
-        return "random_walk", walk
-    return "waypoint_follower", waypoint_follower
 
 
 def initial_carry(key: jax.Array, config: GAConfig, side: int) -> EvolveCarry:
@@ -140,7 +119,7 @@ def make_loop(fitness: FitnessFn, config: GAConfig, side: int):
     return loop
 
 
-def measure(settings: Settings, population: int, num_agents: int, factory: Any) -> dict[str, Any]:
+def measure(settings: Settings, population: int, num_agents: int) -> dict[str, Any]:
     s = settings
     env = GridCoverage(
         s.side, s.side, num_agents, num_waypoints=s.num_waypoints, max_steps=s.num_steps
@@ -152,7 +131,7 @@ def measure(settings: Settings, population: int, num_agents: int, factory: Any) 
         rollout_steps=s.num_steps,
     )
     fitness = make_rollout_fitness(
-        env, factory, None, s.num_maps, s.num_steps, config.alpha, config.beta
+        env, waypoint_follower, None, s.num_maps, s.num_steps, config.alpha, config.beta
     )
     carry = initial_carry(jax.random.key(population * 10 + num_agents), config, s.side)
     compiled, compile_s = compile_timed(make_loop(fitness, config, s.side), carry, jnp.int32(1))
@@ -190,40 +169,9 @@ def add_growth(rows: list[dict[str, Any]]) -> None:
             r["time_growth"] = r["generation_s"] / base["generation_s"]
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="populations 8/32, n=1, M=4, T=20")
-    parser.add_argument("--out", type=Path, default=RESULTS_DIR / "ga_throughput.json")
-    parser.add_argument("--agents", type=int, nargs="+", help="agent counts (default: mode's)")
-    parser.add_argument("--populations", type=int, nargs="+", help="populations (default: mode's)")
-    args = parser.parse_args(argv)
-    settings = QUICK if args.quick else FULL
-    for field in ("agents", "populations"):
-        values = getattr(args, field)
-        if values is not None:
-            if any(v < (2 if field == "populations" else 1) for v in values):
-                print(f"ga_throughput: --{field} values out of range: {values}", file=sys.stderr)
-                return 2
-            settings = dataclasses.replace(settings, **{field: tuple(values)})
-    console = Console()
-    policy_name, factory = policy_factory()
-    console.print(
-        f"GA throughput ({'quick' if args.quick else 'full'}): rollout fitness with"
-        f" [bold]{policy_name}[/bold], {settings.side}x{settings.side}, M={settings.num_maps},"
-        f" T={settings.num_steps}, k={settings.num_waypoints}, backend {jax.default_backend()}"
-    )
-    configs = [(n, p) for n in settings.agents for p in settings.populations]
-    rows = []
-    with make_progress(console) as progress:
-        task = progress.add_task("starting", total=len(configs))
-        for n, p in configs:
-            progress.update(task, description=f"n={n} P={p}")
-            rows.append(measure(settings, p, n, factory))
-            progress.advance(task)
-        progress.update(task, description="done")
-    add_growth(rows)
+def print_rows(run: BenchRun, rows: list[dict[str, Any]]) -> None:
     print_table(
-        console,
+        run.console,
         "GA generation time (median; growth vs the smallest P)",
         ("n", "P", "s/gen", "indiv/s", "agent-steps/s", "compile s", "time x / P x"),
         (
@@ -240,18 +188,31 @@ def main(argv: list[str] | None = None) -> int:
         ),
         numeric=("n", "P", "s/gen", "indiv/s", "agent-steps/s", "compile s"),
     )
-    result = {
-        "benchmark": "ga_throughput",
-        "mode": "quick" if args.quick else "full",
-        "policy": policy_name,
-        "settings": asdict(settings),
-        "metadata": machine_metadata(),
-        "rows": rows,
-    }
-    path = write_json_atomic(args.out, result)
-    console.print(f"wrote {path}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = bench_parser(__doc__, "ga_throughput", quick="populations 8/32, n=1, M=4, T=20")
+    parser.add_argument(
+        "--agents", type=at_least(1), nargs="+", help="agent counts (default: mode's)"
+    )
+    parser.add_argument(
+        "--populations", type=at_least(2), nargs="+", help="populations (default: mode's)"
+    )
+    args = parser.parse_args(argv)
+    settings = settings_from(args, QUICK, FULL, ("agents", "populations"))
+    run = BenchRun("ga_throughput", args.quick)
+    run.console.print(
+        f"GA throughput ({run.mode}): rollout fitness with"
+        f" [bold]{POLICY}[/bold], {settings.side}x{settings.side}, M={settings.num_maps},"
+        f" T={settings.num_steps}, k={settings.num_waypoints}, backend {jax.default_backend()}"
+    )
+    configs = [(n, p) for n in settings.agents for p in settings.populations]
+    rows = [measure(settings, p, n) for n, p in run.track(configs, lambda c: f"n={c[0]} P={c[1]}")]
+    add_growth(rows)
+    print_rows(run, rows)
+    run.finish(args.out, {"policy": POLICY, "rows": rows}, settings=settings)
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    raise SystemExit(main())

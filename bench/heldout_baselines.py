@@ -1,6 +1,6 @@
 """Table 1, non-learned rows: random walk, random waypoints, GA-only, greedy, lower bound.
 
-Runs ``jaxgen.study.run_baselines`` on the protocol's held-out set (paper family, 10x10, density
+Runs ``jaxgen.experiments.run_baselines`` on the protocol's held-out set (paper family, 10x10, density
 0.2, 1000 maps; n = 1..5; private knowledge by default) and writes to ``--out`` (default
 ``bench/results/heldout_baselines/``):
 
@@ -15,8 +15,9 @@ Runs ``jaxgen.study.run_baselines`` on the protocol's held-out set (paper family
 It prints coverage@T100 mean [95% bootstrap CI] per method x n beside the paper's Table 1 GA
 numbers (labelled as the paper's), and greedy's makespan/LB and steps to 100% per n.
 
-Usage: ``python bench/heldout_baselines.py [--quick] [--out DIR] [--force]``. ``--quick``: n in
-{1, 2}, 50 maps, a tiny GA. A non-empty ``--out`` is refused unless ``--force``.
+Usage (from the repository root): ``python -m bench.heldout_baselines [--quick] [--out DIR]
+[--force]``. ``--quick``: n in {1, 2}, 50 maps, a tiny GA. A non-empty ``--out`` is refused
+unless ``--force``.
 """
 
 from __future__ import annotations
@@ -31,14 +32,18 @@ from typing import Any
 import numpy as np
 from rich.console import Console
 
-if __package__ in (None, ""):  # run as a script: make `bench` importable
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from bench._common import RESULTS_DIR, machine_metadata, print_table  # noqa: E402
-from jaxgen._files import atomic_write_bytes  # noqa: E402
-from jaxgen.evaluate import budget_steps, markdown_table, write_json  # noqa: E402
-from jaxgen.ga import GAConfig  # noqa: E402
-from jaxgen.study import DEFAULT_GA_CONFIG, METHODS, BaselineStudy, run_baselines  # noqa: E402
+from bench._common import (
+    RESULTS_DIR,
+    at_least,
+    bench_parser,
+    machine_metadata,
+    md_table,
+    print_table,
+)
+from jaxgen._io import atomic_write_bytes
+from jaxgen.evaluate import budget_steps, markdown_table, write_json
+from jaxgen.experiments.baselines import DEFAULT_GA_CONFIG, METHODS, BaselineStudy, run_baselines
+from jaxgen.ga import GAConfig
 
 DEFAULT_OUT = RESULTS_DIR / "heldout_baselines"
 QUICK_GA = GAConfig(population_size=8, generations=3, num_maps=2, rollout_steps=100)
@@ -55,18 +60,19 @@ LB_NOTE = (
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="n in {1,2}, 50 maps, tiny GA")
-    parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help="output folder")
+    parser = bench_parser(
+        __doc__, "heldout_baselines", quick="n in {1,2}, 50 maps, tiny GA", out=DEFAULT_OUT,
+        out_help="output folder",
+    )  # fmt: skip
     parser.add_argument("--force", action="store_true", help="overwrite a non-empty --out")
     parser.add_argument("--seed", type=int, default=0, help="root seed (default 0)")
     parser.add_argument("--knowledge", choices=("private", "shared"), default="private")
-    parser.add_argument("--num-maps", type=int, default=None, help="held-out maps (1000; 50)")
-    parser.add_argument("--agents", type=int, nargs="+", default=None, help="n (1..5; 1 2)")
-    parser.add_argument("--ga-population", type=int, default=None, help="P (32; quick 8)")
-    parser.add_argument("--ga-generations", type=int, default=None, help="G (20; quick 3)")
-    parser.add_argument("--ga-maps", type=int, default=None, help="M training maps (8; quick 2)")
-    parser.add_argument("--ga-steps", type=int, default=None, help="GA rollout T (100)")
+    parser.add_argument("--num-maps", type=at_least(1), help="held-out maps (1000; 50)")
+    parser.add_argument("--agents", type=at_least(1), nargs="+", help="n (1..5; 1 2)")
+    parser.add_argument("--ga-population", type=at_least(2), help="P (32; quick 8)")
+    parser.add_argument("--ga-generations", type=at_least(1), help="G (20; quick 3)")
+    parser.add_argument("--ga-maps", type=at_least(1), help="M training maps (8; quick 2)")
+    parser.add_argument("--ga-steps", type=at_least(1), help="GA rollout T (100)")
     return parser.parse_args(argv)
 
 
@@ -122,7 +128,7 @@ def greedy_rows(study: BaselineStudy) -> list[list[str]]:
         greedy = study.result("greedy", n).summary["T100"]
         ratio_ci = greedy.ci.get("makespan_over_lb", (float("nan"), float("nan")))
         lb = study.meta["lower_bound"][str(n)]
-        run = study.ga_runs[n]
+        run = study.ga_stages[n]
         rows.append(
             [
                 str(n),
@@ -133,7 +139,7 @@ def greedy_rows(study: BaselineStudy) -> list[list[str]]:
                 _num(lb["lb_mean"]),
                 _num(lb["tight_budget_mean"]),
                 f"{run.wall_time_s:.1f}",
-                f"{run.best_fitness:.3f}",
+                f"{float(run.best_fitness[0]):.3f}",
             ]
         )
     return rows
@@ -149,12 +155,6 @@ GREEDY_COLUMNS = (
     "GA wall s",
     "GA best train fitness",
 )
-
-
-def _md_table(columns: tuple[str, ...] | list[str], rows: list[list[str]]) -> str:
-    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
-    lines += ["| " + " | ".join(row) + " |" for row in rows]
-    return "\n".join(lines) + "\n"
 
 
 def lb_markdown(study: BaselineStudy) -> str:
@@ -178,7 +178,7 @@ def lb_markdown(study: BaselineStudy) -> str:
                 ]
             )
     columns = ["method", "n", "budget", "T", "min(LB, T) mean", "maps with LB <= T", "makespan/LB"]
-    return _md_table(columns, rows)
+    return md_table(columns, rows)
 
 
 def table_markdown(study: BaselineStudy, command: str) -> str:
@@ -200,15 +200,15 @@ def table_markdown(study: BaselineStudy, command: str) -> str:
         f" overlap; one W* per n. GA wall time: {walls} (total"
         f" {meta['ga_wall_time_total_s']:.1f} s).\n",
         "## Coverage @ T=100, % (mean [95% bootstrap CI over maps])\n",
-        _md_table(["method", *(f"n={n}" for n in study.num_agents)], coverage_rows(study)),
+        md_table(["method", *(f"n={n}" for n in study.num_agents)], coverage_rows(study)),
         f"\nThe last row is the PAPER's Table 1 GA-only coverage, {PAPER_GA_RANGE[0]}–"
         f"{PAPER_GA_RANGE[1]}% over n = 1..5 (per-n values not given in PROTOCOL.md), not ours.\n",
         "## Greedy makespan / LB, lower bound, GA cost\n",
-        _md_table(list(GREEDY_COLUMNS), greedy_rows(study)),
+        md_table(list(GREEDY_COLUMNS), greedy_rows(study)),
         "\nmakespan/LB is the mean over maps where greedy reached 100% within T = 100.\n",
         "## Stalled maps\n",
         "S" + study.meta["stalled_definition"][1:] + ".\n",
-        _md_table(["method", *(f"n={n}" for n in study.num_agents)], stalled_rows(study)),
+        md_table(["method", *(f"n={n}" for n in study.num_agents)], stalled_rows(study)),
         "## All budgets (protocol table)\n",
         markdown_table(controllers),
         "\n## Lower bound\n",

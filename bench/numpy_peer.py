@@ -11,19 +11,22 @@ where NumPy allows and the move-resolution fixed point is a Python loop, as in t
   Then positions move, cells are covered, and every agent senses the (2v+1)^2 window around it
   into its private ``seen`` map (the knowledge update of jaxgen's core step).
 
-``python bench/numpy_peer.py`` checks it against jaxgen on random episodes (same positions,
-coverage and collisions step by step) and prints its env-steps/s; ``bench/suite.py`` compares it
-with jaxgen's core step at B = 4096.
+``python -m bench.numpy_peer`` (from the repository root) checks it against jaxgen on random
+episodes (same positions, coverage and collisions step by step), prints its env-steps/s and
+writes them to ``--out``; ``bench.suite`` compares it with jaxgen's core step at B = 4096.
 """
 
 from __future__ import annotations
 
-import argparse
-import sys
 import time
-from pathlib import Path
+from collections import deque
 
+import jax
+import jax.numpy as jnp
 import numpy as np
+
+from bench._common import BenchRun, at_least, bench_parser
+from jaxgen.env import FixedMaps, GridCoverage, GridMap
 
 MOVES = np.array([(-1, 0), (1, 0), (0, -1), (0, 1)])
 
@@ -83,8 +86,6 @@ class NumpyTeam:
 
 def corner_starts(obstacles: np.ndarray, n: int) -> np.ndarray:
     """n free cells nearest the bottom-left corner by BFS distance, ties row-major (the protocol)."""
-    from collections import deque
-
     h, w = obstacles.shape
     dist = np.full((h, w), -1)
     start = (h - 1, 0)
@@ -123,12 +124,6 @@ def steps_per_second(
 
 def check_against_jaxgen(num_episodes: int = 20, num_steps: int = 30) -> int:
     """Steps jaxgen and the NumPy peer with the same actions; returns the number of mismatches."""
-    import jax
-    import jax.numpy as jnp
-
-    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-    from jaxgen.env import FixedMaps, GridCoverage, GridMap
-
     rng = np.random.default_rng(1)
     mismatches = 0
     for episode in range(num_episodes):
@@ -155,15 +150,16 @@ def check_against_jaxgen(num_episodes: int = 20, num_steps: int = 30) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--agents", type=int, default=3)
-    parser.add_argument("--envs", type=int, default=64)
-    parser.add_argument("--steps", type=int, default=50)
+    parser = bench_parser(__doc__, "numpy_peer", quick="16 envs x 20 steps")
+    parser.add_argument("--agents", type=at_least(1), default=3)
+    parser.add_argument("--envs", type=at_least(1), default=64)
+    parser.add_argument("--steps", type=at_least(1), default=50)
     parser.add_argument("--no-check", action="store_true", help="skip the check against jaxgen")
-    parser.add_argument("--quick", action="store_true", help="16 envs x 20 steps")
     args = parser.parse_args(argv)
     if args.quick:
         args.envs, args.steps = 16, 20
+    run = BenchRun("numpy_peer", args.quick)
+    bad = None
     if not args.no_check:
         bad = check_against_jaxgen()
         print(f"check against jaxgen: {bad} mismatching steps")
@@ -173,8 +169,11 @@ def main(argv: list[str] | None = None) -> int:
     print(
         f"numpy peer, 10x10, n={args.agents}: {rate:.0f} env-steps/s ({rate * args.agents:.0f} agent-steps/s)"
     )
+    row = {"num_agents": args.agents, "env_steps_per_s": rate, "agent_steps_per_s": rate * args.agents,
+           "envs": args.envs, "steps": args.steps}  # fmt: skip
+    run.finish(args.out, {"mismatching_steps": bad, "rows": [row]}, packages=("numpy",))
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    raise SystemExit(main())

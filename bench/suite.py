@@ -1,19 +1,23 @@
 """The whole benchmark suite in one run: ``bench/results/<date>.json``, ``<date>.md`` and plots.
 
-Runs, each as its own process (so every part starts with a fresh JAX), writing into one folder:
+Runs, each as its own process (``python -m bench.NAME``, so every part starts with a fresh JAX),
+writing into one folder:
 
-  * env throughput vs jumanji's Cleaner (``env_throughput.py``): grid 10..64, agents 1..16,
+  * env throughput vs jumanji's Cleaner (``bench.env_throughput``): grid 10..64, agents 1..16,
     B up to 4096;
-  * GA throughput vs population (``ga_throughput.py``);
+  * GA throughput vs population (``bench.ga_throughput``);
   * training throughput vs Stable-Baselines3 DQN on jaxgen's Gymnasium adapter
-    (``train_throughput.py``; skipped with a note where SB3/torch are not installed);
-  * device scaling 1/2/4/8 forced host devices (``device_scaling.py``);
-  * the plain NumPy implementation of the same rules (``numpy_peer.py``), compared with jaxgen's
-    core step at B = 4096 in this run.
+    (``bench.train_throughput``, which runs ``bench.sb3_peer``; the peer is skipped with a note
+    where SB3/torch are not installed), and where a chunk's time goes (``bench.train_profile``;
+    not in ``--quick``);
+  * device scaling 1/2/4/8 forced host devices (``bench.device_scaling``);
+  * the plain NumPy implementation of the same rules (``bench.numpy_peer``), compared with
+    jaxgen's core step at B = 4096 in this run.
 
 Each peer comparison prints its ratio and the target. ``--quick`` runs every part small (CI).
+From the repository root:
 
-    python bench/suite.py [--quick] [--out-dir bench/results]
+    python -m bench.suite [--quick] [--out bench/results]      (``--out-dir``: the same)
 """
 
 from __future__ import annotations
@@ -28,13 +32,11 @@ import sys
 import time
 from pathlib import Path
 
+from bench import numpy_peer
+from bench._common import RESULTS_DIR, BenchRun, bench_parser, md_table, write_json_atomic
+from jaxgen._io import atomic_write_bytes, atomic_write_text
+
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
-
-from bench import numpy_peer  # noqa: E402
-from bench._common import machine_metadata, write_json_atomic  # noqa: E402
-from jaxgen._files import atomic_write_bytes, atomic_write_text  # noqa: E402
-
 TARGETS = {"train_vs_sb3": 100.0, "core_vs_cleaner": 10.0, "core_vs_numpy": 1000.0}
 
 
@@ -54,7 +56,7 @@ def parts(quick: bool) -> dict[str, list[str]]:
                 "64",
             ],
             "ga_throughput": ["--quick"],
-            "train_throughput": ["--quick", "--no-profile"],
+            "train_throughput": ["--quick"],
             "device_scaling": ["--quick"],
         }
     return {
@@ -64,16 +66,17 @@ def parts(quick: bool) -> dict[str, list[str]]:
         ],
         "ga_throughput": [],
         "train_throughput": [],
+        "train_profile": [],
         "device_scaling": [],
     }  # fmt: skip
 
 
 def run_part(name: str, args: list[str], folder: Path) -> dict:
     out = folder / f"{name}.json"
-    cmd = [sys.executable, str(ROOT / "bench" / f"{name}.py"), *args, "--out", str(out)]
-    print(f"$ {' '.join(cmd[1:])}", flush=True)
+    cmd = [sys.executable, "-m", f"bench.{name}", *args, "--out", str(out)]
+    print(f"$ python {' '.join(cmd[1:])}", flush=True)
     start = time.perf_counter()
-    code = subprocess.call(cmd)
+    code = subprocess.call(cmd, cwd=ROOT)
     if code != 0:
         return {"error": f"{name} exited with {code}", "wall_s": time.perf_counter() - start}
     return json.loads(out.read_text())
@@ -191,62 +194,70 @@ def markdown(document: dict, png: str) -> str:
     lines = [f"# jaxgen benchmark suite, {document['date']} ({document['mode']})", "",
              f"jaxgen {document['metadata'].get('jaxgen', '?')}; wall time"
              f" {document['wall_s']:.0f} s. Parts: " + ", ".join(document["parts"]) + ".", "",
-             "## Peer ratios", "", "| comparison | ratio | target | status |", "|---|---|---|---|"]  # fmt: skip
-    for c in document["checks"]:
-        ratio = "—" if c.get("ratio") is None else f"{fmt(c['ratio'])}x"
-        lines.append(f"| {c['comparison']} | {ratio} | {fmt(c.get('target'))}x | {c['status']} |")
-    lines += ["", "## NumPy peer (plain NumPy, same rules; Python loop over envs)", "",
-              "| n | env-steps/s |", "|---|---|"]  # fmt: skip
-    for row in document["numpy_peer"]:
-        lines.append(f"| {row['num_agents']} | {row['env_steps_per_s']:,.0f} |")
+             "## Peer ratios", ""]  # fmt: skip
+    checks = [
+        (c["comparison"], "—" if c.get("ratio") is None else f"{fmt(c['ratio'])}x",
+         f"{fmt(c.get('target'))}x", c["status"])
+        for c in document["checks"]
+    ]  # fmt: skip
+    lines.append(md_table(("comparison", "ratio", "target", "status"), checks))
+    lines += ["## NumPy peer (plain NumPy, same rules; Python loop over envs)", ""]
+    numpy_rows = [(r["num_agents"], f"{r['env_steps_per_s']:,.0f}") for r in document["numpy_peer"]]
+    lines.append(md_table(("n", "env-steps/s"), numpy_rows))
     scaling = document["results"].get("device_scaling", {}).get("rows", [])
     if scaling:
-        lines += ["", "## Device scaling (forced host devices on this CPU)", "",
-                  "| devices | env-steps/s | speed-up | GA individuals/s | speed-up |", "|---|---|---|---|---|"]  # fmt: skip
-        for r in scaling:
-            lines.append(f"| {r['devices']} | {r['env_steps_per_s']:,.0f} | {r['env_speedup']:.2f} |"
-                         f" {r['individuals_per_s']:.1f} | {r['ga_speedup']:.2f} |")  # fmt: skip
-    lines += ["", f"![plots]({png})", ""]
+        lines += ["## Device scaling (forced host devices on this CPU)", ""]
+        columns = ("devices", "env-steps/s", "speed-up", "GA individuals/s", "speed-up")
+        rows = [(r["devices"], f"{r['env_steps_per_s']:,.0f}", f"{r['env_speedup']:.2f}",
+                 f"{r['individuals_per_s']:.1f}", f"{r['ga_speedup']:.2f}") for r in scaling]  # fmt: skip
+        lines.append(md_table(columns, rows))
+    lines += [f"![plots]({png})", ""]
     return "\n".join(lines)
 
 
+def numpy_peer_rows(quick: bool) -> list[dict]:
+    """The NumPy peer's env-steps/s at n = 1 and 3 (10x10), in this process."""
+    rows = []
+    for n in (1, 3):
+        envs, steps = (16, 20) if quick else (64, 50)
+        rate = numpy_peer.steps_per_second(10, 10, n, envs, steps)
+        rows.append({"num_agents": n, "env_steps_per_s": rate, "envs": envs, "steps": steps})
+        print(f"numpy peer n={n}: {rate:,.0f} env-steps/s")
+    return rows
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="every part small (CI)")
-    parser.add_argument("--out-dir", type=Path, default=ROOT / "bench" / "results")
+    parser = bench_parser(
+        __doc__, "suite", quick="every part small (CI)", out=RESULTS_DIR,
+        out_help="output folder: <date>.json, .md, .png and <date>-parts/",
+    )  # fmt: skip
+    parser.add_argument("--out-dir", dest="out", type=Path, default=argparse.SUPPRESS,
+                        help="the same as --out")  # fmt: skip
     args = parser.parse_args(argv)
-    start = time.perf_counter()
+    run = BenchRun("suite", args.quick)
     date = dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d")
     stem = f"{date}{'-quick' if args.quick else ''}"
-    folder = args.out_dir / f"{stem}-parts"
+    folder = args.out / f"{stem}-parts"
     folder.mkdir(parents=True, exist_ok=True)
     results = {name: run_part(name, extra, folder) for name, extra in parts(args.quick).items()}
 
     print("$ numpy peer (check against jaxgen, then timing)", flush=True)
     mismatches = numpy_peer.check_against_jaxgen(num_episodes=5 if args.quick else 20)
-    numpy_rows = []
-    for n in (1, 3):
-        envs, steps = (16, 20) if args.quick else (64, 50)
-        rate = numpy_peer.steps_per_second(10, 10, n, envs, steps)
-        numpy_rows.append({"num_agents": n, "env_steps_per_s": rate, "envs": envs, "steps": steps})
-        print(f"numpy peer n={n}: {rate:,.0f} env-steps/s")
+    numpy_rows = numpy_peer_rows(args.quick)
     checks = summarise(results, numpy_rows, args.quick)
-    document = {
-        "benchmark": "suite",
+    fields = {
         "date": date,
-        "mode": "quick" if args.quick else "full",
         "parts": list(results),
         "numpy_peer": numpy_rows,
         "numpy_peer_mismatching_steps": mismatches,
         "checks": checks,
         "results": results,
-        "wall_s": time.perf_counter() - start,
-        "metadata": machine_metadata(("jaxlib", "flax", "numpy", "jumanji")),
     }
-    json_path = write_json_atomic(args.out_dir / f"{stem}.json", document)
-    png = args.out_dir / f"{stem}.png"
+    document = run.document(fields, packages=("jaxlib", "flax", "numpy", "jumanji"))
+    json_path = write_json_atomic(args.out / f"{stem}.json", document)
+    png = args.out / f"{stem}.png"
     plots(results, png)
-    atomic_write_text(args.out_dir / f"{stem}.md", markdown(document, png.name))
+    atomic_write_text(args.out / f"{stem}.md", markdown(document, png.name))
     print()
     for c in checks:
         ratio = "—" if c.get("ratio") is None else f"{fmt(c['ratio'])}x"
@@ -256,4 +267,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    raise SystemExit(main())

@@ -1,7 +1,6 @@
 """jaxgen: DeepGen (GA waypoints + Double DQN) multi-agent coverage in JAX."""
 
-__version__ = "0.1.0"
-
+from jaxgen._version import __version__
 from jaxgen.env import (  # noqa: E402
     AutoReset,
     EnvParams,

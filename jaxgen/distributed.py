@@ -10,7 +10,7 @@ slice (``per_device``, ``shard_map``); no code changes inside the jitted functio
   * ``shard_leading(tree, mesh)``: device_put every leaf split along axis 0 (size must divide).
   * ``replicate(tree, mesh)``: every leaf on every device.
   * ``per_device(fn, mesh, split)``: ``fn`` run by each device on its slice of the split arguments.
-  * ``sharded_fitness(fitness_fn, mesh)``: a GA fitness whose population is scored per device
+  * ``jaxgen.ga.sharded_fitness(fitness_fn, mesh)``: a GA fitness whose population is scored per device
     inside ``evolve``: the population is scored in parallel.
   * ``jaxgen.dqn.run_training(..., mesh=mesh)`` trains the seeds per device (S % devices == 0).
   * ``initialize()``: ``jax.distributed.initialize`` from environment variables, for several
@@ -26,15 +26,12 @@ devices are local or spread over hosts (tested with two local processes).
 
 from __future__ import annotations
 
-import dataclasses
 import os
 from typing import Any
 
 import jax
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
-
-from jaxgen.ga.fitness import FitnessFn
 
 AXIS = "batch"
 ENV_COORDINATOR = "JAXGEN_COORDINATOR"  # host:port of process 0
@@ -140,32 +137,6 @@ def is_main_process() -> bool:
 def replicate(tree: Any, mesh: Mesh) -> Any:
     """``device_put`` of every leaf to every device of the mesh."""
     return jax.device_put(tree, replicated(mesh))
-
-
-@dataclasses.dataclass(frozen=True, eq=False)
-class _ShardedScore:
-    fitness_fn: FitnessFn
-    mesh: Mesh
-
-    def __call__(self, key: jax.Array, population: jax.Array) -> jax.Array:
-        # Per device, not a sharding constraint: the rollouts are data-dependent loops. The
-        # fitness scores every individual on the same maps with the same key, so a slice gets
-        # the same numbers as the whole population would.
-        return per_device(self.fitness_fn, self.mesh, split=(False, True))(key, population)
-
-
-def sharded_fitness(fitness_fn: FitnessFn, mesh: Mesh) -> FitnessFn:
-    """``fitness_fn`` with its population split across ``mesh`` (P must divide by the devices).
-
-    Use it in place of ``fitness_fn`` in ``jaxgen.ga.evolve``; the scores are the same numbers.
-    """
-    return FitnessFn(
-        name=f"{fitness_fn.name}@{mesh.devices.size}dev",
-        score=_ShardedScore(fitness_fn, mesh),
-        height=fitness_fn.height,
-        width=fitness_fn.width,
-        num_waypoints=fitness_fn.num_waypoints,
-    )
 
 
 def initialize(

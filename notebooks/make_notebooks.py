@@ -58,8 +58,8 @@ display(Image("quickstart_greedy.png"))"""
     ),
     new_code_cell(
         """from jaxgen.evaluate import family_generator, make_map_set, train_key
+from jaxgen.experiments import run_ga_stage
 from jaxgen.ga import GAConfig, make_fitness
-from jaxgen.pipeline import run_ga_stage
 
 k = 12
 env_wp = GridCoverage(10, 10, 3, num_waypoints=k)
@@ -76,7 +76,7 @@ print("best fitness per generation:", np.round(stage.history.best[0], 3).tolist(
         """import dataclasses
 
 from jaxgen.dqn import DQNConfig, QNetwork, q_policy
-from jaxgen.pipeline import run_hybrid
+from jaxgen.experiments import run_hybrid
 
 steps = {"tiny": 20_000, "quick": 400_000, "full": 1_500_000}[SIZE]
 dqn = DQNConfig(num_envs=64, chunk_iterations=100, learning_starts=5_000,
@@ -109,7 +109,7 @@ for r in (result, greedy):
 REPRODUCE = [
     new_markdown_cell(
         "# Table 1 and Figures 3-6 from the library API\n\nThe same study as `jaxgen reproduce`"
-        " (see `jaxgen/reproduce.py` for the methods, seeds, keys and CIs). The parameter cell"
+        " (see `jaxgen/experiments/` for the methods, seeds, keys and CIs). The parameter cell"
         " selects the size; the committed copy ran with the size printed below."
     ),
     new_code_cell(SIZE_CELL),
@@ -120,14 +120,14 @@ from pathlib import Path
 from IPython.display import Image, Markdown, display
 
 from jaxgen.dqn import DQNConfig
-from jaxgen.ga import GAConfig
-from jaxgen.reproduce import (
+from jaxgen.experiments import (
     ReproduceConfig,
     quick_config,
     run_reproduce,
     table1_markdown,
     write_outputs,
 )
+from jaxgen.ga import GAConfig
 
 if SIZE == "full":
     config = ReproduceConfig()

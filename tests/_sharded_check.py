@@ -6,11 +6,11 @@ import sys
 import jax
 import numpy as np
 
-from jaxgen.distributed import make_mesh, shard_leading, sharded_fitness
+from jaxgen.distributed import make_mesh, shard_leading
 from jaxgen.dqn import DQNConfig, run_training
 from jaxgen.env import GridCoverage
 from jaxgen.evaluate import family_generator, make_map_set, train_key
-from jaxgen.ga import GAConfig, evolve, make_fitness
+from jaxgen.ga import GAConfig, evolve, make_fitness, sharded_fitness
 
 devices = jax.device_count()
 mesh = make_mesh()

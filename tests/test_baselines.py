@@ -15,6 +15,7 @@ from jaxgen.baselines import (
     waypoint_follower,
 )
 from jaxgen.env import FixedMaps, GridCoverage, constants, from_ascii
+from jaxgen.testing import check_policy
 
 CORRIDOR = """
 S........
@@ -175,3 +176,29 @@ def test_planners_only_read_knowledge():
             first = int(actions[0])
         else:
             assert int(actions[0]) == first
+
+
+# 6 x 7, two agents at the bottom-left: most cells stay unsensed for the first steps.
+CHECK_MAP = """
+.......
+...#...
+.#...#.
+.......
+..#....
+SS.....
+"""
+
+
+@pytest.mark.parametrize(
+    "policy_name, knowledge, view_radius",
+    [("random", "private", 1), ("greedy", "shared", 0)],
+)
+def test_baselines_pass_check_policy(policy_name, knowledge, view_radius):
+    # int32[n] in [0, 4), jit/vmap, same key same actions, blind to unsensed cells, one trace.
+    # (The waypoint follower is checked in test_ga, with a GA plan.)
+    grid_map = from_ascii(CHECK_MAP)
+    env = GridCoverage(
+        6, 7, 2, knowledge=knowledge, view_radius=view_radius, map_generator=FixedMaps(grid_map)
+    )
+    policy = random_walk() if policy_name == "random" else greedy_frontier(env)
+    check_policy(env, policy, grid_map)

@@ -1,4 +1,4 @@
-"""Smoke test of the environment throughput benchmark (``bench/env_throughput.py --quick``)."""
+"""Smoke test of the environment throughput benchmark (``python -m bench.env_throughput --quick``)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,6 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-SCRIPT = ROOT / "bench" / "env_throughput.py"
 JAXGEN_PATHS = ("core", "full", "autoreset")
 RATIOS = ("core/Cleaner-raw", "full/Cleaner-raw", "autoreset/Cleaner-autoreset")
 
@@ -20,7 +19,7 @@ RATIOS = ("core/Cleaner-raw", "full/Cleaner-raw", "autoreset/Cleaner-autoreset")
 def test_quick_benchmark_writes_json(tmp_path: Path) -> None:
     out = tmp_path / "x.json"
     proc = subprocess.run(
-        [sys.executable, str(SCRIPT), "--quick", "--out", str(out)],
+        [sys.executable, "-m", "bench.env_throughput", "--quick", "--out", str(out)],
         cwd=ROOT,
         capture_output=True,
         text=True,
@@ -61,7 +60,6 @@ def test_random_actions_uniform_and_keyed() -> None:
     import jax
     import numpy as np
 
-    sys.path.insert(0, str(ROOT))
     from bench._common import random_actions
 
     a = np.asarray(random_actions(jax.random.key(0), (4096, 3), 4))
@@ -87,7 +85,7 @@ def test_random_actions_uniform_and_keyed() -> None:
 def test_core_ceiling_sketch_agrees_with_jaxgen_and_reports_three_rates(tmp_path: Path) -> None:
     out = tmp_path / "ceiling.json"
     proc = subprocess.run(
-        [sys.executable, str(ROOT / "bench" / "core_ceiling.py"), "--quick", "--out", str(out)],
+        [sys.executable, "-m", "bench.core_ceiling", "--quick", "--out", str(out)],
         cwd=ROOT,
         capture_output=True,
         text=True,

@@ -9,16 +9,11 @@ from __future__ import annotations
 
 import importlib
 import re
-import sys
 from importlib import metadata
-from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
-from bench._common import PEER_MODULES, peer_unavailable  # noqa: E402
+from bench._common import PEER_MODULES, peer_unavailable
 
 
 def _bench_extra() -> list[str]:

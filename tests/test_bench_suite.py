@@ -19,7 +19,7 @@ def test_numpy_peer_follows_the_same_rules_as_jaxgen():
 @pytest.mark.slow
 def test_suite_quick_end_to_end(tmp_path):
     proc = subprocess.run(
-        [sys.executable, str(ROOT / "bench" / "suite.py"), "--quick", "--out-dir", str(tmp_path)],
+        [sys.executable, "-m", "bench.suite", "--quick", "--out", str(tmp_path)],
         capture_output=True, text=True, timeout=1800, cwd=ROOT,
     )  # fmt: skip
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]

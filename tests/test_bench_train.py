@@ -1,10 +1,12 @@
-"""Smoke test of the training throughput benchmark (``bench/train_throughput.py --quick``)."""
+"""Smoke tests of the training benchmarks: ``python -m bench.train_throughput --quick``,
+``bench.train_profile --quick`` and ``bench.sb3_peer --quick``."""
 
 from __future__ import annotations
 
 import importlib.util
 import json
 import math
+import statistics
 import subprocess
 import sys
 from pathlib import Path
@@ -14,7 +16,25 @@ import pytest
 from jaxgen.dqn import DQNConfig
 
 ROOT = Path(__file__).resolve().parents[1]
-SCRIPT = ROOT / "bench" / "train_throughput.py"
+HAVE_SB3 = all(
+    importlib.util.find_spec(name) is not None
+    for name in ("stable_baselines3", "torch", "gymnasium")
+)
+
+
+def _run(tmp_path: Path, name: str, timeout: int) -> tuple[subprocess.CompletedProcess, dict]:
+    """``python -m bench.<name> --quick --out <tmp>/x.json`` from the repository root."""
+    out = tmp_path / "x.json"
+    proc = subprocess.run(
+        [sys.executable, "-m", f"bench.{name}", "--quick", "--out", str(out)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+    assert proc.returncode == 0, f"stdout:\n{proc.stdout}\nstderr:\n{proc.stderr}"
+    assert str(out) in proc.stdout.replace("\n", "")
+    return proc, json.loads(out.read_text())
 
 
 def _positive_finite(value: object) -> bool:
@@ -23,18 +43,8 @@ def _positive_finite(value: object) -> bool:
 
 @pytest.mark.slow
 def test_quick_benchmark_writes_json(tmp_path: Path) -> None:
-    out = tmp_path / "x.json"
-    proc = subprocess.run(
-        [sys.executable, str(SCRIPT), "--quick", "--out", str(out)],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert proc.returncode == 0, f"stdout:\n{proc.stdout}\nstderr:\n{proc.stderr}"
-    assert str(out) in proc.stdout.replace("\n", "")
+    proc, result = _run(tmp_path, "train_throughput", timeout=600)
 
-    result = json.loads(out.read_text())
     assert result["mode"] == "quick"
     assert result["metadata"]["jax"]
     rows = result["rows"]
@@ -49,13 +59,14 @@ def test_quick_benchmark_writes_json(tmp_path: Path) -> None:
         assert not r["recompile_check"]["recompiled"], r["recompile_check"]
         assert r["recompile_check"]["xla_compiles_on_new_seed"] == 0
         assert r["last_chunk"]["finite"]
+        # env-steps/s is B x the chunk's env steps over the median timed chunk.
+        config = DQNConfig(num_envs=r["num_envs"])
+        steps = config.chunk_iterations * config.train_every * r["num_envs"]
+        assert r["chunk_env_steps"] == steps
+        assert r["env_steps_per_s"] == pytest.approx(steps / statistics.median(r["repeat_s"]))
     assert "Recompile check passed" in proc.stdout
 
-    have_sb3 = all(
-        importlib.util.find_spec(name) is not None
-        for name in ("stable_baselines3", "torch", "gymnasium")
-    )
-    if not have_sb3:
+    if not HAVE_SB3:
         assert not result["sb3_included"]
         assert result["sb3"] is None and result["ratios"] == []
         assert "SB3 peer not measured:" in proc.stdout and "not installed" in proc.stdout
@@ -69,3 +80,40 @@ def test_quick_benchmark_writes_json(tmp_path: Path) -> None:
     default = f"default B={DQNConfig().num_envs}, n=1"
     assert statuses[default] == "NOT MEASURED"  # not part of --quick
     assert statuses["best single-seed"] in ("MET", "NOT MET")
+
+
+@pytest.mark.slow
+def test_quick_profile_splits_the_chunk(tmp_path: Path) -> None:
+    _, result = _run(tmp_path, "train_profile", timeout=600)
+    assert result["mode"] == "quick"
+    (row,) = result["rows"]
+    assert (row["num_envs"], row["num_agents"]) == (16, 1)
+    assert not row["recompile_check"]["recompiled"]
+    profile = result["profile"]
+    config = DQNConfig(num_envs=16)
+    assert profile["env_steps_per_chunk"] == config.chunk_iterations * config.train_every
+    # The chunk time is the fastest of the plain chunk's calls, and every part is a share of it.
+    assert profile["chunk_s"] == min(profile["variant_repeat_s"]["chunk"])
+    parts = {c["part"].strip(): c for c in profile["components"]}
+    assert len(parts) == 8
+    top = [c for c in profile["components"] if not c["part"].startswith(" ")]
+    assert sum(c["per_chunk_s"] for c in top) == pytest.approx(profile["chunk_s"])
+    for c in profile["components"]:
+        assert c["share"] == pytest.approx(c["per_chunk_s"] / profile["chunk_s"])
+        assert math.isfinite(c["per_chunk_s"])
+    alone = [c for c in profile["components"] if c["how"] == "alone"]
+    assert len(alone) == 4 and all(c["per_chunk_s"] > 0 for c in alone)
+
+
+def test_quick_sb3_peer_writes_json(tmp_path: Path) -> None:
+    proc, result = _run(tmp_path, "sb3_peer", timeout=300)
+    assert result["benchmark"] == "sb3_peer" and result["mode"] == "quick"
+    assert result["settings"]["steps"] == 1_000 and result["settings"]["env"] == "adapter"
+    if not HAVE_SB3:
+        assert not result["sb3_included"] and result["sb3"] is None
+        assert "not installed" in result["sb3_skipped_reason"]
+        assert "SB3 peer not measured:" in proc.stdout
+        return
+    sb3 = result["sb3"]
+    assert sb3["timed_steps"] == 1_000
+    assert sb3["env_steps_per_s"] == pytest.approx(sb3["block_steps"] / sb3["median_s"])

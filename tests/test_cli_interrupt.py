@@ -14,8 +14,8 @@ from pathlib import Path
 
 import pytest
 
-from jaxgen._cli_study import _bench_out_args
 from jaxgen.cli import build_parser
+from jaxgen.cli.bench import bench_out_args
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -42,12 +42,12 @@ def test_every_command_has_a_description_and_every_option_help(name: str) -> Non
 
 
 def test_bench_writes_into_the_folder_it_is_given(tmp_path: Path) -> None:
-    assert _bench_out_args("suite", tmp_path) == ["--out-dir", str(tmp_path)]
-    assert _bench_out_args("env_throughput", tmp_path) == [
+    assert bench_out_args("suite", tmp_path) == ["--out", str(tmp_path)]
+    assert bench_out_args("env_throughput", tmp_path) == [
         "--out",
         str(tmp_path / "env_throughput.json"),
     ]
-    assert _bench_out_args("heldout_baselines", tmp_path) == [
+    assert bench_out_args("heldout_baselines", tmp_path) == [
         "--out",
         str(tmp_path / "heldout_baselines"),
     ]

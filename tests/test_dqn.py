@@ -24,6 +24,7 @@ from jaxgen.dqn import (
     save_policy,
 )
 from jaxgen.env import FixedMaps, GridCoverage, from_ascii
+from jaxgen.testing import check_policy
 
 TINY_MAP = """
 S....
@@ -145,21 +146,55 @@ def test_truncation_bootstraps_and_termination_does_not():
     assert np.allclose(np.asarray(stored.reward[:size]), two.default_params.coverage_reward)
 
 
-def test_target_network_is_copied_every_period():
-    env, trainer, init, chunk = tiny_trainer(target_update_period=5, updates_per_train=1)
+def _one_update_at_a_time(num_updates=12, **kw):
+    """[(online, target) params after u updates for u = 0..num_updates]: chunks of one iteration
+    with one minibatch update each."""
+    env, trainer, init, chunk = tiny_trainer(chunk_iterations=1, updates_per_train=1, **kw)
     runner = init(jax.random.key(0))
-    assert int(runner.updates) == 0
-    runner, _ = chunk(runner)
-    assert int(runner.updates) == 25
-    # 25 updates with period 5: the target was refreshed at update 25, so it equals the online net.
-    chex.assert_trees_all_equal(runner.params, runner.target_params)
+    history = [(runner.params, runner.target_params)]
+    for _ in range(num_updates):
+        runner, _ = chunk(runner)
+        history.append((runner.params, runner.target_params))
+    assert int(runner.updates) == num_updates
+    return [jax.tree.map(np.asarray, pair) for pair in history]
 
 
-def test_polyak_target_moves_towards_online():
-    env, trainer, init, chunk = tiny_trainer(tau=0.1)
-    runner, _ = chunk(init(jax.random.key(0)))
-    online, target = jax.tree.leaves(runner.params)[0], jax.tree.leaves(runner.target_params)[0]
-    assert not np.array_equal(np.asarray(online), np.asarray(target))
+def _same(a, b):
+    return all(np.array_equal(x, y) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)))
+
+
+def test_target_network_is_copied_every_period():
+    # Period 5: after u updates the target is the online net of update 5 * (u // 5) (the initial
+    # net before update 5), and differs from the online net between copies. Periods 1, 4, 6 or
+    # 25 (or copying before the update instead of after it) fail.
+    history = _one_update_at_a_time(target_update_period=5)
+    for u, (online, target) in enumerate(history):
+        copied_at = 5 * (u // 5)
+        assert _same(target, history[copied_at][0]), (u, copied_at)
+        if u % 5:
+            assert not _same(target, online), u
+
+
+def test_polyak_target_is_the_exact_moving_average():
+    # tau = 0.1, one Polyak step per update: target_u = 0.1 online_u + 0.9 target_(u-1).
+    # (Swapped arguments, 1 - tau or a skipped step fail; 0.9 online_u + 0.1 target would be far.)
+    history = _one_update_at_a_time(num_updates=4, tau=0.1, target_update_period=1)
+    for u in range(1, len(history)):
+        online, target = history[u]
+        previous = history[u - 1][1]
+        for o, t, p in zip(*map(jax.tree.leaves, (online, target, previous)), strict=True):
+            np.testing.assert_allclose(t, 0.1 * o + 0.9 * p, rtol=1e-5, atol=1e-7)
+        assert not _same(target, online) and not _same(target, previous), u
+
+
+def test_q_policy_passes_check_policy():
+    # int32[n] in [0, 4), jit/vmap, same key same actions, blind to unsensed cells, one trace;
+    # epsilon > 0 exercises both the greedy and the exploring branch. The net reads the window.
+    env, grid_map = tiny_env()
+    network = QNetwork(env.num_actions, (16,), (), True)
+    obs, _ = env.reset_to(jax.random.key(0), grid_map, env.default_params)
+    params = network.init(jax.random.key(1), obs.grid[:1], obs.features[:1])
+    check_policy(env, q_policy(network, params, epsilon=0.2), grid_map)
 
 
 def test_vmap_over_seeds_equals_separate_runs_and_seeds_differ():

@@ -167,3 +167,52 @@ def test_sees_agent_matches_the_view_masks(knowledge):
         in_view = np.asarray(env._in_view(state.positions))  # (n, H, W)
         expected = in_view[:, pos[:, 0], pos[:, 1]] & ~np.eye(4, dtype=bool)
         assert (np.asarray(env.agent_knowledge(state).sees_agent) == expected).all()
+
+
+# 6 x 7: two agents at the bottom-left; most of the map is unsensed for the first steps.
+SIX_BY_SEVEN = """
+.......
+...#...
+.#...#.
+.......
+..#....
+SS.....
+"""
+
+
+@pytest.mark.parametrize("knowledge, view_radius", [("private", 1), ("shared", 0)])
+def test_observation_ignores_unseen_cells(knowledge, view_radius):
+    """Flip one cell of the true map that no agent has sensed (obstacle <-> free, covered <->
+    uncovered): every agent's observation and knowledge stay bit-equal. Flipping a sensed cell
+    changes them (so the comparison can fail)."""
+    env, params, _, state = start(
+        SIX_BY_SEVEN, 2, knowledge=knowledge, view_radius=view_radius, num_waypoints=2
+    )
+    for actions in ([U, R], [R, U], [U, U]):
+        _, state, *_ = act(env, state, params, actions)
+    seen = np.asarray(state.seen).any(axis=0)
+    rows, cols = np.nonzero(~seen)
+    assert 10 < rows.size < 42  # some cells sensed, many not
+
+    def flipped(row, col):
+        cell = jnp.zeros(seen.shape, bool).at[row, col].set(True)
+        return state.replace(obstacles=state.obstacles ^ cell, covered=state.covered ^ cell)
+
+    def view(s):
+        return env.observe(s, params), env.agent_knowledge(s)
+
+    views = jax.jit(jax.vmap(lambda r, c: view(flipped(r, c))))  # one flipped cell each
+    expected = jax.tree.map(np.asarray, view(state))
+    changed = np.zeros(rows.size, bool)
+    for leaf, got in zip(
+        jax.tree.leaves(expected), jax.tree.leaves(views(rows, cols)), strict=True
+    ):
+        changed |= np.any((np.asarray(got) != leaf[None]).reshape(rows.size, -1), axis=1)
+    assert not changed.any(), list(zip(rows[changed].tolist(), cols[changed].tolist()))
+    # A cell agent 0 has sensed (not an agent's cell), flipped: agent 0's observation changes.
+    occupied = {tuple(p) for p in np.asarray(state.positions).tolist()}
+    row, col = next(
+        (r, c) for r, c in zip(*np.nonzero(np.asarray(state.seen[0]))) if (r, c) not in occupied
+    )
+    obs_sensed, _ = view(flipped(row, col))
+    assert not np.array_equal(np.asarray(obs_sensed.grid[0]), np.asarray(expected[0].grid[0]))

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from jaxgen.env import GridCoverage, Maze, Rooms, coverage
+from jaxgen.env import AutoReset, GridCoverage, Maze, Rooms, coverage
 
 HORIZON = 12
 # A few configurations (each one compile) cover non-square, tiny, shared and random starts.
@@ -166,6 +166,24 @@ def test_new_values_do_not_recompile(small_env):
     params2 = params.replace(obstacle_density=0.3, coverage_reward=2.0, max_steps=7)
     _, state2 = reset(jax.random.key(1), params2)
     step(jax.random.key(1), state2, jnp.array([3, 3, 3]), params2)
+
+
+def test_new_maps_waypoints_and_pools_do_not_recompile(small_env):
+    # reset_to (evaluation on given maps) and AutoReset.step (training) also compile once.
+    env = small_env
+    params = env.default_params
+    reset_to = jax.jit(chex.assert_max_traces(env.reset_to, n=1))
+    auto = AutoReset(env)
+    auto_step = jax.jit(chex.assert_max_traces(auto.step, n=1))
+    maps = jax.vmap(env.map_generator, in_axes=(0, None))(
+        jax.random.split(jax.random.key(2)), params
+    )
+    for i, wp in enumerate([[[0, 0], [4, 6]], [[2, 3], [1, 5]]]):
+        grid_map = jax.tree.map(lambda x, i=i: x[i], maps)
+        _, state = reset_to(jax.random.key(i), grid_map, params, jnp.array(wp, jnp.int32))
+        pool = auto.make_pool(jax.random.key(10 + i), params, 2)
+        actions = jnp.array([i, 1, 2], jnp.int32)
+        auto_step(jax.random.key(i), state, actions, params.replace(max_steps=1 + i), pool)
 
 
 def test_density_sweep_is_a_vmap():

@@ -5,12 +5,13 @@ import json
 import math
 from dataclasses import asdict
 
+import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxgen.baselines import Trace, random_walk
+from jaxgen.baselines import Policy, Trace, make_rollout, random_walk
 from jaxgen.env import GridCoverage, GridMap, from_ascii
 from jaxgen.evaluate import (
     BUDGETS,
@@ -393,7 +394,22 @@ def test_lower_bound_below_random_walk_makespan(result):
     assert np.all(np.isnan(m.makespan_over_lb[~m.reached_100]))
 
 
-def test_evaluate_same_key_same_numbers(env, small_set, result):
+def test_evaluate_is_one_rollout_per_map_with_the_documented_keys(env, small_set, result):
+    # Map i is rolled out with split(split(key)[0], N)[i] (the harness docstring), T_max steps:
+    # per-map coverage after 25 / 50 / 100 steps, recomputed with make_rollout directly.
+    maps, _ = small_set
+    key_maps, _ = jax.random.split(jax.random.key(7))
+    keys = jax.random.split(key_maps, N_MAPS)
+    rollout = jax.jit(jax.vmap(make_rollout(env, POLICY, 100), in_axes=(0, 0, None)))
+    _, _, trace = rollout(keys, jax.tree.map(jnp.asarray, maps), env.default_params)
+    coverage = 100 * np.asarray(trace.coverage, np.float64)  # (N, 100), index t - 1
+    for t in (25, 50, 100):
+        got = result.per_map[f"T{t}"].coverage
+        np.testing.assert_allclose(got, coverage[:, t - 1], rtol=1e-6, atol=1e-4, err_msg=str(t))
+    assert len(np.unique(coverage[:, -1])) > 3  # the maps differ: a shuffled key would show
+
+
+def test_evaluate_same_key_same_numbers_and_compare_is_a_minus_b(env, small_set, result):
     maps, _ = small_set
     params = env.default_params
     again = evaluate_policy(env, POLICY, maps, params, jax.random.key(7), chunk_size=16)
@@ -402,8 +418,32 @@ def test_evaluate_same_key_same_numbers(env, small_set, result):
         np.testing.assert_array_equal(again.per_map[name].coverage, result.per_map[name].coverage)
         np.testing.assert_equal(asdict(again.summary[name]), asdict(result.summary[name]))
     assert not np.array_equal(other.coverage_curve, result.coverage_curve)
-    same = compare(result, again, jax.random.key(0))
-    assert same.mean == 0.0 and same.ci == (0.0, 0.0)
+    # The paired difference of two different runs, against the per-map differences by hand.
+    for budget, metric in (("T100", "coverage"), ("T50", "steps_to_90")):
+        a = getattr(result.per_map[budget], metric).astype(np.float64)
+        b = getattr(other.per_map[budget], metric).astype(np.float64)
+        assert np.mean(a - b) != 0
+        diff = compare(result, other, jax.random.key(0), budget=budget, metric=metric)
+        assert diff.mean == pytest.approx(np.mean(a - b), rel=1e-12)  # a - b, not b - a
+        assert diff.num_pairs == N_MAPS and diff.ci[0] <= diff.mean <= diff.ci[1]
+
+
+def test_evaluate_compiles_once_for_new_keys_maps_and_params(env, small_set):
+    # A second evaluation with a new key, other maps and new parameter values reuses the
+    # compiled harness: the policy is traced once (chex.assert_max_traces).
+    maps, _ = small_set
+    chex.clear_trace_counter()
+    counted = Policy(
+        "counted_walk",
+        chex.assert_max_traces(POLICY.init, n=1),
+        chex.assert_max_traces(POLICY.act, n=1),
+    )
+    first, second = (jax.tree.map(lambda x, i=i: x[8 * i : 8 * i + 8], maps) for i in (0, 1))
+    budgets = ("T25", "T50")
+    params = env.default_params
+    evaluate_policy(env, counted, first, params, jax.random.key(1), budgets=budgets)
+    other = params.replace(coverage_reward=2.0, collision_penalty=0.5)
+    evaluate_policy(env, counted, second, other, jax.random.key(2), budgets=budgets)
 
 
 def test_evaluate_rejects_bad_input(env, small_set):

@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxgen.baselines import random_walk
+from jaxgen.baselines import random_walk, waypoint_follower
 from jaxgen.env import FixedMaps, GridCoverage, GridMap, from_ascii
 from jaxgen.ga import (
     FitnessFn,
@@ -24,6 +24,7 @@ from jaxgen.ga import (
     repair,
     tournament_select,
 )
+from jaxgen.testing import check_policy
 
 H, W = 5, 7
 # 5x7 with holes: 25 free cells. Row 0 is the top.
@@ -200,6 +201,13 @@ def test_rollout_fitness_population_equals_per_individual(rollout_setup):
     assert together.shape == (4,) and np.all(np.isfinite(together))
     assert np.all((together >= -0.5) & (together <= 1.0))
     assert len(set(together.tolist())) > 1  # plans are told apart
+
+
+def test_follower_of_a_ga_plan_passes_check_policy(rollout_setup):
+    # The controller the rollout fitness scores plans with, following one GA individual.
+    env, maps, _, pop = rollout_setup
+    grid_map = jax.tree.map(lambda x: x[0], maps)
+    check_policy(env, waypoint_follower(env), grid_map, waypoints=pop[0])
 
 
 def test_rollout_fitness_rejects_wrong_k(rollout_setup):

@@ -15,9 +15,8 @@ from jaxgen.evaluate import (
     make_map_set,
     train_key,
 )
+from jaxgen.experiments import ReproduceConfig, hybrid_keys, make_hybrid, run_ga_stage, run_hybrid
 from jaxgen.ga import GAConfig, make_fitness
-from jaxgen.pipeline import hybrid_keys, make_hybrid, run_ga_stage, run_hybrid
-from jaxgen.reproduce import ReproduceConfig
 
 SEEDS = (0, 1)
 

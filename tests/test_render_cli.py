@@ -10,7 +10,7 @@ from PIL import Image
 
 from jaxgen.baselines import make_rollout, masked_uniform, random_walk
 from jaxgen.cli import main
-from jaxgen.env import FixedMaps, GridCoverage, from_ascii, render
+from jaxgen.env import FixedMaps, GridCoverage, coverage, from_ascii, make_generator, render
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -158,8 +158,20 @@ def test_demo_writes_files(demo_out):
     assert (demo_out / "episode.gif").read_bytes()[:4] == b"GIF8"
     summary = json.loads((demo_out / "summary.json").read_text())
     assert summary["seed"] == 7
-    assert 0.0 <= summary["coverage_percent"] <= 100.0
     assert summary["policy"] == "random_walk"
+    # The numbers are the documented episode, recomputed with the library: (map key, rollout
+    # key) = split(key(seed)), the random family with room for the agents, a random walk.
+    key_map, key_rollout = jax.random.split(jax.random.key(7))
+    generator = make_generator("random", 5, 7, min_reachable_cells=2)
+    env = GridCoverage(5, 7, 2, max_steps=4, map_generator=generator)
+    params = env.default_params.replace(obstacle_density=0.2)
+    grid_map = generator(key_map, params)
+    _, final, trace = jax.jit(make_rollout(env, random_walk(), 4))(key_rollout, grid_map, params)
+    assert summary["coverage_percent"] == round(100 * float(coverage(final)), 4)
+    assert summary["coverable_cells"] == int(final.num_coverable)
+    assert summary["collisions"] == int(final.collisions.sum()) == int(trace.collisions.sum())
+    assert summary["overlap"] == int(final.overlap.sum())
+    assert summary["team_return"] == pytest.approx(float(trace.reward.sum()), rel=1e-6)
     assert summary["steps"] == 4
     assert summary["config"]["height"] == 5 and summary["config"]["width"] == 7
     assert summary["map_family"] == "random" and summary["knowledge"] == "private"

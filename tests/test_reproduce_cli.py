@@ -3,12 +3,17 @@ evaluate, ga, render, bench, and their argument errors."""
 
 import csv
 import json
+import zlib
 
+import jax
 import pytest
 
+from jaxgen.baselines import greedy_frontier
 from jaxgen.cli import main
+from jaxgen.env import EnvParams, GridCoverage
 from jaxgen.evaluate import BUDGETS as REPRODUCE_BUDGETS
-from jaxgen.reproduce import METHODS
+from jaxgen.evaluate import build_map_set, evaluate_policy
+from jaxgen.experiments import METHODS
 
 # One agent count, 8 held-out maps, a 4 x 1 GA on 2 maps, B = 8 envs, ~18k env steps per seed.
 TINY = [
@@ -171,9 +176,6 @@ def test_ga_train_evaluate_render_commands(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert "--agents 3" in err and "trained for 1 agent" in err and "\n" not in err
     assert not (tmp_path / "e3").exists()
-    greedy_out = tmp_path / "greedy"
-    assert main(["evaluate", "--method", "greedy", "--maps", "8", "--out", str(greedy_out)]) == 0
-    assert (greedy_out / "coverage.png").exists()
 
     render_out = tmp_path / "render"
     render = ["render", "--policy", "greedy", "--agents", "2", "--steps", "20"]
@@ -182,3 +184,23 @@ def test_ga_train_evaluate_render_commands(tmp_path, capsys):
     shown = capsys.readouterr().out
     assert "jaxgen render" in shown and "jaxgen demo" not in shown  # the summary's title
     assert (render_out / "episode.gif").stat().st_size > 0
+
+
+def test_evaluate_command_equals_evaluate_policy(tmp_path):
+    # A baseline's numbers from the command are evaluate_policy's on the same maps and key: the
+    # first 8 held-out maps of seed 0 and the study's key fold_in(fold_in(key(0), crc32("eval")), n).
+    out = tmp_path / "greedy"
+    shape = ["--agents", "2", "--height", "6", "--width", "7", "--maps", "8"]
+    assert main(["evaluate", "--method", "greedy", *shape, "--out", str(out)]) == 0
+    assert (out / "coverage.png").stat().st_size > 0
+    rows = {row["budget"]: row for row in json.loads((out / "results.json").read_text())["rows"]}
+    maps, _ = build_map_set("random", 6, 7, 0.2, seed=0, num_maps=8)
+    env = GridCoverage(6, 7, 2)
+    key = jax.random.fold_in(jax.random.fold_in(jax.random.key(0), zlib.crc32(b"eval")), 2)
+    params = EnvParams(obstacle_density=0.2, max_steps=100)
+    expected = evaluate_policy(env, greedy_frontier(env), maps, params, key)
+    assert set(rows) == set(expected.budgets)
+    for name, summary in expected.summary.items():
+        for field in ("coverage_mean", "steps_to_90", "collisions"):
+            assert rows[name][field] == pytest.approx(getattr(summary, field), rel=1e-9), field
+    assert rows["T100"]["steps_to_90"] > 1  # not a trivial episode

@@ -10,8 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from jaxgen.experiments import MapFamily, run_baselines, waypoints_for
+from jaxgen.experiments.baselines import METHODS
 from jaxgen.ga import GAConfig
-from jaxgen.study import METHODS, run_baselines, waypoints_for
 
 H, W, AGENTS, N_MAPS = 5, 7, (1, 2), 20
 TINY_GA = GAConfig(population_size=4, generations=2, num_maps=2, rollout_steps=100)
@@ -25,8 +26,7 @@ def _run(cache_dir: Path):
         ga_config=TINY_GA,
         seed=0,
         progress=False,
-        height=H,
-        width=W,
+        family=MapFamily(height=H, width=W),
         cache_dir=cache_dir,
     )
 
@@ -57,7 +57,7 @@ def test_every_method_for_every_n(study):
             assert np.all((coverage >= 0) & (coverage <= 100)), (result.method, name)
             assert 0 <= result.summary[name].coverage_mean <= 100
     assert study.meta["num_waypoints"] == {str(n): waypoints_for(n, H, W) for n in AGENTS}
-    assert set(study.ga_runs) == set(AGENTS)
+    assert set(study.ga_stages) == set(AGENTS)
 
 
 def test_greedy_beats_random_walk(study):
@@ -95,7 +95,7 @@ def test_same_seed_same_numbers(study, cache_dir):
             np.testing.assert_equal(asdict(a.summary[name]), asdict(b.summary[name]))
             np.testing.assert_array_equal(a.per_map[name].coverage, b.per_map[name].coverage)
     for n in AGENTS:
-        np.testing.assert_array_equal(study.ga_runs[n].best, again.ga_runs[n].best)
+        np.testing.assert_array_equal(study.ga_stages[n].best, again.ga_stages[n].best)
 
 
 def test_waypoint_rule_and_validation():
@@ -116,9 +116,9 @@ def test_waypoint_rule_and_validation():
 def test_script_quick(tmp_path):
     out = tmp_path / "out"
     env = {**os.environ, "JAXGEN_CACHE_DIR": str(tmp_path / "cache")}
-    script = ROOT / "bench" / "heldout_baselines.py"
     done = subprocess.run(
-        [sys.executable, str(script), "--quick", "--out", str(out)],
+        [sys.executable, "-m", "bench.heldout_baselines", "--quick", "--out", str(out)],
+        cwd=ROOT,
         env=env,
         capture_output=True,
         text=True,
@@ -134,7 +134,8 @@ def test_script_quick(tmp_path):
     assert "PAPER" in done.stdout
     # A second run into the same non-empty folder is refused without --force.
     again = subprocess.run(
-        [sys.executable, str(script), "--quick", "--out", str(out)],
+        [sys.executable, "-m", "bench.heldout_baselines", "--quick", "--out", str(out)],
+        cwd=ROOT,
         env=env,
         capture_output=True,
         text=True,

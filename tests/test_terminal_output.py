@@ -7,7 +7,7 @@ import io
 from rich.console import Console
 from rich.progress import Progress
 
-from jaxgen._progress import LogProgress, progress
+from jaxgen._io import LogProgress, progress
 
 
 def test_a_pipe_gets_whole_lines_with_rate_and_eta() -> None:
@@ -43,7 +43,7 @@ def test_a_terminal_gets_the_rich_bar() -> None:
 
 
 def test_the_study_summary_fits_80_columns_for_five_agent_counts() -> None:
-    from jaxgen.reproduce import METHODS, quick_config, summary_key, summary_table
+    from jaxgen.experiments import METHODS, quick_config, summary_key, summary_table
 
     class Result:  # the widest cells: "100.0±10.5"
         config = quick_config(num_agents=(1, 2, 3, 4, 5))

@@ -1,6 +1,9 @@
-"""Controllers and classical baselines, all with the one ``Policy`` signature (see ``base``)."""
+"""Controllers and classical baselines, all with the one ``Policy`` signature (``jaxgen.policy``).
 
-from jaxgen.baselines.base import Policy, PolicyState
+``Policy``, ``make_rollout`` and friends live in ``jaxgen.policy``; they are re-exported here
+because every baseline user needs them next to the controllers.
+"""
+
 from jaxgen.baselines.planning import (
     PlannerState,
     assign_waypoints,
@@ -8,8 +11,16 @@ from jaxgen.baselines.planning import (
     make_planner,
     waypoint_follower,
 )
-from jaxgen.baselines.random_walk import masked_uniform, random_walk
-from jaxgen.baselines.rollout import RolloutCarry, Trace, make_rollout, rollout_keys
+from jaxgen.baselines.random_walk import random_walk
+from jaxgen.policy import (
+    Policy,
+    PolicyState,
+    RolloutCarry,
+    Trace,
+    make_rollout,
+    masked_uniform,
+    rollout_keys,
+)
 
 __all__ = [
     "PlannerState",

@@ -28,9 +28,8 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from jaxgen.baselines.base import Policy
-from jaxgen.baselines.random_walk import masked_uniform
 from jaxgen.env import GridCoverage, Knowledge, Observation, constants, grid
+from jaxgen.policy import Policy, masked_uniform
 
 INF = grid.UNREACHED
 

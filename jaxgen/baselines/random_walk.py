@@ -3,17 +3,9 @@
 from __future__ import annotations
 
 import jax
-import jax.numpy as jnp
 
-from jaxgen.baselines.base import Policy
 from jaxgen.env import Knowledge, Observation
-
-
-def masked_uniform(key: jax.Array, action_mask: jax.Array) -> jax.Array:
-    """int32[...]: per row of ``action_mask`` (bool[..., 4]) a uniform allowed move, any if none is."""
-    mask = jnp.where(jnp.any(action_mask, axis=-1, keepdims=True), action_mask, True)
-    logits = jnp.where(mask, 0.0, -jnp.inf)
-    return jax.random.categorical(key, logits, axis=-1).astype(jnp.int32)
+from jaxgen.policy import Policy, masked_uniform
 
 
 def random_walk() -> Policy:

@@ -12,14 +12,13 @@ import jax.numpy as jnp
 import numpy as np
 from flax import serialization
 
-import jaxgen
-from jaxgen._files import atomic_write_bytes
-from jaxgen.baselines.base import Policy
-from jaxgen.baselines.random_walk import masked_uniform
+from jaxgen._io import atomic_write_bytes
+from jaxgen._version import __version__ as jaxgen_version
 from jaxgen.dqn.config import DQNConfig
 from jaxgen.dqn.losses import masked_q
 from jaxgen.dqn.network import QNetwork, apply_q
 from jaxgen.env import GridCoverage, Knowledge, Observation
+from jaxgen.policy import Policy, masked_uniform
 
 FORMAT = "jaxgen-qpolicy-v1"
 
@@ -82,7 +81,7 @@ def save_policy(
     path = Path(path)
     meta = {
         "format": FORMAT,
-        "jaxgen_version": jaxgen.__version__,
+        "jaxgen_version": jaxgen_version,
         "jax_version": jax.__version__,
         "seed": int(seed),
         "config": config.to_dict(),

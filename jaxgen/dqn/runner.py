@@ -23,13 +23,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-import jaxgen
 from jaxgen._signals import TrainingInterrupted
+from jaxgen._version import __version__ as jaxgen_version
 from jaxgen.distributed import per_device, to_host
 from jaxgen.dqn.config import DQNConfig
 from jaxgen.dqn.train import ChunkMetrics, RunnerState, make_train
 from jaxgen.env import EnvParams, GridCoverage
-from jaxgen.evaluate.mapsets import train_key
+from jaxgen.keys import train_key
 
 METRIC_NAMES = tuple(f.name for f in dataclasses.fields(ChunkMetrics))
 
@@ -72,7 +72,7 @@ def _meta(config: DQNConfig, seeds: Sequence[int], env: GridCoverage, extra: dic
         "config": config.to_dict(),
         "seeds": list(seeds),
         "env": env_spec(env),
-        "jaxgen_version": jaxgen.__version__,
+        "jaxgen_version": jaxgen_version,
         **extra,
     }
 
@@ -104,7 +104,7 @@ def run_training(
       env, config, env_params: as for ``make_train``.
       waypoints: None, int32[k, 2] placed in every episode of every seed, or int32[S, k, 2],
         one plan per seed (the hybrid: seed s trains with its own GA's W*).
-      seeds: training seeds; seed s trains from ``jaxgen.evaluate.train_key(s)``.
+      seeds: training seeds; seed s trains from ``jaxgen.keys.train_key(s)``.
       checkpoint_dir: where orbax checkpoints go (None: no checkpoints).
       resume: continue from the latest checkpoint in ``checkpoint_dir``; its config, seeds and env
         must match. Without ``resume`` an existing checkpoint is an error, never overwritten.
@@ -138,151 +138,41 @@ def run_training(
         raise ValueError(f"checkpoint_every and keep must be >= 1, got {checkpoint_every}, {keep}")
     if checkpoint_interval_s is not None and not checkpoint_interval_s > 0:
         raise ValueError(f"checkpoint_interval_s must be > 0 or None, got {checkpoint_interval_s}")
+    programs = _Programs(env, config, env_params, waypoints, len(seeds), mesh)
+    meta = _meta(config, seeds, env, {**(tag or {}), "waypoints": programs.plan})
     keys = jnp.stack([train_key(s) for s in seeds])
-    per_seed = waypoints is not None and np.ndim(waypoints) == 3
-    if per_seed:
-        # One plan per seed (the hybrid's per-seed W*): the plan is a traced argument, so all
-        # seeds still share one compiled init and one compiled chunk.
-        waypoints = jnp.asarray(waypoints, jnp.int32)
-        if waypoints.shape[0] != len(seeds) or waypoints.shape[1:] != (env.num_waypoints, 2):
-            raise ValueError(
-                f"per-seed waypoints must have shape ({len(seeds)}, {env.num_waypoints}, 2),"
-                f" got {tuple(waypoints.shape)}"
-            )
-        make_train(env, config, env_params, waypoints[0])  # validates config and env_params
-
-        def init_one(key, wp):
-            return make_train(env, config, env_params, wp).init(key)
-
-        def chunk_one(runner, wp):
-            return make_train(env, config, env_params, wp).chunk(runner)
-
-        init_vmapped = jax.jit(jax.vmap(init_one))
-        chunk_vmapped = jax.jit(_split(jax.vmap(chunk_one), mesh, 2), donate_argnums=0)
-        wp_seeds = waypoints
-
-        def init_fn(keys):
-            return init_vmapped(keys, wp_seeds)
-
-        def chunk_fn(runner):
-            return chunk_vmapped(runner, wp_seeds)
-
-        plan = np.asarray(waypoints).tolist()
-    else:
-        trainer = make_train(env, config, env_params, waypoints)
-        init_fn = jax.jit(jax.vmap(trainer.init))
-        chunk_fn = jax.jit(_split(jax.vmap(trainer.chunk), mesh, 1), donate_argnums=0)
-        plan = None if waypoints is None else np.asarray(waypoints).tolist()
-    meta = _meta(config, seeds, env, {**(tag or {}), "waypoints": plan})
-
-    manager, start, history = None, 0, {name: [] for name in METRIC_NAMES}
     started = time.perf_counter()
-    abstract = jax.eval_shape(init_fn, keys)
-    resumed_from = None
-    if checkpoint_dir is not None:
-        manager = _checkpoint_manager(Path(checkpoint_dir), keep)
-        latest = manager.latest_step()
-        if latest is not None and not resume:
-            raise ValueError(
-                f"{checkpoint_dir} already holds checkpoints (latest after chunk {latest}); "
-                "pass resume=True to continue, or use a fresh folder"
-            )
-        if latest is not None:
-            runner, history = _restore(manager, latest, abstract, meta, checkpoint_dir)
-            start = resumed_from = latest
-    if start == 0:
-        runner = init_fn(keys)
+    manager = None if checkpoint_dir is None else _checkpoint_manager(Path(checkpoint_dir), keep)
+    runner, history, resumed_from = _start(programs, keys, manager, resume, meta, checkpoint_dir)
     if mesh is not None:
         from jaxgen.distributed import check_divisible, shard_leading
 
         check_divisible(len(seeds), mesh, "len(seeds)")
         runner = shard_leading(runner, mesh)
-        if per_seed:
-            wp_seeds = shard_leading(wp_seeds, mesh)
+        programs.shard_waypoints(mesh)
     jax.block_until_ready(runner)
     compile_s = time.perf_counter() - started
-
+    loop = _Loop(programs, config, manager, meta, history, len(seeds), checkpoint_dir)
+    start = resumed_from or 0
     total = (
         config.num_chunks
         if stop_after_chunks is None
         else min(config.num_chunks, stop_after_chunks)
     )
-    run_started = time.perf_counter()
-    snapshots, paused = [], 0.0
-    last_save = run_started
-
-    def stop_here(done: int) -> None:
-        """Saves after ``done`` chunks (unless that checkpoint exists) and raises."""
-        if manager is not None and manager.latest_step() != done:
-            _save(manager, done, runner, history, meta)
-        raise TrainingInterrupted(
-            done,
-            config.warmup_env_steps + done * config.chunk_env_steps,
-            None if checkpoint_dir is None else str(checkpoint_dir),
-        )
-
     if should_stop is not None and should_stop():  # e.g. Ctrl-C during compilation
-        stop_here(start)
+        loop.stop_here(runner, start)
+    options = dict(checkpoint_every=checkpoint_every, checkpoint_interval_s=checkpoint_interval_s,
+                   snapshot_every=snapshot_every, on_chunk=on_chunk, should_stop=should_stop,
+                   time_budget_s=time_budget_s)  # fmt: skip
     with _progress(progress) as bar:
-        task = (
-            bar.add_task(
-                "training", total=config.num_chunks, completed=start, sps=0.0, cov=0.0, loss=0.0
-            )
-            if bar
-            else None
-        )
-        for c in range(start, total):
-            t0 = time.perf_counter()
-            runner, metrics = chunk_fn(runner)
-            metrics = to_host(metrics)
-            if not np.all(metrics.finite):
-                last = manager.latest_step() if manager else None
-                steps = int(np.max(metrics.env_steps))
-                raise TrainingDiverged(
-                    f"non-finite loss or gradient in chunk {c} (env steps up to {steps} per seed); "
-                    + (f"last good checkpoint after chunk {last} kept" if last else "no checkpoint")
-                )
-            for name in METRIC_NAMES:
-                history[name].append(np.asarray(getattr(metrics, name)))
-            if snapshot_every and (c + 1) % snapshot_every == 0:
-                t_pause = time.perf_counter()
-                trained_s = t_pause - run_started - paused
-                env_steps = config.warmup_env_steps + (c + 1) * config.chunk_env_steps
-                snapshots.append((c + 1, env_steps, trained_s, to_host(runner.params)))
-                paused += time.perf_counter() - t_pause
-            if on_chunk is not None:
-                on_chunk(c, {k: v[-1] for k, v in history.items()})
-            due = (c + 1) % checkpoint_every == 0 or c + 1 == config.num_chunks
-            if checkpoint_interval_s is not None:
-                due = due or time.perf_counter() - last_save >= checkpoint_interval_s
-            if manager is not None and due:
-                _save(manager, c + 1, runner, history, meta)
-                last_save = time.perf_counter()
-            if bar:
-                dt = time.perf_counter() - t0
-                bar.update(
-                    task,
-                    advance=1,
-                    sps=config.chunk_env_steps * len(seeds) / dt,
-                    cov=float(np.nanmean(metrics.episode_coverage)),
-                    loss=float(np.mean(metrics.loss)),
-                )
-            if should_stop is not None and should_stop() and c + 1 < config.num_chunks:
-                stop_here(c + 1)
-            if (
-                time_budget_s is not None
-                and time.perf_counter() - run_started - paused > time_budget_s
-            ):
-                total = c + 1
-                break
+        runner, total = loop.run(runner, start, total, bar, **options)
     if (
         manager is not None
         and total > start
-        and total % checkpoint_every != 0
+        and total % checkpoint_every
         and total < config.num_chunks
     ):
         _save(manager, total, runner, history, meta)  # a stopped run keeps its progress
-    run_s = time.perf_counter() - run_started - paused
     params = runner.params
     if not all(x.is_fully_addressable for x in jax.tree.leaves(params)):
         params = jax.device_put(to_host(params))  # several hosts: each process gets all seeds
@@ -293,13 +183,156 @@ def run_training(
         config=config,
         chunks_done=total,
         compile_s=compile_s,
-        run_s=run_s,
+        run_s=loop.trained_s(),
         env_steps=config.warmup_env_steps + total * config.chunk_env_steps,
         resumed_from=resumed_from,
-        snapshots=snapshots,
+        snapshots=loop.snapshots,
         env_steps_this_run=(total - start) * config.chunk_env_steps
         + (config.warmup_env_steps if resumed_from is None else 0),
     )
+
+
+class _Programs:
+    """The jitted, seed-vmapped ``init`` and ``chunk`` of ``make_train``.
+
+    With one plan per seed (the hybrid's per-seed W*, int32[S, k, 2]) the plan is a traced
+    argument, so all seeds still share one compiled init and one compiled chunk.
+    """
+
+    def __init__(self, env, config, env_params, waypoints, num_seeds: int, mesh) -> None:
+        self.per_seed = waypoints is not None and np.ndim(waypoints) == 3
+        if not self.per_seed:
+            trainer = make_train(env, config, env_params, waypoints)
+            self._init = jax.jit(jax.vmap(trainer.init))
+            self._chunk = jax.jit(_split(jax.vmap(trainer.chunk), mesh, 1), donate_argnums=0)
+            self.plan = None if waypoints is None else np.asarray(waypoints).tolist()
+            return
+        waypoints = jnp.asarray(waypoints, jnp.int32)
+        if waypoints.shape[0] != num_seeds or waypoints.shape[1:] != (env.num_waypoints, 2):
+            raise ValueError(
+                f"per-seed waypoints must have shape ({num_seeds}, {env.num_waypoints}, 2),"
+                f" got {tuple(waypoints.shape)}"
+            )
+        make_train(env, config, env_params, waypoints[0])  # validates config and env_params
+
+        def init_one(key, wp):
+            return make_train(env, config, env_params, wp).init(key)
+
+        def chunk_one(runner, wp):
+            return make_train(env, config, env_params, wp).chunk(runner)
+
+        self._init = jax.jit(jax.vmap(init_one))
+        self._chunk = jax.jit(_split(jax.vmap(chunk_one), mesh, 2), donate_argnums=0)
+        self.waypoints = waypoints
+        self.plan = np.asarray(waypoints).tolist()
+
+    def shard_waypoints(self, mesh) -> None:
+        if self.per_seed:
+            from jaxgen.distributed import shard_leading
+
+            self.waypoints = shard_leading(self.waypoints, mesh)
+
+    def init(self, keys):
+        return self._init(keys, self.waypoints) if self.per_seed else self._init(keys)
+
+    def chunk(self, runner):
+        return self._chunk(runner, self.waypoints) if self.per_seed else self._chunk(runner)
+
+
+def _start(programs: _Programs, keys, manager, resume: bool, meta: dict, where):
+    """(runner, history, chunks of the checkpoint resumed from or None): a restored checkpoint
+    or a fresh init; an existing checkpoint without ``resume`` is an error."""
+    history: dict[str, list] = {name: [] for name in METRIC_NAMES}
+    latest = None if manager is None else manager.latest_step()
+    if latest is not None and not resume:
+        raise ValueError(
+            f"{where} already holds checkpoints (latest after chunk {latest}); "
+            "pass resume=True to continue, or use a fresh folder"
+        )
+    if latest is not None:
+        runner, history = _restore(
+            manager, latest, jax.eval_shape(programs.init, keys), meta, where
+        )
+        if latest > 0:
+            return runner, history, latest
+    return programs.init(keys), history, latest
+
+
+class _Loop:
+    """The host loop over chunks: metrics, divergence check, snapshots, checkpoints by chunk
+    count and by wall time, progress, stop requests and the time budget."""
+
+    def __init__(self, programs, config, manager, meta, history, num_seeds, checkpoint_dir):
+        self.programs, self.config, self.manager, self.meta = programs, config, manager, meta
+        self.history, self.num_seeds, self.checkpoint_dir = history, num_seeds, checkpoint_dir
+        self.snapshots: list = []
+        self.started = self.last_save = time.perf_counter()
+        self.paused = 0.0
+
+    def trained_s(self) -> float:
+        return time.perf_counter() - self.started - self.paused
+
+    def stop_here(self, runner, done: int) -> None:
+        """Saves after ``done`` chunks (unless that checkpoint exists) and raises."""
+        if self.manager is not None and self.manager.latest_step() != done:
+            _save(self.manager, done, runner, self.history, self.meta)
+        raise TrainingInterrupted(
+            done,
+            self.config.warmup_env_steps + done * self.config.chunk_env_steps,
+            None if self.checkpoint_dir is None else str(self.checkpoint_dir),
+        )
+
+    def run(self, runner, start, total, bar, *, checkpoint_every, checkpoint_interval_s,
+            snapshot_every, on_chunk, should_stop, time_budget_s):  # fmt: skip
+        """Chunks ``start .. total - 1``; returns (runner, chunks done)."""
+        config = self.config
+        task = None
+        if bar:
+            task = bar.add_task("training", total=config.num_chunks, completed=start, sps=0.0,
+                                cov=0.0, loss=0.0)  # fmt: skip
+        for c in range(start, total):
+            t0 = time.perf_counter()
+            runner, metrics = self.programs.chunk(runner)
+            self._record(c, to_host(metrics))
+            if snapshot_every and (c + 1) % snapshot_every == 0:
+                self._snapshot(c + 1, runner)
+            if on_chunk is not None:
+                on_chunk(c, {k: v[-1] for k, v in self.history.items()})
+            due = (c + 1) % checkpoint_every == 0 or c + 1 == config.num_chunks
+            if checkpoint_interval_s is not None:
+                due = due or time.perf_counter() - self.last_save >= checkpoint_interval_s
+            if self.manager is not None and due:
+                _save(self.manager, c + 1, runner, self.history, self.meta)
+                self.last_save = time.perf_counter()
+            if bar:
+                bar.update(task, advance=1,
+                           sps=config.chunk_env_steps * self.num_seeds / (time.perf_counter() - t0),
+                           cov=float(np.nanmean(metrics.episode_coverage)),
+                           loss=float(np.mean(metrics.loss)))  # fmt: skip
+            if should_stop is not None and should_stop() and c + 1 < config.num_chunks:
+                self.stop_here(runner, c + 1)
+            if time_budget_s is not None and self.trained_s() > time_budget_s:
+                return runner, c + 1
+        return runner, total
+
+    def _record(self, c: int, metrics) -> None:
+        if not np.all(metrics.finite):
+            last = self.manager.latest_step() if self.manager else None
+            steps = int(np.max(metrics.env_steps))
+            raise TrainingDiverged(
+                f"non-finite loss or gradient in chunk {c} (env steps up to {steps} per seed); "
+                + (f"last good checkpoint after chunk {last} kept" if last else "no checkpoint")
+            )
+        for name in METRIC_NAMES:
+            self.history[name].append(np.asarray(getattr(metrics, name)))
+
+    def _snapshot(self, done: int, runner) -> None:
+        """A host copy of the parameters; the time it takes is not training time."""
+        t_pause = time.perf_counter()
+        env_steps = self.config.warmup_env_steps + done * self.config.chunk_env_steps
+        self.snapshots.append((done, env_steps, t_pause - self.started - self.paused,
+                               to_host(runner.params)))  # fmt: skip
+        self.paused += time.perf_counter() - t_pause
 
 
 def latest_checkpoint(checkpoint_dir: str | Path) -> int | None:
@@ -383,7 +416,7 @@ def _restore(
 
 def _progress(enabled: bool):
     """Progress over chunks (env-steps/s, coverage, loss, ETA): a rich bar on a terminal, plain
-    lines in a log (``jaxgen._progress``)."""
+    lines in a log (``jaxgen._io``)."""
     if not enabled:
         return contextlib.nullcontext()
     from rich.progress import (
@@ -394,7 +427,7 @@ def _progress(enabled: bool):
         TimeRemainingColumn,
     )
 
-    from jaxgen._progress import progress
+    from jaxgen._io import progress
 
     def describe(f: dict) -> str:
         return f"{f['sps']:,.0f} env-steps/s | cov {f['cov']:.3f} | loss {f['loss']:.4f}"

@@ -19,7 +19,6 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from jaxgen.baselines.random_walk import masked_uniform
 from jaxgen.dqn import buffer
 from jaxgen.dqn.config import DQNConfig
 from jaxgen.dqn.losses import double_q_loss, masked_q
@@ -33,6 +32,7 @@ from jaxgen.env import (
     ResetPool,
     constants,
 )
+from jaxgen.policy import masked_uniform
 
 FRONTIER_DISTANCE = constants.FEATURES.index("frontier_distance")
 
@@ -95,13 +95,22 @@ class ChunkMetrics:
 
 
 class Trainer(NamedTuple):
-    """Pure functions of one training run; see the module docstring."""
+    """Pure functions of one training run; see the module docstring.
+
+    ``init``, ``chunk`` and ``train`` are the whole run; the pieces they are made of are exposed
+    too, for benchmarks that time them one by one and for tests.
+    """
 
     network: QNetwork
     config: DQNConfig
     init: object  # (key) -> RunnerState
     chunk: object  # (RunnerState) -> (RunnerState, ChunkMetrics)
     train: object  # (key) -> (RunnerState, ChunkMetrics stacked over chunks)
+    act: object  # (key, params, obs, env_steps) -> int32[B, n] epsilon-greedy actions
+    env_step: object  # (RunnerState, _) -> (RunnerState, StepStats): one step of all B envs
+    refresh_pool: object  # (RunnerState) -> RunnerState: redraws train_every reset-pool slots
+    update: object  # (RunnerState, _) -> (RunnerState, UpdateStats): one minibatch update
+    iteration: object  # (RunnerState, _) -> train_every env steps, then the updates
 
 
 def epsilon_schedule(config: DQNConfig) -> optax.Schedule:
@@ -124,6 +133,11 @@ def make_train(
     waypoints: jax.Array | None = None,
 ) -> Trainer:
     """Builds the trainer.
+
+    One factory of nested pure functions closed over the static config, network, optimiser and
+    env (the pattern of PureJaxRL's ``make_train``), hence longer than 60 lines: each piece is a
+    short function of its own, and all of them are exposed on the returned ``Trainer``; moving
+    them to module level would thread six static values through every call.
 
     Args:
       env: the environment (fixes shapes: grid, agents, waypoints).
@@ -321,4 +335,7 @@ def make_train(
         runner = init(key)
         return jax.lax.scan(lambda r, _: chunk(r), runner, None, length=config.num_chunks)
 
-    return Trainer(network=network, config=config, init=init, chunk=chunk, train=train)
+    return Trainer(
+        network=network, config=config, init=init, chunk=chunk, train=train, act=act,
+        env_step=env_step, refresh_pool=refresh_pool, update=update, iteration=iteration,
+    )  # fmt: skip

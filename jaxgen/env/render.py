@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING, Any
 import jax
 import numpy as np
 
-from jaxgen._files import atomic_path
+from jaxgen._io import atomic_path
 from jaxgen.env.types import EnvState
 
 if TYPE_CHECKING:  # pragma: no cover

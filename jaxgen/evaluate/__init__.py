@@ -5,7 +5,7 @@
     write_json("results.json", result); write_markdown("results.md", result)
     plot_coverage("coverage.png", result)
 
-Modules: ``mapsets`` (held-out sets, key streams, .npz + SHA-256), ``lower_bound`` (makespan LB,
+Modules: ``mapsets`` (held-out sets, .npz + SHA-256; key streams: ``jaxgen.keys``), ``lower_bound`` (makespan LB,
 tight budget), ``metrics`` (per-episode metrics, bootstrap CIs, paired differences), ``harness``
 (``evaluate_policy``), ``report`` (JSON, Markdown, PNG).
 """
@@ -23,21 +23,16 @@ from jaxgen.evaluate.harness import (
 from jaxgen.evaluate.lower_bound import lower_bound_from_state, makespan_lower_bound, tight_budget
 from jaxgen.evaluate.mapsets import (
     DEFAULT_HELDOUT,
-    EVAL_STREAM,
-    TRAIN_STREAM,
-    atomic_write_bytes,
     build_map_set,
     cached_map_set,
     default_heldout_set,
     family_generator,
-    heldout_key,
     load_map_set,
     make_map_set,
     map_set_name,
     map_set_sha256,
     save_map_set,
     serialize_map_set,
-    train_key,
 )
 from jaxgen.evaluate.metrics import (
     BUDGETS,
@@ -65,6 +60,9 @@ from jaxgen.evaluate.report import (
     write_markdown,
 )
 
+# The key streams live in jaxgen.keys; re-exported here for map-set users.
+from jaxgen.keys import EVAL_STREAM, TRAIN_STREAM, heldout_key, train_key
+
 __all__ = [
     "BUDGETS",
     "DEFAULT_CHUNK_SIZE",
@@ -78,7 +76,6 @@ __all__ = [
     "EpisodeMetrics",
     "EvalResult",
     "PairedDifference",
-    "atomic_write_bytes",
     "bootstrap_ci",
     "budget_steps",
     "build_map_set",

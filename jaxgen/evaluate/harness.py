@@ -27,9 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from jaxgen import __version__ as jaxgen_version
-from jaxgen.baselines.base import Policy
-from jaxgen.baselines.rollout import make_rollout, rollout_keys
+from jaxgen._version import __version__ as jaxgen_version
 from jaxgen.env.env import GridCoverage
 from jaxgen.env.maps import start_candidates
 from jaxgen.env.types import EnvParams, GridMap
@@ -49,6 +47,7 @@ from jaxgen.evaluate.metrics import (
     paired_difference,
     summarize,
 )
+from jaxgen.policy import Policy, make_rollout, rollout_keys
 
 DEFAULT_CHUNK_SIZE = 256
 

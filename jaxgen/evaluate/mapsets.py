@@ -1,19 +1,8 @@
 """Held-out map sets: generation from a disjoint key stream, ``.npz`` storage, SHA-256, caching.
 
-Key streams. Every map-drawing key in jaxgen derives from an integer seed through
-``jax.random.fold_in(jax.random.key(seed), STREAM)``:
-
-  * ``train_key(seed)`` (tag ``TRAIN_STREAM``): everything training draws maps from (GA fitness
-    maps, DDQN environments) must derive its keys from this key only.
-  * ``heldout_key(seed)`` (tag ``EVAL_STREAM``): evaluation maps. Map ``i`` of a held-out set is
-    ``generator(fold_in(heldout_key(seed), i), params)``, so the first ``m`` maps of a set of ``N``
-    are the set of ``m`` (prefix-stable).
-
-The tags are large ASCII constants rather than 0, 1, 2, so that a training loop that folds small
-counters (step, epoch, generation) into ``jax.random.key(seed)`` cannot land on the evaluation
-stream by accident. Different fold-in data give statistically independent keys, so the two
-streams never share a map except by a 2**-64-scale coincidence; ``tests/test_evaluate.py`` checks
-that they differ.
+Keys: map ``i`` of a held-out set is ``generator(fold_in(heldout_key(seed), i), params)``, so the
+first ``m`` maps of a set of ``N`` are the set of ``m`` (prefix-stable). The key streams
+(``train_key``, ``heldout_key`` and their tags) live in ``jaxgen.keys``.
 
 A map set stores the generator's raw output (obstacles and optional start marks); the env applies
 start placement and reachability repair at reset, so one set serves every agent count. Files are
@@ -38,13 +27,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxgen import __version__ as jaxgen_version
-from jaxgen._files import atomic_write_bytes
+from jaxgen._io import atomic_write_bytes
+from jaxgen._version import __version__ as jaxgen_version
 from jaxgen.env.maps import MapGenerator, make_generator
 from jaxgen.env.types import EnvParams, GridMap
-
-TRAIN_STREAM = 0x5452_4149  # ASCII "TRAI": fold-in tag of the training key stream
-EVAL_STREAM = 0x4556_414C  # ASCII "EVAL": fold-in tag of the held-out evaluation stream
+from jaxgen.keys import EVAL_STREAM, heldout_key
 
 FORMAT_VERSION = 1
 # The protocol's default held-out set: paper family, 10x10, density 0.2, 1000 maps.
@@ -60,22 +47,6 @@ DEFAULT_CACHE_DIR = Path(os.environ.get("JAXGEN_CACHE_DIR", "~/.cache/jaxgen")).
 
 _ZIP_DATE = (1980, 1, 1, 0, 0, 0)  # fixed timestamp: identical content -> identical bytes
 _ARRAYS = ("obstacles", "starts")
-
-
-def train_key(seed: int) -> jax.Array:
-    """The root key of the training map stream for ``seed`` (see the module docstring)."""
-    return jax.random.fold_in(jax.random.key(_check_seed(seed)), TRAIN_STREAM)
-
-
-def heldout_key(seed: int) -> jax.Array:
-    """The root key of the held-out evaluation map stream for ``seed`` (disjoint from training)."""
-    return jax.random.fold_in(jax.random.key(_check_seed(seed)), EVAL_STREAM)
-
-
-def _check_seed(seed: int) -> int:
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
-    return int(seed)
 
 
 def _check_count(name: str, value: Any) -> int:

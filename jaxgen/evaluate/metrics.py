@@ -31,8 +31,8 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-from jaxgen.baselines.rollout import Trace
 from jaxgen.env.types import EnvState
+from jaxgen.policy import Trace
 
 BUDGETS = ("T100", "tight", "T25", "T50")
 PAPER_BUDGET = "T100"

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from jaxgen._files import atomic_write_bytes
+from jaxgen._io import atomic_write_bytes, json_safe
 from jaxgen.evaluate.harness import EvalResult
 from jaxgen.evaluate.metrics import budget_steps
 
@@ -46,23 +46,6 @@ def _as_list(results: EvalResult | Sequence[EvalResult]) -> list[EvalResult]:
     if not results or not all(isinstance(r, EvalResult) for r in results):
         raise ValueError("expected an EvalResult or a non-empty sequence of them")
     return results
-
-
-def _clean(value: Any) -> Any:
-    """JSON-safe copy: numpy -> Python, NaN/inf -> None, tuples -> lists."""
-    if isinstance(value, dict):
-        return {str(k): _clean(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_clean(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _clean(value.tolist())
-    if isinstance(value, (np.bool_, bool)):
-        return bool(value)
-    if isinstance(value, (np.integer, int)):
-        return int(value)
-    if isinstance(value, (np.floating, float)):
-        return float(value) if math.isfinite(value) else None
-    return value
 
 
 def result_rows(results: EvalResult | Sequence[EvalResult]) -> list[dict[str, Any]]:
@@ -116,7 +99,7 @@ def result_to_dict(result: EvalResult, per_map: bool = True) -> dict[str, Any]:
                 for name, m in result.per_map.items()
             },
         }
-    return _clean(out)
+    return json_safe(out)
 
 
 def to_json(
@@ -127,8 +110,8 @@ def to_json(
     """Strict JSON text: ``{"meta": ..., "rows": [...], "results": [...]}``."""
     results = _as_list(results)
     document = {
-        "meta": _clean(meta or {}),
-        "rows": _clean(result_rows(results)),
+        "meta": json_safe(meta or {}),
+        "rows": json_safe(result_rows(results)),
         "results": [result_to_dict(r, per_map) for r in results],
     }
     return json.dumps(document, indent=1, allow_nan=False, sort_keys=False)

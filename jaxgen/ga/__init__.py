@@ -30,6 +30,7 @@ from jaxgen.ga.fitness import (
     make_fitness,
     make_geometric_fitness,
     make_rollout_fitness,
+    sharded_fitness,
 )
 from jaxgen.ga.operators import crossover, init_individual, mutate, repair, tournament_select
 
@@ -51,6 +52,7 @@ __all__ = [
     "init",
     "init_individual",
     "make_fitness",
+    "sharded_fitness",
     "make_geometric_fitness",
     "make_rollout_fitness",
     "mutate",

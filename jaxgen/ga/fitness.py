@@ -15,16 +15,17 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxgen.baselines.base import Policy
-from jaxgen.baselines.rollout import make_rollout
+from jaxgen.distributed import per_device
 from jaxgen.env import EnvParams, GridCoverage, GridMap
 from jaxgen.env.maps import MapGenerator
 from jaxgen.ga.config import GAConfig
+from jaxgen.policy import Policy, make_rollout
 
 ScoreFn = Callable[[jax.Array, jax.Array], jax.Array]
 
@@ -314,4 +315,33 @@ def make_fitness(
         config.alpha,
         config.beta,
         params,
+    )
+
+
+# ---------------------------------------------------------------------- sharding
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class _ShardedScore:
+    fitness_fn: FitnessFn
+    mesh: Any
+
+    def __call__(self, key: jax.Array, population: jax.Array) -> jax.Array:
+        # Per device, not a sharding constraint: the rollouts are data-dependent loops. The
+        # fitness scores every individual on the same maps with the same key, so a slice gets
+        # the same numbers as the whole population would.
+        return per_device(self.fitness_fn, self.mesh, split=(False, True))(key, population)
+
+
+def sharded_fitness(fitness_fn: FitnessFn, mesh: Any) -> FitnessFn:
+    """``fitness_fn`` with its population split across ``mesh`` (P must divide by the devices).
+
+    Use it in place of ``fitness_fn`` in ``jaxgen.ga.evolve``; the scores are the same numbers.
+    """
+    return FitnessFn(
+        name=f"{fitness_fn.name}@{mesh.devices.size}dev",
+        score=_ShardedScore(fitness_fn, mesh),
+        height=fitness_fn.height,
+        width=fitness_fn.width,
+        num_waypoints=fitness_fn.num_waypoints,
     )

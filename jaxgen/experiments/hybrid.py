@@ -27,9 +27,10 @@ results file as ``WAYPOINT_PROTOCOL``):
     episode of that seed and on every held-out map, exactly as GA-only uses it. Nothing is
     re-planned per map.
 
-Keys: seed s of agent count n uses ``jaxgen.study.ga_key(s, n)`` for Stage 1 (the same key as
+Keys: seed s of agent count n uses ``jaxgen.keys.ga_key(s, n)`` for Stage 1 (the same key as
 GA-only's search of that seed, so GA-only and GA+DDQN share Stage 1) and
-``jaxgen.evaluate.train_key(s)`` for Stage 2 (the same key as DDQN-only of that seed).
+``jaxgen.keys.train_key(s)`` for Stage 2 (the same key as DDQN-only of that seed);
+``jaxgen.keys.hybrid_keys`` stacks both.
 """
 
 from __future__ import annotations
@@ -41,7 +42,6 @@ from pathlib import Path
 from typing import Any
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
@@ -49,9 +49,8 @@ from jaxgen.dqn import DQNConfig, make_train, run_training
 from jaxgen.dqn.runner import TrainResult
 from jaxgen.dqn.train import ChunkMetrics
 from jaxgen.env import EnvParams, GridCoverage
-from jaxgen.evaluate import train_key
 from jaxgen.ga import FitnessFn, GAConfig, GAHistory, evolve
-from jaxgen.study import ga_key
+from jaxgen.keys import hybrid_keys
 
 WAYPOINT_PROTOCOL = (
     "W* (one plan per seed, from the GA on fixed training maps) is placed on every training "
@@ -134,15 +133,6 @@ def make_hybrid(
         )
 
     return hybrid
-
-
-def hybrid_keys(seeds: Sequence[int], num_agents: int) -> tuple[jax.Array, jax.Array]:
-    """(GA keys, training keys) of ``seeds``, stacked (see the module docstring)."""
-    seeds = [int(s) for s in seeds]
-    return (
-        jnp.stack([ga_key(s, num_agents) for s in seeds]),
-        jnp.stack([train_key(s) for s in seeds]),
-    )
 
 
 @dataclasses.dataclass(frozen=True)

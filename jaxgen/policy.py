@@ -1,15 +1,46 @@
-"""One episode of any ``Policy`` in the env, as a single ``lax.scan`` (vmap it over maps)."""
+"""The one policy signature shared by every controller (baselines, GA followers, DDQN) and the
+rollout that runs any of them.
+
+A policy is a pair of pure, *unbatched* functions over one environment (all its agents at once);
+callers ``vmap`` them over environments, maps or population members:
+
+    policy_state = policy.init(key, knowledge)
+    actions, policy_state = policy.act(key, knowledge, obs, policy_state)
+
+``knowledge`` is ``GridCoverage.agent_knowledge(state)`` (what the agents know, nothing more) and
+``obs`` the env's ``Observation``; ``actions`` is int32[n]. A policy never reads the true map.
+``make_rollout`` runs one episode of any policy as a single ``lax.scan`` (vmap it over maps);
+``masked_uniform`` draws a uniform move among those not known to be blocked (random walk,
+epsilon-greedy exploration).
+"""
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 from flax import struct
 
-from jaxgen.baselines.base import Policy, PolicyState
-from jaxgen.env import EnvParams, EnvState, GridCoverage, GridMap, Observation, coverage
+from jaxgen.env import EnvParams, EnvState, GridCoverage, GridMap, Knowledge, Observation, coverage
+
+PolicyState = Any  # any pytree
+
+
+class Policy(NamedTuple):
+    """A named pair of pure functions (see the module docstring)."""
+
+    name: str
+    init: Callable[[jax.Array, Knowledge], PolicyState]
+    act: Callable[[jax.Array, Knowledge, Observation, PolicyState], tuple[jax.Array, PolicyState]]
+
+
+def masked_uniform(key: jax.Array, action_mask: jax.Array) -> jax.Array:
+    """int32[...]: per row of ``action_mask`` (bool[..., 4]) a uniform allowed move, any if none is."""
+    mask = jnp.where(jnp.any(action_mask, axis=-1, keepdims=True), action_mask, True)
+    logits = jnp.where(mask, 0.0, -jnp.inf)
+    return jax.random.categorical(key, logits, axis=-1).astype(jnp.int32)
 
 
 @struct.dataclass

@@ -1,91 +1,58 @@
-"""Command-line interface: ``jaxgen <command> ...`` (also ``python -m jaxgen``).
-
-Commands:
-  demo: roll out a random walk (over moves not known to be blocked) on one map and write a
-    picture, a GIF and a summary.
-
-Every user mistake exits with code 2 and one line on stderr (``jaxgen: error: ...``), never a
-traceback. ``main`` returns the exit code; the console script passes it to ``sys.exit``.
-"""
+"""``jaxgen demo`` and ``jaxgen render``: roll out one episode of a baseline on one map and write
+episode.png, episode.gif and summary.json."""
 
 from __future__ import annotations
 
 import argparse
 import json
-import os
-import sys
 import time
-import uuid
-from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 import jaxgen
-from jaxgen._files import atomic_write_text
-from jaxgen.baselines import make_rollout, random_walk
+from jaxgen._io import atomic_write_text
+from jaxgen.baselines import greedy_frontier, make_rollout, random_walk, waypoint_follower
+from jaxgen.cli._common import (
+    MAX_SEED,
+    HelpFormatter,
+    UsageError,
+    fresh_folder,
+    prepare_out,
+)
 from jaxgen.env import GridCoverage, constants, make_generator
 from jaxgen.env.types import EnvState
 
-PROG = "jaxgen"
 MAP_FAMILIES = ("random", "maze", "rooms")
 MAX_GIF_FRAMES = 200  # longer rollouts are subsampled for the GIF (the last frame is kept)
-MAX_SEED = 2**63 - 1
+RENDER_POLICIES = ("random_walk", "greedy", "random_waypoints")
 
 
-class UsageError(Exception):
-    """A mistake in the command line; ``main`` prints it as one line and returns 2."""
+def add_commands(commands: Any) -> None:
+    demo = commands.add_parser(
+        "demo",
+        help="roll out a random walk and write episode.png, episode.gif, summary.json",
+        description="Roll out a random walk (over moves not known to be blocked) on one map;"
+        " write a picture of the final state, a GIF of the episode and summary.json into --out.",
+        formatter_class=HelpFormatter,
+    )
+    episode_args(demo)
+    demo.set_defaults(handler=run_demo, policy="random_walk")
 
-
-class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
-    """Shows each option's default once: not where the help text already says it, and not for
-    flags (False) or options whose default is "not given" (None)."""
-
-    def _get_help_string(self, action: argparse.Action) -> str | None:
-        text = action.help or ""
-        if "default" in text or action.default in (None, False, argparse.SUPPRESS):
-            return text
-        return super()._get_help_string(action)
-
-
-class _ArgumentParser(argparse.ArgumentParser):
-    """An ``ArgumentParser`` whose errors raise ``UsageError`` (no usage dump, no exit)."""
-
-    def error(self, message: str) -> NoReturn:
-        raise UsageError(message)
-
-
-# ---------------------------------------------------------------------------------------- output
-
-
-def _fresh_folder(parent: Path, tag: str) -> Path:
-    """A not yet existing ``parent/<date-time>-<tag>[-k]``, so default runs never collide."""
-    stem = f"{time.strftime('%Y%m%d-%H%M%S')}-{tag}"
-    candidate, k = parent / stem, 1
-    while candidate.exists():
-        candidate, k = parent / f"{stem}-{k}", k + 1
-    return candidate
-
-
-def _prepare_out(out: Path, force: bool) -> None:
-    """Creates ``out`` (or checks it may be written into); raises ``UsageError`` otherwise."""
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"--out {out} exists and is not a folder")
-    if out.is_dir() and any(out.iterdir()) and not force:
-        raise UsageError(f"--out {out} exists and is not empty; pass --force to overwrite")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        probe = out / f".write-test-{uuid.uuid4().hex}"
-        probe.touch()
-        probe.unlink()
-    except OSError as err:
-        raise UsageError(f"--out {out} is not writable: {err.strerror or err}") from None
-
-
-# ---------------------------------------------------------------------------------------- demo
+    render = commands.add_parser(
+        "render",
+        help="render one episode of a baseline policy (PNG of the final state, GIF)",
+        description="Roll out a baseline policy on one map and write episode.png, episode.gif and"
+        " summary.json into --out (a trained Q-policy is rendered by `jaxgen evaluate --policy"
+        " FILE --gif`).",
+        formatter_class=HelpFormatter,
+    )
+    episode_args(render)
+    render.add_argument("--policy", choices=RENDER_POLICIES, default="greedy", help="policy")
+    render.set_defaults(handler=run_demo)
 
 
 def _check_demo_args(args: argparse.Namespace) -> None:
@@ -157,18 +124,14 @@ _OPTION_OF = {
 }
 
 
-def _with_option(message: str) -> str:
+def with_option(message: str) -> str:
     for field, option in _OPTION_OF.items():
         if field in message:
             return f"{option}: {message}"
     return message
 
 
-RENDER_POLICIES = ("random_walk", "greedy", "random_waypoints")
-
-
 def _render_policy(name: str, env: GridCoverage):
-    from jaxgen.baselines import greedy_frontier, waypoint_follower
 
     if name == "random_walk":
         return random_walk()
@@ -187,7 +150,7 @@ def run_demo(args: argparse.Namespace) -> int:
     out = (
         Path(args.out)
         if args.out
-        else _fresh_folder(Path("results") / args.command, f"seed{args.seed}")
+        else fresh_folder(Path("results") / args.command, f"seed{args.seed}")
     )
     started = time.perf_counter()
     key_map, key_rollout = jax.random.split(jax.random.key(args.seed))
@@ -197,7 +160,7 @@ def run_demo(args: argparse.Namespace) -> int:
         policy_name = getattr(args, "policy", "random_walk")
         k = 0
         if policy_name == "random_waypoints":
-            from jaxgen.study import waypoints_for
+            from jaxgen.experiments import waypoints_for
 
             k = waypoints_for(args.agents, args.height, args.width)
         env = GridCoverage(
@@ -213,8 +176,8 @@ def run_demo(args: argparse.Namespace) -> int:
         params = env.default_params.replace(obstacle_density=args.density)
         env.validate_params(params)
     except ValueError as err:  # the library names the bad value; say which option set it
-        raise UsageError(_with_option(str(err))) from None
-    _prepare_out(out, args.force)
+        raise UsageError(with_option(str(err))) from None
+    prepare_out(out, args.force)
     console = Console()
     # The env's constructor has already checked that its maps have room for the agents.
     with console.status(f"Drawing a {args.map} map..."):
@@ -283,41 +246,7 @@ def run_demo(args: argparse.Namespace) -> int:
 # ---------------------------------------------------------------------------------------- parser
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The argument parser with one subparser per command."""
-    parser = _ArgumentParser(prog=PROG, description=jaxgen.__doc__)
-    parser.add_argument("--version", action="version", version=f"{PROG} {jaxgen.__version__}")
-    commands = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-
-    demo = commands.add_parser(
-        "demo",
-        help="roll out a random walk and write episode.png, episode.gif, summary.json",
-        description="Roll out a random walk (over moves not known to be blocked) on one map; write a picture of the final "
-        "state, a GIF of the episode and summary.json into --out.",
-        formatter_class=HelpFormatter,
-    )
-    _episode_args(demo)
-    demo.set_defaults(handler=run_demo, policy="random_walk")
-
-    render = commands.add_parser(
-        "render",
-        help="render one episode of a baseline policy (PNG of the final state, GIF)",
-        description="Roll out a baseline policy on one map and write episode.png, episode.gif and"
-        " summary.json into --out (a trained Q-policy is rendered by `jaxgen evaluate --policy"
-        " FILE --gif`).",
-        formatter_class=HelpFormatter,
-    )
-    _episode_args(render)
-    render.add_argument("--policy", choices=RENDER_POLICIES, default="greedy", help="policy")
-    render.set_defaults(handler=run_demo)
-
-    from jaxgen import _cli_study
-
-    _cli_study.add_commands(commands, _common_study_args)
-    return parser
-
-
-def _episode_args(p: argparse.ArgumentParser) -> None:
+def episode_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--height", type=int, default=10, help="grid rows (>= 2)")
     p.add_argument("--width", type=int, default=10, help="grid columns (>= 2)")
     p.add_argument("--agents", type=int, default=3, help="number of agents")
@@ -340,77 +269,3 @@ def _episode_args(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--fps", type=int, default=4, help=argparse.SUPPRESS)
     p.add_argument("--force", action="store_true", help="write into a non-empty output folder")
-
-
-def _common_study_args(
-    p: argparse.ArgumentParser, agents_default: Any = None, maps: bool = True
-) -> None:
-    """Options shared by reproduce / train / evaluate / ga (``agents_default`` None: several n,
-    default from the study's config; an int: one n; ``maps``: the command evaluates on
-    held-out maps and takes ``--maps``)."""
-    many = agents_default is None
-    p.add_argument(
-        "--agents",
-        type=int,
-        nargs="+" if many else None,
-        default=agents_default,
-        help="agent counts n (default: 1..5; --quick: 1 3 5)" if many else "agent count n",
-    )
-    p.add_argument("--height", type=int, default=10, help="grid rows")
-    p.add_argument("--width", type=int, default=10, help="grid columns")
-    p.add_argument("--density", type=float, default=0.2, help="obstacle density in [0, 1)")
-    p.add_argument(
-        "--knowledge", choices=constants.KNOWLEDGE_MODES, default="private", help="map knowledge"
-    )
-    if maps:
-        p.add_argument(
-            "--maps",
-            type=int,
-            default=None,
-            help="held-out maps to evaluate on, the first M of the protocol's set (default:"
-            " 1000; reproduce --quick: 100)",
-        )
-    p.add_argument(
-        "--out", default=None, help="output folder (default: a new one under results/<command>/)"
-    )
-    p.add_argument("--force", action="store_true", help="overwrite a non-empty output folder")
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Runs the command line ``argv`` (default ``sys.argv[1:]``); returns the exit code."""
-    parser = build_parser()
-    try:
-        args = parser.parse_args(argv)
-        args.argv = list(sys.argv[1:] if argv is None else argv)  # e.g. for a resume hint
-        if getattr(args, "fps", 1) < 1:
-            raise UsageError(f"--fps must be >= 1, got {args.fps}")
-        return int(args.handler(args))
-    except UsageError as err:
-        print(f"{PROG}: error: {err}", file=sys.stderr)
-        return 2
-    except SystemExit as exit_:  # --help and --version exit through argparse
-        code = exit_.code
-        return code if isinstance(code, int) else (0 if code is None else 2)
-    except OSError as err:  # e.g. the disk filled up while writing
-        print(f"{PROG}: error: {err}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        print(f"{PROG}: interrupted", file=sys.stderr)
-        return 130
-
-
-def entry() -> None:
-    """The console script: ``main`` with its exit code.
-
-    After an interruption (130) the process ends with ``os._exit``: a ``KeyboardInterrupt``
-    that unwound out of a jitted call can leave XLA threads running, and the interpreter's
-    shutdown then segfaulted (exit -11). Everything the command writes is written atomically
-    before it returns, so skipping the shutdown loses nothing.
-    """
-    code = main()
-    if code == 130:
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(code)
-    sys.exit(code)

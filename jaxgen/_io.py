@@ -1,18 +1,85 @@
-"""Progress for long runs: a rich bar on a terminal, plain lines in a log file or a pipe.
+"""Output helpers shared by the library, the CLI and the benchmarks.
 
-Piped into a file or a CI log, a rich ``Progress`` renders once into 80 columns and cuts its
-fields (``12/…``, ``eta 0:00…``). ``progress(...)`` returns rich's bar when the console is a
-terminal and otherwise ``LogProgress``: the same ``add_task`` / ``update`` / ``advance`` calls,
-written as one whole line per update (at most every ``interval`` seconds, and always the last),
-never cut, e.g. ``training: 3/20 (15%) | 120,431 env-steps/s | elapsed 0:00:31 | eta 0:02:40``.
+* Atomic file writes: every file jaxgen writes appears whole or not at all. Write into a
+  temporary file in the target's folder, then ``os.replace`` it onto the target (atomic on
+  POSIX); on any failure the temporary file is removed and an existing target is left as it was.
+* ``json_safe``: one JSON cleaning (numpy -> Python, NaN / inf -> None, tuples -> lists).
+* ``progress``: a rich bar on a terminal, whole plain lines in a log file or a pipe.
 """
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
+import math
+import os
+import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from pathlib import Path
 from typing import Any
+
+import numpy as np
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike, suffix: str = "") -> Iterator[Path]:
+    """Yields a temporary path next to ``path``; moves it onto ``path`` if the block succeeds.
+
+    For writers that want a file name (``savefig``, PIL). ``suffix`` ends the temporary name, for
+    writers that infer the format from it (e.g. ``".gif"``).
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=f".tmp{suffix}")
+    os.close(fd)
+    os.chmod(tmp, 0o644)  # mkstemp creates 0600; results are meant to be shared
+    try:
+        yield Path(tmp)
+        os.replace(tmp, path)
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:
+    """Writes ``data`` to ``path`` atomically (flushed to disk before the rename)."""
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+    return Path(path)
+
+
+def atomic_write_text(path: str | os.PathLike, text: str) -> Path:
+    """``atomic_write_bytes`` for UTF-8 text."""
+    return atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def json_safe(value: Any) -> Any:
+    """JSON-safe copy: numpy -> Python, NaN / inf -> None, tuples -> lists, keys -> str."""
+    if isinstance(value, dict):
+        return {str(k): json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_safe(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return json_safe(value.tolist())
+    if isinstance(value, (np.bool_, bool)):
+        return bool(value)
+    if isinstance(value, (np.integer, int)):
+        return int(value)
+    if isinstance(value, (np.floating, float)):
+        return float(value) if math.isfinite(value) else None
+    return value
+
+
+# ---------------------------------------------------------------------------------- progress
+# Piped into a file or a CI log, a rich ``Progress`` renders once into 80 columns and cuts its
+# fields (``12/…``, ``eta 0:00…``). ``progress(...)`` returns rich's bar when the console is a
+# terminal and otherwise ``LogProgress``: the same ``add_task`` / ``update`` / ``advance`` calls,
+# written as one whole line per update (at most every ``interval`` seconds, and always the
+# last), e.g. ``training: 3/20 chunks (15%) | 120,431 env-steps/s | elapsed 0:00:31 | eta 0:02:40``.
 
 
 def _clock(seconds: float | None) -> str:

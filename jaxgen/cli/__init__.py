@@ -1,0 +1,70 @@
+"""Command-line interface: ``jaxgen <command> ...`` (also ``python -m jaxgen``).
+
+One module per command group: ``demo`` (demo, render), ``study`` (reproduce, evaluate, ga),
+``train``, ``bench``; shared helpers in ``_common``. Every user mistake exits with code 2 and one
+line on stderr (``jaxgen: error: ...``), never a traceback. ``main`` returns the exit code; the
+console script (``entry``) passes it to ``sys.exit``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from collections.abc import Sequence
+
+import jaxgen
+from jaxgen.cli import bench, demo, study, train
+from jaxgen.cli._common import PROG, ArgumentParser, UsageError
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser with one subparser per command."""
+    parser = ArgumentParser(prog=PROG, description=jaxgen.__doc__)
+    parser.add_argument("--version", action="version", version=f"{PROG} {jaxgen.__version__}")
+    commands = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    demo.add_commands(commands)
+    study.add_commands(commands)
+    train.add_commands(commands)
+    bench.add_commands(commands)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Runs the command line ``argv`` (default ``sys.argv[1:]``); returns the exit code."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+        args.argv = list(sys.argv[1:] if argv is None else argv)  # e.g. for a resume hint
+        if getattr(args, "fps", 1) < 1:
+            raise UsageError(f"--fps must be >= 1, got {args.fps}")
+        return int(args.handler(args))
+    except UsageError as err:
+        print(f"{PROG}: error: {err}", file=sys.stderr)
+        return 2
+    except SystemExit as exit_:  # --help and --version exit through argparse
+        code = exit_.code
+        return code if isinstance(code, int) else (0 if code is None else 2)
+    except OSError as err:  # e.g. the disk filled up while writing
+        print(f"{PROG}: error: {err}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted", file=sys.stderr)
+        return 130
+
+
+def entry() -> None:
+    """The console script: ``main`` with its exit code.
+
+    After an interruption (130) the process ends with ``os._exit``: a ``KeyboardInterrupt``
+    that unwound out of a jitted call can leave XLA threads running, and the interpreter's
+    shutdown then segfaulted (exit -11). Everything the command writes is written atomically
+    before it returns, so skipping the shutdown loses nothing.
+    """
+    code = main()
+    if code == 130:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)

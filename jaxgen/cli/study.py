@@ -1,0 +1,369 @@
+"""``jaxgen reproduce`` (the Table 1 study), ``jaxgen evaluate`` and ``jaxgen ga``.
+
+Every handler checks its arguments first and raises ``UsageError`` (exit 2, one line on stderr)
+naming the option; only then does it start work.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import io
+import json
+import math
+import shutil
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from jaxgen._io import atomic_write_bytes, atomic_write_text
+from jaxgen._signals import Interrupted, StopRequest
+from jaxgen.cli._common import (
+    MAX_SEED,
+    HelpFormatter,
+    UsageError,
+    check_common,
+    check_seeds,
+    make_console,
+    mesh_of,
+    out_folder,
+    positive,
+    prepare_out,
+    say_interrupted,
+    start_hosts,
+    study_args,
+)
+
+REPRODUCE_OUTPUTS = (
+    "table1.md",
+    "table1.csv",
+    "results.json",
+    "fig3_random_waypoints.png",
+    "fig4_ga_waypoints.png",
+    "fig5_ga_fitness.png",
+    "fig6_coverage_vs_agents.png",
+    "coverage_vs_steps.png",
+    "hybrid_episode.gif",
+)
+EVALUATE_METHODS = ("random_walk", "random_waypoints", "greedy", "policy")
+
+
+def add_commands(commands: Any) -> None:
+    fmt = HelpFormatter
+
+    rep = commands.add_parser(
+        "reproduce",
+        help="the Table 1 / Figures 3-6 study: every method on the held-out maps, n = 1..5",
+        description="Run random walk, random waypoints, GA-only, DDQN-only, GA+DDQN, greedy"
+        " frontier and the lower bound on the protocol's held-out maps; write table1.md,"
+        " table1.csv, results.json and the figures into --out. Defaults: the full study (5 seeds,"
+        " 1000 maps); --quick: n = 1, 3, 5, 2 seeds, 100 maps, short training.",
+        formatter_class=fmt,
+    )
+    study_args(rep)
+    rep.add_argument("--quick", action="store_true", help="small first-look version")
+    rep.add_argument("--seeds", type=int, nargs="+", default=None, help="training seeds")
+    rep.add_argument("--train-steps", type=int, default=None, help="env steps per seed at n=1")
+    rep.add_argument("--ga-population", type=int, default=None, help="GA population P")
+    rep.add_argument("--ga-generations", type=int, default=None, help="GA generations G")
+    rep.add_argument("--ga-maps", type=int, default=None, help="GA training maps M")
+    rep.add_argument("--num-envs", type=int, default=None, help="parallel training envs B")
+    rep.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
+    rep.add_argument(
+        "--keep-checkpoints",
+        action="store_true",
+        help="keep each training piece's checkpoints in --out/parts (default: deleted once the"
+        " piece is stored)",
+    )
+    rep.add_argument("--no-figures", action="store_true", help="tables and results.json only")
+    rep.add_argument(
+        "--devices", type=int, default=None, help="split training seeds over this many devices"
+    )
+    rep.set_defaults(handler=run_reproduce)
+
+    ev = commands.add_parser(
+        "evaluate",
+        help="evaluate a baseline or a saved policy on the held-out maps",
+        description="Evaluate a baseline (--method) or a policy file from `jaxgen train`"
+        " (--policy) on the first --maps maps of the protocol's held-out set, with n agents for"
+        " T=100 steps; write results.json, results.md and coverage.png into --out. A policy runs"
+        " with the agent count and grid it was trained for (--agents must match it).",
+        formatter_class=fmt,
+    )
+    study_args(ev, agents_default=1)
+    ev.add_argument(
+        "--method",
+        default="greedy",
+        help=f"one of {', '.join(EVALUATE_METHODS)} (policy: with --policy)",
+    )
+    ev.add_argument("--policy", default=None, help="policy file from `jaxgen train`")
+    ev.add_argument("--seed", type=int, default=0, help="evaluation seed")
+    ev.set_defaults(handler=run_evaluate)
+
+    ga = commands.add_parser(
+        "ga", help="run Stage 1 (the GA) and write W*, its fitness history and plots",
+        description="Evolve waypoint configurations (k cells) on M training maps under the"
+        " rollout fitness alpha * Wc - beta * Wo; write W* per seed and the fitness history to"
+        " ga.json and fitness.png in --out.",
+        formatter_class=fmt,
+    )  # fmt: skip
+    study_args(ga, agents_default=1, maps=False)
+    ga.add_argument("--seeds", type=int, nargs="+", default=[0], help="GA seeds (vmapped)")
+    ga.add_argument("--population", type=int, default=32, help="population P")
+    ga.add_argument("--generations", type=int, default=20, help="generations G")
+    ga.add_argument("--ga-maps", type=int, default=8, help="training maps M")
+    ga.set_defaults(handler=run_ga)
+
+
+# ------------------------------------------------------------------------------------ reproduce
+
+
+def run_reproduce(args: argparse.Namespace) -> int:
+    start_hosts("reproduce")
+    from jaxgen.experiments import ReproduceConfig, quick_config
+
+    base = quick_config() if args.quick else ReproduceConfig()
+    if args.agents is None:
+        args.agents = list(base.num_agents)
+    agents = check_common(args)
+    check_seeds(args.seeds)
+    for name in ("train_steps", "ga_population", "ga_generations", "ga_maps", "num_envs"):
+        positive("--" + name.replace("_", "-"), getattr(args, name))
+    if args.ga_generations is not None and args.ga_generations < 1:
+        raise UsageError(f"--ga-generations must be >= 1, got {args.ga_generations}")
+    if args.resume and args.force:
+        raise UsageError("--resume and --force exclude each other")
+    if args.resume and not args.out:
+        raise UsageError("--resume needs --out (the folder of the run to continue)")
+
+    try:
+        ga = base.ga
+        if args.ga_population is not None:
+            ga = ga.replace(population_size=args.ga_population)
+        if args.ga_generations is not None:
+            ga = ga.replace(generations=args.ga_generations)
+        if args.ga_maps is not None:
+            ga = ga.replace(num_maps=args.ga_maps)
+        dqn = base.dqn
+        if args.num_envs is not None:
+            dqn = dataclasses.replace(dqn, num_envs=args.num_envs, pool_size=max(args.num_envs, 8))
+        config = dataclasses.replace(
+            base,
+            num_agents=agents,
+            seeds=tuple(args.seeds) if args.seeds else base.seeds,
+            num_maps=args.maps or base.num_maps,
+            knowledge=args.knowledge,
+            height=args.height,
+            width=args.width,
+            density=args.density,
+            ga=ga,
+            dqn=dqn,
+            train_env_steps=args.train_steps or base.train_env_steps,
+        )
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+
+    mesh = mesh_of(args, len(config.seeds))
+    tag = ("quick-" if args.quick else "") + f"seed{config.seeds[0]}"
+    out = out_folder(args, "reproduce", tag)
+    if args.resume:
+        if not (out / "parts" / "config.json").exists():
+            raise UsageError(f"--resume: {out} holds no run to continue (no parts/config.json)")
+    else:
+        if args.force and out.is_dir():
+            _clear_reproduce(out)
+        prepare_out(out, args.force)
+
+    from jaxgen.experiments import run_reproduce as study
+    from jaxgen.experiments import summary_key, summary_table, write_outputs
+
+    console = make_console()
+    console.print(f"[bold]jaxgen reproduce[/] -> {out}")
+    started = time.perf_counter()
+    try:
+        with StopRequest("stopping after the current piece or training chunk") as stop:
+            result = study(
+                config,
+                out,
+                resume=args.resume,
+                progress=not args.no_progress,
+                log=console.print if args.no_progress else None,
+                mesh=mesh,
+                should_stop=stop,
+                keep_checkpoints=args.keep_checkpoints,
+            )
+    except Interrupted as err:
+        say_interrupted(err, args, out)
+        return 130
+    except ValueError as err:
+        if "another config" in str(err) or "earlier run" in str(err):
+            raise UsageError(str(err)) from None
+        raise
+    with console.status("Writing tables and figures..."):
+        write_outputs(result, out, figures=not args.no_figures)
+    console.print(summary_table(result))
+    console.print(summary_key(result), soft_wrap=True, highlight=False)
+    console.print(
+        f"wrote {out}/table1.md, table1.csv, results.json"
+        + ("" if args.no_figures else " and figures")
+        + f" in {time.perf_counter() - started:.0f} s",
+        soft_wrap=True,
+    )
+    return 0
+
+
+def _clear_reproduce(out: Path) -> None:
+    """--force: removes what an earlier reproduce wrote there (and only that)."""
+    if (out / "parts").is_dir():
+        shutil.rmtree(out / "parts")
+    for name in REPRODUCE_OUTPUTS:
+        (out / name).unlink(missing_ok=True)
+
+
+# ------------------------------------------------------------------------------------ evaluate
+
+
+def run_evaluate(args: argparse.Namespace) -> int:
+    start_hosts("evaluate")
+    if args.method not in EVALUATE_METHODS:
+        raise UsageError(
+            f"--method must be one of {', '.join(EVALUATE_METHODS)}, got {args.method!r}"
+        )
+    (n,) = check_common(args)
+    if args.method == "policy" and not args.policy:
+        raise UsageError("--method policy needs --policy FILE")
+    if args.policy and args.method != "policy":
+        args.method = "policy"
+    if not 0 <= args.seed <= MAX_SEED:
+        raise UsageError(f"--seed must be in [0, 2**63 - 1], got {args.seed}")
+    policy_path = Path(args.policy) if args.policy else None
+    if policy_path is not None and not policy_path.is_file():
+        raise UsageError(f"--policy {policy_path} is not a file")
+
+    from jaxgen.dqn import load_policy
+    from jaxgen.evaluate import plot_coverage, write_json, write_markdown
+    from jaxgen.experiments import MapFamily, methods
+
+    waypoints = policy = env = None
+    if policy_path is not None:
+        try:
+            policy, env, meta = load_policy(policy_path)
+        except ValueError as err:
+            raise UsageError(f"--policy: {err}") from None
+        if (env.height, env.width) != (args.height, args.width):
+            raise UsageError(
+                f"--policy was trained on {env.height}x{env.width}; pass --height/--width to match"
+            )
+        if env.num_agents != n:
+            raise UsageError(
+                f"--agents {n} does not match the policy, which was trained for"
+                f" {env.num_agents} agent(s); pass --agents {env.num_agents}"
+            )
+        method = meta.get("method", "policy")
+        if env.num_waypoints:
+            waypoints = np.asarray(meta.get("waypoints"), np.int32)
+    else:
+        method = args.method
+    out = out_folder(args, "evaluate", f"{method}-n{n}")
+    prepare_out(out, args.force)
+    num_maps = args.maps or 1000
+    family = MapFamily("random", args.height, args.width, float(args.density))
+    maps, map_meta, sha = family.heldout(num_maps)
+    ev = methods.Evaluation(maps, sha, family.params, n, args.knowledge, args.seed,
+                            extra_meta={"map_set": map_meta})  # fmt: skip
+    console = make_console()
+    with console.status(f"Evaluating {method} (n={n}) on {num_maps} held-out maps..."):
+        if policy is not None:  # a policy file: its own env, agents and waypoints
+            result = ev.run(env, policy, method, waypoints)
+        else:  # the same functions the Table 1 study calls
+            result = getattr(methods, method)(ev)
+    write_json(out / "results.json", result)
+    write_markdown(out / "results.md", result, title=f"{method}, n={n}")
+    plot_coverage(out / "coverage.png", result)
+    s = result.summary["T100"]
+    console.print(
+        f"{method} n={n}: coverage@T100 {s.coverage_mean:.1f}% [{s.coverage_ci[0]:.1f},"
+        f" {s.coverage_ci[1]:.1f}] on {num_maps} maps (sha256 {sha[:12]}...) -> {out}"
+    )
+    return 0
+
+
+# ------------------------------------------------------------------------------------ ga
+
+
+def run_ga(args: argparse.Namespace) -> int:
+    start_hosts("ga")
+    (n,) = check_common(args)
+    check_seeds(args.seeds)
+    positive("--population", args.population, 2)
+    positive("--generations", args.generations)
+    positive("--ga-maps", args.ga_maps)
+
+    from jaxgen.experiments import (
+        MapFamily,
+        follower,
+        ga_horizon,
+        rollout_fitness,
+        run_ga_stage,
+        waypoints_for,
+    )
+    from jaxgen.ga import GAConfig
+
+    try:
+        k = waypoints_for(n, args.height, args.width)
+        config = GAConfig(
+            population_size=args.population, generations=args.generations, num_maps=args.ga_maps,
+            num_waypoints=k, fitness="rollout",
+            rollout_steps=ga_horizon(n, args.height, args.width, args.density, 100),
+        )  # fmt: skip
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+    out = out_folder(args, "ga", f"n{n}-seed{args.seeds[0]}")
+    prepare_out(out, args.force)
+    env, _ = follower(args.height, args.width, n, k, args.knowledge)
+    family = MapFamily("random", args.height, args.width, float(args.density))
+    fitness = rollout_fitness(env, config, args.seeds[0], family)
+    console = make_console()
+    with console.status(
+        f"GA: P={args.population}, G={args.generations}, M={args.ga_maps}, k={k},"
+        f" {len(args.seeds)} seed(s) vmapped..."
+    ):
+        stage = run_ga_stage(fitness, config, args.seeds, n)
+    doc = {"command": "ga", "num_agents": n, "config": _ga_dict(config), **stage.to_dict()}
+    atomic_write_text(out / "ga.json", json.dumps(doc, indent=1) + "\n")
+    _plot_history(stage, out / "fitness.png", n)
+    best = np.asarray(stage.best_fitness)
+    console.print(
+        f"W* fitness {best.mean():.3f} (seeds {list(args.seeds)}) in {stage.wall_time_s:.1f} s"
+        f" -> {out}/ga.json, fitness.png"
+    )
+    return 0
+
+
+def _ga_dict(config: Any) -> dict[str, Any]:
+    return {k: (v if not isinstance(v, float) or math.isfinite(v) else None)
+            for k, v in dataclasses.asdict(config).items()}  # fmt: skip
+
+
+def _plot_history(stage: Any, path: Path, n: int) -> None:
+
+    import numpy as np
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(6.0, 4.0), dpi=110)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 1, 1)
+    for i, seed in enumerate(stage.seeds):
+        (line,) = ax.plot(np.asarray(stage.history.best)[i], label=f"seed {seed} best")
+        ax.plot(np.asarray(stage.history.mean)[i], "--", color=line.get_color())
+    ax.set_xlabel("generation")
+    ax.set_ylabel("fitness")
+    ax.set_title(f"GA fitness, n={n} (dashed: population mean)")
+    ax.legend(fontsize=8)
+    buffer = io.BytesIO()
+    fig.tight_layout()
+    fig.savefig(buffer, format="png")
+    atomic_write_bytes(path, buffer.getvalue())

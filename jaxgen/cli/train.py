@@ -1,0 +1,261 @@
+"""``jaxgen train``: the Double DQN (optionally with GA waypoints), checkpointed, interruptible
+(SIGINT / SIGTERM save at the next chunk and exit 130) and resumable bit-identically."""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import math
+import shutil
+import time
+from typing import Any
+
+from jaxgen.cli._common import (
+    HelpFormatter,
+    UsageError,
+    check_common,
+    check_seeds,
+    host_variables,
+    make_console,
+    mesh_of,
+    out_folder,
+    positive,
+    prepare_out,
+    say_interrupted,
+    start_hosts,
+    study_args,
+)
+
+
+def add_commands(commands: Any) -> None:
+    fmt = HelpFormatter
+
+    train = commands.add_parser(
+        "train",
+        help="train the Double DQN (optionally with GA waypoints) and save the policies",
+        description="Train the shared Double DQN for n agents on random maps of the training"
+        " stream (--waypoints ga: first the GA's W* per seed, then GA+DDQN) and write"
+        " policy-seed<S>.msgpack and training.json into --out. Progress is checkpointed every"
+        " --checkpoint-every seconds; Ctrl-C (or SIGTERM) saves at the next chunk and exits 130,"
+        " and --resume continues bit-identically. The budget is rounded to whole chunks (said"
+        " at the start).",
+        formatter_class=fmt,
+    )
+    study_args(train, agents_default=1, maps=False)
+    train.add_argument("--seeds", type=int, nargs="+", default=[0], help="training seeds")
+    train.add_argument(
+        "--train-steps",
+        type=int,
+        default=1_000_000,
+        help="env steps per seed, rounded to the warm-up plus whole chunks",
+    )
+    train.add_argument("--num-envs", type=int, default=256, help="parallel training envs B")
+    train.add_argument(
+        "--waypoints", choices=("none", "ga"), default="none", help="none: DDQN; ga: GA+DDQN"
+    )
+    train.add_argument("--resume", action="store_true", help="resume from --out's checkpoints")
+    train.add_argument(
+        "--checkpoint-every",
+        type=float,
+        default=60.0,
+        metavar="SECONDS",
+        help="save a checkpoint after the first chunk that ends this long after the last one",
+    )
+    train.add_argument(
+        "--keep-checkpoints",
+        action="store_true",
+        help="keep --out/checkpoints when the run completes (default: deleted; the policies stay)",
+    )
+    train.add_argument(
+        "--devices", type=int, default=None, help="split the seeds over this many devices"
+    )
+    train.set_defaults(handler=run_train)
+
+
+# ------------------------------------------------------------------------------------ train
+
+
+def run_train(args: argparse.Namespace) -> int:
+    (n,) = check_common(args)
+    check_seeds(args.seeds)
+    positive("--train-steps", args.train_steps)
+    positive("--num-envs", args.num_envs)
+    if not (args.checkpoint_every > 0 and math.isfinite(args.checkpoint_every)):
+        raise UsageError(
+            f"--checkpoint-every must be a number of seconds > 0, got {args.checkpoint_every}"
+        )
+    if args.resume and not args.out:
+        raise UsageError("--resume needs --out (the folder of the run to continue)")
+    if args.resume and args.force:
+        raise UsageError("--resume and --force exclude each other")
+    if host_variables() and not args.out:
+        raise UsageError("a multi-host run needs --out (one folder that every host sees)")
+    hosts = start_hosts("train")  # before any other JAX call
+
+    import jax
+
+    from jaxgen.distributed import is_main_process
+    from jaxgen.dqn import (
+        DQNConfig,
+        StopRequest,
+        TrainingInterrupted,
+        latest_checkpoint,
+        save_policy,
+    )
+    from jaxgen.env import EnvParams
+
+    try:
+        dqn = DQNConfig(num_envs=args.num_envs, pool_size=max(args.num_envs, 8))
+        dqn = dqn.with_env_steps(args.train_steps)
+    except ValueError as err:
+        raise UsageError(f"--num-envs/--train-steps: {err}") from None
+    if hosts and args.devices is None:  # several hosts: split the seeds over all devices
+        args.devices = jax.device_count()
+        if len(args.seeds) % args.devices:
+            raise UsageError(
+                f"a multi-host run splits --seeds over all {args.devices} devices of its hosts;"
+                f" give a multiple of {args.devices} seeds (got {len(args.seeds)})"
+            )
+    mesh = mesh_of(args, len(args.seeds))
+    main = is_main_process()  # process 0 prepares the folder and writes the results
+    out = out_folder(args, "train", f"n{n}-seed{args.seeds[0]}")
+    checkpoints = out / "checkpoints"
+    resumed = None
+    if args.resume:
+        resumed = latest_checkpoint(checkpoints)
+        if resumed is None:
+            raise UsageError(
+                f"--resume: nothing to resume in {out} (no checkpoint in {checkpoints}; a completed"
+                " run keeps none unless --keep-checkpoints)"
+            )
+    problem = None
+    if not args.resume and main:
+        try:
+            prepare_out(out, args.force)
+            if args.force:  # --force replaces what an earlier train wrote (and only that)
+                shutil.rmtree(checkpoints, ignore_errors=True)
+        except UsageError as err:
+            problem = err
+    if hosts:  # every process learns whether process 0 could prepare the folder (and waits)
+        import numpy as np
+        from jax.experimental import multihost_utils
+
+        ready = multihost_utils.broadcast_one_to_all(np.int32(problem is None))
+        if problem is None and not int(ready):
+            problem = UsageError(f"--out {out}: process 0 could not prepare it (see its error)")
+    if problem is not None:
+        raise problem
+    show = not args.no_progress and main
+    console = make_console()
+    if main:
+        _say_budget(console, args.train_steps, dqn)
+        if resumed is not None:
+            steps = dqn.warmup_env_steps + resumed * dqn.chunk_env_steps
+            console.print(
+                f"resuming from {steps:,} env steps per seed (chunk {resumed} of {dqn.num_chunks})"
+            )
+    params = EnvParams(obstacle_density=float(args.density), max_steps=100)
+    seeds = tuple(args.seeds)
+    started = time.perf_counter()
+    extra: dict[str, Any] = {}
+    # Ctrl-C / SIGTERM set a flag that the loop reads at chunk boundaries (see jaxgen._signals).
+    # Several hosts would each see their own signal and disagree on when to stop, so a multi-host
+    # run keeps the default handlers.
+    stop = StopRequest("saving at the next chunk boundary")
+    training_options = dict(
+        checkpoint_dir=checkpoints, resume=args.resume, progress=show, mesh=mesh,
+        checkpoint_interval_s=args.checkpoint_every, should_stop=None if hosts else stop,
+    )  # fmt: skip
+    try:
+        with contextlib.nullcontext() if hosts else stop:
+            result, waypoints, env = _train(args, n, dqn, seeds, params, extra, training_options)
+    except TrainingInterrupted as err:
+        say_interrupted(err, args, out)
+        return 130
+    if not main:
+        return 0  # every process holds the same result; process 0 writes it
+    files = []
+    for i, seed in enumerate(seeds):
+        one = jax.tree.map(lambda x, i=i: x[i], result.params)
+        meta = {"method": "ddqn" if waypoints is None else "ga_ddqn"}
+        if waypoints is not None:
+            meta["waypoints"] = waypoints[i].tolist()
+        files.append(save_policy(out / f"policy-seed{seed}.msgpack", one, dqn, env, seed, meta))
+    summary = {
+        "command": "train",
+        "method": "ddqn" if waypoints is None else "ga_ddqn",
+        "num_agents": n,
+        "seeds": list(seeds),
+        "config": dqn.to_dict(),
+        "env_steps_per_seed": result.env_steps,
+        "requested_env_steps_per_seed": args.train_steps,
+        "resumed_from_env_steps": None
+        if result.resumed_from is None
+        else dqn.warmup_env_steps + result.resumed_from * dqn.chunk_env_steps,
+        "compile_s": result.compile_s,
+        "run_s": result.run_s,
+        # this call's steps only: a resumed run did not train the restored ones
+        "env_steps_per_s": result.env_steps_this_run * len(seeds) / max(result.run_s, 1e-9),
+        "final_train_coverage": [float(x) for x in result.metrics["episode_coverage"][-1]],
+        "policies": [f.name for f in files],
+        "wall_time_s": time.perf_counter() - started,
+        **extra,
+    }
+    from jaxgen._io import atomic_write_text
+
+    atomic_write_text(out / "training.json", json.dumps(summary, indent=1) + "\n")
+    if not args.keep_checkpoints:
+        shutil.rmtree(checkpoints, ignore_errors=True)  # the policies above hold the result
+    console.print(
+        f"trained {len(seeds)} seed(s), {result.env_steps:,} env steps each,"
+        f" {summary['env_steps_per_s']:,.0f} env-steps/s -> {out}",
+        soft_wrap=True,
+    )
+    return 0
+
+
+def _train(args, n, dqn, seeds, params, extra, options) -> tuple[Any, Any, Any]:
+    """DDQN (``--waypoints none``) or the GA stage then GA+DDQN: (TrainResult, W* or None, env)."""
+    from jaxgen.dqn import run_training
+    from jaxgen.experiments import (
+        MapFamily,
+        ReproduceConfig,
+        controllers,
+        follower,
+        rollout_fitness,
+        run_ga_stage,
+        run_hybrid,
+        waypoints_for,
+    )
+
+    if args.waypoints == "none":
+        env, _, _ = controllers(args.height, args.width, n, args.knowledge)
+        result = run_training(env, dqn, seeds, env_params=params, tag={"method": "ddqn"}, **options)
+        return result, None, env
+    study = ReproduceConfig(num_agents=(n,), height=args.height, width=args.width,
+                            density=args.density, knowledge=args.knowledge)  # fmt: skip
+    k = waypoints_for(n, args.height, args.width)
+    env, _ = follower(args.height, args.width, n, k, args.knowledge)
+    ga_config = study.ga_config(n)
+    family = MapFamily("random", args.height, args.width, float(args.density))
+    fitness = rollout_fitness(env, ga_config, seeds[0], family)
+    stage = run_ga_stage(fitness, ga_config, seeds, n)
+    hybrid = run_hybrid(
+        env, ga_config, dqn, fitness, seeds, env_params=params, ga_stage=stage, **options
+    )
+    extra["ga"] = stage.to_dict()
+    return hybrid.training, stage.best, env
+
+
+def _say_budget(console: Any, requested: int, dqn: Any) -> None:
+    """Says how ``--train-steps`` was rounded to the warm-up plus whole chunks (if it was)."""
+    if dqn.env_steps == requested:
+        return
+    console.print(
+        f"--train-steps {requested:,} rounded to {dqn.env_steps:,} env steps per seed: warm-up"
+        f" {dqn.warmup_env_steps:,} + {dqn.num_chunks} chunk(s) of {dqn.chunk_env_steps:,}"
+        f" (a chunk is {dqn.chunk_iterations} iterations x {dqn.train_every} steps x"
+        f" {dqn.num_envs} envs)",
+        soft_wrap=True,
+    )

@@ -1,0 +1,240 @@
+"""One function per Table 1 method, each returning an ``EvalResult`` on one held-out set.
+
+Every method at one agent count n is evaluated on the same maps with the same evaluation key
+(``jaxgen.keys.eval_key``), so per-map rollout keys are common random numbers across methods.
+``Evaluation`` holds what they share (maps, their SHA-256, env parameters, key, budgets, the
+metadata every result carries); the study loops (``jaxgen.experiments.baselines``,
+``jaxgen.experiments.reproduce``) and the CLI's ``jaxgen evaluate`` all call these functions.
+
+  * ``random_walk``: uniform moves among those not known to be blocked.
+  * ``random_waypoints``: k distinct random coverable cells per map (drawn by the env from the
+    map's rollout key) and the waypoint follower.
+  * ``ga``: the waypoint follower with each seed's W* on every map; seeds combined.
+  * ``learned``: a Q-policy per seed (``ddqn``: no waypoints; ``ga_ddqn``: each seed's W*).
+  * ``greedy``: greedy nearest-frontier with the agents' own knowledge.
+  * ``lower_bound``: the makespan lower bound LB of each map (rows explained below).
+
+The lower-bound rows. LB is not a controller, so "coverage 100% by definition" would be a
+meaningless number. Its rows report, per budget T: ``coverage`` NaN (shown as "—");
+``steps_to_100`` = min(LB, T) per map, i.e. the censored steps to 100% of an ideal team, whose
+mean at T100 and at the tight budget is the mean LB; ``reached_100`` = share of maps with
+LB <= T (where 100% is possible at all within T); ``makespan_over_lb`` = 1.0 on those maps (by
+definition); the budget's T (the tight budget is per map, ceil(1.3 LB)); all other metrics NaN.
+``meta`` of every LB result also holds ``lb_mean`` and ``tight_budget_mean``. Any controller's
+steps to 100% on a map it covers is >= that map's LB.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import zlib
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import jax
+import numpy as np
+
+from jaxgen.dqn import DQNConfig, QNetwork, q_policy
+from jaxgen.env import EnvParams, GridCoverage, GridMap
+from jaxgen.evaluate import (
+    BUDGETS,
+    EpisodeMetrics,
+    EvalResult,
+    budget_steps,
+    combine_seeds,
+    evaluate_policy,
+    evaluate_seeds,
+    summarize,
+)
+from jaxgen.experiments.family import controllers, follower, waypoints_for
+from jaxgen.keys import eval_key
+
+STALL_WINDOW = 25  # steps without a new cell that count as stuck (see ``stalled_share``)
+
+
+@dataclasses.dataclass(frozen=True)
+class Evaluation:
+    """What every method at one n is evaluated with (see the module docstring).
+
+    Attributes:
+      maps: the held-out maps (leading axis N).
+      map_set_sha256: their SHA-256 (recorded in every result).
+      params: env parameters (density, T = 100).
+      num_agents: n.
+      knowledge: "private" or "shared".
+      seed: the evaluation seed (``eval_key(seed, n)``).
+      budgets: budget names (must include T100).
+      extra_meta: metadata every result carries (e.g. the study's name and map family).
+    """
+
+    maps: GridMap
+    map_set_sha256: str
+    params: EnvParams
+    num_agents: int
+    knowledge: str = "private"
+    seed: int = 0
+    budgets: tuple[str, ...] = BUDGETS
+    extra_meta: dict = dataclasses.field(default_factory=dict)
+
+    @property
+    def key(self) -> jax.Array:
+        return eval_key(self.seed, self.num_agents)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        obstacles = self.maps.obstacles
+        return int(obstacles.shape[-2]), int(obstacles.shape[-1])
+
+    def run(
+        self, env, policy, method: str, waypoints=None, seed: int | None = None, **meta: Any
+    ) -> EvalResult:
+        """``evaluate_policy`` on these maps with this key (``meta`` joins ``extra_meta``;
+        ``seed``, recorded in the result, defaults to the evaluation seed)."""
+        return evaluate_policy(
+            env, policy, self.maps, self.params, self.key, waypoints, method=method,
+            seed=self.seed if seed is None else seed, extra_meta={**self.extra_meta, **meta},
+            map_set_sha256=self.map_set_sha256, budgets=self.budgets,
+        )  # fmt: skip
+
+
+def random_walk(ev: Evaluation) -> EvalResult:
+    env, walk, _ = controllers(*ev.shape, ev.num_agents, ev.knowledge)
+    return ev.run(env, walk, "random_walk")
+
+
+def greedy(ev: Evaluation) -> EvalResult:
+    env, _, planner = controllers(*ev.shape, ev.num_agents, ev.knowledge)
+    return ev.run(env, planner, "greedy")
+
+
+def random_waypoints(ev: Evaluation, num_waypoints: int | None = None) -> EvalResult:
+    """The follower with k random coverable cells per map (k: ``waypoints_for`` by default)."""
+    k = num_waypoints or waypoints_for(ev.num_agents, *ev.shape)
+    env, policy = follower(*ev.shape, ev.num_agents, k, ev.knowledge)
+    return ev.run(env, policy, "random_waypoints", num_waypoints=k)
+
+
+def ga(ev: Evaluation, best: np.ndarray, seeds: Sequence[int], **meta: Any) -> EvalResult:
+    """GA-only: the follower with each seed's W* (``best``: int32[S, k, 2]); seeds combined."""
+    best = np.asarray(best, np.int32)
+    k = best.shape[1]
+    env, policy = follower(*ev.shape, ev.num_agents, k, ev.knowledge)
+    per_seed = [
+        ev.run(
+            env, policy, "ga", best[i], seed=s, num_waypoints=k, ga_best=best[i].tolist(), **meta
+        )
+        for i, s in enumerate(seeds)
+    ]
+    return combine_seeds(per_seed, ev.key)
+
+
+def learned(
+    ev: Evaluation,
+    method: str,
+    env: GridCoverage,
+    dqn_config: DQNConfig,
+    params: Any,
+    seeds: Sequence[int],
+    waypoints: np.ndarray | None = None,
+    **meta: Any,
+) -> EvalResult:
+    """``ddqn`` / ``ga_ddqn``: the greedy Q-policy of each seed (``params`` with a seed axis),
+    with each seed's W* (``waypoints``: int32[S, k, 2]) for ``ga_ddqn``; seeds combined."""
+    factory = q_factory(network(env, dqn_config), dqn_config.mask_actions)
+    per_seed = evaluate_seeds(
+        env, factory, params, ev.maps, ev.params, ev.key, waypoints, method=method,
+        seeds=seeds, map_set_sha256=ev.map_set_sha256, budgets=ev.budgets,
+        extra_meta={**ev.extra_meta, "num_waypoints": env.num_waypoints, "epsilon": 0.0, **meta},
+    )  # fmt: skip
+    return combine_seeds(per_seed, ev.key)
+
+
+def lower_bound(reference: EvalResult, key: jax.Array) -> EvalResult:
+    """The ``lower_bound`` rows from another result's per-map LB (see the module docstring).
+
+    Args:
+      reference: any result on the maps (LB depends only on the map and the start cells).
+      key: bootstrap key (per budget, folded with the budget's name like the harness does).
+    """
+    lb = np.asarray(reference.lower_bound, np.int32)
+    tight = np.asarray(reference.tight_budget, np.int32)
+    per_map = {name: _lb_metrics(lb, tight, name) for name in reference.budgets}
+    summary = {
+        name: summarize(name, per_map[name], jax.random.fold_in(key, zlib.crc32(name.encode())))
+        for name in reference.budgets
+    }
+    meta = dict(reference.meta)
+    meta.update(
+        method="lower_bound",
+        policy=None,
+        waypoints="none",
+        num_waypoints=0,
+        wall_time_s=0.0,
+        lb_mean=float(lb.mean()),
+        tight_budget_mean=float(tight.mean()),
+        definition=(
+            "LB = max(ceil((F - n) / n), max BFS distance start -> coverable cell); rows: "
+            "steps_to_100 = min(LB, T), reached_100 = LB <= T, makespan_over_lb = 1, rest NaN"
+        ),
+    )
+    return EvalResult(
+        method="lower_bound",
+        num_agents=reference.num_agents,
+        knowledge=reference.knowledge,
+        budgets=reference.budgets,
+        per_map=per_map,
+        summary=summary,
+        lower_bound=lb,
+        tight_budget=tight,
+        coverage_curve=np.full(reference.coverage_curve.shape, np.nan, np.float32),
+        meta=meta,
+    )
+
+
+def _lb_metrics(lb: np.ndarray, tight: np.ndarray, name: str) -> EpisodeMetrics:
+    steps = budget_steps(name)
+    budget = tight if steps is None else np.full(lb.shape, steps, np.int32)
+    reached = lb <= budget
+    nan = np.full(lb.shape, np.nan, np.float32)
+    return EpisodeMetrics(
+        budget=budget,
+        coverage=nan,
+        steps_to_90=nan,
+        reached_90=nan,
+        steps_to_100=np.minimum(lb, budget).astype(np.int32),
+        reached_100=reached,
+        overlap=nan,
+        collisions=nan,
+        makespan_over_lb=np.where(reached, 1.0, np.nan).astype(np.float32),
+    )
+
+
+def stalled_share(result: EvalResult, window: int = STALL_WINDOW, budget: int = 100) -> float:
+    """Share of maps not covered at ``budget`` steps where no new cell was covered in the last
+    ``window`` steps before it; NaN if undefined.
+
+    For the planners this flags a deadlock or livelock (with a frontier left, a working planner
+    reaches a new cell well within 25 steps on 10x10); a random walk can also stall by chance.
+    """
+    curve = np.asarray(result.coverage_curve, np.float64)  # (N, T_max + 1)
+    if curve.shape[1] <= budget or budget < window or np.isnan(curve).all():
+        return float("nan")
+    final = curve[:, budget]
+    stuck = (final < 100.0) & (final == curve[:, budget - window])
+    return float(stuck.mean())
+
+
+_FACTORIES: dict[tuple, Callable] = {}
+
+
+def q_factory(net: QNetwork, mask_actions: bool) -> Callable:
+    """One policy factory object per network shape, so evaluations share compilations."""
+    key = (net.num_actions, tuple(net.hidden), tuple(net.conv_channels), net.use_grid, mask_actions)
+    if key not in _FACTORIES:
+        _FACTORIES[key] = lambda p: q_policy(net, p, mask_actions)
+    return _FACTORIES[key]
+
+
+def network(env: GridCoverage, config: DQNConfig) -> QNetwork:
+    """The Q-network ``config`` trains for ``env``."""
+    return QNetwork(env.num_actions, config.hidden, config.conv_channels, config.use_grid)

@@ -1,0 +1,459 @@
+"""What a Table 1 study writes: ``table1.md``, ``table1.csv``, ``results.json`` (schema
+``RESULTS_SCHEMA``, documented in ``SCHEMA_DOC``), Figures 3-6, a coverage-vs-steps plot, a GIF of
+one GA+DDQN episode, and the terminal summary (80 columns).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import jax
+import numpy as np
+
+import jaxgen
+from jaxgen._io import atomic_write_bytes, atomic_write_text, json_safe
+from jaxgen.dqn import q_policy
+from jaxgen.env import render
+from jaxgen.evaluate import bootstrap_ci
+from jaxgen.experiments.family import follower, waypoints_for
+from jaxgen.experiments.hybrid import WAYPOINT_PROTOCOL
+from jaxgen.experiments.methods import network
+from jaxgen.experiments.reproduce import (
+    LEARNED,
+    METHODS,
+    PAPER_TABLE1,
+    RESULTS_SCHEMA,
+    SCHEMA_DOC,
+    ReproduceConfig,
+    ReproduceResult,
+)
+from jaxgen.keys import eval_key
+from jaxgen.policy import make_rollout
+
+# Readable method names for table1.md and the figures; table1.csv and results.json keep the code
+# names. The DDQN rows see only the 13 hand-made hint features (``jaxgen.env.constants.FEATURES``)
+# unless ``DQNConfig.use_grid`` (then ``GRID_METHOD_LABELS``): not the paper's grid state.
+METHOD_LABELS = {
+    "random_walk": "random walk",
+    "random_waypoints": "random waypoints",
+    "ga": "GA (W* + follower)",
+    "ddqn": "DDQN (hints obs.)",
+    "ga_ddqn": "GA+DDQN (hints obs.)",
+    "greedy": "greedy frontier",
+    "lower_bound": "lower bound",
+}
+GRID_METHOD_LABELS = {"ddqn": "DDQN (grid + hints obs.)", "ga_ddqn": "GA+DDQN (grid + hints obs.)"}
+
+
+def _label(method: str, config: ReproduceConfig) -> str:
+    """The readable name of ``method`` (``METHOD_LABELS``; DDQN rows say what they observe)."""
+    if config.dqn.use_grid and method in GRID_METHOD_LABELS:
+        return GRID_METHOD_LABELS[method]
+    return METHOD_LABELS.get(method, method)
+
+
+def _fmt_cov(row: dict[str, Any] | None) -> str:
+    if row is None or row["coverage_mean"] is None or not math.isfinite(row["coverage_mean"]):
+        return "—"
+    low, high = row["coverage_ci"]
+    return f"{row['coverage_mean']:.1f} [{low:.1f}, {high:.1f}]"
+
+
+def _fmt_makespan(row: dict[str, Any] | None, unit: str = "") -> str:
+    """``1.21x (37%)``: makespan / LB and the share of maps reaching 100%; "—" when none does."""
+    share = row["reached_100"] if row else None
+    ratio = row["makespan_over_lb"] if row else None
+    if not share or ratio is None or not math.isfinite(ratio):
+        return "— (no map at 100%)"
+    percent = 100.0 * share
+    share_text = f"{percent:.0f}%" if percent >= 1.0 else f"{percent:.2g}%"
+    return f"{ratio:.2f}{unit} ({share_text})"
+
+
+def table1_markdown(result: ReproduceResult) -> str:
+    """Table 1 (coverage@T100) with the paper's ranges beside ours, then the tight protocol."""
+    rows = {(r["method"], r["num_agents"], r["budget"]): r for r in result.rows()}
+    config = result.config
+    agents = config.num_agents
+    meta = result.meta
+    key = ", ".join(f"{_label(m, config)} (`{m}`)" for m in METHODS)
+    if config.dqn.use_grid:
+        obs = (
+            "the DDQN rows (`ddqn`, `ga_ddqn`) observe the egocentric grid window and the 13"
+            " hint features of `jaxgen.env.constants.FEATURES`"
+        )
+    else:
+        obs = (
+            '"hints obs.": the DDQN rows (`ddqn`, `ga_ddqn`) feed the Q-network only the 13'
+            " hand-made hint features of `jaxgen.env.constants.FEATURES` (shortest-path hints"
+            " towards the nearest uncovered cell and waypoint, their distances, position, share"
+            " known covered; `DQNConfig.use_grid=False`), not the paper's grid state"
+        )
+    lines = [
+        "# Table 1 — coverage (%) of the coverable cells, 10x10 paper family"
+        if (config.height, config.width) == (10, 10)
+        else f"# Table 1 — coverage (%), {config.height}x{config.width}",
+        "",
+        f"jaxgen {meta['jaxgen_version']}, jax {meta['jax_version']}; {config.num_maps}"
+        f" held-out maps, SHA-256 `{meta['map_set_sha256']}`; knowledge"
+        f" {config.knowledge}; seeds {list(config.seeds)} (learned methods: mean"
+        f" over seeds, 95% bootstrap CI over seeds; others: CI over maps); eval seed"
+        f" {config.eval_seed}; wall time {meta['wall_time_s']:.0f} s"
+        + (
+            f" (this run, which reused {len(meta['pieces_reused'])} finished pieces; all pieces"
+            f" took {meta['study_time_s']:.0f} s when computed)."
+            if meta.get("pieces_reused")
+            else "."
+        ),
+        "",
+        f"Methods (code name in the CSV and JSON): {key}; {obs}.",
+        "",
+        "## Paper protocol (T = 100)",
+        "",
+        "| method | " + " | ".join(f"n={n}" for n in agents) + " | paper (n=1..5) |",
+        "|---|" + "---|" * (len(agents) + 1),
+    ]
+    for method in METHODS:
+        if method == "lower_bound":
+            continue
+        paper = PAPER_TABLE1.get(method)
+        paper_text = f"{paper[0]:g}–{paper[1]:g} (paper)" if paper else ""
+        cells = [_fmt_cov(rows.get((method, n, "T100"))) for n in agents]
+        lines.append(f"| {_label(method, config)} | " + " | ".join(cells) + f" | {paper_text} |")
+    lines.append(
+        "| mean LB (steps) | "
+        + " | ".join(f"{result.result('lower_bound', n).meta['lb_mean']:.1f}" for n in agents)
+        + " | |"
+    )
+    if "tight" in config.budgets:
+        # Per map, steps to 100% <= T = max(ceil(1.3 LB), 1), so makespan / LB <= ceil(1.3 LB) / LB:
+        # above 1.3 whenever 1.3 LB is not a whole number (LB = 7: T = 10, up to 1.43).
+        bounds = []
+        for n in agents:
+            lb = result.result("lower_bound", n)
+            positive = lb.lower_bound > 0
+            if np.any(positive):
+                bounds.append(float(np.max(lb.tight_budget[positive] / lb.lower_bound[positive])))
+        bound_text = f"; on these maps at most {max(bounds):.2f}" if bounds else ""
+        lines += [
+            "",
+            "## Tight protocol (T = ceil(1.3 LB) per map)",
+            "",
+            "coverage % [95% CI]; then makespan / LB: the mean over the maps that reach 100%"
+            " within the budget (learned methods: the mean of the seeds' means), with the share"
+            " of maps that do in brackets (learned: mean over seeds); — where no map does. On one"
+            " map makespan / LB <= ceil(1.3 LB) / LB, which is above 1.3 when 1.3 LB is not a"
+            f" whole number (e.g. LB = 7 gives T = 10, up to 1.43{bound_text}), so values"
+            " above 1.3 are possible.",
+            "",
+            "| method | " + " | ".join(f"n={n}" for n in agents) + " |",
+            "|---|" + "---|" * len(agents),
+        ]
+        for method in METHODS[:-1]:
+            cells = []
+            for n in agents:
+                row = rows.get((method, n, "tight"))
+                cells.append(f"{_fmt_cov(row)}; {_fmt_makespan(row, 'x LB')}")
+            lines.append(f"| {_label(method, config)} | " + " | ".join(cells) + " |")
+        lines += [
+            "",
+            "Makespan / LB at T = 100 (mean over the maps reaching 100%; share of maps that do):",
+            "",
+        ]
+        lines.append("| method | " + " | ".join(f"n={n}" for n in agents) + " |")
+        lines.append("|---|" + "---|" * len(agents))
+        for method in METHODS[:-1]:
+            cells = [_fmt_makespan(rows.get((method, n, "T100"))) for n in agents]
+            lines.append(f"| {_label(method, config)} | " + " | ".join(cells) + " |")
+    grid_note = (
+        ""
+        if config.dqn.use_grid
+        else " (this run: `DQNConfig.use_grid=False`, so the Q-network gets the waypoints through"
+        " the shortest-path features only, not through a grid channel)"
+    )
+    lines += [
+        "",
+        f"Waypoints: {WAYPOINT_PROTOCOL}{grid_note}.",
+        "",
+        "The paper's numbers are the ranges over n = 1..5 given for its Table 1; they come from"
+        " the paper, not from this run.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def table1_csv(result: ReproduceResult) -> str:
+    fields = [
+        "method", "num_agents", "budget", "coverage_mean", "coverage_ci_low", "coverage_ci_high",
+        "ci_over", "steps_to_90", "steps_to_100", "reached_90", "reached_100", "overlap",
+        "collisions", "makespan_over_lb",
+    ]  # fmt: skip
+    buffer = io.StringIO()
+    writer = csv.DictWriter(buffer, fieldnames=fields, lineterminator="\n")
+    writer.writeheader()
+    for row in result.rows():
+        flat = {k: row.get(k) for k in fields}
+        flat["coverage_ci_low"], flat["coverage_ci_high"] = row["coverage_ci"]
+        writer.writerow({k: ("" if v is None or (isinstance(v, float) and not math.isfinite(v))
+                             else v) for k, v in flat.items()})  # fmt: skip
+    return buffer.getvalue()
+
+
+def results_json(result: ReproduceResult) -> str:
+    per_seed = {
+        f"{r.method}-n{r.num_agents}": r.meta.get("per_seed")
+        for r in result.results
+        if r.method in LEARNED
+    }
+    document = {
+        "schema": RESULTS_SCHEMA,
+        "schema_doc": SCHEMA_DOC,
+        "meta": result.meta,
+        "rows": result.rows(),
+        "per_seed": per_seed,
+    }
+    return json.dumps(json_safe(document), indent=1, allow_nan=False) + "\n"
+
+
+def write_outputs(result: ReproduceResult, out: str | Path, figures: bool = True) -> list[Path]:
+    """Writes the tables, results.json and (``figures``) the PNGs and the GIF, each atomically."""
+    out = Path(out)
+    paths = []
+    for name, text in (
+        ("table1.md", table1_markdown(result)),
+        ("table1.csv", table1_csv(result)),
+        ("results.json", results_json(result)),
+    ):
+        atomic_write_text(out / name, text)
+        paths.append(out / name)
+    if figures:
+        paths += _figures(result, out)
+    return paths
+
+
+def _figures(result: ReproduceResult, out: Path) -> list[Path]:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
+    from matplotlib.ticker import MaxNLocator
+
+    config = result.config
+    maps, _, _ = config.map_family.heldout(config.num_maps)
+    grid_map = jax.tree.map(lambda x: x[0], maps)
+    params = config.map_family.params
+    n_fig = config.num_agents[len(config.num_agents) // 2]
+    k = waypoints_for(n_fig, config.height, config.width)
+    env_wp, follower_policy = follower(config.height, config.width, n_fig, k, config.knowledge)
+    key = jax.random.fold_in(eval_key(config.eval_seed, n_fig), 0)
+    methods = METHODS[:-1]
+    colours = {m: f"C{i}" for i, m in enumerate(methods)}
+    paths = []
+
+    def episode(policy, waypoints, env=env_wp, record=False):
+        rollout = make_rollout(env, policy, 100, record_states=record)
+        return jax.jit(rollout)(key, grid_map, params, waypoints)
+
+    for name, label, wp in (
+        ("fig3_random_waypoints.png", f"{k} random waypoints + follower", None),
+        ("fig4_ga_waypoints.png", f"GA W* (seed {config.seeds[0]}) + follower",
+         result.ga_stages[n_fig].best[0]),
+    ):  # fmt: skip
+        _, final, _ = episode(follower_policy, wp)
+        cov = 100.0 * float(jaxgen.coverage(final))
+        title = f"{label}\nheld-out map 0, n={n_fig}: coverage {cov:.1f}% at T=100"
+        paths.append(render.save_png(final, out / name, title=title, legend=True))
+
+    # fig5: GA fitness per generation, mean over seeds.
+    fig = Figure(figsize=(7.0, 4.5), dpi=120)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 1, 1)
+    handles = []
+    for n in config.num_agents:
+        hist = result.ga_stages[n].history
+        best = np.asarray(hist.best, np.float64).mean(0)  # (G + 1,), mean over seeds
+        mean = np.asarray(hist.mean, np.float64).mean(0)
+        generations = np.arange(best.shape[0])
+        (line,) = ax.plot(generations, best, marker="o", markersize=3, label=f"n={n}")
+        ax.plot(generations, mean, linestyle="--", color=line.get_color())
+        handles.append(line)
+    handles += [
+        Line2D([], [], color="0.3", linestyle="-", label="best so far (solid)"),
+        Line2D([], [], color="0.3", linestyle="--", label="population mean (dashed)"),
+    ]
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    ax.set_xlabel("generation (0 = initial population)")
+    ax.set_ylabel(
+        f"fitness = {config.ga.alpha:g} coverage − {config.ga.beta:g} overlap (training maps)"
+    )
+    ax.set_title(f"GA fitness vs generation (mean over {len(config.seeds)} seeds)")
+    ax.legend(handles=handles, fontsize=8, loc="lower right")
+    path = out / "fig5_ga_fitness.png"
+    _save_fig(fig, path)
+    paths.append(path)
+
+    # fig6: coverage vs n per budget; one legend for the figure, below the panels.
+    rows = {(r["method"], r["num_agents"], r["budget"]): r for r in result.rows()}
+    budgets = [b for b in ("T100", "tight") if b in config.budgets]
+    budget_text = {"T100": "T = 100", "tight": "T = ceil(1.3 LB) per map"}
+    fig = Figure(figsize=(5.5 * len(budgets), 4.8), dpi=120, layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, len(budgets), sharey=True, squeeze=False)[0]
+    for ax, budget in zip(axes, budgets, strict=True):
+        for method in methods:
+            mean = np.array([rows[method, n, budget]["coverage_mean"] for n in config.num_agents])
+            ci = np.array([rows[method, n, budget]["coverage_ci"] for n in config.num_agents])
+            ax.errorbar(config.num_agents, mean, yerr=[mean - ci[:, 0], ci[:, 1] - mean],
+                        marker="o", capsize=3, color=colours[method],
+                        label=_label(method, config))  # fmt: skip
+        ax.set_xlabel("agents n")
+        ax.set_xticks(list(config.num_agents))
+        ax.set_title(f"budget {budget_text.get(budget, budget)}")
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("coverage % (mean, 95% CI)")
+    fig.suptitle(
+        "Coverage vs team size (CI over seeds for GA, DDQN, GA+DDQN; over maps otherwise)",
+        fontsize=10,
+    )
+    fig.legend(*axes[0].get_legend_handles_labels(), loc="outside lower center", ncol=3,
+               fontsize=8, frameon=False)  # fmt: skip
+    path = out / "fig6_coverage_vs_agents.png"
+    _save_fig(fig, path)
+    paths.append(path)
+
+    # coverage_vs_steps: mean curve over maps and a 95% bootstrap band over maps. The rollouts
+    # run to each n's longest budget (T = 100, or max ceil(1.3 LB) when larger), so all panels
+    # share the x-range 0..100, the paper's budget.
+    x_max = 100
+    fig = Figure(figsize=(3.6 * len(config.num_agents) + 0.4, 4.2), dpi=110, layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, len(config.num_agents), sharey=True, squeeze=False)[0]
+    band_key = jax.random.key(config.eval_seed)
+    for ax, n in zip(axes, config.num_agents, strict=True):
+        for method in methods:
+            r = result.result(method, n)
+            curve = r.coverage_curve[:, : x_max + 1].astype(np.float64)  # (N, T + 1)
+            steps = np.arange(curve.shape[1])
+            low, high = bootstrap_ci(curve, jax.random.fold_in(band_key, n))
+            ax.fill_between(steps, low, high, color=colours[method], alpha=0.2, linewidth=0)
+            ax.plot(steps, curve.mean(0), color=colours[method], lw=1.3,
+                    label=_label(method, config))  # fmt: skip
+        if "tight" in config.budgets:
+            tight = float(result.result("lower_bound", n).tight_budget.mean())
+            if tight <= x_max:
+                ax.axvline(tight, color="0.4", linestyle=":", lw=1.0)
+            else:
+                ax.text(0.98, 0.03, f"mean ceil(1.3 LB) = {tight:.0f} > {x_max}",
+                        transform=ax.transAxes, ha="right", va="bottom", fontsize=7,
+                        color="0.3")  # fmt: skip
+        ax.set_title(f"n={n}")
+        ax.set_xlabel("step t")
+        ax.set_xlim(0, x_max)
+        ax.set_ylim(0, 101)
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("coverage % (mean over maps)")
+    handles, labels = axes[0].get_legend_handles_labels()
+    if "tight" in config.budgets:
+        handles.append(Line2D([], [], color="0.4", linestyle=":", lw=1.0))
+        labels.append("mean tight budget ceil(1.3 LB)")
+    fig.suptitle(
+        f"Coverage vs steps, {config.num_maps} held-out maps (x: steps 0..{x_max}, the paper's"
+        " budget); bands: 95% bootstrap CI over maps\n(GA, DDQN, GA+DDQN: curve averaged over"
+        f" {len(config.seeds)} seeds per map first; seed-to-seed spread is in Table 1)",
+        fontsize=9,
+    )
+    fig.legend(handles, labels, loc="outside lower center", ncol=4, fontsize=8, frameon=False)
+    path = out / "coverage_vs_steps.png"
+    _save_fig(fig, path)
+    paths.append(path)
+
+    params_q = result.params["ga_ddqn", n_fig]
+    policy = q_policy(
+        network(env_wp, config.dqn),
+        jax.tree.map(lambda x: x[0], params_q),
+        config.dqn.mask_actions,
+    )
+    initial, _, trace = episode(policy, result.ga_stages[n_fig].best[0], record=True)
+    frames = jax.tree.map(
+        lambda a, b: np.concatenate([np.asarray(a)[None], np.asarray(b)]), initial, trace.states
+    )
+    title = f"{_label('ga_ddqn', config)}, n={n_fig}, seed {config.seeds[0]}"
+    path = render.animate(frames, out / "hybrid_episode.gif", fps=6, title=title, legend=True)
+    paths.append(path)
+    return paths
+
+
+def _save_fig(fig: Any, path: Path) -> None:
+    buffer = io.BytesIO()
+    if fig.get_layout_engine() is None:
+        fig.tight_layout()
+    fig.savefig(buffer, format="png")
+    atomic_write_bytes(path, buffer.getvalue())
+
+
+# Short names for the terminal table (80 columns); the key under it gives the full labels.
+SHORT_LABELS = {
+    "random_walk": "walk",
+    "random_waypoints": "rand wp",
+    "ga": "GA",
+    "ddqn": "DDQN",
+    "ga_ddqn": "GA+DDQN",
+    "greedy": "greedy",
+}
+
+
+def _fmt_short(row: dict[str, Any] | None) -> str:
+    """``mean±h`` with h the larger side of the 95% interval (bootstrap intervals need not be
+    symmetric, so h never understates either side)."""
+    if row is None or row["coverage_mean"] is None or not math.isfinite(row["coverage_mean"]):
+        return "—"
+    mean = row["coverage_mean"]
+    low, high = row["coverage_ci"]
+    return f"{mean:.1f}±{max(mean - low, high - mean):.1f}"
+
+
+def summary_key(result: ReproduceResult) -> str:
+    """The key of ``summary_table``'s short names, one line."""
+    key = ", ".join(f"{SHORT_LABELS[m]} = {_label(m, result.config)}" for m in METHODS[:-1])
+    return (
+        f"Key: {key}; h = the larger side of the 95% CI (seeds for GA, DDQN, GA+DDQN; maps"
+        " otherwise); paper = the range over n = 1..5 that the paper reports."
+    )
+
+
+def summary_table(result: ReproduceResult) -> Any:
+    """A rich table of coverage@T100 (method x n) with the paper's ranges, for the terminal.
+
+    Fits 80 columns for n = 1..5 (a log file or a narrow terminal gets no wrapped cells):
+    short method names (``summary_key`` gives the full ones), cells ``mean±h`` (the exact
+    intervals are in table1.md / results.json).
+    """
+    from rich import box
+    from rich.table import Table
+
+    rows = {(r["method"], r["num_agents"], r["budget"]): r for r in result.rows()}
+    methods = METHODS[:-1]
+    table = Table(
+        title="Table 1: coverage % at T=100, mean±h",
+        box=box.SIMPLE_HEAD,
+        title_justify="left",
+        pad_edge=False,
+        show_edge=False,
+        padding=(0, 1, 0, 0),  # one space + the divider: 5 agent counts fit 80 columns
+    )
+    table.add_column("method", no_wrap=True)
+    for n in result.config.num_agents:
+        table.add_column(f"n={n}", justify="right", no_wrap=True)
+    table.add_column("paper", justify="right", no_wrap=True)
+    for method in methods:
+        paper = PAPER_TABLE1.get(method)
+        table.add_row(
+            SHORT_LABELS[method],
+            *[_fmt_short(rows.get((method, n, "T100"))) for n in result.config.num_agents],
+            f"{paper[0]:g}–{paper[1]:g}" if paper else "",
+        )
+    return table

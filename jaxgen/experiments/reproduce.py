@@ -1,0 +1,499 @@
+"""The Table 1 study: every method of the protocol on the same held-out maps, n = 1..5.
+
+``run_reproduce(config, out)`` runs, for each agent count n, on ONE held-out map set:
+
+  * ``random_walk``, ``random_waypoints``, ``greedy``: as in ``jaxgen.study`` (one run each; their
+    CIs are bootstrap CIs over maps).
+  * ``ga``: Stage 1 of Algorithm 1 for every seed (one vmapped GA; follower-rollout fitness on M
+    fixed training maps, scored over ``jaxgen.study.ga_horizon(n)`` steps), then the waypoint
+    follower with that seed's W* on every held-out map.
+  * ``ddqn``: the Double DQN with no waypoints, S seeds vmapped.
+  * ``ga_ddqn``: the hybrid (``jaxgen.pipeline``): Stage 2 trained with each seed's W* (the same
+    Stage 1 as ``ga``), evaluated with that W* on every held-out map.
+  * ``lower_bound``: the makespan lower bound of each map (``jaxgen.study.lower_bound_result``).
+
+Learned methods (``ga``, ``ddqn``, ``ga_ddqn``) report the mean over seeds and a 95% bootstrap CI
+over seeds (``jaxgen.evaluate.combine_seeds``), as the protocol asks; their per-seed numbers are
+in ``results.json``. All methods at one n share the per-map rollout keys (common random numbers).
+Q-policies act greedily (epsilon 0, invalid moves masked).
+
+Output folder (``write_outputs``): ``table1.md``, ``table1.csv``, ``results.json`` (schema
+``RESULTS_SCHEMA``, documented in ``SCHEMA_DOC``), ``fig3_random_waypoints.png``,
+``fig4_ga_waypoints.png``, ``fig5_ga_fitness.png``, ``fig6_coverage_vs_agents.png``,
+``coverage_vs_steps.png``, ``hybrid_episode.gif``, and ``parts/`` (one file per finished piece, so
+an interrupted run resumes where it stopped; training pieces also keep orbax checkpoints there).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+import pickle
+import shutil
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import jax
+import numpy as np
+
+from jaxgen._io import atomic_write_bytes, atomic_write_text, json_safe
+from jaxgen._signals import Interrupted
+from jaxgen._version import __version__ as jaxgen_version
+from jaxgen.dqn import DQNConfig, run_training
+from jaxgen.evaluate import BUDGETS, DEFAULT_HELDOUT, EvalResult, result_rows
+from jaxgen.experiments import methods
+from jaxgen.experiments.family import (
+    MapFamily,
+    controllers,
+    follower,
+    ga_horizon,
+    rollout_fitness,
+    waypoints_for,
+)
+from jaxgen.experiments.hybrid import WAYPOINT_PROTOCOL, GAStage, run_ga_stage, run_hybrid
+from jaxgen.experiments.progress import PieceProgress
+from jaxgen.ga import GAConfig
+
+METHODS = ("random_walk", "random_waypoints", "ga", "ddqn", "ga_ddqn", "greedy", "lower_bound")
+LEARNED = ("ga", "ddqn", "ga_ddqn")
+RESULTS_SCHEMA = "jaxgen-reproduce-v1"
+# The paper's Table 1 (10x10, coverage % at T = 100): ranges over n = 1..5 as the brief gives
+# them; per-n values are not given, so none are invented here.
+PAPER_TABLE1 = {"ga": (63.0, 72.0), "ddqn": (72.0, 83.0), "ga_ddqn": (86.3, 94.5)}
+SCHEMA_DOC = {
+    "schema": RESULTS_SCHEMA,
+    "rows": "list, one object per (method, num_agents, budget)",
+    "method": list(METHODS),
+    "budget": list(BUDGETS),
+    "coverage_mean": "% of coverable cells covered at the budget, mean (over seeds for learned "
+    "methods, over maps otherwise); null for lower_bound",
+    "coverage_ci": "[low, high] 95% bootstrap CI in % (over seeds for ga/ddqn/ga_ddqn, over maps "
+    "otherwise)",
+    "ci_over": "'seeds' or 'maps'",
+    "steps_to_90, steps_to_100": "mean steps to 90% / 100% coverage, censored at the budget",
+    "reached_90, reached_100": "share of maps reaching 90% / 100% within the budget",
+    "overlap": "agent-steps ending on an already covered cell / (n T)",
+    "collisions": "blocked moves per episode",
+    "makespan_over_lb": "steps to 100% / LB on the maps that reach 100% (null if none)",
+    "meta": "run metadata: config, seeds, map-set SHA-256, versions, wall times, waypoint protocol",
+}
+TRAIN_ENV_STEPS_EXPONENT = 0.35
+
+
+def _ga_default() -> GAConfig:
+    return GAConfig(population_size=16, generations=10, num_maps=4, rollout_steps=100)
+
+
+@dataclasses.dataclass(frozen=True)
+class ReproduceConfig:
+    """What ``jaxgen reproduce`` runs (defaults: the protocol's full study).
+
+    Attributes:
+      num_agents: agent counts n.
+      seeds: training seeds of every learned method (5 in the protocol).
+      num_maps: held-out maps (the first N of the protocol's held-out stream).
+      knowledge: "private" (the paper's) or "shared".
+      height, width, density, family: the map family (default: the paper family).
+      budgets: budget names (must include T100).
+      ga: Stage 1 settings; ``num_waypoints`` becomes k(n) and ``rollout_steps`` the GA horizon.
+      dqn: Stage 2 settings; ``total_env_steps`` becomes ``train_env_steps(n)``.
+      train_env_steps: env steps per seed at n = 1; n agents get
+        ``train_env_steps / n ** 0.35`` (rounded to whole chunks): each env step gives n
+        transitions to the shared network, but a larger team needs a policy that also handles
+        the other agents (measured: DDQN-only n = 3 needs ~2.8M env steps for 99%, n = 5 ~1M).
+      eval_seed: seed of the held-out rollout keys (shared by all methods at one n).
+    """
+
+    num_agents: tuple[int, ...] = (1, 2, 3, 4, 5)
+    seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
+    num_maps: int = 1000
+    knowledge: str = "private"
+    height: int = DEFAULT_HELDOUT["height"]
+    width: int = DEFAULT_HELDOUT["width"]
+    density: float = DEFAULT_HELDOUT["density"]
+    family: str = DEFAULT_HELDOUT["family"]
+    budgets: tuple[str, ...] = BUDGETS
+    ga: GAConfig = dataclasses.field(default_factory=_ga_default)
+    dqn: DQNConfig = dataclasses.field(default_factory=DQNConfig)
+    train_env_steps: int = 3_000_000
+    eval_seed: int = 0
+
+    def __post_init__(self) -> None:
+        agents = tuple(self.num_agents)
+        if not agents or any(
+            isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1 for n in agents
+        ):
+            raise ValueError(f"num_agents must be integers >= 1, got {self.num_agents!r}")
+        if len(set(agents)) != len(agents):
+            raise ValueError(f"num_agents must be distinct, got {self.num_agents!r}")
+        cells = self.height * self.width
+        if max(agents) > cells // 2:
+            raise ValueError(
+                f"num_agents={max(agents)} is too many for a {self.height}x{self.width} grid"
+                f" (at most {cells // 2}, half its cells)"
+            )
+        seeds = tuple(self.seeds)
+        if (
+            not seeds
+            or len(set(seeds)) != len(seeds)
+            or any(
+                isinstance(s, bool) or not isinstance(s, (int, np.integer)) or s < 0 for s in seeds
+            )
+        ):
+            raise ValueError(f"seeds must be distinct integers >= 0, got {self.seeds!r}")
+        for name in ("num_maps", "train_env_steps"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+        if self.knowledge not in ("private", "shared"):
+            raise ValueError(f"knowledge must be 'private' or 'shared', got {self.knowledge!r}")
+        if "T100" not in self.budgets or any(b not in BUDGETS for b in self.budgets):
+            raise ValueError(
+                f"budgets must be among {BUDGETS} and include 'T100', got {self.budgets}"
+            )
+        if not isinstance(self.ga, GAConfig) or self.ga.fitness != "rollout":
+            raise ValueError("ga must be a GAConfig with fitness='rollout'")
+        if not isinstance(self.dqn, DQNConfig):
+            raise ValueError(f"dqn must be a DQNConfig, got {type(self.dqn).__name__}")
+        object.__setattr__(self, "num_agents", tuple(int(n) for n in agents))
+        object.__setattr__(self, "seeds", tuple(int(s) for s in seeds))
+        object.__setattr__(self, "budgets", tuple(self.budgets))
+        for n in self.num_agents:
+            self.dqn_config(n)  # a budget too small for one chunk fails here, not after the GA
+
+    @property
+    def map_family(self) -> MapFamily:
+        """The study's maps (family, H, W, density)."""
+        return MapFamily(self.family, self.height, self.width, self.density)
+
+    def dqn_config(self, num_agents: int) -> DQNConfig:
+        """Stage 2 config for n agents (``total_env_steps`` scaled, whole chunks)."""
+        return self.dqn.with_env_steps(self.train_env_steps / num_agents**TRAIN_ENV_STEPS_EXPONENT)
+
+    def ga_config(self, num_agents: int) -> GAConfig:
+        """Stage 1 config for n agents (k(n), the GA horizon)."""
+        k = waypoints_for(num_agents, self.height, self.width)
+        horizon = ga_horizon(
+            num_agents, self.height, self.width, self.density, self.ga.rollout_steps
+        )
+        return self.ga.replace(num_waypoints=k, rollout_steps=horizon)
+
+    def to_dict(self) -> dict[str, Any]:
+        out = dataclasses.asdict(self)
+        out["ga"] = dataclasses.asdict(self.ga)
+        out["dqn"] = self.dqn.to_dict()
+        out["num_agents"] = list(self.num_agents)
+        out["seeds"] = list(self.seeds)
+        out["budgets"] = list(self.budgets)
+        return out
+
+
+def quick_config(**overrides: Any) -> ReproduceConfig:
+    """The ``--quick`` study: n = 1, 3, 5, 2 seeds, 100 maps, a small GA, short training.
+
+    A first look in a few minutes; its learned methods are far from converged (see the full run).
+    """
+    settings: dict[str, Any] = dict(
+        num_agents=(1, 3, 5),
+        seeds=(0, 1),
+        num_maps=100,
+        ga=GAConfig(population_size=8, generations=4, num_maps=2, rollout_steps=100),
+        dqn=DQNConfig(chunk_iterations=100, learning_starts=5_000, epsilon_decay_steps=100_000),
+        train_env_steps=600_000,
+    )
+    settings.update(overrides)
+    return ReproduceConfig(**settings)
+
+
+# ------------------------------------------------------------------------------------ pieces
+
+
+class _Parts:
+    """One pickle per finished piece in ``out/parts`` (written atomically), for ``--resume``."""
+
+    def __init__(self, out: Path):
+        self.dir = out / "parts"
+        self.dir.mkdir(parents=True, exist_ok=True)
+
+    def path(self, name: str) -> Path:
+        return self.dir / f"{name}.pkl"
+
+    def get(self, name: str) -> Any:
+        path = self.path(name)
+        if not path.exists():
+            return None
+        with open(path, "rb") as f:
+            return pickle.load(f)
+
+    def put(self, name: str, value: Any) -> Any:
+        atomic_write_bytes(self.path(name), pickle.dumps(value, protocol=pickle.HIGHEST_PROTOCOL))
+        return value
+
+
+@dataclasses.dataclass
+class ReproduceResult:
+    """Everything the study made (``write_outputs`` turns it into files)."""
+
+    config: ReproduceConfig
+    results: list[EvalResult]
+    ga_stages: dict[int, GAStage]
+    params: dict[tuple[str, int], Any]  # (method, n) -> Q-network params with a seed axis
+    meta: dict[str, Any]
+
+    def result(self, method: str, num_agents: int) -> EvalResult:
+        for r in self.results:
+            if r.method == method and r.num_agents == num_agents:
+                return r
+        raise KeyError(f"no result for method={method!r}, num_agents={num_agents}")
+
+    def rows(self) -> list[dict[str, Any]]:
+        rows = result_rows(self.results)
+        for row in rows:
+            row["ci_over"] = "seeds" if row["method"] in LEARNED else "maps"
+        return rows
+
+
+def run_reproduce(
+    config: ReproduceConfig,
+    out: str | Path,
+    *,
+    resume: bool = False,
+    progress: bool = True,
+    cache_dir: str | Path | None = None,
+    log: Callable[[str], None] | None = None,
+    mesh: Any = None,
+    should_stop: Callable[[], bool] | None = None,
+    keep_checkpoints: bool = False,
+) -> ReproduceResult:
+    """Runs the study into ``out`` (pieces in ``out/parts``; see the module docstring).
+
+    Args:
+      config: what to run.
+      out: the results folder (must exist; the CLI checks it may be written).
+      resume: reuse finished pieces in ``out/parts`` and resume training from its checkpoints;
+        the saved config must equal ``config``.
+      progress: rich progress bars.
+      cache_dir: held-out map cache (default ``$JAXGEN_CACHE_DIR/mapsets``).
+      log: called with one line per finished piece (default: the progress console).
+      mesh: a ``jaxgen.distributed.make_mesh`` mesh: training seeds are split across its devices
+        (the numbers do not depend on it, up to float32 round-off).
+      should_stop: read before every piece and at every training chunk boundary (e.g.
+        ``jaxgen._signals.StopRequest``); when True the run keeps what it has (finished pieces,
+        a training checkpoint) and raises ``jaxgen._signals.Interrupted``.
+      keep_checkpoints: keep each training piece's orbax checkpoints (``parts/ckpt-*``) after
+        the piece is stored; by default they are deleted then (the piece holds the result).
+
+    Raises:
+      ValueError: ``resume`` with a different saved config, or pieces left from another run
+        without ``resume``.
+    """
+    wall_start = time.perf_counter()
+    out = Path(out)
+    _check_saved_config(config, out, resume)
+    maps, map_meta, sha256 = config.map_family.heldout(config.num_maps, cache_dir)
+    run = _Run(config, out, maps, sha256, resume, progress, log, mesh, should_stop)
+    with PieceProgress(progress, float(len(config.num_agents) * 6)) as run.bar:
+        for n in config.num_agents:
+            run.agent_count(n, keep_checkpoints)
+    ordered = [run.results[m, n] for m in METHODS for n in config.num_agents]
+    meta = _meta(config, run, sha256, map_meta, resume)
+    meta["wall_time_s"] = time.perf_counter() - wall_start
+    params = {k: v["params"] for k, v in run.trained.items()}
+    return ReproduceResult(config, ordered, run.ga_stages, params, meta)
+
+
+def _check_saved_config(config: ReproduceConfig, out: Path, resume: bool) -> None:
+    """Writes ``parts/config.json``, or checks that a resumed run has the same config."""
+    config_path = out / "parts" / "config.json"
+    config_json = json.dumps(json_safe(config.to_dict()), sort_keys=True)
+    if config_path.exists():
+        if not resume:
+            raise ValueError(f"{out} holds pieces of an earlier run; pass resume to continue it")
+        if config_path.read_text() != config_json:
+            raise ValueError(
+                f"{out} holds a run with another config; resume needs the same options"
+                f" (saved: {config_path})"
+            )
+    else:
+        atomic_write_text(config_path, config_json)
+
+
+class _Run:
+    """The state of one study run: finished pieces (stored in ``out/parts`` as they finish, and
+    reused on resume), their timings, and the results so far."""
+
+    def __init__(self, config, out, maps, sha256, resume, progress, log, mesh, should_stop):
+        self.config, self.out, self.maps, self.sha256 = config, out, maps, sha256
+        self.resume, self.progress, self.log = resume, progress, log
+        self.mesh, self.should_stop = mesh, should_stop
+        self.parts = _Parts(out)
+        self.bar: PieceProgress | None = None
+        self.results: dict[tuple[str, int], EvalResult] = {}
+        self.ga_stages: dict[int, GAStage] = {}
+        self.trained: dict[tuple[str, int], Any] = {}
+        # Seconds per piece, kept in parts/ so that a resumed run still reports what each
+        # reused piece took when it was computed.
+        self.timings_path = out / "parts" / "timings.json"
+        exists = resume and self.timings_path.exists()
+        self.saved_timings = json.loads(self.timings_path.read_text()) if exists else {}
+        self.timings: dict[str, float] = {}
+        self.reused: list[str] = []
+
+    def piece(self, name: str, n: int, fn: Callable[[], Any]) -> Any:
+        """``fn()``'s value, computed and stored, or (on resume) read back from ``parts``."""
+        tag = f"{name}-n{n}"
+        value = self.parts.get(tag) if self.resume else None
+        if value is None and self.should_stop is not None and self.should_stop():
+            raise Interrupted(f"interrupted before n={n} {name}; finished pieces are kept")
+        if value is None:
+            self.bar.start(f"n={n} {name}")
+            t0 = time.perf_counter()
+            value = self.parts.put(tag, fn())
+            self.timings[tag] = self.saved_timings[tag] = time.perf_counter() - t0
+            atomic_write_text(self.timings_path, json.dumps(self.saved_timings, indent=1) + "\n")
+            text = _describe(name, n, value, self.timings[tag])
+        else:
+            self.timings[tag] = float(self.saved_timings.get(tag, 0.0))
+            self.reused.append(tag)
+            text = f"n={n} {name}: reused from {self.parts.path(tag).name}"
+        self.bar.done(1.0, text)
+        if self.log is not None:
+            self.log(text)
+        return value
+
+    def agent_count(self, n: int, keep_checkpoints: bool) -> None:
+        """The six pieces of one n: baselines, GA search, GA-only, and per learned method its
+        training and its evaluation."""
+        config = self.config
+        family = config.map_family
+        ev = methods.Evaluation(
+            self.maps, self.sha256, family.params, n, config.knowledge, config.eval_seed,
+            config.budgets,
+            {"study": "reproduce", "family": config.family, "density": config.density},
+        )  # fmt: skip
+        for method, result in self.piece("baselines", n, lambda: _baselines(ev)).items():
+            self.results[method, n] = result
+        ga_config = config.ga_config(n)
+        env_wp, _ = follower(config.height, config.width, n, ga_config.num_waypoints,
+                             config.knowledge)  # fmt: skip
+        # Every seed's GA scores on seeds[0]'s training maps (as the committed results do).
+        fitness_fn = rollout_fitness(env_wp, ga_config, config.seeds[0], family)
+        stage = self.piece("ga_search", n,
+                           lambda: run_ga_stage(fitness_fn, ga_config, config.seeds, n))  # fmt: skip
+        self.ga_stages[n] = stage
+        self.results["ga", n] = self.piece(
+            "ga", n, lambda: methods.ga(ev, stage.best, config.seeds)
+        )
+        env, _, _ = controllers(config.height, config.width, n, config.knowledge)
+        for method, env_m in (("ddqn", env), ("ga_ddqn", env_wp)):
+            ckpt = self.out / "parts" / f"ckpt-{method}-n{n}"
+            train = functools.partial(self.train, method, env_m, n, ckpt, fitness_fn, stage)
+            training = self.piece(f"train_{method}", n, train)
+            if not keep_checkpoints:  # the stored piece holds the trained parameters
+                shutil.rmtree(ckpt, ignore_errors=True)
+            self.trained[method, n] = training
+            evaluate = functools.partial(
+                methods.learned, ev, method, env_m, config.dqn_config(n), training["params"],
+                config.seeds, None if method == "ddqn" else stage.best,
+                train_env_steps_per_seed=training["env_steps"], train_run_s=training["run_s"],
+            )  # fmt: skip
+            self.results[method, n] = self.piece(method, n, evaluate)
+
+    def train(self, method, env, n, ckpt, fitness_fn, stage) -> dict[str, Any]:
+        """Trains ``ddqn`` (no waypoints) or ``ga_ddqn`` (each seed's W*) for every seed."""
+        config, t0 = self.config, time.perf_counter()
+        options = dict(
+            env_params=config.map_family.params, checkpoint_dir=ckpt, resume=True,
+            progress=self.progress, mesh=self.mesh, should_stop=self.should_stop,
+            checkpoint_interval_s=60.0,
+        )  # fmt: skip
+        dqn_config = config.dqn_config(n)
+        if method == "ddqn":
+            tr = run_training(env, dqn_config, config.seeds, tag={"method": "ddqn"}, **options)
+        else:
+            tr = run_hybrid(env, config.ga_config(n), dqn_config, fitness_fn, config.seeds,
+                            ga_stage=stage, **options).training  # fmt: skip
+        return {
+            "params": jax.device_get(tr.params),
+            "env_steps": tr.env_steps,
+            "compile_s": tr.compile_s,
+            "run_s": tr.run_s,
+            "env_steps_per_s": tr.env_steps * len(config.seeds) / max(tr.run_s, 1e-9),
+            "final_train_coverage": np.asarray(tr.metrics["episode_coverage"][-1]),
+            "wall_time_s": time.perf_counter() - t0,
+        }
+
+
+def _baselines(ev: methods.Evaluation) -> dict[str, EvalResult]:
+    found = {
+        "random_walk": methods.random_walk(ev),
+        "random_waypoints": methods.random_waypoints(ev),
+        "greedy": methods.greedy(ev),
+    }
+    found["lower_bound"] = methods.lower_bound(found["random_walk"], ev.key)
+    return found
+
+
+def _meta(config: ReproduceConfig, run: _Run, sha256: str, map_meta: dict, resume: bool) -> dict:
+    """``results.json``'s ``meta`` (without the total wall time)."""
+    agents = config.num_agents
+    return {
+        "schema": RESULTS_SCHEMA,
+        "command": "reproduce",
+        "config": config.to_dict(),
+        "seeds": list(config.seeds),
+        "eval_seed": config.eval_seed,
+        "map_set_sha256": sha256,
+        "map_set": map_meta,
+        "num_maps": config.num_maps,
+        "knowledge": config.knowledge,
+        "waypoint_protocol": WAYPOINT_PROTOCOL,
+        "num_waypoints": {str(n): waypoints_for(n, config.height, config.width) for n in agents},
+        "ga_horizon": {str(n): config.ga_config(n).rollout_steps for n in agents},
+        "train_env_steps_per_seed": {str(n): config.dqn_config(n).env_steps for n in agents},
+        "training": {
+            f"{m}-n{n}": {k: v for k, v in t.items() if k != "params"}
+            for (m, n), t in run.trained.items()
+        },
+        "ga": {str(n): s.to_dict() for n, s in run.ga_stages.items()},
+        "piece_wall_time_s": run.timings,  # reused pieces: the time they took when computed
+        "pieces_reused": run.reused,
+        "study_time_s": sum(run.timings.values()),
+        "resumed": resume,
+        "ci": "95% bootstrap; over seeds for ga, ddqn, ga_ddqn; over maps for the others",
+        "q_policy": "greedy (epsilon 0), invalid moves masked",
+        "paper_table1": {
+            "coverage_T100_range_over_n_1_to_5": {m: list(v) for m, v in PAPER_TABLE1.items()},
+            "note": "the paper's numbers (ranges over n = 1..5), not ours",
+        },
+        "jaxgen_version": jaxgen_version,
+        "jax_version": jax.__version__,
+        "backend": jax.default_backend(),
+    }
+
+
+def _describe(name: str, n: int, value: Any, seconds: float) -> str:
+    if isinstance(value, EvalResult):
+        s = value.summary["T100"]
+        return (
+            f"n={n} {name}: coverage@T100 {s.coverage_mean:.1f}% [{s.coverage_ci[0]:.1f},"
+            f" {s.coverage_ci[1]:.1f}] ({seconds:.1f} s)"
+        )
+    if isinstance(value, dict) and "random_walk" in value:
+        text = ", ".join(
+            f"{m} {r.summary['T100'].coverage_mean:.1f}%"
+            for m, r in value.items()
+            if m != "lower_bound"
+        )
+        return f"n={n} baselines: {text} ({seconds:.1f} s)"
+    if isinstance(value, GAStage):
+        return f"n={n} GA: best training fitness {value.best_fitness.mean():.3f} ({seconds:.1f} s)"
+    if isinstance(value, dict) and "env_steps" in value:
+        return (
+            f"n={n} {name}: {value['env_steps']} env steps/seed,"
+            f" {value['env_steps_per_s']:.0f} env-steps/s ({seconds:.1f} s)"
+        )
+    return f"n={n} {name} ({seconds:.1f} s)"

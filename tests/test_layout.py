@@ -1,0 +1,44 @@
+"""The package's layout rules that import-linter does not check: no module imports another
+module's private name (``from jaxgen.x import _name``), and no import cycle (also checked by the
+layers contract that ``scripts/test`` runs with ``lint-imports``)."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+PACKAGE = Path(__file__).resolve().parents[1] / "jaxgen"
+
+
+def _imports(path: Path):
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("jaxgen"):
+            yield node.module, [alias.name for alias in node.names], node.lineno
+
+
+def test_no_module_imports_a_private_name_of_another_module() -> None:
+    found = []
+    for path in sorted(PACKAGE.rglob("*.py")):
+        for module, names, line in _imports(path):
+            private = [n for n in names if n.startswith("_") and not n.startswith("__")]
+            if private:
+                found.append(
+                    f"{path.relative_to(PACKAGE.parent)}:{line}: from {module} import {private}"
+                )
+    assert not found, "\n".join(found)
+
+
+def test_the_layers_contract_lists_every_subpackage() -> None:
+    tomllib = pytest.importorskip("tomllib")  # Python >= 3.11
+
+    contract = tomllib.loads((PACKAGE.parent / "pyproject.toml").read_text())["tool"][
+        "importlinter"
+    ]
+    layers = {m.strip() for layer in contract["contracts"][0]["layers"] for m in layer.split("|")}
+    modules = {
+        f"jaxgen.{p.stem}" for p in PACKAGE.glob("*.py") if p.stem not in ("__init__", "__main__")
+    }
+    packages = {f"jaxgen.{p.parent.name}" for p in PACKAGE.glob("*/__init__.py")}
+    assert modules | packages == layers, (modules | packages) ^ layers
