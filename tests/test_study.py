@@ -1,15 +1,20 @@
-"""The baseline study: every method per n, sane ranges, LB <= greedy makespan, determinism, script."""
+"""The baseline study: every method per n, sane ranges, LB <= greedy makespan, rows recomputed
+independently, script."""
 
 import json
 import os
 import subprocess
 import sys
-from dataclasses import asdict
+import zlib
 from pathlib import Path
 
+import jax
 import numpy as np
 import pytest
 
+from jaxgen.baselines import greedy_frontier, waypoint_follower
+from jaxgen.env import EnvParams, GridCoverage
+from jaxgen.evaluate import build_map_set, evaluate_policy
 from jaxgen.experiments import MapFamily, run_baselines, waypoints_for
 from jaxgen.experiments.baselines import METHODS
 from jaxgen.ga import GAConfig
@@ -85,17 +90,29 @@ def test_lower_bound_below_greedy_makespan_on_every_covered_map(study):
         assert lb.meta["lb_mean"] == pytest.approx(float(np.mean(lb.lower_bound)))
 
 
-def test_same_seed_same_numbers(study, cache_dir):
-    again = _run(cache_dir)
-    assert again.map_set_sha256 == study.map_set_sha256
-    for a, b in zip(study.results, again.results, strict=True):
-        assert (a.method, a.num_agents) == (b.method, b.num_agents)
-        np.testing.assert_array_equal(a.coverage_curve, b.coverage_curve)
-        for name in a.budgets:
-            np.testing.assert_equal(asdict(a.summary[name]), asdict(b.summary[name]))
-            np.testing.assert_array_equal(a.per_map[name].coverage, b.per_map[name].coverage)
+def test_rows_are_evaluate_policy_with_the_documented_maps_and_key(study):
+    # Recomputed without the study's code: the first N held-out maps of seed 0 (build_map_set),
+    # the shared key fold_in(fold_in(key(0), crc32("eval")), n), the follower on the reported
+    # GA plan W* and the greedy planner. A wrong key, map set or plan changes the per-map numbers.
+    maps, _ = build_map_set("random", H, W, 0.2, seed=0, num_maps=N_MAPS)
+    params = EnvParams(obstacle_density=0.2, max_steps=100)
     for n in AGENTS:
-        np.testing.assert_array_equal(study.ga_stages[n].best, again.ga_stages[n].best)
+        key = jax.random.fold_in(jax.random.fold_in(jax.random.key(0), zlib.crc32(b"eval")), n)
+        (plan,) = np.asarray(study.ga_stages[n].best)  # one seed: W* is int32[k, 2]
+        env_wp = GridCoverage(H, W, n, num_waypoints=len(plan))
+        plain = GridCoverage(H, W, n)
+        expected = {
+            "ga": evaluate_policy(env_wp, waypoint_follower(env_wp), maps, params, key, plan),
+            "greedy": evaluate_policy(plain, greedy_frontier(plain), maps, params, key),
+        }
+        for method, want in expected.items():
+            got = study.result(method, n)
+            for name in ("T100", "T25"):
+                np.testing.assert_allclose(
+                    got.per_map[name].coverage, want.per_map[name].coverage, rtol=1e-6,
+                    err_msg=f"{method} n={n} {name}",
+                )  # fmt: skip
+            np.testing.assert_array_equal(got.lower_bound, want.lower_bound)
 
 
 def test_waypoint_rule_and_validation():

@@ -154,7 +154,10 @@ def _match(cost: jax.Array) -> jax.Array:
 def make_planner(
     env: GridCoverage, follow_waypoints: bool, unstick_prob: float = 0.5, name: str | None = None
 ) -> Policy:
-    """Builds the greedy frontier (``follow_waypoints=False``) or the waypoint follower."""
+    """Builds the greedy frontier (``follow_waypoints=False``) or the waypoint follower.
+
+    (A factory of the nested pure ``init`` / ``act`` over the static env, hence longer than 60
+    lines; the BFS helpers it calls are module-level functions.)"""
     if not 0.0 <= unstick_prob <= 1.0:
         raise ValueError(f"unstick_prob must be in [0, 1], got {unstick_prob!r}")
     h, w, n = env.height, env.width, env.num_agents

@@ -141,7 +141,7 @@ def _render_policy(name: str, env: GridCoverage):
 
 
 def run_demo(args: argparse.Namespace) -> int:
-    """The ``demo`` command; raises ``UsageError`` for bad input."""
+    """The ``demo`` and ``render`` commands; raises ``UsageError`` for bad input."""
     from rich.console import Console
 
     from jaxgen.env import render
@@ -154,53 +154,60 @@ def run_demo(args: argparse.Namespace) -> int:
     )
     started = time.perf_counter()
     key_map, key_rollout = jax.random.split(jax.random.key(args.seed))
-    try:
-        extra = {"min_reachable_cells": args.agents} if args.map == "random" else {}
-        generator = make_generator(args.map, args.height, args.width, **extra)
-        policy_name = getattr(args, "policy", "random_walk")
-        k = 0
-        if policy_name == "random_waypoints":
-            from jaxgen.experiments import waypoints_for
-
-            k = waypoints_for(args.agents, args.height, args.width)
-        env = GridCoverage(
-            args.height,
-            args.width,
-            args.agents,
-            num_waypoints=k,
-            max_steps=args.steps,
-            knowledge=args.knowledge,
-            map_generator=generator,
-        )
-        policy = _render_policy(policy_name, env)
-        params = env.default_params.replace(obstacle_density=args.density)
-        env.validate_params(params)
-    except ValueError as err:  # the library names the bad value; say which option set it
-        raise UsageError(with_option(str(err))) from None
+    env, generator, policy, params = _episode_setup(args)
     prepare_out(out, args.force)
     console = Console()
     # The env's constructor has already checked that its maps have room for the agents.
     with console.status(f"Drawing a {args.map} map..."):
         grid_map = jax.jit(generator)(key_map, params)
     rollout = make_rollout(env, policy, args.steps, record_states=True)
-
     with console.status(f"Compiling a {args.steps}-step rollout..."):
         t0 = time.perf_counter()
         compiled = jax.jit(rollout).lower(key_rollout, grid_map, params).compile()
-        compile_s = time.perf_counter() - t0
+        timings = {"compile_s": time.perf_counter() - t0}
     with console.status(f"Rolling out {args.steps} steps..."):
         t0 = time.perf_counter()
         state, _, trace = jax.block_until_ready(compiled(key_rollout, grid_map, params))
-        run_s = time.perf_counter() - t0
-    states = trace.states
-
-    final = jax.tree.map(lambda x: x[-1], states)
-    full = jnp.all(states.covered | states.obstacles, axis=(-2, -1))  # (T,)
+        timings["run_s"] = time.perf_counter() - t0
+    final = jax.tree.map(lambda x: x[-1], trace.states)
     with console.status("Writing episode.png and episode.gif..."):
         render.save_png(final, out / "episode.png")
-        frames = _gif_frames(state, states)
+        frames = _gif_frames(state, trace.states)
         render.animate(frames, out / "episode.gif", fps=args.fps)
-    summary = {
+    timings["wall_time_s"] = time.perf_counter() - started
+    summary = _summary(args, env, trace, int(frames.time.shape[0]), timings, out)
+    atomic_write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
+    console.print(_summary_table(summary))
+    return 0
+
+
+def _episode_setup(args: argparse.Namespace) -> tuple[Any, Any, Any, Any]:
+    """(env, map generator, policy, env params) of the options; ``UsageError`` names the option."""
+    try:
+        extra = {"min_reachable_cells": args.agents} if args.map == "random" else {}
+        generator = make_generator(args.map, args.height, args.width, **extra)
+        k = 0
+        if args.policy == "random_waypoints":
+            from jaxgen.experiments import waypoints_for
+
+            k = waypoints_for(args.agents, args.height, args.width)
+        env = GridCoverage(
+            args.height, args.width, args.agents, num_waypoints=k, max_steps=args.steps,
+            knowledge=args.knowledge, map_generator=generator,
+        )  # fmt: skip
+        params = env.default_params.replace(obstacle_density=args.density)
+        env.validate_params(params)
+    except ValueError as err:  # the library names the bad value; say which option set it
+        raise UsageError(with_option(str(err))) from None
+    return env, generator, _render_policy(args.policy, env), params
+
+
+def _summary(args, env, trace, gif_frames: int, timings: dict, out: Path) -> dict[str, Any]:
+    """summary.json: the config, the episode's numbers and where the files are."""
+    states = trace.states
+    final = jax.tree.map(lambda x: x[-1], states)
+    full = jnp.all(states.covered | states.obstacles, axis=(-2, -1))  # (T,)
+    return {
         "command": args.command,
         "seed": args.seed,
         "jaxgen_version": jaxgen.__version__,
@@ -221,7 +228,7 @@ def run_demo(args: argparse.Namespace) -> int:
         },
         "map_family": args.map,
         "knowledge": args.knowledge,
-        "policy": policy_name,
+        "policy": args.policy,
         "steps": args.steps,
         "coverage_percent": round(float(jaxgen.coverage(final)) * 100.0, 4),
         "coverable_cells": int(final.num_coverable),
@@ -231,16 +238,11 @@ def run_demo(args: argparse.Namespace) -> int:
         "overlap": int(jnp.sum(final.overlap)),
         "overlap_per_agent": [int(c) for c in final.overlap],
         "team_return": float(jnp.sum(trace.reward)),
-        "gif_frames": int(frames.time.shape[0]),
-        "compile_s": round(compile_s, 4),
-        "run_s": round(run_s, 4),
-        "wall_time_s": round(time.perf_counter() - started, 4),
+        "gif_frames": gif_frames,
+        **{name: round(seconds, 4) for name, seconds in timings.items()},
         "out": str(out),
         "files": ["episode.png", "episode.gif", "summary.json"],
     }
-    atomic_write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
-    console.print(_summary_table(summary))
-    return 0
 
 
 # ---------------------------------------------------------------------------------------- parser

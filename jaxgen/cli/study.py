@@ -51,6 +51,8 @@ EVALUATE_METHODS = ("random_walk", "random_waypoints", "greedy", "policy")
 
 
 def add_commands(commands: Any) -> None:
+    """The parsers of reproduce, evaluate and ga (longer than 60 lines: one flat block of
+    argparse declarations per command)."""
     fmt = HelpFormatter
 
     rep = commands.add_parser(
@@ -122,49 +124,7 @@ def add_commands(commands: Any) -> None:
 
 def run_reproduce(args: argparse.Namespace) -> int:
     start_hosts("reproduce")
-    from jaxgen.experiments import ReproduceConfig, quick_config
-
-    base = quick_config() if args.quick else ReproduceConfig()
-    if args.agents is None:
-        args.agents = list(base.num_agents)
-    agents = check_common(args)
-    check_seeds(args.seeds)
-    for name in ("train_steps", "ga_population", "ga_generations", "ga_maps", "num_envs"):
-        positive("--" + name.replace("_", "-"), getattr(args, name))
-    if args.ga_generations is not None and args.ga_generations < 1:
-        raise UsageError(f"--ga-generations must be >= 1, got {args.ga_generations}")
-    if args.resume and args.force:
-        raise UsageError("--resume and --force exclude each other")
-    if args.resume and not args.out:
-        raise UsageError("--resume needs --out (the folder of the run to continue)")
-
-    try:
-        ga = base.ga
-        if args.ga_population is not None:
-            ga = ga.replace(population_size=args.ga_population)
-        if args.ga_generations is not None:
-            ga = ga.replace(generations=args.ga_generations)
-        if args.ga_maps is not None:
-            ga = ga.replace(num_maps=args.ga_maps)
-        dqn = base.dqn
-        if args.num_envs is not None:
-            dqn = dataclasses.replace(dqn, num_envs=args.num_envs, pool_size=max(args.num_envs, 8))
-        config = dataclasses.replace(
-            base,
-            num_agents=agents,
-            seeds=tuple(args.seeds) if args.seeds else base.seeds,
-            num_maps=args.maps or base.num_maps,
-            knowledge=args.knowledge,
-            height=args.height,
-            width=args.width,
-            density=args.density,
-            ga=ga,
-            dqn=dqn,
-            train_env_steps=args.train_steps or base.train_env_steps,
-        )
-    except ValueError as err:
-        raise UsageError(str(err)) from None
-
+    config = _reproduce_config(args)
     mesh = mesh_of(args, len(config.seeds))
     tag = ("quick-" if args.quick else "") + f"seed{config.seeds[0]}"
     out = out_folder(args, "reproduce", tag)
@@ -212,6 +172,53 @@ def run_reproduce(args: argparse.Namespace) -> int:
         soft_wrap=True,
     )
     return 0
+
+
+def _reproduce_config(args: argparse.Namespace) -> Any:
+    """The ``ReproduceConfig`` of the options (the full study, or ``--quick``, overridden)."""
+    from jaxgen.experiments import ReproduceConfig, quick_config
+
+    base = quick_config() if args.quick else ReproduceConfig()
+    if args.agents is None:
+        args.agents = list(base.num_agents)
+    agents = check_common(args)
+    check_seeds(args.seeds)
+    for name in ("train_steps", "ga_population", "ga_generations", "ga_maps", "num_envs"):
+        positive("--" + name.replace("_", "-"), getattr(args, name))
+    if args.ga_generations is not None and args.ga_generations < 1:
+        raise UsageError(f"--ga-generations must be >= 1, got {args.ga_generations}")
+    if args.resume and args.force:
+        raise UsageError("--resume and --force exclude each other")
+    if args.resume and not args.out:
+        raise UsageError("--resume needs --out (the folder of the run to continue)")
+
+    try:
+        ga = base.ga
+        if args.ga_population is not None:
+            ga = ga.replace(population_size=args.ga_population)
+        if args.ga_generations is not None:
+            ga = ga.replace(generations=args.ga_generations)
+        if args.ga_maps is not None:
+            ga = ga.replace(num_maps=args.ga_maps)
+        dqn = base.dqn
+        if args.num_envs is not None:
+            dqn = dataclasses.replace(dqn, num_envs=args.num_envs, pool_size=max(args.num_envs, 8))
+        config = dataclasses.replace(
+            base,
+            num_agents=agents,
+            seeds=tuple(args.seeds) if args.seeds else base.seeds,
+            num_maps=args.maps or base.num_maps,
+            knowledge=args.knowledge,
+            height=args.height,
+            width=args.width,
+            density=args.density,
+            ga=ga,
+            dqn=dqn,
+            train_env_steps=args.train_steps or base.train_env_steps,
+        )
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+    return config
 
 
 def _clear_reproduce(out: Path) -> None:

@@ -9,6 +9,7 @@ import json
 import math
 import shutil
 import time
+from pathlib import Path
 from typing import Any
 
 from jaxgen.cli._common import (
@@ -77,32 +78,13 @@ def add_commands(commands: Any) -> None:
 
 
 def run_train(args: argparse.Namespace) -> int:
-    (n,) = check_common(args)
-    check_seeds(args.seeds)
-    positive("--train-steps", args.train_steps)
-    positive("--num-envs", args.num_envs)
-    if not (args.checkpoint_every > 0 and math.isfinite(args.checkpoint_every)):
-        raise UsageError(
-            f"--checkpoint-every must be a number of seconds > 0, got {args.checkpoint_every}"
-        )
-    if args.resume and not args.out:
-        raise UsageError("--resume needs --out (the folder of the run to continue)")
-    if args.resume and args.force:
-        raise UsageError("--resume and --force exclude each other")
-    if host_variables() and not args.out:
-        raise UsageError("a multi-host run needs --out (one folder that every host sees)")
+    (n,) = _check_train_args(args)
     hosts = start_hosts("train")  # before any other JAX call
 
     import jax
 
     from jaxgen.distributed import is_main_process
-    from jaxgen.dqn import (
-        DQNConfig,
-        StopRequest,
-        TrainingInterrupted,
-        latest_checkpoint,
-        save_policy,
-    )
+    from jaxgen.dqn import DQNConfig, StopRequest, TrainingInterrupted
     from jaxgen.env import EnvParams
 
     try:
@@ -120,33 +102,7 @@ def run_train(args: argparse.Namespace) -> int:
     mesh = mesh_of(args, len(args.seeds))
     main = is_main_process()  # process 0 prepares the folder and writes the results
     out = out_folder(args, "train", f"n{n}-seed{args.seeds[0]}")
-    checkpoints = out / "checkpoints"
-    resumed = None
-    if args.resume:
-        resumed = latest_checkpoint(checkpoints)
-        if resumed is None:
-            raise UsageError(
-                f"--resume: nothing to resume in {out} (no checkpoint in {checkpoints}; a completed"
-                " run keeps none unless --keep-checkpoints)"
-            )
-    problem = None
-    if not args.resume and main:
-        try:
-            prepare_out(out, args.force)
-            if args.force:  # --force replaces what an earlier train wrote (and only that)
-                shutil.rmtree(checkpoints, ignore_errors=True)
-        except UsageError as err:
-            problem = err
-    if hosts:  # every process learns whether process 0 could prepare the folder (and waits)
-        import numpy as np
-        from jax.experimental import multihost_utils
-
-        ready = multihost_utils.broadcast_one_to_all(np.int32(problem is None))
-        if problem is None and not int(ready):
-            problem = UsageError(f"--out {out}: process 0 could not prepare it (see its error)")
-    if problem is not None:
-        raise problem
-    show = not args.no_progress and main
+    resumed = _prepare_folder(args, out, main, hosts)
     console = make_console()
     if main:
         _say_budget(console, args.train_steps, dqn)
@@ -156,7 +112,6 @@ def run_train(args: argparse.Namespace) -> int:
                 f"resuming from {steps:,} env steps per seed (chunk {resumed} of {dqn.num_chunks})"
             )
     params = EnvParams(obstacle_density=float(args.density), max_steps=100)
-    seeds = tuple(args.seeds)
     started = time.perf_counter()
     extra: dict[str, Any] = {}
     # Ctrl-C / SIGTERM set a flag that the loop reads at chunk boundaries (see jaxgen._signals).
@@ -164,27 +119,97 @@ def run_train(args: argparse.Namespace) -> int:
     # run keeps the default handlers.
     stop = StopRequest("saving at the next chunk boundary")
     training_options = dict(
-        checkpoint_dir=checkpoints, resume=args.resume, progress=show, mesh=mesh,
-        checkpoint_interval_s=args.checkpoint_every, should_stop=None if hosts else stop,
+        checkpoint_dir=out / "checkpoints", resume=args.resume, progress=not args.no_progress and main,
+        mesh=mesh, checkpoint_interval_s=args.checkpoint_every, should_stop=None if hosts else stop,
     )  # fmt: skip
     try:
         with contextlib.nullcontext() if hosts else stop:
-            result, waypoints, env = _train(args, n, dqn, seeds, params, extra, training_options)
+            trained = _train(args, n, dqn, tuple(args.seeds), params, extra, training_options)
     except TrainingInterrupted as err:
         say_interrupted(err, args, out)
         return 130
     if not main:
         return 0  # every process holds the same result; process 0 writes it
+    summary = _write(args, out, dqn, n, *trained, extra, started)
+    console.print(
+        f"trained {len(args.seeds)} seed(s), {summary['env_steps_per_seed']:,} env steps each,"
+        f" {summary['env_steps_per_s']:,.0f} env-steps/s -> {out}",
+        soft_wrap=True,
+    )
+    return 0
+
+
+def _check_train_args(args: argparse.Namespace) -> tuple[int, ...]:
+    agents = check_common(args)
+    check_seeds(args.seeds)
+    positive("--train-steps", args.train_steps)
+    positive("--num-envs", args.num_envs)
+    if not (args.checkpoint_every > 0 and math.isfinite(args.checkpoint_every)):
+        raise UsageError(
+            f"--checkpoint-every must be a number of seconds > 0, got {args.checkpoint_every}"
+        )
+    if args.resume and not args.out:
+        raise UsageError("--resume needs --out (the folder of the run to continue)")
+    if args.resume and args.force:
+        raise UsageError("--resume and --force exclude each other")
+    if host_variables() and not args.out:
+        raise UsageError("a multi-host run needs --out (one folder that every host sees)")
+    return agents
+
+
+def _prepare_folder(args: argparse.Namespace, out: Path, main: bool, hosts: bool) -> int | None:
+    """Checks ``--resume`` (returns the chunks of its checkpoint) or prepares ``--out`` on
+    process 0; with several hosts every process learns whether that worked (and waits)."""
+    from jaxgen.dqn import latest_checkpoint
+
+    checkpoints = out / "checkpoints"
+    if args.resume:
+        resumed = latest_checkpoint(checkpoints)
+        if resumed is None:
+            raise UsageError(
+                f"--resume: nothing to resume in {out} (no checkpoint in {checkpoints}; a completed"
+                " run keeps none unless --keep-checkpoints)"
+            )
+        return resumed
+    problem = None
+    if main:
+        try:
+            prepare_out(out, args.force)
+            if args.force:  # --force replaces what an earlier train wrote (and only that)
+                shutil.rmtree(checkpoints, ignore_errors=True)
+        except UsageError as err:
+            problem = err
+    if hosts:
+        import numpy as np
+        from jax.experimental import multihost_utils
+
+        ready = multihost_utils.broadcast_one_to_all(np.int32(problem is None))
+        if problem is None and not int(ready):
+            problem = UsageError(f"--out {out}: process 0 could not prepare it (see its error)")
+    if problem is not None:
+        raise problem
+    return None
+
+
+def _write(args, out, dqn, n, result, waypoints, env, extra, started) -> dict[str, Any]:
+    """The policy files and training.json; deletes the checkpoints unless --keep-checkpoints."""
+    import jax
+
+    from jaxgen._io import atomic_write_text
+    from jaxgen.dqn import save_policy
+
+    seeds = tuple(args.seeds)
+    method = "ddqn" if waypoints is None else "ga_ddqn"
     files = []
     for i, seed in enumerate(seeds):
         one = jax.tree.map(lambda x, i=i: x[i], result.params)
-        meta = {"method": "ddqn" if waypoints is None else "ga_ddqn"}
+        meta = {"method": method}
         if waypoints is not None:
             meta["waypoints"] = waypoints[i].tolist()
         files.append(save_policy(out / f"policy-seed{seed}.msgpack", one, dqn, env, seed, meta))
     summary = {
         "command": "train",
-        "method": "ddqn" if waypoints is None else "ga_ddqn",
+        "method": method,
         "num_agents": n,
         "seeds": list(seeds),
         "config": dqn.to_dict(),
@@ -202,17 +227,10 @@ def run_train(args: argparse.Namespace) -> int:
         "wall_time_s": time.perf_counter() - started,
         **extra,
     }
-    from jaxgen._io import atomic_write_text
-
     atomic_write_text(out / "training.json", json.dumps(summary, indent=1) + "\n")
     if not args.keep_checkpoints:
-        shutil.rmtree(checkpoints, ignore_errors=True)  # the policies above hold the result
-    console.print(
-        f"trained {len(seeds)} seed(s), {result.env_steps:,} env steps each,"
-        f" {summary['env_steps_per_s']:,.0f} env-steps/s -> {out}",
-        soft_wrap=True,
-    )
-    return 0
+        shutil.rmtree(out / "checkpoints", ignore_errors=True)  # the policies hold the result
+    return summary
 
 
 def _train(args, n, dqn, seeds, params, extra, options) -> tuple[Any, Any, Any]:

@@ -5,6 +5,8 @@ from __future__ import annotations
 import dataclasses
 import math
 
+from jaxgen._checks import check_int
+
 
 @dataclasses.dataclass(frozen=True)
 class DQNConfig:
@@ -78,11 +80,7 @@ class DQNConfig:
     use_grid: bool = False
 
     def __post_init__(self) -> None:
-        def positive_int(name: str) -> None:
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
-
+        """Checks every field (longer than 60 lines: one flat check per field)."""
         for name in (
             "num_envs",
             "total_env_steps",
@@ -95,7 +93,7 @@ class DQNConfig:
             "target_update_period",
             "pool_size",
         ):
-            positive_int(name)
+            check_int(name, getattr(self, name), low=1)
         if self.learning_starts < 0:
             raise ValueError(f"learning_starts must be >= 0, got {self.learning_starts!r}")
         if not (self.lr > 0 and math.isfinite(self.lr)):

@@ -100,6 +100,9 @@ def run_training(
 ) -> TrainResult:
     """Trains ``len(seeds)`` seeds in one vmapped run.
 
+    (Longer than 60 lines: the argument checks and the hand-off between its pieces: the
+    compiled programs ``_Programs``, ``_start`` (restore or init) and the chunk loop ``_Loop``.)
+
     Args:
       env, config, env_params: as for ``make_train``.
       waypoints: None, int32[k, 2] placed in every episode of every seed, or int32[S, k, 2],

@@ -430,6 +430,12 @@ class GridCoverage:
         known_reached: jax.Array,  # (k,)
         sees_agent: jax.Array,  # (n,)
     ) -> Observation:
+        """One agent's observation from its own knowledge (vmapped over agents by ``observe``).
+
+        Longer than 60 lines: the window, the BFS hints and the features are built in one traced
+        function because they share its intermediate arrays (the known-passable mask, the
+        frontier); the layout is documented in the class docstring.
+        """
         h, w, r = self.height, self.width, self.obs_radius
         known_obstacle = seen & state.obstacles
         others = (

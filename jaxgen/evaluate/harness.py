@@ -447,6 +447,9 @@ def evaluate_seeds(
 ) -> list[EvalResult]:
     """``evaluate_policy`` for S trained seeds at once: one compiled call, vmapped over seeds.
 
+    (Longer than 60 lines: the checks of the seed axis of every argument come first, next to
+    the one compiled program they protect.)
+
     Every seed is evaluated on the same maps with the same per-map keys (common random numbers),
     so seed-to-seed differences come from training only. Combine the results with
     ``combine_seeds`` for the protocol's mean and 95% bootstrap CI over seeds.
@@ -538,6 +541,9 @@ def combine_seeds(
     results: Sequence[EvalResult], key: jax.Array, num_resamples: int = 1000
 ) -> EvalResult:
     """The protocol's view of S seeds: means over seeds and a 95% bootstrap CI over seeds.
+
+    (Longer than 60 lines: it checks that the S results belong together, then builds every
+    field of the combined result in one place.)
 
     Each seed contributes its mean over maps; every summary field is the mean of those S numbers
     and ``coverage_ci`` (and ``ci[m]``) is the bootstrap CI of that mean *over seeds*. The

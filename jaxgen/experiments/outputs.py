@@ -78,9 +78,29 @@ def _fmt_makespan(row: dict[str, Any] | None, unit: str = "") -> str:
 def table1_markdown(result: ReproduceResult) -> str:
     """Table 1 (coverage@T100) with the paper's ranges beside ours, then the tight protocol."""
     rows = {(r["method"], r["num_agents"], r["budget"]): r for r in result.rows()}
-    config = result.config
-    agents = config.num_agents
-    meta = result.meta
+    lines = _md_header(result) + _md_paper_protocol(result, rows)
+    if "tight" in result.config.budgets:
+        lines += _md_tight_protocol(result, rows)
+    grid_note = (
+        ""
+        if result.config.dqn.use_grid
+        else " (this run: `DQNConfig.use_grid=False`, so the Q-network gets the waypoints through"
+        " the shortest-path features only, not through a grid channel)"
+    )
+    lines += [
+        "",
+        f"Waypoints: {WAYPOINT_PROTOCOL}{grid_note}.",
+        "",
+        "The paper's numbers are the ranges over n = 1..5 given for its Table 1; they come from"
+        " the paper, not from this run.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def _md_header(result: ReproduceResult) -> list[str]:
+    """Title, provenance line and the key of method names and observations."""
+    config, meta = result.config, result.meta
     key = ", ".join(f"{_label(m, config)} (`{m}`)" for m in METHODS)
     if config.dqn.use_grid:
         obs = (
@@ -94,7 +114,13 @@ def table1_markdown(result: ReproduceResult) -> str:
             " towards the nearest uncovered cell and waypoint, their distances, position, share"
             " known covered; `DQNConfig.use_grid=False`), not the paper's grid state"
         )
-    lines = [
+    reused = (
+        f" (this run, which reused {len(meta['pieces_reused'])} finished pieces; all pieces"
+        f" took {meta['study_time_s']:.0f} s when computed)."
+        if meta.get("pieces_reused")
+        else "."
+    )
+    return [
         "# Table 1 — coverage (%) of the coverable cells, 10x10 paper family"
         if (config.height, config.width) == (10, 10)
         else f"# Table 1 — coverage (%), {config.height}x{config.width}",
@@ -103,24 +129,23 @@ def table1_markdown(result: ReproduceResult) -> str:
         f" held-out maps, SHA-256 `{meta['map_set_sha256']}`; knowledge"
         f" {config.knowledge}; seeds {list(config.seeds)} (learned methods: mean"
         f" over seeds, 95% bootstrap CI over seeds; others: CI over maps); eval seed"
-        f" {config.eval_seed}; wall time {meta['wall_time_s']:.0f} s"
-        + (
-            f" (this run, which reused {len(meta['pieces_reused'])} finished pieces; all pieces"
-            f" took {meta['study_time_s']:.0f} s when computed)."
-            if meta.get("pieces_reused")
-            else "."
-        ),
+        f" {config.eval_seed}; wall time {meta['wall_time_s']:.0f} s" + reused,
         "",
         f"Methods (code name in the CSV and JSON): {key}; {obs}.",
+    ]
+
+
+def _md_paper_protocol(result: ReproduceResult, rows: dict) -> list[str]:
+    config = result.config
+    agents = config.num_agents
+    lines = [
         "",
         "## Paper protocol (T = 100)",
         "",
         "| method | " + " | ".join(f"n={n}" for n in agents) + " | paper (n=1..5) |",
         "|---|" + "---|" * (len(agents) + 1),
     ]
-    for method in METHODS:
-        if method == "lower_bound":
-            continue
+    for method in METHODS[:-1]:
         paper = PAPER_TABLE1.get(method)
         paper_text = f"{paper[0]:g}–{paper[1]:g} (paper)" if paper else ""
         cells = [_fmt_cov(rows.get((method, n, "T100"))) for n in agents]
@@ -130,61 +155,57 @@ def table1_markdown(result: ReproduceResult) -> str:
         + " | ".join(f"{result.result('lower_bound', n).meta['lb_mean']:.1f}" for n in agents)
         + " | |"
     )
-    if "tight" in config.budgets:
-        # Per map, steps to 100% <= T = max(ceil(1.3 LB), 1), so makespan / LB <= ceil(1.3 LB) / LB:
-        # above 1.3 whenever 1.3 LB is not a whole number (LB = 7: T = 10, up to 1.43).
-        bounds = []
+    return lines
+
+
+def _tight_bound(result: ReproduceResult) -> str:
+    """Per map, steps to 100% <= T = max(ceil(1.3 LB), 1), so makespan / LB <= ceil(1.3 LB) /
+    LB: above 1.3 whenever 1.3 LB is not a whole number (LB = 7: T = 10, up to 1.43)."""
+    bounds = []
+    for n in result.config.num_agents:
+        lb = result.result("lower_bound", n)
+        positive = lb.lower_bound > 0
+        if np.any(positive):
+            bounds.append(float(np.max(lb.tight_budget[positive] / lb.lower_bound[positive])))
+    return f"; on these maps at most {max(bounds):.2f}" if bounds else ""
+
+
+def _md_tight_protocol(result: ReproduceResult, rows: dict) -> list[str]:
+    config = result.config
+    agents = config.num_agents
+    header = [
+        "| method | " + " | ".join(f"n={n}" for n in agents) + " |",
+        "|---|" + "---|" * len(agents),
+    ]
+    lines = [
+        "",
+        "## Tight protocol (T = ceil(1.3 LB) per map)",
+        "",
+        "coverage % [95% CI]; then makespan / LB: the mean over the maps that reach 100%"
+        " within the budget (learned methods: the mean of the seeds' means), with the share"
+        " of maps that do in brackets (learned: mean over seeds); — where no map does. On one"
+        " map makespan / LB <= ceil(1.3 LB) / LB, which is above 1.3 when 1.3 LB is not a"
+        f" whole number (e.g. LB = 7 gives T = 10, up to 1.43{_tight_bound(result)}), so values"
+        " above 1.3 are possible.",
+        "",
+        *header,
+    ]
+    for method in METHODS[:-1]:
+        cells = []
         for n in agents:
-            lb = result.result("lower_bound", n)
-            positive = lb.lower_bound > 0
-            if np.any(positive):
-                bounds.append(float(np.max(lb.tight_budget[positive] / lb.lower_bound[positive])))
-        bound_text = f"; on these maps at most {max(bounds):.2f}" if bounds else ""
-        lines += [
-            "",
-            "## Tight protocol (T = ceil(1.3 LB) per map)",
-            "",
-            "coverage % [95% CI]; then makespan / LB: the mean over the maps that reach 100%"
-            " within the budget (learned methods: the mean of the seeds' means), with the share"
-            " of maps that do in brackets (learned: mean over seeds); — where no map does. On one"
-            " map makespan / LB <= ceil(1.3 LB) / LB, which is above 1.3 when 1.3 LB is not a"
-            f" whole number (e.g. LB = 7 gives T = 10, up to 1.43{bound_text}), so values"
-            " above 1.3 are possible.",
-            "",
-            "| method | " + " | ".join(f"n={n}" for n in agents) + " |",
-            "|---|" + "---|" * len(agents),
-        ]
-        for method in METHODS[:-1]:
-            cells = []
-            for n in agents:
-                row = rows.get((method, n, "tight"))
-                cells.append(f"{_fmt_cov(row)}; {_fmt_makespan(row, 'x LB')}")
-            lines.append(f"| {_label(method, config)} | " + " | ".join(cells) + " |")
-        lines += [
-            "",
-            "Makespan / LB at T = 100 (mean over the maps reaching 100%; share of maps that do):",
-            "",
-        ]
-        lines.append("| method | " + " | ".join(f"n={n}" for n in agents) + " |")
-        lines.append("|---|" + "---|" * len(agents))
-        for method in METHODS[:-1]:
-            cells = [_fmt_makespan(rows.get((method, n, "T100"))) for n in agents]
-            lines.append(f"| {_label(method, config)} | " + " | ".join(cells) + " |")
-    grid_note = (
-        ""
-        if config.dqn.use_grid
-        else " (this run: `DQNConfig.use_grid=False`, so the Q-network gets the waypoints through"
-        " the shortest-path features only, not through a grid channel)"
-    )
+            row = rows.get((method, n, "tight"))
+            cells.append(f"{_fmt_cov(row)}; {_fmt_makespan(row, 'x LB')}")
+        lines.append(f"| {_label(method, config)} | " + " | ".join(cells) + " |")
     lines += [
         "",
-        f"Waypoints: {WAYPOINT_PROTOCOL}{grid_note}.",
+        "Makespan / LB at T = 100 (mean over the maps reaching 100%; share of maps that do):",
         "",
-        "The paper's numbers are the ranges over n = 1..5 given for its Table 1; they come from"
-        " the paper, not from this run.",
-        "",
+        *header,
     ]
-    return "\n".join(lines)
+    for method in METHODS[:-1]:
+        cells = [_fmt_makespan(rows.get((method, n, "T100"))) for n in agents]
+        lines.append(f"| {_label(method, config)} | " + " | ".join(cells) + " |")
+    return lines
 
 
 def table1_csv(result: ReproduceResult) -> str:
@@ -237,38 +258,64 @@ def write_outputs(result: ReproduceResult, out: str | Path, figures: bool = True
 
 
 def _figures(result: ReproduceResult, out: Path) -> list[Path]:
+    """Figures 3-6, coverage vs steps and the GIF; the episodes run on held-out map 0 at the
+    middle agent count."""
+    config = result.config
+    n_fig = config.num_agents[len(config.num_agents) // 2]
+    episode = _Episode(config, n_fig)
+    paths = _fig_waypoints(result, episode, out)
+    paths.append(_fig_ga_fitness(result, out / "fig5_ga_fitness.png"))
+    paths.append(_fig_coverage_vs_agents(result, out / "fig6_coverage_vs_agents.png"))
+    paths.append(_fig_coverage_vs_steps(result, out / "coverage_vs_steps.png"))
+    paths.append(_gif(result, episode, out / "hybrid_episode.gif"))
+    return paths
+
+
+class _Episode:
+    """One T = 100 episode on held-out map 0 with n agents and k(n) waypoints, the figures'."""
+
+    def __init__(self, config: ReproduceConfig, n: int) -> None:
+        maps, _, _ = config.map_family.heldout(config.num_maps)
+        self.grid_map = jax.tree.map(lambda x: x[0], maps)
+        self.params = config.map_family.params
+        self.n = n
+        self.k = waypoints_for(n, config.height, config.width)
+        self.env, self.follower = follower(config.height, config.width, n, self.k, config.knowledge)
+        self.key = jax.random.fold_in(eval_key(config.eval_seed, n), 0)
+
+    def __call__(self, policy, waypoints, record: bool = False):
+        rollout = make_rollout(self.env, policy, 100, record_states=record)
+        return jax.jit(rollout)(self.key, self.grid_map, self.params, waypoints)
+
+
+def _colours(methods) -> dict[str, str]:
+    return {m: f"C{i}" for i, m in enumerate(methods)}
+
+
+def _fig_waypoints(result: ReproduceResult, episode: _Episode, out: Path) -> list[Path]:
+    """fig3 (random waypoints) and fig4 (GA W*): the follower's final state, with a legend."""
+    config, paths = result.config, []
+    for name, label, wp in (
+        ("fig3_random_waypoints.png", f"{episode.k} random waypoints + follower", None),
+        ("fig4_ga_waypoints.png", f"GA W* (seed {config.seeds[0]}) + follower",
+         result.ga_stages[episode.n].best[0]),
+    ):  # fmt: skip
+        _, final, _ = episode(episode.follower, wp)
+        cov = 100.0 * float(jaxgen.coverage(final))
+        title = f"{label}\nheld-out map 0, n={episode.n}: coverage {cov:.1f}% at T=100"
+        paths.append(render.save_png(final, out / name, title=title, legend=True))
+    return paths
+
+
+def _fig_ga_fitness(result: ReproduceResult, path: Path) -> Path:
+    """fig5: GA fitness per generation (best so far solid, population mean dashed), mean over
+    seeds, one colour per n."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
     from matplotlib.lines import Line2D
     from matplotlib.ticker import MaxNLocator
 
     config = result.config
-    maps, _, _ = config.map_family.heldout(config.num_maps)
-    grid_map = jax.tree.map(lambda x: x[0], maps)
-    params = config.map_family.params
-    n_fig = config.num_agents[len(config.num_agents) // 2]
-    k = waypoints_for(n_fig, config.height, config.width)
-    env_wp, follower_policy = follower(config.height, config.width, n_fig, k, config.knowledge)
-    key = jax.random.fold_in(eval_key(config.eval_seed, n_fig), 0)
-    methods = METHODS[:-1]
-    colours = {m: f"C{i}" for i, m in enumerate(methods)}
-    paths = []
-
-    def episode(policy, waypoints, env=env_wp, record=False):
-        rollout = make_rollout(env, policy, 100, record_states=record)
-        return jax.jit(rollout)(key, grid_map, params, waypoints)
-
-    for name, label, wp in (
-        ("fig3_random_waypoints.png", f"{k} random waypoints + follower", None),
-        ("fig4_ga_waypoints.png", f"GA W* (seed {config.seeds[0]}) + follower",
-         result.ga_stages[n_fig].best[0]),
-    ):  # fmt: skip
-        _, final, _ = episode(follower_policy, wp)
-        cov = 100.0 * float(jaxgen.coverage(final))
-        title = f"{label}\nheld-out map 0, n={n_fig}: coverage {cov:.1f}% at T=100"
-        paths.append(render.save_png(final, out / name, title=title, legend=True))
-
-    # fig5: GA fitness per generation, mean over seeds.
     fig = Figure(figsize=(7.0, 4.5), dpi=120)
     FigureCanvasAgg(fig)
     ax = fig.add_subplot(1, 1, 1)
@@ -292,11 +339,18 @@ def _figures(result: ReproduceResult, out: Path) -> list[Path]:
     )
     ax.set_title(f"GA fitness vs generation (mean over {len(config.seeds)} seeds)")
     ax.legend(handles=handles, fontsize=8, loc="lower right")
-    path = out / "fig5_ga_fitness.png"
     _save_fig(fig, path)
-    paths.append(path)
+    return path
 
-    # fig6: coverage vs n per budget; one legend for the figure, below the panels.
+
+def _fig_coverage_vs_agents(result: ReproduceResult, path: Path) -> Path:
+    """fig6: coverage vs n per budget (95% CI); one legend for the figure, below the panels."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    config = result.config
+    methods = METHODS[:-1]
+    colours = _colours(methods)
     rows = {(r["method"], r["num_agents"], r["budget"]): r for r in result.rows()}
     budgets = [b for b in ("T100", "tight") if b in config.budgets]
     budget_text = {"T100": "T = 100", "tight": "T = ceil(1.3 LB) per map"}
@@ -321,39 +375,38 @@ def _figures(result: ReproduceResult, out: Path) -> list[Path]:
     )
     fig.legend(*axes[0].get_legend_handles_labels(), loc="outside lower center", ncol=3,
                fontsize=8, frameon=False)  # fmt: skip
-    path = out / "fig6_coverage_vs_agents.png"
     _save_fig(fig, path)
-    paths.append(path)
+    return path
 
-    # coverage_vs_steps: mean curve over maps and a 95% bootstrap band over maps. The rollouts
-    # run to each n's longest budget (T = 100, or max ceil(1.3 LB) when larger), so all panels
-    # share the x-range 0..100, the paper's budget.
-    x_max = 100
+
+def _fig_coverage_vs_steps(result: ReproduceResult, path: Path, x_max: int = 100) -> Path:
+    """Mean coverage curve over maps with a 95% bootstrap band over maps, one panel per n.
+
+    The rollouts run to each n's longest budget (T = 100, or max ceil(1.3 LB) when larger), so
+    all panels share the x-range 0..``x_max``, the paper's budget.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
+
+    config = result.config
+    methods = METHODS[:-1]
+    colours = _colours(methods)
     fig = Figure(figsize=(3.6 * len(config.num_agents) + 0.4, 4.2), dpi=110, layout="constrained")
     FigureCanvasAgg(fig)
     axes = fig.subplots(1, len(config.num_agents), sharey=True, squeeze=False)[0]
     band_key = jax.random.key(config.eval_seed)
     for ax, n in zip(axes, config.num_agents, strict=True):
         for method in methods:
-            r = result.result(method, n)
-            curve = r.coverage_curve[:, : x_max + 1].astype(np.float64)  # (N, T + 1)
+            curve = result.result(method, n).coverage_curve[:, : x_max + 1].astype(np.float64)
             steps = np.arange(curve.shape[1])
             low, high = bootstrap_ci(curve, jax.random.fold_in(band_key, n))
             ax.fill_between(steps, low, high, color=colours[method], alpha=0.2, linewidth=0)
             ax.plot(steps, curve.mean(0), color=colours[method], lw=1.3,
                     label=_label(method, config))  # fmt: skip
         if "tight" in config.budgets:
-            tight = float(result.result("lower_bound", n).tight_budget.mean())
-            if tight <= x_max:
-                ax.axvline(tight, color="0.4", linestyle=":", lw=1.0)
-            else:
-                ax.text(0.98, 0.03, f"mean ceil(1.3 LB) = {tight:.0f} > {x_max}",
-                        transform=ax.transAxes, ha="right", va="bottom", fontsize=7,
-                        color="0.3")  # fmt: skip
-        ax.set_title(f"n={n}")
-        ax.set_xlabel("step t")
-        ax.set_xlim(0, x_max)
-        ax.set_ylim(0, 101)
+            _mark_tight(ax, float(result.result("lower_bound", n).tight_budget.mean()), x_max)
+        ax.set(title=f"n={n}", xlabel="step t", xlim=(0, x_max), ylim=(0, 101))
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("coverage % (mean over maps)")
     handles, labels = axes[0].get_legend_handles_labels()
@@ -367,24 +420,30 @@ def _figures(result: ReproduceResult, out: Path) -> list[Path]:
         fontsize=9,
     )
     fig.legend(handles, labels, loc="outside lower center", ncol=4, fontsize=8, frameon=False)
-    path = out / "coverage_vs_steps.png"
     _save_fig(fig, path)
-    paths.append(path)
+    return path
 
-    params_q = result.params["ga_ddqn", n_fig]
-    policy = q_policy(
-        network(env_wp, config.dqn),
-        jax.tree.map(lambda x: x[0], params_q),
-        config.dqn.mask_actions,
-    )
-    initial, _, trace = episode(policy, result.ga_stages[n_fig].best[0], record=True)
+
+def _mark_tight(ax: Any, tight: float, x_max: int) -> None:
+    """A dotted line at the mean tight budget, or a note when it lies past the x-range."""
+    if tight <= x_max:
+        ax.axvline(tight, color="0.4", linestyle=":", lw=1.0)
+    else:
+        ax.text(0.98, 0.03, f"mean ceil(1.3 LB) = {tight:.0f} > {x_max}", transform=ax.transAxes,
+                ha="right", va="bottom", fontsize=7, color="0.3")  # fmt: skip
+
+
+def _gif(result: ReproduceResult, episode: _Episode, path: Path) -> Path:
+    """One GA+DDQN episode (seed 0's policy and W*), step and coverage in each frame's title."""
+    config = result.config
+    params_q = jax.tree.map(lambda x: x[0], result.params["ga_ddqn", episode.n])
+    policy = q_policy(network(episode.env, config.dqn), params_q, config.dqn.mask_actions)
+    initial, _, trace = episode(policy, result.ga_stages[episode.n].best[0], record=True)
     frames = jax.tree.map(
         lambda a, b: np.concatenate([np.asarray(a)[None], np.asarray(b)]), initial, trace.states
     )
-    title = f"{_label('ga_ddqn', config)}, n={n_fig}, seed {config.seeds[0]}"
-    path = render.animate(frames, out / "hybrid_episode.gif", fps=6, title=title, legend=True)
-    paths.append(path)
-    return paths
+    title = f"{_label('ga_ddqn', config)}, n={episode.n}, seed {config.seeds[0]}"
+    return render.animate(frames, path, fps=6, title=title, legend=True)
 
 
 def _save_fig(fig: Any, path: Path) -> None:

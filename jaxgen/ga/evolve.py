@@ -20,7 +20,11 @@ harder maps never beat, freezing ``best`` early. Fixed training maps (a ``GridMa
 axis M for ``make_rollout_fitness``) make scores comparable across generations; either way,
 re-score ``result.best`` on held-out maps before reporting it.
 
-The state holds no key: every function takes ``key`` first and splits it where used.
+The state holds no key: every function takes ``key`` first and splits it where used. One
+argument order everywhere: ``key, state, fitness_fn, config, free_mask`` (each function takes
+the ones it needs): ``init(key, fitness_fn, config)``, ``ask(key, state, config, free_mask)``,
+``tell(state, population, fitness)``, ``next_generation(key, state, fitness_fn, config)``,
+``evolve(key, fitness_fn, config)``.
 """
 
 from __future__ import annotations
@@ -162,7 +166,7 @@ def _record_best(state: GAState) -> GAState:
 
 
 def init(
-    key: jax.Array, config: GAConfig, free_mask: jax.Array | None, fitness_fn: ScoreFn
+    key: jax.Array, fitness_fn: ScoreFn, config: GAConfig, free_mask: jax.Array | None = None
 ) -> GAState:
     """Random initial population (``init_individual``), scored: generation 0."""
     free_mask = resolve_free_mask(config, fitness_fn, free_mask)
@@ -282,7 +286,7 @@ def _evolve(
 ) -> GAResult:
     h, w = free_mask.shape
     key_init, key_run = jax.random.split(key)
-    state = init(key_init, config, free_mask, fitness_fn)
+    state = init(key_init, fitness_fn, config, free_mask)
 
     def generation(carry: EvolveCarry, _: None) -> tuple[EvolveCarry, GAHistory]:
         key, key_gen = jax.random.split(carry.key)

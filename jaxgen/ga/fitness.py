@@ -188,6 +188,9 @@ def make_rollout_fitness(
 ) -> FitnessFn:
     """Scores each waypoint plan by rolling a waypoint-following policy through ``env``.
 
+    (A factory, longer than 60 lines: its argument checks, then the three small nested pure
+    functions of the score, closed over the static env, maps and weights.)
+
     For each individual and each of M maps: one episode of ``num_steps`` steps with the plan as the
     env's waypoints. Wc = mean over maps of the final coverage (``trace.coverage[-1]``); Wo = mean
     over maps of the overlap share ``sum(trace.overlap) / (n * T)``; f = alpha * Wc - beta * Wo.
