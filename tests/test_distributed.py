@@ -121,8 +121,9 @@ def _policy_leaves(path: Path) -> list:
 @pytest.mark.slow
 def test_jaxgen_train_on_two_hosts_equals_two_local_devices(tmp_path):
     """`jaxgen train` as two processes (one CPU device each) == one process on 2 forced devices."""
+    # --keep-checkpoints: a finished run deletes them otherwise; kept to check they were written
     args = ["-m", "jaxgen", "train", "--agents", "1", "--seeds", "0", "1", "--train-steps",
-            "18000", "--num-envs", "8", "--no-progress"]  # fmt: skip
+            "18000", "--num-envs", "8", "--no-progress", "--keep-checkpoints"]  # fmt: skip
     procs = _launch_hosts([sys.executable, *args, "--out", str(tmp_path / "hosts")])
     forced = _repo_env(XLA_FLAGS="--xla_force_host_platform_device_count=2")
     local = subprocess.run([sys.executable, *args, "--devices", "2", "--out", str(tmp_path / "local")],

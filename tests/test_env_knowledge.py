@@ -208,11 +208,11 @@ def test_observation_ignores_unseen_cells(knowledge, view_radius):
         jax.tree.leaves(expected), jax.tree.leaves(views(rows, cols)), strict=True
     ):
         changed |= np.any((np.asarray(got) != leaf[None]).reshape(rows.size, -1), axis=1)
-    assert not changed.any(), list(zip(rows[changed].tolist(), cols[changed].tolist()))
+    assert not changed.any(), np.argwhere(~seen)[changed].tolist()
     # A cell agent 0 has sensed (not an agent's cell), flipped: agent 0's observation changes.
     occupied = {tuple(p) for p in np.asarray(state.positions).tolist()}
     row, col = next(
-        (r, c) for r, c in zip(*np.nonzero(np.asarray(state.seen[0]))) if (r, c) not in occupied
+        (r, c) for r, c in np.argwhere(np.asarray(state.seen[0])).tolist() if (r, c) not in occupied
     )
     obs_sensed, _ = view(flipped(row, col))
     assert not np.array_equal(np.asarray(obs_sensed.grid[0]), np.asarray(expected[0].grid[0]))

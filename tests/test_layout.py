@@ -42,3 +42,25 @@ def test_the_layers_contract_lists_every_subpackage() -> None:
     }
     packages = {f"jaxgen.{p.parent.name}" for p in PACKAGE.glob("*/__init__.py")}
     assert modules | packages == layers, (modules | packages) ^ layers
+
+
+def test_every_import_in_the_readme_resolves() -> None:
+    """The README's code blocks import names that exist (they moved with the layout)."""
+    import importlib
+    import re
+
+    readme = (PACKAGE.parent / "README.md").read_text()
+    blocks = re.findall(r"```python\n(.*?)```", readme, flags=re.S)
+    imports = [
+        line.split("#")[0].strip()
+        for block in blocks
+        for line in block.splitlines()
+        if line.startswith("from jaxgen") or line.startswith("import jaxgen")
+    ]
+    assert len(imports) >= 10, imports
+    for line in imports:
+        module, _, names = line.removeprefix("from ").partition(" import ")
+        loaded = importlib.import_module(module)
+        for name in (n.strip() for n in names.split(",") if n.strip()):
+            if not hasattr(loaded, name):  # a submodule, e.g. `from jaxgen.env import render`
+                importlib.import_module(f"{module}.{name}")
