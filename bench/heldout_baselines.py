@@ -42,7 +42,12 @@ from bench._common import (
 )
 from jaxgen._io import atomic_write_bytes
 from jaxgen.evaluate import budget_steps, markdown_table, write_json
-from jaxgen.experiments.baselines import DEFAULT_GA_CONFIG, METHODS, BaselineStudy, run_baselines
+from jaxgen.experiments.baselines import (
+    BASELINE_METHODS,
+    DEFAULT_GA_CONFIG,
+    BaselineStudy,
+    run_baselines,
+)
 from jaxgen.ga import GAConfig
 
 DEFAULT_OUT = RESULTS_DIR / "heldout_baselines"
@@ -104,7 +109,7 @@ def coverage_rows(study: BaselineStudy) -> list[list[str]]:
     """method x n: coverage@T100 mean [95% CI], plus the paper's GA row (LB has no coverage)."""
     rows = [
         [method, *(coverage_cell(study, method, n) for n in study.num_agents)]
-        for method in METHODS
+        for method in BASELINE_METHODS
         if method != "lower_bound"
     ]
     low, high = PAPER_GA_RANGE
@@ -247,12 +252,12 @@ def plot(path: Path, study: BaselineStudy, dpi: int = 120) -> Path:
     agents = study.num_agents
     fig = Figure(figsize=(3.2 * len(agents), 3.6), dpi=dpi)
     FigureCanvasAgg(fig)
-    colours = dict(zip(METHODS, ("C7", "C1", "C2", "C0", "C3"), strict=True))
+    colours = dict(zip(BASELINE_METHODS, ("C7", "C1", "C2", "C0", "C3"), strict=True))
     axes = fig.subplots(1, len(agents), squeeze=False, sharey=True)[0]
     for ax, n in zip(axes, agents, strict=True):
         for steps in sorted({budget_steps(b) for b in study.meta["budgets"]} - {None}):
             ax.axvline(steps, color="0.75", linestyle=":", linewidth=1.0)
-        for method in METHODS[:-1]:
+        for method in BASELINE_METHODS[:-1]:
             result = study.result(method, n)
             curve = result.mean_coverage_curve()
             ax.plot(np.arange(curve.shape[0]), curve, color=colours[method], label=method)

@@ -119,6 +119,9 @@ def check_policy(
 ) -> None:
     """Checks the contract of the module docstring for ``policy`` in ``env``.
 
+    (Longer than 60 lines: the four checks run in sequence on one recorded episode, each with
+    its own assertion message; splitting them would re-run the episode per check.)
+
     Args:
       env: the environment; keep it tiny (e.g. 6 x 7), each check compiles a few programs.
       policy: the controller.

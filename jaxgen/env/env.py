@@ -8,14 +8,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxgen._checks import is_concrete
 from jaxgen.env import constants, grid
 from jaxgen.env.maps import MapGenerator, RandomObstacles, corner_mask, start_candidates
 from jaxgen.env.types import EnvParams, EnvState, GridMap, Knowledge, Observation, coverage
-
-
-def _is_concrete(*xs: Any) -> bool:
-    """True when no argument is being traced, i.e. we are on a non-jitted entry point."""
-    return not any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves(xs))
 
 
 def _int_at_least(name: str, value: Any, low: int, high: int | None = None) -> int:
@@ -156,7 +152,7 @@ class GridCoverage:
 
     def validate_params(self, params: EnvParams) -> None:
         """Raises ``ValueError`` for out-of-range concrete parameters (traced ones are skipped)."""
-        if not _is_concrete(params):
+        if not is_concrete(params):
             return
         density = np.asarray(params.obstacle_density)
         if np.any((density < 0) | (density >= 1)):
@@ -498,7 +494,7 @@ class GridCoverage:
     # ------------------------------------------------------------------ validation
 
     def _validate_actions(self, actions: jax.Array) -> None:
-        if not _is_concrete(actions):
+        if not is_concrete(actions):
             return
         values = np.asarray(actions)
         if values.shape != (self.num_agents,):
@@ -509,7 +505,7 @@ class GridCoverage:
 
     def validate_map(self, grid_map: GridMap) -> None:
         """Raises ``ValueError`` if a concrete map does not fit this env (traced maps are skipped)."""
-        if not _is_concrete(grid_map):
+        if not is_concrete(grid_map):
             return
         shape = tuple(np.shape(grid_map.obstacles))
         if shape != (self.height, self.width) or np.shape(grid_map.starts) != shape:
@@ -523,7 +519,7 @@ class GridCoverage:
             raise ValueError(f"map has {available} {kind}, fewer than num_agents={self.num_agents}")
 
     def _validate_waypoints(self, waypoints: jax.Array | None) -> None:
-        if waypoints is None or not _is_concrete(waypoints):
+        if waypoints is None or not is_concrete(waypoints):
             return
         wp = np.asarray(waypoints)
         if wp.shape != (self.num_waypoints, 2):

@@ -10,6 +10,7 @@ function per method (``methods``), the GA+DDQN hybrid (``hybrid``), the baseline
 
 from jaxgen.experiments import methods
 from jaxgen.experiments.baselines import (
+    BASELINE_METHODS,
     DEFAULT_GA_CONFIG,
     BaselineStudy,
     run_baselines,
@@ -60,6 +61,7 @@ from jaxgen.experiments.reproduce import (
 from jaxgen.keys import eval_key, ga_key, hybrid_keys
 
 __all__ = [
+    "BASELINE_METHODS",
     "CELLS_PER_WAYPOINT",
     "DEFAULT_GA_CONFIG",
     "FAMILIES",

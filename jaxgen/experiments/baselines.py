@@ -48,7 +48,7 @@ from jaxgen.experiments.hybrid import GAStage, run_ga_stage
 from jaxgen.experiments.progress import PieceProgress
 from jaxgen.ga import GAConfig
 
-METHODS = ("random_walk", "random_waypoints", "ga", "greedy", "lower_bound")
+BASELINE_METHODS = ("random_walk", "random_waypoints", "ga", "greedy", "lower_bound")
 DEFAULT_GA_CONFIG = GAConfig(population_size=32, generations=20, num_maps=8, rollout_steps=100)
 
 # Rough relative cost per agent-step (for the progress bar's ETA only): the planners run two BFS
@@ -61,7 +61,7 @@ class BaselineStudy:
     """What ``run_baselines`` returns.
 
     Attributes:
-      results: one ``EvalResult`` per method x n, ordered by ``METHODS`` then n.
+      results: one ``EvalResult`` per method x n, ordered by ``BASELINE_METHODS`` then n.
       ga_stages: n -> the GA search behind the ``ga`` rows (one seed).
       meta: map set (SHA-256, family, shape, N), seed, knowledge, k per n, GA config and wall
         times, LB statistics per n, versions, total wall time.
@@ -197,7 +197,7 @@ def run_baselines(
             ev = methods.Evaluation(maps, sha256, family.params, n, knowledge, seed, budgets,
                                     study_meta)  # fmt: skip
             stages[n] = _baselines_at(ev, family, configs[n], seed, weights, bar, found)
-    results = [found[method, n] for method in METHODS for n in agents]
+    results = [found[method, n] for method in BASELINE_METHODS for n in agents]
     meta = _meta(family, knowledge, agents, budgets, seed, num_maps, num_waypoints, base,
                  configs, stages, found, sha256, map_meta)  # fmt: skip
     meta["wall_time_s"] = time.perf_counter() - wall_start
@@ -205,7 +205,7 @@ def run_baselines(
 
 
 def _baselines_at(ev, family, config, seed, weights, bar, found) -> GAStage:
-    """Every method of ``METHODS`` at one n into ``found``; returns the GA search."""
+    """Every method of ``BASELINE_METHODS`` at one n into ``found``; returns the GA search."""
     n = ev.num_agents
 
     def done(result: EvalResult) -> EvalResult:
@@ -229,7 +229,7 @@ def _baselines_at(ev, family, config, seed, weights, bar, found) -> GAStage:
     done(methods.greedy(ev))
     bar.start(f"n={n} lower_bound")
     lb = methods.lower_bound(reference, ev.key)
-    for method in METHODS[:-1]:
+    for method in BASELINE_METHODS[:-1]:
         if not np.array_equal(found[method, n].lower_bound, lb.lower_bound):
             raise RuntimeError(f"n={n}: {method} saw other start cells or maps than LB")
     found["lower_bound", n] = lb
@@ -251,7 +251,7 @@ def _meta(family, knowledge, agents, budgets, seed, num_maps, num_waypoints, bas
         "family": family.family,
         "knowledge": knowledge,
         "num_agents": list(agents),
-        "methods": list(METHODS),
+        "methods": list(BASELINE_METHODS),
         "budgets": list(budgets),
         "seed": seed,
         "keys": {
@@ -280,7 +280,7 @@ def _meta(family, knowledge, agents, budgets, seed, num_maps, num_waypoints, bas
         },
         "stalled_share": {
             method: {str(n): methods.stalled_share(found[method, n]) for n in agents}
-            for method in METHODS[:-1]
+            for method in BASELINE_METHODS[:-1]
         },
         "stalled_definition": (
             f"share of maps below 100% at T=100 with no new cell covered in steps"

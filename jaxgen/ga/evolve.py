@@ -34,6 +34,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from jaxgen._checks import is_concrete
 from jaxgen.ga.config import GAConfig
 from jaxgen.ga.fitness import FitnessFn, ScoreFn
 from jaxgen.ga.operators import crossover, init_individual, mutate, repair, tournament_select
@@ -105,10 +106,6 @@ class EvolveCarry:
 # ---------------------------------------------------------------------- validation
 
 
-def _is_concrete(x: jax.Array) -> bool:
-    return not isinstance(x, jax.core.Tracer)
-
-
 def resolve_free_mask(
     config: GAConfig, fitness_fn: ScoreFn, free_mask: jax.Array | None
 ) -> jax.Array:
@@ -142,7 +139,7 @@ def resolve_free_mask(
         raise ValueError(f"num_waypoints must be {needed_k} for this fitness_fn, got {k}")
     if k > h * w:
         raise ValueError(f"num_waypoints must be in [1, {h * w}] (H * W), got {k}")
-    if _is_concrete(free_mask):
+    if is_concrete(free_mask):
         free = int(np.sum(np.asarray(free_mask)))
         if k > free:
             raise ValueError(

@@ -16,7 +16,7 @@ from jaxgen.baselines import greedy_frontier, waypoint_follower
 from jaxgen.env import EnvParams, GridCoverage
 from jaxgen.evaluate import build_map_set, evaluate_policy
 from jaxgen.experiments import MapFamily, run_baselines, waypoints_for
-from jaxgen.experiments.baselines import METHODS
+from jaxgen.experiments.baselines import BASELINE_METHODS
 from jaxgen.ga import GAConfig
 
 H, W, AGENTS, N_MAPS = 5, 7, (1, 2), 20
@@ -48,7 +48,7 @@ def study(cache_dir):
 
 def test_every_method_for_every_n(study):
     assert [(r.method, r.num_agents) for r in study.results] == [
-        (m, n) for m in METHODS for n in AGENTS
+        (m, n) for m in BASELINE_METHODS for n in AGENTS
     ]
     assert len(study.map_set_sha256) == 64
     for result in study.results:
@@ -146,7 +146,7 @@ def test_script_quick(tmp_path):
         assert (out / name).stat().st_size > 0, name
     document = json.loads((out / "results.json").read_text())
     assert len(document["meta"]["map_set_sha256"]) == 64
-    assert {row["method"] for row in document["rows"]} == set(METHODS)
+    assert {row["method"] for row in document["rows"]} == set(BASELINE_METHODS)
     assert document["meta"]["num_agents"] == [1, 2]
     assert "PAPER" in done.stdout
     # A second run into the same non-empty folder is refused without --force.
