@@ -55,9 +55,12 @@ def test_bench_writes_into_the_folder_it_is_given(tmp_path: Path) -> None:
 
 # --------------------------------------------------------------------------- interruption
 
-# B = 16 envs: warm-up 10,000 env steps + 3 chunks of 500 x 2 x 16 = 16,000; a checkpoint after
-# every chunk (--checkpoint-every tiny), so every moment below has something to resume from.
-TRAIN = ["train", "--num-envs", "16", "--train-steps", "58000", "--no-progress"]
+# B = 16 envs: warm-up 10,000 env steps + 6 chunks of 500 x 2 x 16 = 16,000; a checkpoint after
+# every chunk (--checkpoint-every tiny), so every moment below has something to resume from, and
+# enough chunks that no moment can fall into the last one (a run that is told to stop in its
+# last chunk simply finishes).
+TRAIN = ["train", "--num-envs", "16", "--train-steps", "106000", "--no-progress"]
+CHUNKS = 6
 
 
 def _jaxgen(args: list[str]) -> subprocess.Popen:
@@ -95,32 +98,40 @@ def test_interrupted_train_resumes_to_the_same_policy_bytes(tmp_path: Path) -> N
 
     out = tmp_path / "run"
     ckpt = out / "checkpoints"
+
+    def saved() -> int:
+        return max((int(p.name) for p in ckpt.iterdir() if p.name.isdigit()), default=-1)
+
     # Each moment: (what to wait for, the signal); each resumed run is interrupted again.
     # 1. 3 s in: start-up / compilation, before any chunk (this used to segfault, exit -11);
-    #    the run saves the state after the warm-up (chunk 0) and exits 130.
-    # 2. once the resumed run's first checkpoint exists: it is running chunk 2, which it ends
+    #    the run saves where it is (chunk 0 = after the warm-up, or the chunk it was in) and exits 130.
+    # 2. once the resumed run has written a new checkpoint: it is in its next chunk, which it ends
     #    and saves before it stops.
-    # 3. SIGTERM 3 s into the next resume: restoring / compiling; it stops at chunk 2 again.
+    # 3. SIGTERM 3 s into the next resume: restoring / compiling (or its first chunk).
     moments = [
-        (lambda t0: time.monotonic() - t0 > 3.0, signal.SIGINT),
-        (lambda t0: (ckpt / "1").is_dir(), signal.SIGINT),
-        (lambda t0: time.monotonic() - t0 > 3.0, signal.SIGTERM),
+        (lambda t0, last: time.monotonic() - t0 > 3.0, signal.SIGINT),
+        (lambda t0, last: saved() > last, signal.SIGINT),
+        (lambda t0, last: time.monotonic() - t0 > 3.0, signal.SIGTERM),
     ]
     args = [*TRAIN, "--checkpoint-every", "0.001", "--out", str(out)]
+    last = -1
     for when, signum in moments:
         started = time.monotonic()
         proc = _jaxgen(args)
-        _wait_for(lambda when=when, started=started: when(started), proc)
+        _wait_for(lambda when=when, started=started, last=last: when(started, last), proc)
         proc.send_signal(signum)
         _, err = proc.communicate(timeout=600)
         assert proc.returncode == 130, (proc.returncode, err)
         assert "interrupted at" in err and "Traceback" not in err, err
         args = _resume_command(err)
         assert args[-1] == "--resume" and "--out" in args
+        assert saved() >= max(last, 0)  # a checkpoint exists and progress never goes back
+        last = saved()
     proc = _jaxgen(args)
     shown, err = proc.communicate(timeout=600)
     assert proc.returncode == 0, err
-    assert "resuming from 42,000 env steps per seed (chunk 2 of 3)" in shown
+    steps = 10_000 + last * 16_000
+    assert f"resuming from {steps:,} env steps per seed (chunk {last} of {CHUNKS})" in shown
 
     assert (out / "policy-seed0.msgpack").read_bytes() == (
         reference / "policy-seed0.msgpack"
