@@ -184,13 +184,6 @@ class LogProgress:
         self.console.print(" | ".join(parts), soft_wrap=True, markup=False, highlight=False)
 
 
-def is_terminal(console: Any = None) -> bool:
-    """Whether ``console`` (default: a new rich Console on stdout) draws live displays."""
-    from rich.console import Console
-
-    return (console if console is not None else Console()).is_terminal
-
-
 def progress(
     *columns: Any,
     console: Any = None,

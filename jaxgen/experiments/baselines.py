@@ -81,10 +81,7 @@ class BaselineStudy:
 
     def result(self, method: str, num_agents: int) -> EvalResult:
         """The result of one method at one n."""
-        for result in self.results:
-            if result.method == method and result.num_agents == num_agents:
-                return result
-        raise KeyError(f"no result for method={method!r}, num_agents={num_agents}")
+        return methods.find_result(self.results, method, num_agents)
 
     def rows(self) -> list[dict[str, Any]]:
         """``jaxgen.evaluate.result_rows`` of every result."""

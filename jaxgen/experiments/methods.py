@@ -97,6 +97,14 @@ class Evaluation:
         )  # fmt: skip
 
 
+def find_result(results: Sequence[EvalResult], method: str, num_agents: int) -> EvalResult:
+    """The result of ``method`` at ``num_agents`` among ``results`` (KeyError if absent)."""
+    for result in results:
+        if result.method == method and result.num_agents == num_agents:
+            return result
+    raise KeyError(f"no result for method={method!r}, num_agents={num_agents}")
+
+
 def random_walk(ev: Evaluation) -> EvalResult:
     env, walk, _ = controllers(*ev.shape, ev.num_agents, ev.knowledge)
     return ev.run(env, walk, "random_walk")

@@ -39,6 +39,7 @@ from typing import Any
 import jax
 import numpy as np
 
+from jaxgen._checks import check_int
 from jaxgen._io import atomic_write_bytes, atomic_write_text, json_safe
 from jaxgen._signals import Interrupted
 from jaxgen._version import __version__ as jaxgen_version
@@ -145,9 +146,7 @@ class ReproduceConfig:
         ):
             raise ValueError(f"seeds must be distinct integers >= 0, got {self.seeds!r}")
         for name in ("num_maps", "train_env_steps"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+            check_int(name, getattr(self, name), low=1)
         if self.knowledge not in ("private", "shared"):
             raise ValueError(f"knowledge must be 'private' or 'shared', got {self.knowledge!r}")
         if "T100" not in self.budgets or any(b not in BUDGETS for b in self.budgets):
@@ -244,10 +243,8 @@ class ReproduceResult:
     meta: dict[str, Any]
 
     def result(self, method: str, num_agents: int) -> EvalResult:
-        for r in self.results:
-            if r.method == method and r.num_agents == num_agents:
-                return r
-        raise KeyError(f"no result for method={method!r}, num_agents={num_agents}")
+        """The result of one method at one n."""
+        return methods.find_result(self.results, method, num_agents)
 
     def rows(self) -> list[dict[str, Any]]:
         rows = result_rows(self.results)
