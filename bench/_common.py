@@ -51,7 +51,7 @@ from rich.progress import (
 from rich.table import Table
 
 import jaxgen
-from jaxgen._io import atomic_write_text, json_safe, progress
+from jaxgen._io import atomic_write_text, git_provenance, json_safe, progress
 
 RESULTS_DIR = Path(__file__).resolve().parent / "results"
 S = TypeVar("S")
@@ -358,6 +358,7 @@ def machine_metadata(packages: Iterable[str] = ()) -> dict[str, Any]:
         "jax": jax.__version__,
         "jaxlib": package_version("jaxlib"),
         "jaxgen": jaxgen.__version__,
+        **git_provenance(),  # the commit (and dirty flag) of the checkout that ran it
         "backend": jax.default_backend(),
         "devices": [f"{d.platform}:{d.device_kind}" for d in devices],
         "packages": {name: package_version(name) for name in packages},

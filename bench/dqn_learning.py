@@ -1,8 +1,9 @@
-"""DDQN-only learning benchmark: held-out coverage vs wall time and vs env steps.
+"""DDQN-only learning benchmark: validation coverage vs wall time and vs env steps.
 
 Trains the Double DQN (no waypoints, private knowledge, paper family) for a fixed wall-clock
 budget, keeping a copy of the parameters every few chunks, then evaluates every snapshot's greedy
-policy on the held-out maps (coverage@T=100, the paper protocol). Training time excludes
+policy on VALIDATION maps (coverage@T=100, the paper protocol; a tuning benchmark never reads
+the held-out set). Training time excludes
 compilation, snapshot copies and evaluation. Target (issue): n = 1 reaches >= 90% within 5
 minutes of training on the 2-core CPU. Writes JSON and a PNG curve.
 
@@ -21,15 +22,12 @@ import numpy as np
 
 from bench._common import RESULTS_DIR, BenchRun, at_least, bench_parser, print_table
 from jaxgen._io import atomic_path
-from jaxgen.dqn import DQNConfig, QNetwork, q_policy, run_training
+from jaxgen.dqn import DQNConfig, q_network, q_policy, run_training
 from jaxgen.env import GridCoverage
-from jaxgen.evaluate import default_heldout_set, evaluate_policy
+from jaxgen.evaluate import evaluate_policy
+from jaxgen.experiments import MapFamily
 
 TARGET = 90.0
-
-
-def _take(maps, n):
-    return jax.tree.map(lambda x: x[:n], maps)
 
 
 def run_one(num_agents, minutes, num_maps, maps, sha, seed, config, console):
@@ -44,7 +42,7 @@ def run_one(num_agents, minutes, num_maps, maps, sha, seed, config, console):
         snapshot_every=max(1, config.num_chunks // 200),
         progress=True,
     )
-    network = QNetwork(env.num_actions, config.hidden, config.conv_channels, config.use_grid)
+    network = q_network(config, env.num_actions)
     # Evaluate about 8 snapshots spread over the run, plus the last.
     snaps = result.snapshots
     picks = sorted({int(i) for i in np.linspace(0, len(snaps) - 1, min(8, len(snaps)))})
@@ -110,7 +108,7 @@ def plot(rows, path):
     for ax, label in zip(axes, ("training wall time (s)", "env steps"), strict=True):
         ax.axhline(TARGET, color="grey", ls="--", lw=1)
         ax.set_xlabel(label)
-        ax.set_ylabel("held-out coverage@T=100 (%)")
+        ax.set_ylabel("validation coverage@T=100 (%)")
         ax.grid(alpha=0.3)
         ax.legend()
     fig.suptitle("DDQN-only, paper family 10x10, private knowledge")
@@ -122,7 +120,7 @@ def plot(rows, path):
 def print_rows(run: BenchRun, rows: list[dict], agents: list[int]) -> None:
     print_table(
         run.console,
-        "DDQN-only on held-out maps (paper protocol, T = 100)",
+        "DDQN-only on validation maps (paper protocol, T = 100)",
         ["n", "train s", "env steps", "env-steps/s", "coverage@100 (final)", "at 5 min"],
         [
             [
@@ -152,7 +150,7 @@ def main(argv=None) -> int:
     )  # fmt: skip
     parser.add_argument("--agents", type=at_least(1), nargs="+", default=None)
     parser.add_argument("--minutes", type=float, default=None)
-    parser.add_argument("--maps", type=at_least(1), default=None, help="held-out maps (<= 1000)")
+    parser.add_argument("--maps", type=at_least(1), default=None, help="validation maps")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
     agents = args.agents or ([1] if args.quick else [1, 3, 5])
@@ -162,15 +160,15 @@ def main(argv=None) -> int:
     if args.quick:
         config = dataclasses.replace(config, learning_starts=2_000, buffer_size=20_000)
     run = BenchRun("dqn_learning", args.quick)
-    maps, meta, sha = default_heldout_set()
-    maps = _take(maps, num_maps)
-    run.console.print(f"held-out set: {num_maps} maps of {meta.get('num_maps')}, sha256 {sha}")
+    maps, meta, sha = MapFamily().validation(num_maps)
+    run.console.print(f"validation set: {num_maps} maps, sha256 {sha}")
     rows = [
         run_one(n, minutes, num_maps, maps, sha, args.seed, config, run.console) for n in agents
     ]
     args.out.mkdir(parents=True, exist_ok=True)
     fields = {
-        "target": f"n=1 held-out coverage@T100 >= {TARGET}% within 5 minutes of training",
+        "target": f"n=1 validation coverage@T100 >= {TARGET}% within 5 minutes of training",
+        "map_stream": "validation",
         "map_set_sha256": sha,
         "num_maps": num_maps,
         "knowledge": "private",

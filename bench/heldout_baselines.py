@@ -1,4 +1,4 @@
-"""Table 1, non-learned rows: random walk, random waypoints, GA-only, greedy, lower bound.
+"""Table 1, non-learned rows: random walk, random waypoints, GA-only, greedy, greedy split, lower bound.
 
 Runs ``jaxgen.experiments.run_baselines`` on the protocol's held-out set (paper family, 10x10, density
 0.2, 1000 maps; n = 1..5; private knowledge by default) and writes to ``--out`` (default
@@ -252,7 +252,7 @@ def plot(path: Path, study: BaselineStudy, dpi: int = 120) -> Path:
     agents = study.num_agents
     fig = Figure(figsize=(3.2 * len(agents), 3.6), dpi=dpi)
     FigureCanvasAgg(fig)
-    colours = dict(zip(BASELINE_METHODS, ("C7", "C1", "C2", "C0", "C3"), strict=True))
+    colours = dict(zip(BASELINE_METHODS, ("C7", "C1", "C2", "C0", "C4", "C3"), strict=True))
     axes = fig.subplots(1, len(agents), squeeze=False, sharey=True)[0]
     for ax, n in zip(axes, agents, strict=True):
         for steps in sorted({budget_steps(b) for b in study.meta["budgets"]} - {None}):

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import datetime as _dt
+import functools
 import math
 import os
 import tempfile
@@ -200,3 +201,22 @@ def progress(
     if console.is_terminal:
         return Progress(*columns, console=console, **kwargs)
     return LogProgress(console, describe=describe, interval=interval, unit=unit)
+
+
+def git_provenance(path: str | os.PathLike | None = None) -> dict[str, Any]:
+    """``{"git_commit": sha, "git_dirty": bool}`` of the checkout holding ``path`` (default:
+    jaxgen's own source); both None when jaxgen is not run from a git checkout (an installed
+    wheel) or git is missing. Dirty means tracked files differ from the commit (untracked files,
+    e.g. results folders, do not count)."""
+    import subprocess
+
+    where = Path(path) if path is not None else Path(__file__).resolve().parent
+    try:
+        run = functools.partial(
+            subprocess.run, cwd=where, capture_output=True, text=True, timeout=10, check=True
+        )
+        commit = run(["git", "rev-parse", "HEAD"]).stdout.strip()
+        status = run(["git", "status", "--porcelain", "--untracked-files=no"]).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return {"git_commit": None, "git_dirty": None}
+    return {"git_commit": commit or None, "git_dirty": bool(status)}

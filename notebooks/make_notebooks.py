@@ -12,12 +12,12 @@ from nbformat.v4 import new_code_cell, new_markdown_cell, new_notebook
 
 HERE = Path(__file__).resolve().parent
 
-SIZE_CELL = '''# Parameter cell: "tiny" (the test suite), "quick" (a few minutes) or "full" (the protocol).
+SIZE_CELL = """# Parameter cell: "tiny" (the test suite), "quick" (a few minutes) or "full" (the protocol).
 import os
 
 SIZE = os.environ.get("JAXGEN_NOTEBOOK_SIZE", "quick")
 assert SIZE in ("tiny", "quick", "full"), SIZE
-print("size:", SIZE)'''
+print("size:", SIZE)"""
 
 QUICKSTART = [
     new_markdown_cell(
@@ -75,7 +75,7 @@ print("best fitness per generation:", np.round(stage.history.best[0], 3).tolist(
     new_code_cell(
         """import dataclasses
 
-from jaxgen.dqn import DQNConfig, QNetwork, q_policy
+from jaxgen.dqn import DQNConfig, q_network, q_policy
 from jaxgen.experiments import run_hybrid
 
 steps = {"tiny": 20_000, "quick": 400_000, "full": 1_500_000}[SIZE]
@@ -93,7 +93,7 @@ from jaxgen.evaluate.mapsets import DEFAULT_CACHE_DIR
 
 num_maps = {"tiny": 16, "quick": 200, "full": 1000}[SIZE]
 maps, meta, sha = cached_map_set(DEFAULT_CACHE_DIR / "mapsets", num_maps=num_maps)
-network = QNetwork(env_wp.num_actions, dqn.hidden, dqn.conv_channels, dqn.use_grid)
+network = q_network(dqn, env_wp.num_actions)
 policy = q_policy(network, jax.tree.map(lambda x: x[0], hybrid.params))
 result = evaluate_policy(env_wp, policy, maps, params, jax.random.key(3), stage.best[0],
                          method="ga_ddqn", map_set_sha256=sha)
@@ -155,14 +155,13 @@ print("wall time:", round(result.meta["wall_time_s"]), "s; results in", out)"""
     display(Image(str(out / name)))"""
     ),
     new_code_cell(
-        """# Paired comparison on the same maps: GA+DDQN minus greedy frontier, coverage at T=100.
-import jax
-
-from jaxgen.evaluate import compare
-
-for n in config.num_agents:
-    d = compare(result.result("ga_ddqn", n), result.result("greedy", n), jax.random.key(0))
-    print(f"n={n}: ga_ddqn - greedy = {d.mean:+.2f} points [{d.ci[0]:+.2f}, {d.ci[1]:+.2f}]")"""
+        """# Paired differences on the same maps and seeds (results.json "comparisons"): with a
+# learned method, per training seed the mean over maps of a - b, Student t over the seeds.
+for c in result.comparisons():
+    if c.budget == "T100" and (c.a, c.b) in (("ga_ddqn", "ddqn"), ("ga_ddqn+", "greedy")):
+        verdict = "excludes 0" if c.excludes_zero else "includes 0: no ranking"
+        print(f"n={c.num_agents}: {c.a} - {c.b} = {c.mean:+.2f} points"
+              f" [{c.ci[0]:+.2f}, {c.ci[1]:+.2f}] ({c.interval}; {verdict})")"""
     ),
 ]
 
@@ -256,7 +255,11 @@ def main() -> None:
         ("03_throughput.ipynb", THROUGHPUT),
     ):
         nb = new_notebook(cells=cells)
-        nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
+        nb.metadata["kernelspec"] = {
+            "name": "python3",
+            "display_name": "Python 3",
+            "language": "python",
+        }
         nbformat.write(nb, HERE / name)
         print("wrote", HERE / name)
 

@@ -1,6 +1,6 @@
 """Executes the notebooks top to bottom in a fresh kernel and stores their outputs in place.
 
-    python notebooks/run_notebooks.py            # JAXGEN_NOTEBOOK_SIZE=quick unless set
+python notebooks/run_notebooks.py            # JAXGEN_NOTEBOOK_SIZE=quick unless set
 """
 
 import os
@@ -16,7 +16,9 @@ HERE = Path(__file__).resolve().parent
 def execute(path: Path, size: str, timeout: int = 1800) -> nbformat.NotebookNode:
     nb = nbformat.read(path, as_version=4)
     os.environ["JAXGEN_NOTEBOOK_SIZE"] = size
-    NotebookClient(nb, timeout=timeout, kernel_name="python3", resources={"metadata": {"path": str(HERE)}}).execute()
+    NotebookClient(
+        nb, timeout=timeout, kernel_name="python3", resources={"metadata": {"path": str(HERE)}}
+    ).execute()
     return nb
 
 

@@ -13,7 +13,7 @@ from jaxgen.cli import main
 from jaxgen.env import EnvParams, GridCoverage
 from jaxgen.evaluate import BUDGETS as REPRODUCE_BUDGETS
 from jaxgen.evaluate import build_map_set, evaluate_policy
-from jaxgen.experiments import METHODS
+from jaxgen.experiments import LEARNED, METHODS
 
 # One agent count, 8 held-out maps, a 4 x 1 GA on 2 maps, B = 8 envs, ~18k env steps per seed.
 TINY = [
@@ -42,7 +42,7 @@ def test_reproduce_writes_every_output(reproduced):
     ):  # fmt: skip
         assert (reproduced / name).stat().st_size > 0, name
     doc = json.loads((reproduced / "results.json").read_text())
-    assert doc["schema"] == "jaxgen-reproduce-v1"
+    assert doc["schema"] == "jaxgen-reproduce-v2"
     rows = doc["rows"]
     assert {(r["method"], r["budget"]) for r in rows} == {
         (m, b) for m in METHODS for b in REPRODUCE_BUDGETS
@@ -53,13 +53,30 @@ def test_reproduce_writes_every_output(reproduced):
             "coverage_mean", "coverage_ci", "steps_to_90", "steps_to_100", "overlap",
             "collisions", "makespan_over_lb",
         }  # fmt: skip
+        learned = row["method"] in LEARNED
         if row["method"] == "lower_bound":
             assert row["coverage_mean"] is None
+        elif learned:  # Student t over 2 seeds: may reach past [0, 100], never clamped
+            low, high = row["coverage_ci"]
+            assert low <= row["coverage_mean"] <= high
         else:
             low, high = row["coverage_ci"]
             assert 0.0 <= low <= row["coverage_mean"] <= high <= 100.0
-        assert row["ci_over"] == ("seeds" if row["method"] in ("ga", "ddqn", "ga_ddqn") else "maps")
+        assert row["ci_over"] == ("seeds" if learned else "maps")
+        assert row["ci_method"] == ("student_t" if learned else "bootstrap")
+        paper_state = row["method"] in ("ddqn", "ga_ddqn")
+        assert (row["observation"] == "grid") == paper_state
+        if row["method"] in ("ddqn+", "ga_ddqn+"):
+            assert row["observation"] == "hints"
     meta = doc["meta"]
+    assert len(meta["git_commit"]) == 40 and isinstance(meta["git_dirty"], bool)
+    assert meta["map_stream"] == "heldout" and set(meta["observation_doc"]) >= {"grid", "hints"}
+    pairs = {(c["a"], c["b"], c["budget"]) for c in doc["comparisons"]}
+    assert ("ga_ddqn", "ddqn", "T100") in pairs and ("ga_ddqn+", "greedy_split", "tight") in pairs
+    for c in doc["comparisons"]:
+        assert c["ci"][0] <= c["mean"] <= c["ci"][1] and c["num_agents"] == 1
+    common = doc["makespan_common"]["n=1"]["T100"]
+    assert 0 <= common["num_maps"] <= common["of"] == 8 and "random_walk" not in common["methods"]
     assert meta["seeds"] == [0, 1] and len(meta["map_set_sha256"]) == 64
     assert meta["jaxgen_version"] and meta["jax_version"] and "waypoint_protocol" in meta
     assert len(doc["per_seed"]["ga_ddqn-n1"]) == 2
@@ -68,6 +85,7 @@ def test_reproduce_writes_every_output(reproduced):
     assert len(table) == len(rows)
     text = (reproduced / "table1.md").read_text()
     assert "ga_ddqn" in text and "(paper)" in text and meta["map_set_sha256"] in text
+    assert "Paired differences" in text and "common maps" in text and "Student-t" in text
 
 
 def test_existing_folder_is_not_overwritten_without_force(reproduced, capsys):
@@ -118,6 +136,9 @@ def test_force_reruns_from_scratch_with_the_same_numbers(reproduced, tmp_path):
         (["reproduce", "--ga-population", "0"], "--ga-population"),
         (["reproduce", "--resume"], "--resume"),
         (["reproduce", "--knowledge", "psychic"], "--knowledge"),
+        (["reproduce", "--variant-observation", "pixels"], "observation"),
+        (["reproduce", "--map-stream", "test"], "--map-stream"),
+        (["train", "--observation", "grid+grid"], "observation"),
         (["evaluate", "--method", "oracle"], "--method"),
         (["evaluate", "--agents", "0"], "--agents"),
         (["evaluate", "--policy", "/nonexistent/p.msgpack"], "--policy"),

@@ -19,6 +19,7 @@ from jaxgen.dqn import (
     epsilon_schedule,
     load_policy,
     make_train,
+    q_network,
     q_policy,
     run_training,
     save_policy,
@@ -190,11 +191,12 @@ def test_polyak_target_is_the_exact_moving_average():
 
 def test_q_policy_passes_check_policy():
     # int32[n] in [0, 4), jit/vmap, same key same actions, blind to unsensed cells, one trace;
-    # epsilon > 0 exercises both the greedy and the exploring branch. The net reads the window.
+    # epsilon > 0 exercises both the greedy and the exploring branch. The net reads every input
+    # (the knowledge map, the window and the hints), so unsensed cells must leave all of them.
     env, grid_map = tiny_env()
-    network = QNetwork(env.num_actions, (16,), (), True)
+    network = QNetwork(env.num_actions, (16,), (), "grid+window+hints")
     obs, _ = env.reset_to(jax.random.key(0), grid_map, env.default_params)
-    params = network.init(jax.random.key(1), obs.grid[:1], obs.features[:1])
+    params = network.init(jax.random.key(1), jax.tree.map(lambda x: x[:1], obs))
     check_policy(env, q_policy(network, params, epsilon=0.2), grid_map)
 
 
@@ -243,7 +245,7 @@ def test_tiny_config_learns_better_than_random():
     )
     result = run_training(env, config, seeds=(0,), progress=False)
     params = jax.tree.map(lambda x: x[0], result.params)
-    network = QNetwork(env.num_actions, config.hidden, config.conv_channels, config.use_grid)
+    network = q_network(config, env.num_actions)
 
     def mean_coverage(policy):
         rollout = jax.jit(jax.vmap(make_rollout(env, policy, 24), in_axes=(0, None, None)))
@@ -386,7 +388,7 @@ def test_policy_round_trip(tmp_path):
     assert meta["seed"] == 0 and meta["jaxgen_version"] and meta["config"]["hidden"] == [32]
     obs, state = env.reset_to(jax.random.key(0), grid_map, env.default_params)
     knowledge = env.agent_knowledge(state)
-    network = QNetwork(4, config.hidden, config.conv_channels, config.use_grid)
+    network = q_network(config, 4)
     expected, _ = q_policy(network, runner.params).act(jax.random.key(1), knowledge, obs, None)
     got, _ = policy.act(jax.random.key(1), knowledge, obs, None)
     assert np.array_equal(np.asarray(expected), np.asarray(got))

@@ -1,11 +1,13 @@
 """The hybrid pipeline (Algorithm 1), per-seed waypoints, and evaluation over seeds."""
 
+import dataclasses
+
 import jax
 import numpy as np
 import pytest
 from test_dqn import tiny_config
 
-from jaxgen.dqn import QNetwork, q_policy, run_training
+from jaxgen.dqn import q_network, q_policy, run_training
 from jaxgen.env import GridCoverage
 from jaxgen.evaluate import (
     combine_seeds,
@@ -79,7 +81,7 @@ def test_per_seed_waypoints_shape_is_checked(setup):
 
 def test_evaluate_seeds_matches_one_seed_at_a_time_and_combines_over_seeds(setup, hybrid_run):
     env, params, ga, fitness, config = setup
-    network = QNetwork(env.num_actions, config.hidden, config.conv_channels, config.use_grid)
+    network = q_network(config, env.num_actions)
 
     def factory(p):
         return q_policy(network, p)
@@ -105,8 +107,20 @@ def test_evaluate_seeds_matches_one_seed_at_a_time_and_combines_over_seeds(setup
     seed_means = [r.summary["T100"].coverage_mean for r in results]
     s = combined.summary["T100"]
     assert s.coverage_mean == pytest.approx(np.mean(seed_means))
-    assert min(seed_means) - 1e-9 <= s.coverage_ci[0] <= s.coverage_ci[1] <= max(seed_means) + 1e-9
-    assert combined.meta["ci_over"] == "seeds" and len(combined.meta["per_seed"]) == 2
+    # Student t over the 2 seeds (df = 1, t = 12.706): mean +- t * sd / sqrt(2), by hand.
+    half = 12.706204736 * np.std(seed_means, ddof=1) / np.sqrt(2)
+    np.testing.assert_allclose(s.coverage_ci, (np.mean(seed_means) - half,
+                                               np.mean(seed_means) + half), rtol=1e-9)  # fmt: skip
+    assert combined.meta["ci_over"] == "seeds" and combined.meta["ci_method"] == "student_t"
+    assert len(combined.meta["per_seed"]) == 2
+    np.testing.assert_array_equal(
+        combined.seed_per_map["T100"].coverage,
+        np.stack([r.per_map["T100"].coverage for r in results]),
+    )
+    boot = combine_seeds(results, jax.random.key(2), interval="bootstrap")
+    assert boot.meta["ci_method"] == "bootstrap"
+    lo, hi = boot.summary["T100"].coverage_ci
+    assert min(seed_means) - 1e-9 <= lo <= hi <= max(seed_means) + 1e-9
     with pytest.raises(ValueError, match="leading seed axis"):
         evaluate_seeds(env, factory, hybrid_run.params, maps, params, key, method="x", seeds=(0,))
 
@@ -122,6 +136,9 @@ def test_evaluate_seeds_matches_one_seed_at_a_time_and_combines_over_seeds(setup
         ({"knowledge": "psychic"}, "knowledge"),
         ({"budgets": ("T25",)}, "T100"),
         ({"train_env_steps": 0}, "train_env_steps"),
+        ({"observation": "pixels"}, "observation must be one of"),
+        ({"variant_observation": "grid+grid"}, "distinct"),
+        ({"stream": "test"}, "stream must be one of"),
     ],
 )
 def test_reproduce_config_rejects_bad_values(kwargs, match):
@@ -136,3 +153,10 @@ def test_reproduce_config_scales_training_with_agents():
     chunk = config.dqn.chunk_env_steps
     assert all((s - config.dqn.warmup_env_steps) % chunk == 0 for s in steps)
     assert config.ga_config(5).num_waypoints == 12 and config.ga_config(1).num_waypoints == 4
+    # The paper's rows read the paper's state, ours the variant, the ablation the plain target.
+    assert config.dqn_config(3, "ga_ddqn").observation == "grid"
+    assert config.dqn_config(3, "ddqn+").observation == config.variant_observation
+    assert not config.dqn_config(3, "dqn").double and config.dqn_config(3, "ddqn").double
+    assert (
+        "dqn" not in config.methods and "dqn" in dataclasses.replace(config, ablations=True).methods
+    )

@@ -71,4 +71,5 @@ def test_the_study_summary_fits_80_columns_for_five_agent_counts() -> None:
     assert all(line.count("100.0±10.5") == 5 for line in body)
     assert body[1].split()[:2] == ["rand", "wp"] and "…" not in buffer.getvalue()
     key = summary_key(Result())
-    assert "rand wp = random waypoints" in key and "GA+DDQN = GA+DDQN (hints obs.)" in key
+    assert "rand wp = random waypoints" in key and "GA+DDQN = GA+DDQN (paper) [grid]" in key
+    assert "GA+DDQN+ = GA+DDQN+ (ours) [hints]" in key and "split = greedy split" in key

@@ -87,6 +87,13 @@ class JumanjiCoverage(Environment):
                 (n, constants.NUM_FEATURES), jnp.float32, 0.0, 1.0, "features"
             ),
             action_mask=specs.BoundedArray((n, 4), bool, False, True, "action_mask"),
+            map=specs.BoundedArray(
+                (n, self.env.height, self.env.width, len(constants.MAP_CHANNELS)),
+                bool,
+                False,
+                True,
+                "map",
+            ),  # fmt: skip
         )
 
     @cached_property

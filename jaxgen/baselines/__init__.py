@@ -8,7 +8,9 @@ from jaxgen.baselines.planning import (
     PlannerState,
     assign_waypoints,
     greedy_frontier,
+    greedy_split,
     make_planner,
+    split_regions,
     waypoint_follower,
 )
 from jaxgen.baselines.random_walk import random_walk
@@ -30,10 +32,12 @@ __all__ = [
     "Trace",
     "assign_waypoints",
     "greedy_frontier",
+    "greedy_split",
     "make_planner",
     "make_rollout",
     "masked_uniform",
     "random_walk",
     "rollout_keys",
+    "split_regions",
     "waypoint_follower",
 ]

@@ -11,6 +11,8 @@ and the agents it currently senses are avoided. Per agent and step:
    agent takes its own nearest frontier cell (it cannot know the others' plans);
 3. the first move of a shortest path to the target (a BFS from the target that stops once the
    agent's neighbours are reached), avoiding the agents it sees when that is possible;
+   ``greedy_split`` (coordinated, no more information than the follower gets at t = 0): each
+   agent first takes frontier cells of its own part of a balanced split of the grid.
 4. an agent whose last move was blocked (it has not moved), or that is back where it was two
    steps ago (an A-B-A oscillation) while it senses another agent, takes a uniformly random allowed move with probability
    ``unstick_prob``. This breaks the symmetric deadlocks (two agents meeting head on in a
@@ -43,12 +45,39 @@ class PlannerState:
       older_positions: where each agent was two moves ago (to detect A-B-A oscillation).
       waypoint_agent: which agent each waypoint is assigned to (-1 when there are no agents).
       waypoint_order: the waypoint's place in its agent's visiting order.
+      region: the split planner's part of the grid per agent (``split_regions``); shape
+        (n, 0) for the other planners.
     """
 
     previous_positions: jax.Array  # (n, 2) int32
     older_positions: jax.Array  # (n, 2) int32
     waypoint_agent: jax.Array  # (k,) int32
     waypoint_order: jax.Array  # (k,) int32
+    region: jax.Array  # (n, H * W) bool, or (n, 0)
+
+
+def split_regions(positions: jax.Array, height: int, width: int) -> jax.Array:
+    """bool[n, H * W]: a balanced split of the grid into n fan-shaped parts, one per agent.
+
+    Uses only what the team knows at t = 0 (its start positions and the grid size, no map):
+    every cell gets its angle around the mean start position; cells sorted by angle are cut
+    into n runs of (almost) equal size, and the run of rank j goes to the agent whose own angle
+    has rank j. From the protocol's corner starts the parts are n wedges spreading out of the
+    corner, so each agent sweeps its own wedge.
+    """
+    n = positions.shape[0]
+    cells = jnp.stack(jnp.meshgrid(jnp.arange(height), jnp.arange(width), indexing="ij"), -1)
+    cells = cells.reshape(-1, 2).astype(jnp.float32)  # (H*W, 2)
+    centre = jnp.mean(positions.astype(jnp.float32), axis=0)
+
+    def angle(p):  # angle around the centre; rows grow downwards, so -row is "up"
+        return jnp.arctan2(-(p[..., 0] - centre[0]), p[..., 1] - centre[1])
+
+    rank_of_cell = jnp.argsort(jnp.argsort(angle(cells), stable=True), stable=True)
+    part = (rank_of_cell * n) // (height * width)  # (H*W,) in 0..n-1, balanced
+    agent_rank = jnp.argsort(jnp.argsort(angle(positions.astype(jnp.float32)), stable=True),
+                             stable=True)  # fmt: skip
+    return part[None, :] == agent_rank[:, None]
 
 
 def assign_waypoints(positions: jax.Array, waypoints: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -152,9 +181,15 @@ def _match(cost: jax.Array) -> jax.Array:
 
 
 def make_planner(
-    env: GridCoverage, follow_waypoints: bool, unstick_prob: float = 0.5, name: str | None = None
+    env: GridCoverage,
+    follow_waypoints: bool,
+    unstick_prob: float = 0.5,
+    name: str | None = None,
+    split: bool = False,
 ) -> Policy:
-    """Builds the greedy frontier (``follow_waypoints=False``) or the waypoint follower.
+    """Builds the greedy frontier (``follow_waypoints=False``) or the waypoint follower;
+    ``split``: frontier cells of the agent's own part of ``split_regions`` come first (the
+    coordinated ``greedy_split``).
 
     (A factory of the nested pure ``init`` / ``act`` over the static env, hence longer than 60
     lines; the BFS helpers it calls are module-level functions.)"""
@@ -166,7 +201,8 @@ def make_planner(
     def init(key: jax.Array, knowledge: Knowledge) -> PlannerState:
         del key
         agent, order = assign_waypoints(knowledge.positions, knowledge.waypoints)
-        return PlannerState(knowledge.positions, knowledge.positions, agent, order)
+        region = split_regions(knowledge.positions, h, w) if split else jnp.zeros((n, 0), bool)
+        return PlannerState(knowledge.positions, knowledge.positions, agent, order, region)
 
     def waypoint_target(i, fields: _Fields, knowledge: Knowledge, state: PlannerState):
         # Only called when there are waypoints (k > 0).
@@ -185,6 +221,8 @@ def make_planner(
         fields = jax.vmap(_fields)(positions, knowledge.known_obstacle, others)
         frontier = ~knowledge.known_covered & ~knowledge.known_obstacle  # (n, H, W)
         cost = jax.vmap(_frontier_cost)(fields, frontier)  # (n, H*W)
+        if split:  # another agent's part only once the own part has no reachable frontier
+            cost = jnp.where(state.region | (cost >= INF), cost, cost + 4 * h * w)
         if follow_waypoints and knowledge.waypoints.shape[0]:
             wp_cell, has_wp = jax.vmap(waypoint_target, in_axes=(0, 0, None, None))(
                 jnp.arange(n), fields, knowledge, state
@@ -226,6 +264,13 @@ def make_planner(
 def greedy_frontier(env: GridCoverage, unstick_prob: float = 0.5) -> Policy:
     """Greedy nearest-frontier coverage (see the module docstring)."""
     return make_planner(env, follow_waypoints=False, unstick_prob=unstick_prob)
+
+
+def greedy_split(env: GridCoverage, unstick_prob: float = 0.5) -> Policy:
+    """Coordinated greedy frontier: each agent prefers the frontier cells of its own part of a
+    balanced split of the grid (``split_regions``), built at t = 0 from the start positions and
+    the grid size only, no more than the waypoint follower is given."""
+    return make_planner(env, False, unstick_prob, name="greedy_split", split=True)
 
 
 def waypoint_follower(env: GridCoverage, unstick_prob: float = 0.5) -> Policy:

@@ -21,6 +21,7 @@ BENCHES = (
     "suite",
     "heldout_baselines",
     "dqn_learning",
+    "observation_choice",
     "core_ceiling",
 )
 

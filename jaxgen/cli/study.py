@@ -47,7 +47,7 @@ REPRODUCE_OUTPUTS = (
     "coverage_vs_steps.png",
     "hybrid_episode.gif",
 )
-EVALUATE_METHODS = ("random_walk", "random_waypoints", "greedy", "policy")
+EVALUATE_METHODS = ("random_walk", "random_waypoints", "greedy", "greedy_split", "policy")
 
 
 def add_commands(commands: Any) -> None:
@@ -58,10 +58,11 @@ def add_commands(commands: Any) -> None:
     rep = commands.add_parser(
         "reproduce",
         help="the Table 1 / Figures 3-6 study: every method on the held-out maps, n = 1..5",
-        description="Run random walk, random waypoints, GA-only, DDQN-only, GA+DDQN, greedy"
-        " frontier and the lower bound on the protocol's held-out maps; write table1.md,"
-        " table1.csv, results.json and the figures into --out. Defaults: the full study (5 seeds,"
-        " 1000 maps); --quick: n = 1, 3, 5, 2 seeds, 100 maps, short training.",
+        description="Run random walk, random waypoints, GA-only, DDQN-only and GA+DDQN (the"
+        " paper's grid state, and ours with the best observation), greedy frontier, greedy split"
+        " and the lower bound on the protocol's held-out maps; write table1.md (with paired"
+        " differences), table1.csv, results.json and the figures into --out. Defaults: the full"
+        " study (5 seeds, 1000 maps); --quick: n = 1, 3, 5, 2 seeds, 100 maps, short training.",
         formatter_class=fmt,
     )
     study_args(rep)
@@ -72,6 +73,26 @@ def add_commands(commands: Any) -> None:
     rep.add_argument("--ga-generations", type=int, default=None, help="GA generations G")
     rep.add_argument("--ga-maps", type=int, default=None, help="GA training maps M")
     rep.add_argument("--num-envs", type=int, default=None, help="parallel training envs B")
+    rep.add_argument(
+        "--ablations",
+        action="store_true",
+        help="also train the ablations: plain DQN vs Double DQN on the paper's state, and the"
+        " egocentric window (4 more learned rows, about doubling the run)",
+    )
+    rep.add_argument(
+        "--map-stream",
+        choices=("heldout", "validation"),
+        default="heldout",
+        help="evaluation maps: the held-out set (final numbers) or the validation set (where"
+        " every choice is made)",
+    )
+    rep.add_argument(
+        "--variant-observation",
+        default=None,
+        metavar="OBS",
+        help="what the ddqn+ / ga_ddqn+ rows' network reads: grid, window, hints or a sum such"
+        " as grid+hints (default: hints, chosen on validation maps)",
+    )
     rep.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
     rep.add_argument(
         "--keep-checkpoints",
@@ -126,7 +147,12 @@ def run_reproduce(args: argparse.Namespace) -> int:
     start_hosts("reproduce")
     config = _reproduce_config(args)
     mesh = mesh_of(args, len(config.seeds))
-    tag = ("quick-" if args.quick else "") + f"seed{config.seeds[0]}"
+    tag = (
+        ("quick-" if args.quick else "")
+        + ("ablations-" if config.ablations else "")
+        + ("validation-" if config.stream == "validation" else "")
+        + f"seed{config.seeds[0]}"
+    )
     out = out_folder(args, "reproduce", tag)
     if args.resume:
         if not (out / "parts" / "config.json").exists():
@@ -164,7 +190,7 @@ def run_reproduce(args: argparse.Namespace) -> int:
     with console.status("Writing tables and figures..."):
         write_outputs(result, out, figures=not args.no_figures)
     console.print(summary_table(result))
-    console.print(summary_key(result), soft_wrap=True, highlight=False)
+    console.print(summary_key(result), soft_wrap=True, highlight=False, markup=False)
     console.print(
         f"wrote {out}/table1.md, table1.csv, results.json"
         + ("" if args.no_figures else " and figures")
@@ -215,6 +241,9 @@ def _reproduce_config(args: argparse.Namespace) -> Any:
             ga=ga,
             dqn=dqn,
             train_env_steps=args.train_steps or base.train_env_steps,
+            ablations=args.ablations,
+            stream=args.map_stream,
+            variant_observation=args.variant_observation or base.variant_observation,
         )
     except ValueError as err:
         raise UsageError(str(err)) from None

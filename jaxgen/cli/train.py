@@ -55,6 +55,14 @@ def add_commands(commands: Any) -> None:
     train.add_argument(
         "--waypoints", choices=("none", "ga"), default="none", help="none: DDQN; ga: GA+DDQN"
     )
+    train.add_argument(
+        "--observation",
+        default=None,
+        metavar="OBS",
+        help="what the Q-network reads: grid (the paper's state, the whole knowledge map),"
+        " window, hints, or a sum such as grid+hints (default: hints, the best on validation"
+        " maps)",
+    )
     train.add_argument("--resume", action="store_true", help="resume from --out's checkpoints")
     train.add_argument(
         "--checkpoint-every",
@@ -88,7 +96,11 @@ def run_train(args: argparse.Namespace) -> int:
     from jaxgen.env import EnvParams
 
     try:
-        dqn = DQNConfig(num_envs=args.num_envs, pool_size=max(args.num_envs, 8))
+        dqn = DQNConfig(
+            num_envs=args.num_envs,
+            pool_size=max(args.num_envs, 8),
+            observation=args.observation or DQNConfig.observation,
+        )
         dqn = dqn.with_env_steps(args.train_steps)
     except ValueError as err:
         raise UsageError(f"--num-envs/--train-steps: {err}") from None
@@ -257,8 +269,14 @@ def _train(args, n, dqn, seeds, params, extra, options) -> tuple[Any, Any, Any]:
     env, _ = follower(args.height, args.width, n, k, args.knowledge)
     ga_config = study.ga_config(n)
     family = MapFamily("random", args.height, args.width, float(args.density))
+    import jax
+    import numpy as np
+
     fitness = rollout_fitness(env, ga_config, seeds[0], family)
-    stage = run_ga_stage(fitness, ga_config, seeds, n)
+    seed_maps = jax.tree.map(  # each seed's GA scores on its own training maps
+        lambda *xs: np.stack(xs), *[family.training_maps(s, ga_config.num_maps) for s in seeds]
+    )
+    stage = run_ga_stage(fitness, ga_config, seeds, n, seed_maps=seed_maps)
     hybrid = run_hybrid(
         env, ga_config, dqn, fitness, seeds, env_params=params, ga_stage=stage, **options
     )

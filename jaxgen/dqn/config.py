@@ -6,6 +6,7 @@ import dataclasses
 import math
 
 from jaxgen._checks import check_int
+from jaxgen.env import canonical_observation
 
 
 @dataclasses.dataclass(frozen=True)
@@ -44,8 +45,17 @@ class DQNConfig:
       huber_delta: Huber loss threshold.
       mask_actions: exclude moves known to be blocked from acting and from the target's argmax.
       hidden: widths of the MLP head.
-      conv_channels: channels of the conv torso over the egocentric window (empty: MLP only).
-      use_grid: feed the egocentric window to the network (False: the feature vector only).
+      conv_channels: channels of the conv torso over each spatial input (empty: MLP only).
+      observation: what the Q-network reads (``jaxgen.dqn.network``): ``"grid"`` (the paper's
+        state: the agent's whole knowledge map), ``"window"`` (egocentric window), ``"hints"``
+        (the 13 shortest-path hint features) or a sum such as ``"grid+hints"``. The replay
+        buffer stores only what it names.
+      centre_grid: the network re-centres the knowledge map (observation ``grid``) on the
+        agent's own cell before its MLP (``jaxgen.dqn.network``); False feeds the raw
+        allocentric map.
+      double: the Double DQN target (the paper's: the online network picks the next action,
+        the target network values it); False gives the plain DQN target max_a Q_target (an
+        ablation).
       pool_size: start states kept for auto-reset (``train_every`` slots are redrawn every
         iteration, i.e. one per env step).
       shaping: weight c of potential-based reward shaping, Phi(s) = -c * (BFS distance from the
@@ -77,7 +87,9 @@ class DQNConfig:
     conv_channels: tuple[int, ...] = ()
     pool_size: int = 1024
     shaping: float = 0.0
-    use_grid: bool = False
+    observation: str = "hints"
+    double: bool = True
+    centre_grid: bool = True
 
     def __post_init__(self) -> None:
         """Checks every field (longer than 60 lines: one flat check per field)."""
@@ -135,6 +147,10 @@ class DQNConfig:
             raise ValueError(
                 f"hidden must be a non-empty tuple of widths >= 1, got {self.hidden!r}"
             )
+        object.__setattr__(self, "observation", canonical_observation(self.observation))
+        for name in ("double", "centre_grid"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
         if any(int(c) < 1 for c in self.conv_channels):
             raise ValueError(f"conv_channels must be widths >= 1, got {self.conv_channels!r}")
 
@@ -174,11 +190,14 @@ class DQNConfig:
 
     @classmethod
     def from_dict(cls, data: dict) -> DQNConfig:
+        data = dict(data)
+        if "use_grid" in data:  # policy files from before named observations
+            use_grid = data.pop("use_grid")
+            data.setdefault("observation", "window+hints" if use_grid else "hints")
         fields = {f.name for f in dataclasses.fields(cls)}
         unknown = set(data) - fields
         if unknown:
             raise ValueError(f"unknown DQNConfig fields: {sorted(unknown)}")
-        data = dict(data)
         for name in ("hidden", "conv_channels"):
             if name in data:
                 data[name] = tuple(data[name])

@@ -1,14 +1,33 @@
-"""The shared Q-network: a small conv torso over the egocentric window plus an MLP head."""
+"""The shared Q-network: what it reads is a named observation (``DQNConfig.observation``).
+
+Inputs (``jaxgen.env.constants.OBSERVATION_PARTS``), in this order when summed:
+
+  * ``grid``: the paper's DDQN state, the agent's whole knowledge map ``Observation.map``
+    (H x W x 7, allocentric): flattened into the MLP, or through the conv torso first.
+  * ``window``: the egocentric S x S window ``Observation.grid`` (S x S x 5), the same way.
+  * ``hints``: the 13 shortest-path hint features ``Observation.features``.
+
+The spatial parts are flattened and concatenated with the hints, then an MLP head gives Q(s, .).
+``centre_grid`` (the default): before that, the network re-centres the knowledge map on the
+agent's own cell (read from the map's ``self`` channel): a parameter-free shift into a
+(2H - 1) x (2W - 1) frame whose centre is the agent, cells off the grid marked as known
+obstacles. The input is still the whole map (nothing is cropped or added), but a move's
+neighbourhood is at the same input position wherever the agent stands, which an MLP on the raw
+allocentric map has to learn separately for every cell (measured on validation maps: 40.6% vs
+see ``bench/results/observation_choice.json``). ``conv_channels`` adds 3x3 'SAME' conv layers
+over each spatial part where that pays (larger grids).
+"""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
-from jaxgen.env import Observation
+from jaxgen.env import Observation, constants, observation_parts
 
 
 class QNetwork(nn.Module):
@@ -17,30 +36,65 @@ class QNetwork(nn.Module):
     Attributes:
       num_actions: output width (4).
       hidden: MLP widths after the torso.
-      conv_channels: 3x3 'SAME' conv layers over ``obs.grid`` (empty: flatten the window).
-      use_grid: read the egocentric window at all (False: the feature vector only).
+      conv_channels: 3x3 'SAME' conv layers over each spatial input (empty: flatten it).
+      observation: what the network reads (``"grid"``, ``"window"``, ``"hints"`` or a sum such
+        as ``"grid+hints"``; see the module docstring).
+      centre_grid: re-centre the knowledge map on the agent first (see the module docstring).
     """
 
     num_actions: int
     hidden: Sequence[int] = (128, 64)
-    conv_channels: Sequence[int] = (16,)
-    use_grid: bool = True
+    conv_channels: Sequence[int] = ()
+    observation: str = "hints"
+    centre_grid: bool = True
 
     @nn.compact
-    def __call__(self, grid: jax.Array, features: jax.Array) -> jax.Array:
-        lead = features.shape[:-1]
-        x = features.reshape((-1, features.shape[-1]))
-        if self.use_grid:
-            g = grid.astype(jnp.float32).reshape((-1, *grid.shape[-3:]))  # (M, S, S, C)
+    def __call__(self, obs: Observation) -> jax.Array:
+        lead = obs.action_mask.shape[:-1]
+        inputs = []
+        for part in observation_parts(self.observation):
+            value = getattr(obs, constants.OBSERVATION_PARTS[part])
+            if part == "hints":
+                inputs.append(value.reshape((-1, value.shape[-1])).astype(jnp.float32))
+                continue
+            g = value.reshape((-1, *value.shape[-3:]))  # (M, H', W', C)
+            if part == "grid" and self.centre_grid:
+                g = jax.vmap(centre_on_agent)(g)
+            g = g.astype(jnp.float32)
             for channels in self.conv_channels:
                 g = nn.relu(nn.Conv(channels, (3, 3), padding="SAME")(g))
-            x = jnp.concatenate([g.reshape((g.shape[0], -1)), x], axis=-1)
+            inputs.append(g.reshape((g.shape[0], -1)))
+        x = jnp.concatenate(inputs, axis=-1) if len(inputs) > 1 else inputs[0]
         for width in self.hidden:
             x = nn.relu(nn.Dense(width)(x))
         q = nn.Dense(self.num_actions)(x)
         return q.reshape((*lead, self.num_actions))
 
 
+def q_network(config: Any, num_actions: int = constants.NUM_ACTIONS) -> QNetwork:
+    """The Q-network a ``DQNConfig`` describes (widths, conv torso, observation, centring)."""
+    return QNetwork(
+        num_actions,
+        tuple(config.hidden),
+        tuple(config.conv_channels),
+        config.observation,
+        config.centre_grid,
+    )
+
+
+def centre_on_agent(knowledge_map: jax.Array) -> jax.Array:
+    """bool[H, W, 7] -> bool[2H - 1, 2W - 1, 7]: the map shifted so that the agent's own cell
+    (channel ``self``) is the centre; cells beyond the grid read as known obstacles."""
+    h, w, c = knowledge_map.shape
+    flat = jnp.argmax(knowledge_map[..., constants.MAP_SELF].reshape(-1))
+    row, col = flat // w, flat % w
+    off_grid = jnp.zeros((c,), knowledge_map.dtype).at[constants.MAP_OBSTACLE].set(True)
+    padded = jnp.pad(knowledge_map, ((h - 1, h - 1), (w - 1, w - 1), (0, 0)))
+    inside = jnp.pad(jnp.ones((h, w), bool), ((h - 1, h - 1), (w - 1, w - 1)))
+    padded = jnp.where(inside[..., None], padded, off_grid)
+    return jax.lax.dynamic_slice(padded, (row, col, 0), (2 * h - 1, 2 * w - 1, c))
+
+
 def apply_q(network: QNetwork, params, obs: Observation) -> jax.Array:
     """Q-values (..., A) for an ``Observation`` with any leading axes."""
-    return network.apply(params, obs.grid, obs.features)
+    return network.apply(params, obs)

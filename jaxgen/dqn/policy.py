@@ -16,7 +16,7 @@ from jaxgen._io import atomic_write_bytes
 from jaxgen._version import __version__ as jaxgen_version
 from jaxgen.dqn.config import DQNConfig
 from jaxgen.dqn.losses import masked_q
-from jaxgen.dqn.network import QNetwork, apply_q
+from jaxgen.dqn.network import QNetwork, apply_q, q_network
 from jaxgen.env import GridCoverage, Knowledge, Observation
 from jaxgen.policy import Policy, masked_uniform
 
@@ -111,13 +111,10 @@ def load_policy(path: str | os.PathLike) -> tuple[Policy, GridCoverage, dict[str
         raise ValueError(f"{path} has format {meta.get('format')!r}, expected {FORMAT!r}")
     config = DQNConfig.from_dict(meta["config"])
     env = GridCoverage(**meta["env"])
-    network = QNetwork(
-        env.num_actions, tuple(config.hidden), tuple(config.conv_channels), config.use_grid
-    )
+    network = q_network(config, env.num_actions)
     obs, _ = jax.eval_shape(env.reset, jax.random.key(0), env.default_params)
-    grid = jnp.zeros(obs.grid.shape[1:], obs.grid.dtype)[None]
-    feats = jnp.zeros(obs.features.shape[1:], obs.features.dtype)[None]
-    template = jax.eval_shape(network.init, jax.random.key(0), grid, feats)
+    one = jax.tree.map(lambda x: jnp.zeros((1, *x.shape[1:]), x.dtype), obs)
+    template = jax.eval_shape(network.init, jax.random.key(0), one)
     try:
         params = serialization.from_state_dict(template, payload["params"])
         params = jax.tree.map(jnp.asarray, params)

@@ -22,7 +22,7 @@ from flax import struct
 from jaxgen.dqn import buffer
 from jaxgen.dqn.config import DQNConfig
 from jaxgen.dqn.losses import double_q_loss, masked_q
-from jaxgen.dqn.network import QNetwork, apply_q
+from jaxgen.dqn.network import QNetwork, apply_q, q_network
 from jaxgen.env import (
     AutoReset,
     EnvParams,
@@ -31,6 +31,7 @@ from jaxgen.env import (
     Observation,
     ResetPool,
     constants,
+    observation_parts,
 )
 from jaxgen.policy import masked_uniform
 
@@ -150,10 +151,11 @@ def make_train(
         raise ValueError(f"config must be a DQNConfig, got {type(config).__name__}")
     params_env = env.default_params if env_params is None else env_params
     env.validate_params(params_env)
-    auto = AutoReset(env)
-    network = QNetwork(
-        env.num_actions, tuple(config.hidden), tuple(config.conv_channels), config.use_grid
-    )
+    # The buffer and the reset pool store only what the network reads (and the hint features
+    # when shaping reads the frontier distance from them).
+    stored = set(observation_parts(config.observation)) | ({"hints"} if config.shaping else set())
+    auto = AutoReset(env, "+".join(sorted(stored)))
+    network = q_network(config, env.num_actions)
     b, n = config.num_envs, env.num_agents
     epsilon = epsilon_schedule(config)
     optimizer = optax.chain(optax.clip_by_global_norm(config.max_grad_norm), optax.adam(config.lr))
@@ -223,6 +225,7 @@ def make_train(
         obs, state = jax.vmap(env.reset, in_axes=(0, None, None))(
             jax.random.split(key_pool, m), params_env, waypoints
         )
+        obs = auto.select(obs)
         slots = (runner.env_steps + jnp.arange(m)) % config.pool_size
         pool = ResetPool(
             states=jax.tree.map(lambda p, x: p.at[slots].set(x), runner.pool.states, state),
@@ -236,6 +239,8 @@ def make_train(
         q_tm1 = apply_q(network, params, batch.obs)  # (M, A)
         q_t_online = apply_q(network, params, batch.next_obs)
         q_t_target = apply_q(network, target_params, batch.next_obs)
+        # Plain DQN (``double=False``): the target network also picks the action, i.e. max_a.
+        q_t_select = q_t_online if config.double else q_t_target
         mask_t = batch.next_obs.action_mask if config.mask_actions else None
         losses, _ = jax.vmap(
             double_q_loss, in_axes=(0, 0, 0, 0, 0, 0, 0 if mask_t is not None else None, None)
@@ -244,7 +249,7 @@ def make_train(
             batch.action,
             batch.reward,
             batch.discount,
-            q_t_online,
+            q_t_select,
             q_t_target,
             mask_t,
             config.huber_delta,
@@ -307,7 +312,7 @@ def make_train(
             jax.random.split(key_env, b), params_env, pool
         )
         one_obs = jax.tree.map(lambda x: x[0, 0], obs)
-        params = network.init(key_net, one_obs.grid[None], one_obs.features[None])
+        params = network.init(key_net, jax.tree.map(lambda x: x[None], one_obs))
         example = Transition(
             obs=one_obs,
             action=jnp.int32(0),

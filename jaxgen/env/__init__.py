@@ -11,11 +11,22 @@ from jaxgen.env.maps import (
     make_generator,
     to_ascii,
 )
-from jaxgen.env.types import EnvParams, EnvState, GridMap, Knowledge, Observation, coverage
+from jaxgen.env.types import (
+    EnvParams,
+    EnvState,
+    GridMap,
+    Knowledge,
+    Observation,
+    canonical_observation,
+    coverage,
+    observation_parts,
+)
 from jaxgen.env.wrappers import AutoReset, ResetPool
 
 __all__ = [
     "AutoReset",
+    "canonical_observation",
+    "observation_parts",
     "EnvParams",
     "EnvState",
     "FixedMaps",

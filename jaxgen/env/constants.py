@@ -12,6 +12,34 @@ ACTION_NAMES = ("up", "down", "left", "right")
 CHANNELS = ("obstacle", "covered", "unknown", "agent", "waypoint")
 CH_OBSTACLE, CH_COVERED, CH_UNKNOWN, CH_AGENT, CH_WAYPOINT = range(len(CHANNELS))
 
+# Channels of the allocentric knowledge map (``Observation.map``): the paper's DDQN state, every
+# cell of the grid as the agent knows it. Exactly one of the first four is set per cell.
+MAP_CHANNELS = (
+    "unknown",  # not sensed yet
+    "free",  # known free, not known to be covered
+    "covered",  # known covered
+    "obstacle",  # known obstacle
+    "self",  # the agent's own position
+    "agent",  # another agent in view now
+    "waypoint",  # a waypoint the agent does not know to be reached (not on a known obstacle)
+)
+(
+    MAP_UNKNOWN,
+    MAP_FREE,
+    MAP_COVERED,
+    MAP_OBSTACLE,
+    MAP_SELF,
+    MAP_AGENT,
+    MAP_WAYPOINT,
+) = range(len(MAP_CHANNELS))
+
+# Named inputs of a Q-network (``DQNConfig.observation``): which ``Observation`` field each reads.
+#   grid   -> Observation.map      the paper's state: the whole knowledge map, allocentric
+#   window -> Observation.grid     an egocentric S x S window (a jaxgen variant)
+#   hints  -> Observation.features the 13 shortest-path hint features (a jaxgen variant)
+# Sums such as "grid+hints" feed both (in this order: grid, window, hints).
+OBSERVATION_PARTS = {"grid": "map", "window": "grid", "hints": "features"}
+
 # Observation feature vector layout.
 FEATURES = (
     # For each move: 0 if the neighbour lies on a shortest known path to the nearest cell the agent

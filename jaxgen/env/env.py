@@ -65,7 +65,10 @@ class GridCoverage:
       There is deliberately no time feature: a policy is then the same at every step, so one
       rollout serves every budget T (the evaluation protocol reads several T from one episode).
       ``action_mask``: bool[4], moves not known to be blocked.
-      Size per agent: S*S*5 + 13*4 + 4 bytes, independent of the grid: 461 bytes for obs_radius=4.
+      ``map``: bool[H, W, 7], the paper's DDQN state: the agent's whole knowledge map,
+      allocentric (``constants.MAP_CHANNELS``: unknown, known free not covered, known covered,
+      known obstacle, own position, other agent in view, known unreached waypoint).
+      Size per agent: S*S*5 + 13*4 + 4 + H*W*7 bytes: 1161 bytes for obs_radius=4 on 10x10.
 
     Reward (per agent, float32[n]; the team reward is the sum):
       ``waypoint_reward * (waypoints it newly reached) + coverage_reward * (new cells it covered)
@@ -489,7 +492,23 @@ class GridCoverage:
                 ),
             ]
         ).astype(jnp.float32)
-        return Observation(grid=window, features=features, action_mask=action_mask)
+        me = jnp.zeros((h, w), bool).at[position[0], position[1]].set(True)
+        known_cov = known_covered & seen
+        knowledge_map = jnp.stack(
+            [
+                ~seen,
+                seen & ~state.obstacles & ~known_cov,
+                known_cov,
+                known_obstacle,
+                me,
+                others,
+                wp_map & ~known_obstacle,
+            ],
+            axis=-1,
+        )  # (H, W, 7), constants.MAP_CHANNELS
+        return Observation(
+            grid=window, features=features, action_mask=action_mask, map=knowledge_map
+        )
 
     # ------------------------------------------------------------------ validation
 

@@ -6,6 +6,8 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from jaxgen.env.constants import OBSERVATION_PARTS
+
 
 @struct.dataclass
 class GridMap:
@@ -93,11 +95,60 @@ class Observation:
       features: float32[n, NUM_FEATURES], see ``constants.FEATURES``.
       action_mask: bool[n, 4], moves not known to be blocked (edge, known obstacle, an agent in view
         standing on the target cell).
+      map: bool[n, H, W, 7], the agent's whole knowledge map, allocentric (the paper's DDQN state,
+        observation ``"grid"``), channels in ``constants.MAP_CHANNELS`` order: unknown, known
+        free not covered, known covered, known obstacle (one of these four per cell), own
+        position, other agent in view now, known unreached waypoint.
+
+    A consumer pays only for the fields it reads: inside ``jit``, XLA drops the computation of a
+    field nobody uses (e.g. the BFS behind ``features`` for a network that reads ``map`` only).
     """
 
     grid: jax.Array  # (n, S, S, C) bool
     features: jax.Array  # (n, F) float32
     action_mask: jax.Array  # (n, 4) bool
+    map: jax.Array  # (n, H, W, 7) bool
+
+    def select(self, observation: str) -> Observation:
+        """This observation with only the fields that ``observation`` (e.g. ``"grid+hints"``)
+        reads; the others become empty arrays (last axis 0). ``action_mask`` is always kept.
+
+        A replay buffer or a pool that stores the selected observation holds no bytes for the
+        fields the network does not read, and XLA drops their computation.
+        """
+        keep = {OBSERVATION_PARTS[part] for part in observation_parts(observation)}
+        return self.replace(
+            **{
+                field: jnp.zeros((*value.shape[:-1], 0), value.dtype)
+                for field, value in (("grid", self.grid), ("features", self.features),
+                                     ("map", self.map))
+                if field not in keep
+            }
+        )  # fmt: skip
+
+
+def observation_parts(observation: str) -> tuple[str, ...]:
+    """The parts of an observation name, in canonical order: ``"hints+grid"`` -> ("grid", "hints").
+
+    Names: ``grid`` (the paper's state, ``Observation.map``), ``window`` (the egocentric window,
+    ``Observation.grid``), ``hints`` (``Observation.features``), or a sum of distinct parts joined
+    by ``+``.
+
+    Raises:
+      ValueError: naming the value and the allowed parts.
+    """
+    parts = observation.split("+") if isinstance(observation, str) else [None]
+    if not parts or any(p not in OBSERVATION_PARTS for p in parts) or len(set(parts)) != len(parts):
+        raise ValueError(
+            f"observation must be one of {tuple(OBSERVATION_PARTS)} or a sum of distinct ones"
+            f" joined by '+' (e.g. 'grid+hints'), got {observation!r}"
+        )
+    return tuple(p for p in OBSERVATION_PARTS if p in parts)
+
+
+def canonical_observation(observation: str) -> str:
+    """The canonical spelling of an observation name (``"hints+grid"`` -> ``"grid+hints"``)."""
+    return "+".join(observation_parts(observation))
 
 
 @struct.dataclass

@@ -14,7 +14,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from jaxgen.env.env import GridCoverage
-from jaxgen.env.types import EnvParams, EnvState, GridMap, Observation
+from jaxgen.env.types import EnvParams, EnvState, GridMap, Observation, canonical_observation
 
 
 @struct.dataclass
@@ -43,10 +43,21 @@ class AutoReset:
     ``step`` returns the observation of the *new* episode where one ended; the observation that
     ended the old one is ``info["final_observation"]`` and its state's coverage is
     ``info["coverage"]``. ``terminated`` and ``truncated`` are those of the step that ended.
+
+    ``observation`` (e.g. ``"grid"``, see ``Observation.select``): the pool and ``step`` keep
+    only the fields it names, so a pool or a replay buffer holds no bytes for the rest; None
+    keeps every field.
     """
 
-    def __init__(self, env: GridCoverage):
+    def __init__(self, env: GridCoverage, observation: str | None = None):
         self.env = env
+        if observation is not None:
+            observation = canonical_observation(observation)
+        self.observation = observation
+
+    def select(self, obs: Observation) -> Observation:
+        """``obs`` with only the fields of this wrapper's ``observation``."""
+        return obs if self.observation is None else obs.select(self.observation)
 
     def make_pool(
         self,
@@ -66,7 +77,7 @@ class AutoReset:
             obs, states = jax.vmap(self.env.reset_to, in_axes=(0, 0, None, None))(
                 keys, maps, params, waypoints
             )
-        return ResetPool(states=states, observations=obs)
+        return ResetPool(states=states, observations=self.select(obs))
 
     def reset(
         self, key: jax.Array, params: EnvParams, pool: ResetPool
@@ -87,6 +98,7 @@ class AutoReset:
         obs, state, reward, terminated, truncated, info = self.env.step(
             key_step, state, actions, params
         )
+        obs = self.select(obs)
         done = terminated | truncated
         reset_obs, reset_state = self.reset(key_reset, params, pool)
         info = dict(info, final_observation=obs)

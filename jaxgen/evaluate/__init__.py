@@ -13,10 +13,12 @@ tight budget), ``metrics`` (per-episode metrics, bootstrap CIs, paired differenc
 from jaxgen.evaluate.harness import (
     DEFAULT_CHUNK_SIZE,
     EvalResult,
+    PairedComparison,
     combine_seeds,
     compare,
     evaluate_policy,
     evaluate_seeds,
+    paired_comparison,
     validate_maps,
     validate_waypoints,
 )
@@ -47,7 +49,9 @@ from jaxgen.evaluate.metrics import (
     episode_metrics,
     paired_difference,
     steps_to_threshold,
+    student_t_ci,
     summarize,
+    t_quantile,
 )
 from jaxgen.evaluate.report import (
     ROW_KEYS,
@@ -82,6 +86,8 @@ __all__ = [
     "cached_map_set",
     "combine_seeds",
     "compare",
+    "PairedComparison",
+    "paired_comparison",
     "covered_curve",
     "default_heldout_set",
     "episode_metrics",
@@ -104,6 +110,8 @@ __all__ = [
     "serialize_map_set",
     "steps_to_threshold",
     "summarize",
+    "student_t_ci",
+    "t_quantile",
     "tight_budget",
     "to_json",
     "train_key",

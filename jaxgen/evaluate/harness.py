@@ -45,6 +45,7 @@ from jaxgen.evaluate.metrics import (
     covered_curve,
     episode_metrics,
     paired_difference,
+    student_t_ci,
     summarize,
 )
 from jaxgen.policy import Policy, make_rollout, rollout_keys
@@ -67,6 +68,9 @@ class EvalResult:
       tight_budget: int32[N], ceil(1.3 LB) per map (at least 1).
       coverage_curve: float32[N, T_max + 1], coverage in % after t = 0..T_max steps.
       meta: metadata: map-set SHA-256, seed and key, versions, knowledge, wall time, ...
+      seed_per_map: for a result of S seeds (``combine_seeds``): budget name -> EpisodeMetrics
+        with (S, N) fields, every seed's per-map values (``per_map`` is their mean over seeds);
+        None for a single run. ``paired_comparison`` pairs on it.
     """
 
     method: str
@@ -79,6 +83,12 @@ class EvalResult:
     tight_budget: np.ndarray
     coverage_curve: np.ndarray
     meta: dict[str, Any]
+    seed_per_map: dict[str, EpisodeMetrics] | None = None
+
+    @property
+    def seeds(self) -> list[int] | None:
+        """The training seeds of a combined result (None for a single run)."""
+        return None if self.seed_per_map is None else list(self.meta.get("seeds") or [])
 
     @property
     def num_maps(self) -> int:
@@ -538,24 +548,35 @@ def evaluate_seeds(
 
 
 def combine_seeds(
-    results: Sequence[EvalResult], key: jax.Array, num_resamples: int = 1000
+    results: Sequence[EvalResult],
+    key: jax.Array | None = None,
+    num_resamples: int = 1000,
+    interval: str = "student_t",
 ) -> EvalResult:
-    """The protocol's view of S seeds: means over seeds and a 95% bootstrap CI over seeds.
+    """The protocol's view of S seeds: means over seeds and a 95% interval over seeds.
 
     (Longer than 60 lines: it checks that the S results belong together, then builds every
     field of the combined result in one place.)
 
     Each seed contributes its mean over maps; every summary field is the mean of those S numbers
-    and ``coverage_ci`` (and ``ci[m]``) is the bootstrap CI of that mean *over seeds*. The
-    per-map arrays and the coverage curve are averaged over seeds (for plots and paired
-    comparisons on the same maps). ``meta["per_seed"]`` keeps every seed's own summary.
+    and ``coverage_ci`` (and ``ci[m]``) is the interval of that mean *over seeds*:
+    ``interval="student_t"`` (the protocol's: Student t with S - 1 degrees of freedom, NaN for
+    one seed) or ``"bootstrap"`` (percentile bootstrap over seeds with ``key``; narrower than t
+    for 5 seeds, kept for comparison). The per-map arrays and the coverage curve are averaged
+    over seeds (for plots); ``seed_per_map`` keeps every seed's per-map values (for paired
+    comparisons by seed) and ``meta["per_seed"]`` every seed's own summary.
 
     Raises:
-      ValueError: no results, or results from different methods, n or map sets.
+      ValueError: no results, results from different methods, n or map sets, an unknown
+        ``interval``, or ``"bootstrap"`` without a key.
     """
     results = list(results)
     if not results:
         raise ValueError("combine_seeds needs at least one result")
+    if interval not in ("student_t", "bootstrap"):
+        raise ValueError(f"interval must be 'student_t' or 'bootstrap', got {interval!r}")
+    if interval == "bootstrap" and key is None:
+        raise ValueError("interval='bootstrap' needs a key")
     first = results[0]
     for r in results[1:]:
         same = (r.method, r.num_agents, r.budgets, r.num_maps) == (
@@ -576,8 +597,9 @@ def combine_seeds(
         summary[name] = _summary_over_seeds(
             name,
             [r.summary[name] for r in results],
-            jax.random.fold_in(key, zlib.crc32(name.encode())),
+            None if key is None else jax.random.fold_in(key, zlib.crc32(name.encode())),
             num_resamples,
+            interval,
         )
     per_map = {
         name: jax.tree.map(
@@ -591,6 +613,7 @@ def combine_seeds(
         seed=None,
         seeds=[r.meta.get("seed") for r in results],
         ci_over="seeds",
+        ci_method="student_t" if interval == "student_t" else "bootstrap",
         per_seed=[
             {
                 "seed": r.meta.get("seed"),
@@ -614,23 +637,36 @@ def combine_seeds(
             np.float32
         ),
         meta=meta,
+        seed_per_map={
+            name: jax.tree.map(lambda *xs: np.stack(xs), *[r.per_map[name] for r in results])
+            for name in first.budgets
+        },
     )
 
 
 def _summary_over_seeds(
-    name: str, summaries: Sequence[BudgetSummary], key: jax.Array, num_resamples: int
+    name: str,
+    summaries: Sequence[BudgetSummary],
+    key: jax.Array | None,
+    num_resamples: int,
+    interval: str = "student_t",
 ) -> BudgetSummary:
     # BudgetSummary holds CI_METRICS' means under the same names, "coverage" as coverage_mean.
     fields = ["coverage_mean" if m == "coverage" else m for m in CI_METRICS]
     table = np.array([[getattr(s, f) for f in fields] for s in summaries], np.float64)
-    low, high = bootstrap_ci(table, key, num_resamples)
-    ci = {m: (float(low[i]), float(high[i])) for i, m in enumerate(CI_METRICS)}
+
+    def over_seeds(values: np.ndarray, salt: int) -> tuple[float, float]:
+        if interval == "student_t":
+            return student_t_ci(values)[1:]
+        low, high = bootstrap_ci(values, jax.random.fold_in(key, salt), num_resamples)
+        return float(low), float(high)
+
+    ci = {m: over_seeds(table[:, i], i) for i, m in enumerate(CI_METRICS)}
     means = dict(zip(fields, table.mean(axis=0).tolist(), strict=True))
     ratio = np.array([s.makespan_over_lb for s in summaries], np.float64)
     ratio = ratio[np.isfinite(ratio)]
     if ratio.size:
-        r_low, r_high = bootstrap_ci(ratio, jax.random.fold_in(key, 1), num_resamples)
-        ci["makespan_over_lb"] = (float(r_low), float(r_high))
+        ci["makespan_over_lb"] = over_seeds(ratio, len(CI_METRICS) + 1)
     return BudgetSummary(
         budget=name,
         budget_steps_mean=float(np.mean([s.budget_steps_mean for s in summaries])),
@@ -671,3 +707,88 @@ def compare(
     return paired_difference(
         getattr(a.per_map[budget], metric), getattr(b.per_map[budget], metric), key, num_resamples
     )
+
+
+@dataclasses.dataclass(frozen=True)
+class PairedComparison:
+    """``a - b`` of one metric at one budget, paired on the same maps (and seeds).
+
+    Attributes:
+      a, b: the method names; num_agents: n; budget, metric: what is compared.
+      mean: the mean difference a - b.
+      ci: its 95% interval.
+      interval: ``"student_t_over_seeds"`` (a learned method is involved: per training seed the
+        mean over maps of a - b, paired by seed when both are learned, then a Student-t
+        interval over the seeds) or ``"bootstrap_over_maps"`` (two single runs: a bootstrap of
+        the per-map differences).
+      num_seeds, num_maps: what the interval rests on (maps: pairs finite on both sides).
+    """
+
+    a: str
+    b: str
+    num_agents: int
+    budget: str
+    metric: str
+    mean: float
+    ci: tuple[float, float]
+    interval: str
+    num_seeds: int
+    num_maps: int
+
+    @property
+    def excludes_zero(self) -> bool:
+        """True when the interval lies strictly on one side of 0 (a ranking may be stated)."""
+        low, high = self.ci
+        return bool(low > 0 or high < 0)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {**dataclasses.asdict(self), "excludes_zero": self.excludes_zero}
+
+
+def paired_comparison(
+    a: EvalResult,
+    b: EvalResult,
+    key: jax.Array,
+    budget: str = "T100",
+    metric: str = "coverage",
+    num_resamples: int = 1000,
+) -> PairedComparison:
+    """The protocol's paired difference a - b (see ``PairedComparison``).
+
+    Two learned results (``combine_seeds``) are paired by training seed, which must be the
+    same list; a learned and a single run pair each seed with the single run on every map; two
+    single runs use ``compare`` (bootstrap over maps with ``key``).
+
+    Raises:
+      ValueError: different map sets or n, different seed lists, unknown budget or metric.
+    """
+    if a.num_agents != b.num_agents:
+        raise ValueError(f"cannot pair n={a.num_agents} with n={b.num_agents}")
+    if a.seed_per_map is None and b.seed_per_map is None:
+        d = compare(a, b, key, budget, metric, num_resamples)
+        return PairedComparison(
+            a.method, b.method, a.num_agents, budget, metric, d.mean, d.ci,
+            "bootstrap_over_maps", 1, d.num_pairs,
+        )  # fmt: skip
+    compare(a, b, key, budget, metric, num_resamples=1)  # the same checks (maps, budget, metric)
+    if a.seed_per_map is not None and b.seed_per_map is not None and a.seeds != b.seeds:
+        raise ValueError(
+            f"{a.method} has seeds {a.seeds}, {b.method} seeds {b.seeds}: pairing by seed needs"
+            " the same training seeds"
+        )
+
+    def per_seed(result: EvalResult) -> np.ndarray:  # (S or 1, N)
+        if result.seed_per_map is None:
+            return np.asarray(getattr(result.per_map[budget], metric), np.float64)[None]
+        return np.asarray(getattr(result.seed_per_map[budget], metric), np.float64)
+
+    diff = per_seed(a) - per_seed(b)  # (S, N)
+    finite = np.isfinite(diff)
+    if not finite.all(axis=0).any():
+        raise ValueError(f"no map has a finite {metric} for both {a.method} and {b.method}")
+    keep = finite.all(axis=0)  # maps finite for every seed of both
+    mean, low, high = student_t_ci(diff[:, keep].mean(axis=1))
+    return PairedComparison(
+        a.method, b.method, a.num_agents, budget, metric, mean, (low, high),
+        "student_t_over_seeds", int(diff.shape[0]), int(keep.sum()),
+    )  # fmt: skip

@@ -31,7 +31,7 @@ from jaxgen._io import atomic_write_bytes
 from jaxgen._version import __version__ as jaxgen_version
 from jaxgen.env.maps import MapGenerator, make_generator
 from jaxgen.env.types import EnvParams, GridMap
-from jaxgen.keys import EVAL_STREAM, heldout_key
+from jaxgen.keys import EVAL_STREAM, STREAMS, VALID_STREAM, stream_key
 
 FORMAT_VERSION = 1
 # The protocol's default held-out set: paper family, 10x10, density 0.2, 1000 maps.
@@ -207,10 +207,13 @@ def map_set_name(
     seed: int,
     num_maps: int,
     num_agents: int | None = None,
+    stream: str = "heldout",
 ) -> str:
-    """File stem of a cached set, e.g. ``random_10x10_d0.2_s0_N1000``."""
+    """File stem of a cached set, e.g. ``random_10x10_d0.2_s0_N1000`` (held-out) or
+    ``validation_random_10x10_d0.2_s0_N200``."""
     agents = "" if num_agents is None else f"_n{num_agents}"
-    return f"{family}_{height}x{width}_d{float(density):g}{agents}_s{seed}_N{num_maps}"
+    prefix = "" if stream == "heldout" else f"{stream}_"
+    return f"{prefix}{family}_{height}x{width}_d{float(density):g}{agents}_s{seed}_N{num_maps}"
 
 
 def _sidecar_hash(path: Path) -> str:
@@ -251,18 +254,22 @@ def build_map_set(
     seed: int,
     num_maps: int,
     num_agents: int | None = None,
+    stream: str = "heldout",
 ) -> tuple[GridMap, dict[str, Any]]:
-    """Draws a held-out set from ``heldout_key(seed)`` and returns (maps, metadata).
+    """Draws a held-out set from ``heldout_key(seed)`` (or, ``stream="validation"``, a
+    validation set from ``validation_key(seed)``) and returns (maps, metadata).
 
     ``num_agents`` (optional) is passed to the paper family as ``min_reachable_cells`` (the env's
     default generator does the same); None means 1, which serves every agent count on 10x10.
     """
     num_maps = _check_count("num_maps", num_maps)
+    if stream not in STREAMS:
+        raise ValueError(f"stream must be one of {STREAMS}, got {stream!r}")
     if not 0.0 <= float(density) < 1.0:
         raise ValueError(f"density must be in [0, 1), got {density!r}")
     generator = family_generator(family, height, width, num_agents)
     params = EnvParams(obstacle_density=float(density))
-    maps = make_map_set(heldout_key(seed), generator, params, num_maps)
+    maps = make_map_set(stream_key(stream, seed), generator, params, num_maps)
     meta = {
         "family": family,
         "height": int(height),
@@ -271,8 +278,8 @@ def build_map_set(
         "num_agents": None if num_agents is None else int(num_agents),
         "seed": int(seed),
         "num_maps": num_maps,
-        "stream": "eval",
-        "stream_tag": EVAL_STREAM,
+        "stream": "eval" if stream == "heldout" else stream,
+        "stream_tag": EVAL_STREAM if stream == "heldout" else VALID_STREAM,
         "jaxgen_version": jaxgen_version,
     }
     return maps, meta
@@ -287,6 +294,7 @@ def cached_map_set(
     num_agents: int | None = None,
     seed: int = DEFAULT_HELDOUT["seed"],
     num_maps: int = DEFAULT_HELDOUT["num_maps"],
+    stream: str = "heldout",
 ) -> tuple[GridMap, dict[str, Any], str]:
     """Loads a held-out set from ``cache_dir``, building it on first use.
 
@@ -304,7 +312,7 @@ def cached_map_set(
         does not reproduce an existing sidecar's hash. The cached file is never overwritten.
     """
     cache_dir = Path(cache_dir)
-    name = map_set_name(family, height, width, density, seed, num_maps, num_agents)
+    name = map_set_name(family, height, width, density, seed, num_maps, num_agents, stream)
     path = cache_dir / f"{name}.npz"
     sidecar = cache_dir / f"{name}.sha256"
     if path.exists():
@@ -321,10 +329,12 @@ def cached_map_set(
                 f"cached map set {path} failed verification ({error}). It is not reused or"
                 " overwritten; delete it and its sidecar to rebuild."
             ) from error
-        _check_identity(path, meta, family, height, width, density, num_agents, seed, num_maps)
+        _check_identity(
+            path, meta, family, height, width, density, num_agents, seed, num_maps, stream
+        )
         return maps, meta, sha256
 
-    maps, meta = build_map_set(family, height, width, density, seed, num_maps, num_agents)
+    maps, meta = build_map_set(family, height, width, density, seed, num_maps, num_agents, stream)
     data = serialize_map_set(maps, meta)
     sha256 = hashlib.sha256(data).hexdigest()
     if sidecar.exists():
@@ -342,8 +352,9 @@ def cached_map_set(
 
 
 def _check_identity(path: Path, meta: dict[str, Any], *values: Any) -> None:
-    family, height, width, density, num_agents, seed, num_maps = values
+    family, height, width, density, num_agents, seed, num_maps, stream = values
     wanted = {
+        "stream": "eval" if stream == "heldout" else stream,
         "family": family,
         "height": int(height),
         "width": int(width),

@@ -23,6 +23,8 @@ Budget names: ``"T100"`` (paper protocol, T = 100), ``"tight"`` (per map, ceil(1
 from __future__ import annotations
 
 import dataclasses
+import functools
+import math
 import re
 from collections.abc import Sequence
 
@@ -225,6 +227,57 @@ def bootstrap_ci(
     alpha = 1.0 - confidence
     low, high = np.quantile(means, [alpha / 2, 1 - alpha / 2], axis=0)
     return low.reshape(values.shape[1:]), high.reshape(values.shape[1:])
+
+
+@functools.lru_cache(maxsize=64)
+def t_quantile(probability: float, df: int) -> float:
+    """The ``probability`` quantile of Student's t with ``df`` degrees of freedom (float64).
+
+    Written here rather than taken from scipy (not a dependency): the CDF is 1/2 plus Simpson's
+    rule on the density over [0, t] (4096 panels, error far below 1e-9 for the t values of a
+    95% interval), inverted by bisection. ``t_quantile(0.975, 4)`` = 2.776445.
+    """
+    if isinstance(df, bool) or not isinstance(df, (int, np.integer)) or df < 1:
+        raise ValueError(f"df must be an integer >= 1, got {df!r}")
+    if not 0.5 <= probability < 1.0:
+        raise ValueError(f"probability must be in [0.5, 1), got {probability!r}")
+    log_norm = math.lgamma((df + 1) / 2) - math.lgamma(df / 2) - 0.5 * math.log(df * math.pi)
+
+    def cdf(t: float) -> float:
+        x = np.linspace(0.0, t, 4097)
+        pdf = np.exp(log_norm - (df + 1) / 2 * np.log1p(x * x / df))
+        weights = np.ones_like(x)
+        weights[1:-1:2], weights[2:-1:2] = 4.0, 2.0
+        return 0.5 + float(weights @ pdf) * (t / 4096) / 3.0
+
+    low, high = 0.0, 1.0
+    while cdf(high) < probability:
+        low, high = high, 2.0 * high
+    for _ in range(80):
+        mid = 0.5 * (low + high)
+        low, high = (mid, high) if cdf(mid) < probability else (low, mid)
+    return 0.5 * (low + high)
+
+
+def student_t_ci(
+    values: np.ndarray | Sequence[float], confidence: float = 0.95
+) -> tuple[float, float, float]:
+    """(mean, low, high): the Student-t interval of the mean of S samples (df = S - 1).
+
+    mean +- t_{(1 + confidence) / 2, S - 1} * s / sqrt(S), s the sample standard deviation. The
+    protocol's interval over training seeds (5 seeds: df = 4, t = 2.776). With one sample the
+    bounds are NaN (no spread can be estimated).
+    """
+    x = np.asarray(values, np.float64).ravel()
+    if x.size < 1:
+        raise ValueError("student_t_ci needs at least one value")
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence must be in (0, 1), got {confidence!r}")
+    mean = float(x.mean())
+    if x.size < 2:
+        return mean, float("nan"), float("nan")
+    half = t_quantile(0.5 + confidence / 2, x.size - 1) * float(x.std(ddof=1)) / math.sqrt(x.size)
+    return mean, mean - half, mean + half
 
 
 @dataclasses.dataclass(frozen=True)

@@ -48,20 +48,34 @@ from jaxgen.experiments.outputs import (
     write_outputs,
 )
 from jaxgen.experiments.reproduce import (
+    ABLATIONS,
+    COMPARISONS,
     LEARNED,
     METHODS,
+    PAPER_GA_DDQN,
     PAPER_TABLE1,
+    Q_METHODS,
     RESULTS_SCHEMA,
     SCHEMA_DOC,
+    LearnedMethod,
     ReproduceConfig,
     ReproduceResult,
+    common_makespan,
+    compare_methods,
     quick_config,
     run_reproduce,
 )
 from jaxgen.keys import eval_key, ga_key, hybrid_keys
 
 __all__ = [
+    "ABLATIONS",
     "BASELINE_METHODS",
+    "COMPARISONS",
+    "LearnedMethod",
+    "PAPER_GA_DDQN",
+    "Q_METHODS",
+    "common_makespan",
+    "compare_methods",
     "CELLS_PER_WAYPOINT",
     "DEFAULT_GA_CONFIG",
     "FAMILIES",

@@ -6,7 +6,7 @@ methods of ``jaxgen.experiments.methods``: ``random_walk``, ``random_waypoints``
 W* from ``evolve`` with follower-rollout fitness on M FIXED training maps drawn once from
 ``train_key(seed)``, a stream disjoint from the held-out set, then the follower with that one W*
 on every held-out map; the map is unknown when the plan is made, so the plan is for the map
-distribution), ``greedy`` and ``lower_bound``. k(n) and the GA horizon: ``jaxgen.experiments.family``.
+distribution), ``greedy``, ``greedy_split`` and ``lower_bound``. k(n) and the GA horizon: ``jaxgen.experiments.family``.
 
 GA defaults (``DEFAULT_GA_CONFIG``): P = 32, G = 20, M = 8, T = 100 (the paper budget), the
 other fields as ``GAConfig``'s defaults; ``num_waypoints`` is always replaced by k(n). This is
@@ -48,7 +48,9 @@ from jaxgen.experiments.hybrid import GAStage, run_ga_stage
 from jaxgen.experiments.progress import PieceProgress
 from jaxgen.ga import GAConfig
 
-BASELINE_METHODS = ("random_walk", "random_waypoints", "ga", "greedy", "lower_bound")
+BASELINE_METHODS = (
+    "random_walk", "random_waypoints", "ga", "greedy", "greedy_split", "lower_bound",
+)  # fmt: skip
 DEFAULT_GA_CONFIG = GAConfig(population_size=32, generations=20, num_maps=8, rollout_steps=100)
 
 # Rough relative cost per agent-step (for the progress bar's ETA only): the planners run two BFS
@@ -130,6 +132,7 @@ def _weights(config: GAConfig, budgets: Sequence[str], num_maps: int) -> dict[st
         "ga_search": ga_steps * config.rollout_steps,
         "ga": num_maps * t_eval,
         "greedy": num_maps * t_eval,
+        "greedy_split": num_maps * t_eval,
         "lower_bound": 1.0,
     }
 
@@ -224,6 +227,8 @@ def _baselines_at(ev, family, config, seed, weights, bar, found) -> GAStage:
     done(methods.ga(ev, stage.best, (seed,), ga_wall_time_s=stage.wall_time_s))
     bar.start(f"n={n} greedy")
     done(methods.greedy(ev))
+    bar.start(f"n={n} greedy_split")
+    done(methods.greedy_split(ev))
     bar.start(f"n={n} lower_bound")
     lb = methods.lower_bound(reference, ev.key)
     for method in BASELINE_METHODS[:-1]:

@@ -2,7 +2,7 @@
 controllers and fitness functions every method of Table 1 is built from.
 
 ``MapFamily`` bundles the four values that define the maps of a study (family, H, W, density);
-it draws the held-out set (``heldout``), the training maps of a seed (``training_maps``) and
+it draws the held-out set (``heldout``), the validation set (``validation``), the training maps of a seed (``training_maps``) and
 gives the env parameters (``params``: the paper's T = 100).
 
 Waypoints per agent count (``waypoints_for``): k(n) = min(4 n, max(1, H W // 8)), i.e.
@@ -30,7 +30,7 @@ import jax
 import numpy as np
 
 from jaxgen._checks import check_choice, check_float, check_int, is_int
-from jaxgen.baselines import Policy, greedy_frontier, random_walk, waypoint_follower
+from jaxgen.baselines import Policy, greedy_frontier, greedy_split, random_walk, waypoint_follower
 from jaxgen.env import EnvParams, GridCoverage, GridMap
 from jaxgen.evaluate import DEFAULT_HELDOUT, cached_map_set, family_generator, make_map_set
 from jaxgen.evaluate.mapsets import DEFAULT_CACHE_DIR
@@ -82,6 +82,28 @@ class MapFamily:
             cache_dir, self.family, self.height, self.width, self.density, None,
             DEFAULT_HELDOUT["seed"], num_maps,
         )  # fmt: skip
+
+    def validation(
+        self, num_maps: int, cache_dir: str | Path | None = None
+    ) -> tuple[GridMap, dict[str, Any], str]:
+        """The first ``num_maps`` maps of the validation stream: (maps, meta, SHA-256).
+
+        Every default, budget rule, horizon and architecture is chosen on these maps; the
+        held-out set is read only for final numbers.
+        """
+        cache_dir = DEFAULT_CACHE_DIR / "mapsets" if cache_dir is None else Path(cache_dir)
+        return cached_map_set(
+            cache_dir, self.family, self.height, self.width, self.density, None,
+            DEFAULT_HELDOUT["seed"], num_maps, stream="validation",
+        )  # fmt: skip
+
+    def maps(
+        self, stream: str, num_maps: int, cache_dir: str | Path | None = None
+    ) -> tuple[GridMap, dict[str, Any], str]:
+        """``heldout`` or ``validation`` by name."""
+        check_choice("stream", stream, ("heldout", "validation"))
+        fn = self.heldout if stream == "heldout" else self.validation
+        return fn(num_maps, cache_dir)
 
     def training_maps(self, seed: int, num_maps: int) -> GridMap:
         """M maps from the training stream of ``seed``, drawn with the held-out set's generator."""
@@ -136,6 +158,12 @@ def controllers(height: int, width: int, num_agents: int, knowledge: str) -> tup
     """(env without waypoints, random walk, greedy frontier)."""
     env = GridCoverage(height, width, num_agents, knowledge=knowledge)
     return env, random_walk(), greedy_frontier(env)
+
+
+@functools.lru_cache(maxsize=32)
+def split_planner(env: GridCoverage) -> Policy:
+    """The coordinated ``greedy_split`` planner of ``env`` (one object per env: one compile)."""
+    return greedy_split(env)
 
 
 @functools.lru_cache(maxsize=32)

@@ -13,11 +13,11 @@ results file as ``WAYPOINT_PROTOCOL``):
     the start (they are the plan, not a sensing result) and learns that a waypoint was reached
     only by sensing it (within its view radius) or by reaching it; a waypoint that lies on an
     obstacle is dropped once an agent senses the obstacle.
-  * The network sees them through the observation's features ``waypoint_up..right`` (which
-    moves lie on a shortest known path to the nearest unreached waypoint) and
-    ``waypoint_distance``; only with ``DQNConfig.use_grid=True`` (not the default) also as
-    channel 4 of the 9x9 egocentric window. DDQN-only agents run in an env with no waypoints,
-    where these are 0.
+  * The network sees them through what its observation reads (``DQNConfig.observation``):
+    ``grid`` (the paper's state) marks every known unreached waypoint in channel ``waypoint``
+    of the knowledge map; ``window`` does the same inside the 9x9 window; ``hints`` gives the
+    moves on a shortest known path to the nearest one and its distance. DDQN-only agents run
+    in an env with no waypoints, where these are empty / 0.
   * Reward: ``waypoint_reward`` (alpha) per waypoint newly reached plus ``coverage_reward`` (beta)
     per new cell covered, minus the env's documented penalties (step cost, blocked move,
     revisit).
@@ -42,23 +42,24 @@ from pathlib import Path
 from typing import Any
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
 from jaxgen.dqn import DQNConfig, make_train, run_training
 from jaxgen.dqn.runner import TrainResult
 from jaxgen.dqn.train import ChunkMetrics
-from jaxgen.env import EnvParams, GridCoverage
+from jaxgen.env import EnvParams, GridCoverage, GridMap
 from jaxgen.ga import FitnessFn, GAConfig, GAHistory, evolve
 from jaxgen.keys import hybrid_keys
 
 WAYPOINT_PROTOCOL = (
-    "W* (one plan per seed, from the GA on fixed training maps) is placed on every training "
-    "episode and every held-out map; agents know all waypoint positions from t=0 and learn that "
-    "one was reached by sensing it; the Q-network sees the nearest known unreached waypoint "
-    "through shortest-path hint features (and, only with DQNConfig.use_grid, as channel 4 of "
-    "its 9x9 window); reward "
-    "alpha per waypoint newly reached + beta per new cell, minus the env's penalties"
+    "W* (one plan per seed, from the GA on that seed's own fixed training maps) is placed on "
+    "every training episode and every evaluation map; agents know all waypoint positions from "
+    "t=0 and learn that one was reached by sensing it; the Q-network sees the known unreached "
+    "waypoints through its observation (grid: a channel of the knowledge map; window: a channel "
+    "of the 9x9 window; hints: shortest-path features to the nearest one); reward alpha per "
+    "waypoint newly reached + beta per new cell, minus the env's penalties"
 )
 
 
@@ -166,16 +167,36 @@ class GAStage:
 
 
 def run_ga_stage(
-    fitness_fn: FitnessFn, ga_config: GAConfig, seeds: Sequence[int], num_agents: int
+    fitness_fn: FitnessFn,
+    ga_config: GAConfig,
+    seeds: Sequence[int],
+    num_agents: int,
+    seed_maps: GridMap | None = None,
 ) -> GAStage:
-    """Stage 1 for every seed in one vmapped, jitted ``evolve``."""
+    """Stage 1 for every seed in one vmapped, jitted ``evolve``.
+
+    ``seed_maps`` (a ``GridMap`` with leading axes (S, M)): each seed scores its plans on its
+    own training maps (``fitness_fn.on_maps``, a rollout fitness on fixed maps); None: every
+    seed uses ``fitness_fn`` as it is.
+    """
     seeds = tuple(int(s) for s in seeds)
     if not seeds:
         raise ValueError("seeds must not be empty")
     keys, _ = hybrid_keys(seeds, num_agents)
     start = time.perf_counter()
-    search = jax.jit(jax.vmap(lambda k: evolve(k, fitness_fn, ga_config)))
-    result = jax.device_get(jax.block_until_ready(search(keys)))
+    if seed_maps is None:
+        search = jax.jit(jax.vmap(lambda k: evolve(k, fitness_fn, ga_config)))
+        result = jax.device_get(jax.block_until_ready(search(keys)))
+    else:
+        if fitness_fn.on_maps is None:
+            raise ValueError("seed_maps needs a rollout fitness on fixed maps (on_maps)")
+        if np.shape(seed_maps.obstacles)[0] != len(seeds):
+            raise ValueError(
+                f"seed_maps has {np.shape(seed_maps.obstacles)[0]} seeds, expected {len(seeds)}"
+            )
+        search = jax.jit(jax.vmap(lambda k, m: evolve(k, fitness_fn.on_maps(m), ga_config)))
+        maps = jax.tree.map(jnp.asarray, seed_maps)
+        result = jax.device_get(jax.block_until_ready(search(keys, maps)))
     return GAStage(
         seeds=seeds,
         best=np.asarray(result.best, np.int32),

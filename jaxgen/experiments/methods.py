@@ -7,11 +7,13 @@ metadata every result carries); the study loops (``jaxgen.experiments.baselines`
 ``jaxgen.experiments.reproduce``) and the CLI's ``jaxgen evaluate`` all call these functions.
 
   * ``random_walk``: uniform moves among those not known to be blocked.
-  * ``random_waypoints``: k distinct random coverable cells per map (drawn by the env from the
-    map's rollout key) and the waypoint follower.
+  * ``random_waypoints``: k distinct random cells per map, uniform over all grid cells (no
+    knowledge of the map), and the waypoint follower.
   * ``ga``: the waypoint follower with each seed's W* on every map; seeds combined.
   * ``learned``: a Q-policy per seed (``ddqn``: no waypoints; ``ga_ddqn``: each seed's W*).
   * ``greedy``: greedy nearest-frontier with the agents' own knowledge.
+  * ``greedy_split``: the coordinated greedy: each agent prefers frontier cells of its own part
+    of a balanced split of the grid made at t = 0 from the start positions and the grid size.
   * ``lower_bound``: the makespan lower bound LB of each map (rows explained below).
 
 The lower-bound rows. LB is not a controller, so "coverage 100% by definition" would be a
@@ -32,9 +34,10 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
-from jaxgen.dqn import DQNConfig, QNetwork, q_policy
+from jaxgen.dqn import DQNConfig, QNetwork, q_network, q_policy
 from jaxgen.env import EnvParams, GridCoverage, GridMap
 from jaxgen.evaluate import (
     BUDGETS,
@@ -46,7 +49,8 @@ from jaxgen.evaluate import (
     evaluate_seeds,
     summarize,
 )
-from jaxgen.experiments.family import controllers, follower, waypoints_for
+from jaxgen.experiments.family import controllers, follower, split_planner, waypoints_for
+from jaxgen.ga import init_individual
 from jaxgen.keys import eval_key
 
 STALL_WINDOW = 25  # steps without a new cell that count as stuck (see ``stalled_share``)
@@ -115,11 +119,41 @@ def greedy(ev: Evaluation) -> EvalResult:
     return ev.run(env, planner, "greedy")
 
 
+RANDOM_WAYPOINTS_TAG = zlib.crc32(b"random_waypoints")
+
+
+def uniform_waypoints(key: jax.Array, num_maps: int, num_waypoints: int, height: int,
+                      width: int) -> np.ndarray:  # fmt: skip
+    """int32[N, k, 2]: per map, k distinct cells uniform over ALL H x W cells.
+
+    The draw reads nothing of the maps (only their count and shape), so a random plan knows no
+    more about an unseen map than W* does; a waypoint on an obstacle is dropped by the agents
+    once they sense it, as W*'s are.
+    """
+    everywhere = jnp.ones((height, width), bool)
+    keys = jax.random.split(key, num_maps)
+    draw = jax.vmap(init_individual, in_axes=(0, None, None))
+    return np.asarray(draw(keys, everywhere, num_waypoints), np.int32)
+
+
+def greedy_split(ev: Evaluation) -> EvalResult:
+    env, _, _ = controllers(*ev.shape, ev.num_agents, ev.knowledge)
+    return ev.run(env, split_planner(env), "greedy_split")
+
+
 def random_waypoints(ev: Evaluation, num_waypoints: int | None = None) -> EvalResult:
-    """The follower with k random coverable cells per map (k: ``waypoints_for`` by default)."""
+    """The follower with k random cells per map, uniform over all grid cells (no knowledge of
+    the map: ``uniform_waypoints``; k: ``waypoints_for`` by default)."""
     k = num_waypoints or waypoints_for(ev.num_agents, *ev.shape)
     env, policy = follower(*ev.shape, ev.num_agents, k, ev.knowledge)
-    return ev.run(env, policy, "random_waypoints", num_waypoints=k)
+    num_maps = int(np.shape(ev.maps.obstacles)[0])
+    plans = uniform_waypoints(
+        jax.random.fold_in(ev.key, RANDOM_WAYPOINTS_TAG), num_maps, k, *ev.shape
+    )
+    return ev.run(
+        env, policy, "random_waypoints", plans, num_waypoints=k,
+        waypoint_draw="uniform over all H x W cells, independent of the map",
+    )  # fmt: skip
 
 
 def ga(ev: Evaluation, best: np.ndarray, seeds: Sequence[int], **meta: Any) -> EvalResult:
@@ -237,7 +271,14 @@ _FACTORIES: dict[tuple, Callable] = {}
 
 def q_factory(net: QNetwork, mask_actions: bool) -> Callable:
     """One policy factory object per network shape, so evaluations share compilations."""
-    key = (net.num_actions, tuple(net.hidden), tuple(net.conv_channels), net.use_grid, mask_actions)
+    key = (
+        net.num_actions,
+        tuple(net.hidden),
+        tuple(net.conv_channels),
+        net.observation,
+        net.centre_grid,
+        mask_actions,
+    )
     if key not in _FACTORIES:
         _FACTORIES[key] = lambda p: q_policy(net, p, mask_actions)
     return _FACTORIES[key]
@@ -245,4 +286,4 @@ def q_factory(net: QNetwork, mask_actions: bool) -> Callable:
 
 def network(env: GridCoverage, config: DQNConfig) -> QNetwork:
     """The Q-network ``config`` trains for ``env``."""
-    return QNetwork(env.num_actions, config.hidden, config.conv_channels, config.use_grid)
+    return q_network(config, env.num_actions)

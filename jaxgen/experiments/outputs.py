@@ -24,37 +24,50 @@ from jaxgen.experiments.family import follower, waypoints_for
 from jaxgen.experiments.hybrid import WAYPOINT_PROTOCOL
 from jaxgen.experiments.methods import network
 from jaxgen.experiments.reproduce import (
+    COMPARE_BUDGETS,
     LEARNED,
-    METHODS,
+    OBSERVATION_DOC,
+    PAPER_GA_DDQN,
     PAPER_TABLE1,
     RESULTS_SCHEMA,
     SCHEMA_DOC,
     ReproduceConfig,
     ReproduceResult,
+    stronger_classical,
 )
 from jaxgen.keys import eval_key
 from jaxgen.policy import make_rollout
 
 # Readable method names for table1.md and the figures; table1.csv and results.json keep the code
-# names. The DDQN rows see only the 13 hand-made hint features (``jaxgen.env.constants.FEATURES``)
-# unless ``DQNConfig.use_grid`` (then ``GRID_METHOD_LABELS``): not the paper's grid state.
+# names. The Q-learning rows name what their network reads (``_label``).
 METHOD_LABELS = {
     "random_walk": "random walk",
     "random_waypoints": "random waypoints",
     "ga": "GA (W* + follower)",
-    "ddqn": "DDQN (hints obs.)",
-    "ga_ddqn": "GA+DDQN (hints obs.)",
+    "ddqn": "DDQN (paper)",
+    "ga_ddqn": "GA+DDQN (paper)",
+    "ddqn+": "DDQN+ (ours)",
+    "ga_ddqn+": "GA+DDQN+ (ours)",
+    "dqn": "DQN, plain target (ablation)",
+    "ga_dqn": "GA+DQN, plain target (ablation)",
+    "ddqn_window": "DDQN (ablation)",
+    "ga_ddqn_window": "GA+DDQN (ablation)",
     "greedy": "greedy frontier",
+    "greedy_split": "greedy split (coordinated)",
     "lower_bound": "lower bound",
 }
-GRID_METHOD_LABELS = {"ddqn": "DDQN (grid + hints obs.)", "ga_ddqn": "GA+DDQN (grid + hints obs.)"}
 
 
 def _label(method: str, config: ReproduceConfig) -> str:
-    """The readable name of ``method`` (``METHOD_LABELS``; DDQN rows say what they observe)."""
-    if config.dqn.use_grid and method in GRID_METHOD_LABELS:
-        return GRID_METHOD_LABELS[method]
-    return METHOD_LABELS.get(method, method)
+    """The readable name of ``method``; Q-learning rows say what their network reads."""
+    label = METHOD_LABELS.get(method, method)
+    observation = config.observation_of(method)
+    return label if observation is None else f"{label} [{observation}]"
+
+
+def _rows_of(config: ReproduceConfig) -> tuple[str, ...]:
+    """The table rows of a run (every method but the lower bound, which has its own lines)."""
+    return tuple(m for m in config.methods if m != "lower_bound")
 
 
 def _fmt_cov(row: dict[str, Any] | None) -> str:
@@ -76,23 +89,19 @@ def _fmt_makespan(row: dict[str, Any] | None, unit: str = "") -> str:
 
 
 def table1_markdown(result: ReproduceResult) -> str:
-    """Table 1 (coverage@T100) with the paper's ranges beside ours, then the tight protocol."""
+    """Table 1 (coverage@T100) with the paper's numbers beside ours, the tight protocol, the
+    paired differences and makespan on common maps."""
     rows = {(r["method"], r["num_agents"], r["budget"]): r for r in result.rows()}
     lines = _md_header(result) + _md_paper_protocol(result, rows)
     if "tight" in result.config.budgets:
         lines += _md_tight_protocol(result, rows)
-    grid_note = (
-        ""
-        if result.config.dqn.use_grid
-        else " (this run: `DQNConfig.use_grid=False`, so the Q-network gets the waypoints through"
-        " the shortest-path features only, not through a grid channel)"
-    )
+    lines += _md_comparisons(result) + _md_makespan_common(result)
     lines += [
         "",
-        f"Waypoints: {WAYPOINT_PROTOCOL}{grid_note}.",
+        f"Waypoints: {WAYPOINT_PROTOCOL}.",
         "",
-        "The paper's numbers are the ranges over n = 1..5 given for its Table 1; they come from"
-        " the paper, not from this run.",
+        "The paper's numbers come from the paper, not from this run: the ranges over n = 1..5"
+        " of its Table 1, and its per-n GA+DDQN values.",
         "",
     ]
     return "\n".join(lines)
@@ -101,37 +110,43 @@ def table1_markdown(result: ReproduceResult) -> str:
 def _md_header(result: ReproduceResult) -> list[str]:
     """Title, provenance line and the key of method names and observations."""
     config, meta = result.config, result.meta
-    key = ", ".join(f"{_label(m, config)} (`{m}`)" for m in METHODS)
-    if config.dqn.use_grid:
-        obs = (
-            "the DDQN rows (`ddqn`, `ga_ddqn`) observe the egocentric grid window and the 13"
-            " hint features of `jaxgen.env.constants.FEATURES`"
-        )
-    else:
-        obs = (
-            '"hints obs.": the DDQN rows (`ddqn`, `ga_ddqn`) feed the Q-network only the 13'
-            " hand-made hint features of `jaxgen.env.constants.FEATURES` (shortest-path hints"
-            " towards the nearest uncovered cell and waypoint, their distances, position, share"
-            " known covered; `DQNConfig.use_grid=False`), not the paper's grid state"
-        )
+    key = ", ".join(f"{_label(m, config)} (`{m}`)" for m in config.methods)
+    seen = sorted({o for m in config.q_methods for o in config.observation_of(m).split("+")})
+    obs = "; ".join(f"`{o}` = {OBSERVATION_DOC[o]}" for o in seen)
     reused = (
         f" (this run, which reused {len(meta['pieces_reused'])} finished pieces; all pieces"
         f" took {meta['study_time_s']:.0f} s when computed)."
         if meta.get("pieces_reused")
         else "."
     )
+    commit = meta.get("git_commit")
+    provenance = (
+        f"git commit `{commit[:12]}`{' (uncommitted changes)' if meta.get('git_dirty') else ''}"
+        if commit
+        else "git commit unknown"
+    )
+    stream = "held-out" if config.stream == "heldout" else "VALIDATION (not final numbers)"
     return [
         "# Table 1 — coverage (%) of the coverable cells, 10x10 paper family"
         if (config.height, config.width) == (10, 10)
         else f"# Table 1 — coverage (%), {config.height}x{config.width}",
         "",
-        f"jaxgen {meta['jaxgen_version']}, jax {meta['jax_version']}; {config.num_maps}"
-        f" held-out maps, SHA-256 `{meta['map_set_sha256']}`; knowledge"
-        f" {config.knowledge}; seeds {list(config.seeds)} (learned methods: mean"
-        f" over seeds, 95% bootstrap CI over seeds; others: CI over maps); eval seed"
-        f" {config.eval_seed}; wall time {meta['wall_time_s']:.0f} s" + reused,
+        f"jaxgen {meta['jaxgen_version']}, {provenance}, jax {meta['jax_version']};"
+        f" {config.num_maps} {stream} maps, SHA-256 `{meta['map_set_sha256']}`; knowledge"
+        f" {config.knowledge}; seeds {list(config.seeds)}; eval seed {config.eval_seed};"
+        f" wall time {meta['wall_time_s']:.0f} s" + reused,
         "",
-        f"Methods (code name in the CSV and JSON): {key}; {obs}.",
+        "Intervals: learned rows (GA and every Q-learning row) show the mean over the"
+        f" {len(config.seeds)} training seeds with a Student-t 95% interval"
+        f" (df = {len(config.seeds) - 1}); the other rows the mean over maps with a 95%"
+        " bootstrap interval over maps.",
+        "",
+        f"Methods (code name in the CSV and JSON): {key}. The Q-network's input is in square"
+        f" brackets: {obs}. The paper's rows (`ddqn`, `ga_ddqn`) use the paper's state (`grid`);"
+        f" ours (`ddqn+`, `ga_ddqn+`) use `{config.variant_observation}`, chosen on validation"
+        " maps. `greedy_split`: each agent first takes frontier cells of its own part of a"
+        " balanced split of the grid made at t = 0 from the start positions and the grid size"
+        " only (what the follower gets). Random waypoints: uniform over all grid cells.",
     ]
 
 
@@ -145,7 +160,11 @@ def _md_paper_protocol(result: ReproduceResult, rows: dict) -> list[str]:
         "| method | " + " | ".join(f"n={n}" for n in agents) + " | paper (n=1..5) |",
         "|---|" + "---|" * (len(agents) + 1),
     ]
-    for method in METHODS[:-1]:
+    per_n = [PAPER_GA_DDQN.get(n) for n in agents]
+    if any(v is not None for v in per_n):
+        cells = ["—" if v is None else f"{v:g}" for v in per_n]
+        lines.append("| GA+DDQN, the paper's per-n values | " + " | ".join(cells) + " | |")
+    for method in _rows_of(config):
         paper = PAPER_TABLE1.get(method)
         paper_text = f"{paper[0]:g}–{paper[1]:g} (paper)" if paper else ""
         cells = [_fmt_cov(rows.get((method, n, "T100"))) for n in agents]
@@ -190,7 +209,7 @@ def _md_tight_protocol(result: ReproduceResult, rows: dict) -> list[str]:
         "",
         *header,
     ]
-    for method in METHODS[:-1]:
+    for method in _rows_of(config):
         cells = []
         for n in agents:
             row = rows.get((method, n, "tight"))
@@ -198,20 +217,88 @@ def _md_tight_protocol(result: ReproduceResult, rows: dict) -> list[str]:
         lines.append(f"| {_label(method, config)} | " + " | ".join(cells) + " |")
     lines += [
         "",
-        "Makespan / LB at T = 100 (mean over the maps reaching 100%; share of maps that do):",
+        "Makespan / LB at T = 100 (each method's mean over the maps IT covers fully, so rows"
+        " differ in their maps; share of maps that do). Compare methods with the common-maps"
+        " table below:",
         "",
         *header,
     ]
-    for method in METHODS[:-1]:
+    for method in _rows_of(config):
         cells = [_fmt_makespan(rows.get((method, n, "T100"))) for n in agents]
         lines.append(f"| {_label(method, config)} | " + " | ".join(cells) + " |")
     return lines
 
 
+def _fmt_diff(c: Any) -> str:
+    mark = "" if c.excludes_zero else " (n.s.)"
+    return f"{c.mean:+.1f} [{c.ci[0]:+.1f}, {c.ci[1]:+.1f}]{mark}"
+
+
+def _md_comparisons(result: ReproduceResult) -> list[str]:
+    """The paired differences a - b, one table per budget."""
+    config = result.config
+    found = result.comparisons()
+    lines = []
+    for budget in [b for b in COMPARE_BUDGETS if b in config.budgets]:
+        table = {(c.a, c.b, c.num_agents): c for c in found if c.budget == budget}
+        pairs = list(dict.fromkeys((c.a, c.b) for c in found if c.budget == budget))
+        lines += [
+            "",
+            f"## Paired differences, coverage at {'T = 100' if budget == 'T100' else 'the tight budget'}"
+            " (percentage points)",
+            "",
+            "a − b, mean [95% interval] on the same maps; with a learned method: per training"
+            " seed the mean over maps of a − b (paired by seed when both are learned), Student t"
+            " over the seeds; two planners: bootstrap over maps. (n.s.): the interval includes"
+            " 0, so no ranking is stated.",
+            "",
+            "| a − b | " + " | ".join(f"n={n}" for n in config.num_agents) + " |",
+            "|---|" + "---|" * len(config.num_agents),
+        ]
+        for a, b in pairs:
+            cells = [_fmt_diff(table[a, b, n]) if (a, b, n) in table else "—"
+                     for n in config.num_agents]  # fmt: skip
+            lines.append(f"| `{a}` − `{b}` | " + " | ".join(cells) + " |")
+        strong = [stronger_classical(result.results, n, budget) for n in config.num_agents]
+        lines += ["", "Stronger classical baseline per n: " + ", ".join(
+            f"n={n} `{m}`" for n, m in zip(config.num_agents, strong, strict=True)) + "."]  # fmt: skip
+    return lines
+
+
+def _md_makespan_common(result: ReproduceResult) -> list[str]:
+    """Makespan / LB on the maps every compared method covers fully."""
+    config = result.config
+    common = result.makespan_common()
+    lines = []
+    for budget in [b for b in ("T100", "tight") if b in config.budgets]:
+        first = common[f"n={config.num_agents[0]}"][budget]
+        lines += [
+            "",
+            f"## Makespan / LB on common maps ({'T = 100' if budget == 'T100' else 'tight budget'})",
+            "",
+            "Mean steps to 100% / LB over the maps that every compared method covers fully"
+            " within the budget (a learned row: every seed); compared: all rows but random walk"
+            " and the lower bound. The last line says on how many maps.",
+            "",
+            "| method | " + " | ".join(f"n={n}" for n in config.num_agents) + " |",
+            "|---|" + "---|" * len(config.num_agents),
+        ]
+        for method in first["methods"]:
+            cells = []
+            for n in config.num_agents:
+                value = common[f"n={n}"][budget]["makespan_over_lb"][method]
+                cells.append("—" if value is None else f"{value:.2f}")
+            lines.append(f"| {_label(method, config)} | " + " | ".join(cells) + " |")
+        counts = [f"{common[f'n={n}'][budget]['num_maps']} / {common[f'n={n}'][budget]['of']}"
+                  for n in config.num_agents]  # fmt: skip
+        lines.append("| common maps | " + " | ".join(counts) + " |")
+    return lines
+
+
 def table1_csv(result: ReproduceResult) -> str:
     fields = [
-        "method", "num_agents", "budget", "coverage_mean", "coverage_ci_low", "coverage_ci_high",
-        "ci_over", "steps_to_90", "steps_to_100", "reached_90", "reached_100", "overlap",
+        "method", "num_agents", "budget", "observation", "coverage_mean", "coverage_ci_low",
+        "coverage_ci_high", "ci_over", "ci_method", "steps_to_90", "steps_to_100", "reached_90", "reached_100", "overlap",
         "collisions", "makespan_over_lb",
     ]  # fmt: skip
     buffer = io.StringIO()
@@ -236,6 +323,8 @@ def results_json(result: ReproduceResult) -> str:
         "schema_doc": SCHEMA_DOC,
         "meta": result.meta,
         "rows": result.rows(),
+        "comparisons": [c.to_dict() for c in result.comparisons()],
+        "makespan_common": result.makespan_common(),
         "per_seed": per_seed,
     }
     return json.dumps(json_safe(document), indent=1, allow_nan=False) + "\n"
@@ -349,7 +438,7 @@ def _fig_coverage_vs_agents(result: ReproduceResult, path: Path) -> Path:
     from matplotlib.figure import Figure
 
     config = result.config
-    methods = METHODS[:-1]
+    methods = _rows_of(config)
     colours = _colours(methods)
     rows = {(r["method"], r["num_agents"], r["budget"]): r for r in result.rows()}
     budgets = [b for b in ("T100", "tight") if b in config.budgets]
@@ -370,7 +459,8 @@ def _fig_coverage_vs_agents(result: ReproduceResult, path: Path) -> Path:
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("coverage % (mean, 95% CI)")
     fig.suptitle(
-        "Coverage vs team size (CI over seeds for GA, DDQN, GA+DDQN; over maps otherwise)",
+        "Coverage vs team size (learned rows: Student-t 95% over seeds; others: bootstrap over"
+        " maps)",
         fontsize=10,
     )
     fig.legend(*axes[0].get_legend_handles_labels(), loc="outside lower center", ncol=3,
@@ -390,7 +480,7 @@ def _fig_coverage_vs_steps(result: ReproduceResult, path: Path, x_max: int = 100
     from matplotlib.lines import Line2D
 
     config = result.config
-    methods = METHODS[:-1]
+    methods = _rows_of(config)
     colours = _colours(methods)
     fig = Figure(figsize=(3.6 * len(config.num_agents) + 0.4, 4.2), dpi=110, layout="constrained")
     FigureCanvasAgg(fig)
@@ -415,7 +505,7 @@ def _fig_coverage_vs_steps(result: ReproduceResult, path: Path, x_max: int = 100
         labels.append("mean tight budget ceil(1.3 LB)")
     fig.suptitle(
         f"Coverage vs steps, {config.num_maps} held-out maps (x: steps 0..{x_max}, the paper's"
-        " budget); bands: 95% bootstrap CI over maps\n(GA, DDQN, GA+DDQN: curve averaged over"
+        " budget); bands: 95% bootstrap CI over maps\n(learned rows: curve averaged over"
         f" {len(config.seeds)} seeds per map first; seed-to-seed spread is in Table 1)",
         fontsize=9,
     )
@@ -437,7 +527,8 @@ def _gif(result: ReproduceResult, episode: _Episode, path: Path) -> Path:
     """One GA+DDQN episode (seed 0's policy and W*), step and coverage in each frame's title."""
     config = result.config
     params_q = jax.tree.map(lambda x: x[0], result.params["ga_ddqn", episode.n])
-    policy = q_policy(network(episode.env, config.dqn), params_q, config.dqn.mask_actions)
+    dqn = config.dqn_config(episode.n, "ga_ddqn")
+    policy = q_policy(network(episode.env, dqn), params_q, dqn.mask_actions)
     initial, _, trace = episode(policy, result.ga_stages[episode.n].best[0], record=True)
     frames = jax.tree.map(
         lambda a, b: np.concatenate([np.asarray(a)[None], np.asarray(b)]), initial, trace.states
@@ -461,7 +552,14 @@ SHORT_LABELS = {
     "ga": "GA",
     "ddqn": "DDQN",
     "ga_ddqn": "GA+DDQN",
+    "ddqn+": "DDQN+",
+    "ga_ddqn+": "GA+DDQN+",
+    "dqn": "DQN",
+    "ga_dqn": "GA+DQN",
+    "ddqn_window": "DDQN win",
+    "ga_ddqn_window": "GA+DDQN win",
     "greedy": "greedy",
+    "greedy_split": "split",
 }
 
 
@@ -477,10 +575,13 @@ def _fmt_short(row: dict[str, Any] | None) -> str:
 
 def summary_key(result: ReproduceResult) -> str:
     """The key of ``summary_table``'s short names, one line."""
-    key = ", ".join(f"{SHORT_LABELS[m]} = {_label(m, result.config)}" for m in METHODS[:-1])
+    key = ", ".join(
+        f"{SHORT_LABELS[m]} = {_label(m, result.config)}" for m in _rows_of(result.config)
+    )
     return (
-        f"Key: {key}; h = the larger side of the 95% CI (seeds for GA, DDQN, GA+DDQN; maps"
-        " otherwise); paper = the range over n = 1..5 that the paper reports."
+        f"Key: {key}; h = the larger side of the 95% interval (learned rows: Student t over"
+        " seeds; others: bootstrap over maps); paper = the range over n = 1..5 that the paper"
+        " reports."
     )
 
 
@@ -495,7 +596,7 @@ def summary_table(result: ReproduceResult) -> Any:
     from rich.table import Table
 
     rows = {(r["method"], r["num_agents"], r["budget"]): r for r in result.rows()}
-    methods = METHODS[:-1]
+    methods = _rows_of(result.config)
     table = Table(
         title="Table 1: coverage % at T=100, mean±h",
         box=box.SIMPLE_HEAD,

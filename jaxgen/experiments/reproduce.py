@@ -1,27 +1,36 @@
-"""The Table 1 study: every method of the protocol on the same held-out maps, n = 1..5.
+"""The Table 1 study: every method of the protocol on the same maps, n = 1..5.
 
-``run_reproduce(config, out)`` runs, for each agent count n, on ONE held-out map set:
+``run_reproduce(config, out)`` runs, for each agent count n, on ONE map set (the held-out set;
+``stream="validation"`` for choices):
 
-  * ``random_walk``, ``random_waypoints``, ``greedy``: as in ``jaxgen.study`` (one run each; their
-    CIs are bootstrap CIs over maps).
-  * ``ga``: Stage 1 of Algorithm 1 for every seed (one vmapped GA; follower-rollout fitness on M
-    fixed training maps, scored over ``jaxgen.study.ga_horizon(n)`` steps), then the waypoint
-    follower with that seed's W* on every held-out map.
-  * ``ddqn``: the Double DQN with no waypoints, S seeds vmapped.
-  * ``ga_ddqn``: the hybrid (``jaxgen.pipeline``): Stage 2 trained with each seed's W* (the same
-    Stage 1 as ``ga``), evaluated with that W* on every held-out map.
-  * ``lower_bound``: the makespan lower bound of each map (``jaxgen.study.lower_bound_result``).
+  * ``random_walk``, ``random_waypoints`` (k cells per map uniform over ALL grid cells: no
+    knowledge of the map), ``greedy`` (nearest frontier, each agent on its own), and
+    ``greedy_split`` (coordinated: each agent first takes frontier cells of its own part of a
+    balanced split of the grid made from the start positions and grid size only): one run each,
+    bootstrap intervals over maps.
+  * ``ga``: Stage 1 of Algorithm 1 for every seed (one vmapped GA; each seed scores plans by
+    follower rollouts on ITS OWN M training maps, over ``ga_horizon(n)`` steps), then the
+    waypoint follower with that seed's W* on every map.
+  * The Q-learning rows (``Q_METHODS``), S seeds vmapped, each naming what its network reads:
+    ``ddqn`` (no waypoints) and ``ga_ddqn`` (each seed's W*, the same Stage 1 as ``ga``) with
+    the paper's state ``observation="grid"``; ``ddqn+`` / ``ga_ddqn+`` with our
+    ``variant_observation`` (chosen on validation maps); with ``ablations`` also plain DQN
+    (``dqn``, ``ga_dqn``) and the egocentric window (``ddqn_window``, ``ga_ddqn_window``).
+  * ``lower_bound``: the makespan lower bound of each map.
 
-Learned methods (``ga``, ``ddqn``, ``ga_ddqn``) report the mean over seeds and a 95% bootstrap CI
-over seeds (``jaxgen.evaluate.combine_seeds``), as the protocol asks; their per-seed numbers are
-in ``results.json``. All methods at one n share the per-map rollout keys (common random numbers).
-Q-policies act greedily (epsilon 0, invalid moves masked).
+Learned rows (``ga`` and every Q-learning row) report the mean over seeds with a Student-t 95%
+interval (``jaxgen.evaluate.combine_seeds``); their per-seed numbers are in ``results.json``.
+``comparisons`` are paired differences on the same maps and seeds
+(``jaxgen.evaluate.paired_comparison``); ``makespan_common`` compares makespan / LB on the maps
+every method finishes. All methods at one n share the per-map rollout keys (common random
+numbers). Q-policies act greedily (epsilon 0, invalid moves masked).
 
 Output folder (``write_outputs``): ``table1.md``, ``table1.csv``, ``results.json`` (schema
-``RESULTS_SCHEMA``, documented in ``SCHEMA_DOC``), ``fig3_random_waypoints.png``,
-``fig4_ga_waypoints.png``, ``fig5_ga_fitness.png``, ``fig6_coverage_vs_agents.png``,
-``coverage_vs_steps.png``, ``hybrid_episode.gif``, and ``parts/`` (one file per finished piece, so
-an interrupted run resumes where it stopped; training pieces also keep orbax checkpoints there).
+``RESULTS_SCHEMA``, documented in ``SCHEMA_DOC``; with the git commit that made it),
+``fig3_random_waypoints.png``, ``fig4_ga_waypoints.png``, ``fig5_ga_fitness.png``,
+``fig6_coverage_vs_agents.png``, ``coverage_vs_steps.png``, ``hybrid_episode.gif``, and
+``parts/`` (one file per finished piece, so an interrupted run resumes where it stopped;
+training pieces also keep orbax checkpoints there).
 """
 
 from __future__ import annotations
@@ -29,9 +38,12 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
+import os
 import pickle
 import shutil
+import sys
 import time
+import zlib
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -39,12 +51,20 @@ from typing import Any
 import jax
 import numpy as np
 
-from jaxgen._checks import check_int
-from jaxgen._io import atomic_write_bytes, atomic_write_text, json_safe
+from jaxgen._checks import check_choice, check_int
+from jaxgen._io import atomic_write_bytes, atomic_write_text, git_provenance, json_safe
 from jaxgen._signals import Interrupted
 from jaxgen._version import __version__ as jaxgen_version
 from jaxgen.dqn import DQNConfig, run_training
-from jaxgen.evaluate import BUDGETS, DEFAULT_HELDOUT, EvalResult, result_rows
+from jaxgen.env import canonical_observation
+from jaxgen.evaluate import (
+    BUDGETS,
+    DEFAULT_HELDOUT,
+    EvalResult,
+    PairedComparison,
+    paired_comparison,
+    result_rows,
+)
 from jaxgen.experiments import methods
 from jaxgen.experiments.family import (
     MapFamily,
@@ -57,13 +77,69 @@ from jaxgen.experiments.family import (
 from jaxgen.experiments.hybrid import WAYPOINT_PROTOCOL, GAStage, run_ga_stage, run_hybrid
 from jaxgen.experiments.progress import PieceProgress
 from jaxgen.ga import GAConfig
+from jaxgen.keys import STREAMS, eval_key
 
-METHODS = ("random_walk", "random_waypoints", "ga", "ddqn", "ga_ddqn", "greedy", "lower_bound")
-LEARNED = ("ga", "ddqn", "ga_ddqn")
-RESULTS_SCHEMA = "jaxgen-reproduce-v1"
+
+@dataclasses.dataclass(frozen=True)
+class LearnedMethod:
+    """A Q-learning row of the study.
+
+    Attributes:
+      name: the row's code name.
+      waypoints: trained and evaluated with each seed's GA W* (GA+...) or with none.
+      observation: ``"paper"`` (``ReproduceConfig.observation``, the paper's grid state),
+        ``"variant"`` (``ReproduceConfig.variant_observation``, the project's best, chosen on
+        validation maps) or a fixed observation name.
+      double: the Double DQN target (the paper's) or plain DQN (an ablation).
+    """
+
+    name: str
+    waypoints: bool
+    observation: str = "paper"
+    double: bool = True
+
+
+# The paper's rows (its grid state) and ours (the best observation), then the ablations of
+# ``--ablations``: plain DQN vs Double DQN on the paper's state, and the egocentric window.
+Q_METHODS = {
+    m.name: m
+    for m in (
+        LearnedMethod("ddqn", False),
+        LearnedMethod("ga_ddqn", True),
+        LearnedMethod("ddqn+", False, "variant"),
+        LearnedMethod("ga_ddqn+", True, "variant"),
+        LearnedMethod("dqn", False, double=False),
+        LearnedMethod("ga_dqn", True, double=False),
+        LearnedMethod("ddqn_window", False, "window"),
+        LearnedMethod("ga_ddqn_window", True, "window"),
+    )
+}
+ABLATIONS = ("dqn", "ga_dqn", "ddqn_window", "ga_ddqn_window")
+METHODS = (
+    "random_walk", "random_waypoints", "ga", "ddqn", "ga_ddqn", "ddqn+", "ga_ddqn+", "greedy",
+    "greedy_split", "lower_bound",
+)  # fmt: skip
+LEARNED = ("ga", *Q_METHODS)  # rows with an interval over training seeds
+CLASSICAL = ("greedy", "greedy_split")  # the tight-protocol claims are made against the stronger
+# Paired differences a - b that results.json and table1.md report at every n (and budget).
+COMPARISONS = (
+    ("ga_ddqn", "ddqn"), ("ga_ddqn", "ga"), ("ga_ddqn", "greedy"), ("ga_ddqn", "greedy_split"),
+    ("ga_ddqn+", "ddqn+"), ("ga_ddqn+", "ga_ddqn"), ("ga_ddqn+", "greedy"),
+    ("ga_ddqn+", "greedy_split"), ("ddqn+", "ddqn"), ("ga", "greedy"),
+    ("greedy_split", "greedy"),
+)  # fmt: skip
+ABLATION_COMPARISONS = (
+    ("ddqn", "dqn"), ("ga_ddqn", "ga_dqn"), ("ddqn", "ddqn_window"), ("ddqn+", "ddqn_window"),
+    ("ga_ddqn", "ga_ddqn_window"), ("ga_ddqn_window", "ddqn_window"),
+)  # fmt: skip
+COMPARE_BUDGETS = ("T100", "tight")
+RESULTS_SCHEMA = "jaxgen-reproduce-v2"
 # The paper's Table 1 (10x10, coverage % at T = 100): ranges over n = 1..5 as the brief gives
-# them; per-n values are not given, so none are invented here.
+# them.
 PAPER_TABLE1 = {"ga": (63.0, 72.0), "ddqn": (72.0, 83.0), "ga_ddqn": (86.3, 94.5)}
+# The paper's per-n GA+DDQN values (n = 1..5), as issue 12 quotes them; the target of the
+# paper-state ga_ddqn row.
+PAPER_GA_DDQN = {1: 86.3, 2: 89.4, 3: 88.6, 4: 92.1, 5: 94.5}
 SCHEMA_DOC = {
     "schema": RESULTS_SCHEMA,
     "rows": "list, one object per (method, num_agents, budget)",
@@ -71,17 +147,38 @@ SCHEMA_DOC = {
     "budget": list(BUDGETS),
     "coverage_mean": "% of coverable cells covered at the budget, mean (over seeds for learned "
     "methods, over maps otherwise); null for lower_bound",
-    "coverage_ci": "[low, high] 95% bootstrap CI in % (over seeds for ga/ddqn/ga_ddqn, over maps "
-    "otherwise)",
+    "coverage_ci": "[low, high] 95% interval in %: Student t over seeds (df = S - 1) for the "
+    "learned methods (ga and the Q-learning rows), bootstrap over maps otherwise",
     "ci_over": "'seeds' or 'maps'",
+    "ci_method": "'student_t' (over seeds) or 'bootstrap' (over maps)",
+    "observation": "what the Q-network reads (grid = the paper's knowledge map, window, hints,"
+    " or a sum); null for rows without a Q-network",
     "steps_to_90, steps_to_100": "mean steps to 90% / 100% coverage, censored at the budget",
     "reached_90, reached_100": "share of maps reaching 90% / 100% within the budget",
     "overlap": "agent-steps ending on an already covered cell / (n T)",
     "collisions": "blocked moves per episode",
-    "makespan_over_lb": "steps to 100% / LB on the maps that reach 100% (null if none)",
-    "meta": "run metadata: config, seeds, map-set SHA-256, versions, wall times, waypoint protocol",
+    "makespan_over_lb": "steps to 100% / LB on the maps that reach 100% (null if none); each "
+    "method's own maps: compare methods with makespan_common",
+    "comparisons": "paired differences a - b (coverage %, per n and budget): mean, 95% ci, "
+    "interval ('student_t_over_seeds' when a learned method is involved: per seed the mean over"
+    " maps of a - b, paired by seed; 'bootstrap_over_maps' otherwise), excludes_zero",
+    "makespan_common": "per n and budget: the maps that every compared method (all rows but "
+    "random_walk and lower_bound) covers fully, their count, and each method's mean makespan/LB"
+    " on them",
+    "meta": "run metadata: config, seeds, map-set SHA-256 and stream, git commit, versions, wall"
+    " times, waypoint protocol, observations",
 }
 TRAIN_ENV_STEPS_EXPONENT = 0.35
+OBSERVATION_DOC = {
+    "grid": "the paper's DDQN state: the agent's whole knowledge map, allocentric H x W with 7 "
+    "channels (unknown, known free not covered, known covered, known obstacle, own position, "
+    "other agents in view, known unreached waypoints); Observation.map",
+    "window": "the egocentric 9 x 9 window, 5 channels (known obstacle or off-grid, known "
+    "covered, unknown, other agent in view, known unreached waypoint); Observation.grid",
+    "hints": "13 features: per move whether it lies on a BFS shortest known path to the nearest "
+    "cell not known covered / the nearest unreached waypoint, those distances, own row and "
+    "column, share known covered; Observation.features",
+}
 
 
 def _ga_default() -> GAConfig:
@@ -101,6 +198,13 @@ class ReproduceConfig:
       budgets: budget names (must include T100).
       ga: Stage 1 settings; ``num_waypoints`` becomes k(n) and ``rollout_steps`` the GA horizon.
       dqn: Stage 2 settings; ``total_env_steps`` becomes ``train_env_steps(n)``.
+      observation: what the paper's rows (``ddqn``, ``ga_ddqn``, the ablations on the paper's
+        state) feed the Q-network: ``"grid"``, the paper's state (the agent's whole knowledge
+        map). Kept as an option for experiments; Table 1 uses the default.
+      variant_observation: the observation of our rows ``ddqn+`` / ``ga_ddqn+``, chosen on
+        validation maps (``bench/observation_choice.py``).
+      ablations: also run ``ABLATIONS`` (plain DQN, the window observation).
+      stream: ``"heldout"`` (final numbers) or ``"validation"`` (every choice is made there).
       train_env_steps: env steps per seed at n = 1; n agents get
         ``train_env_steps / n ** 0.35`` (rounded to whole chunks): each env step gives n
         transitions to the shared network, but a larger team needs a policy that also handles
@@ -121,6 +225,10 @@ class ReproduceConfig:
     dqn: DQNConfig = dataclasses.field(default_factory=DQNConfig)
     train_env_steps: int = 3_000_000
     eval_seed: int = 0
+    observation: str = "grid"
+    variant_observation: str = "hints"
+    ablations: bool = False
+    stream: str = "heldout"
 
     def __post_init__(self) -> None:
         agents = tuple(self.num_agents)
@@ -157,6 +265,11 @@ class ReproduceConfig:
             raise ValueError("ga must be a GAConfig with fitness='rollout'")
         if not isinstance(self.dqn, DQNConfig):
             raise ValueError(f"dqn must be a DQNConfig, got {type(self.dqn).__name__}")
+        for name in ("observation", "variant_observation"):
+            object.__setattr__(self, name, canonical_observation(getattr(self, name)))
+        check_choice("stream", self.stream, STREAMS)
+        if not isinstance(self.ablations, bool):
+            raise ValueError(f"ablations must be True or False, got {self.ablations!r}")
         object.__setattr__(self, "num_agents", tuple(int(n) for n in agents))
         object.__setattr__(self, "seeds", tuple(int(s) for s in seeds))
         object.__setattr__(self, "budgets", tuple(self.budgets))
@@ -168,9 +281,37 @@ class ReproduceConfig:
         """The study's maps (family, H, W, density)."""
         return MapFamily(self.family, self.height, self.width, self.density)
 
-    def dqn_config(self, num_agents: int) -> DQNConfig:
-        """Stage 2 config for n agents (``total_env_steps`` scaled, whole chunks)."""
-        return self.dqn.with_env_steps(self.train_env_steps / num_agents**TRAIN_ENV_STEPS_EXPONENT)
+    @property
+    def methods(self) -> tuple[str, ...]:
+        """The rows of this run: ``METHODS``, with ``ABLATIONS`` before the planners."""
+        if not self.ablations:
+            return METHODS
+        cut = METHODS.index("greedy")
+        return METHODS[:cut] + ABLATIONS + METHODS[cut:]
+
+    @property
+    def q_methods(self) -> tuple[str, ...]:
+        """The Q-learning rows of this run, in row order."""
+        return tuple(m for m in self.methods if m in Q_METHODS)
+
+    def observation_of(self, method: str) -> str | None:
+        """What ``method``'s Q-network reads (None for rows without one)."""
+        if method not in Q_METHODS:
+            return None
+        spec = Q_METHODS[method].observation
+        if spec == "paper":
+            return self.observation
+        return self.variant_observation if spec == "variant" else spec
+
+    def dqn_config(self, num_agents: int, method: str = "ddqn") -> DQNConfig:
+        """Stage 2 config of a Q-learning row for n agents (``total_env_steps`` scaled, whole
+        chunks; its observation and target)."""
+        config = self.dqn.with_env_steps(
+            self.train_env_steps / num_agents**TRAIN_ENV_STEPS_EXPONENT
+        )
+        return dataclasses.replace(
+            config, observation=self.observation_of(method), double=Q_METHODS[method].double
+        )
 
     def ga_config(self, num_agents: int) -> GAConfig:
         """Stage 1 config for n agents (k(n), the GA horizon)."""
@@ -249,8 +390,79 @@ class ReproduceResult:
     def rows(self) -> list[dict[str, Any]]:
         rows = result_rows(self.results)
         for row in rows:
-            row["ci_over"] = "seeds" if row["method"] in LEARNED else "maps"
+            learned = row["method"] in LEARNED
+            row["ci_over"] = "seeds" if learned else "maps"
+            row["ci_method"] = "student_t" if learned else "bootstrap"
+            row["observation"] = self.config.observation_of(row["method"])
         return rows
+
+    def comparisons(self) -> list[PairedComparison]:
+        """``COMPARISONS`` (and ``ABLATION_COMPARISONS``), a - b of coverage at T100 and tight,
+        plus each ``+`` hybrid against the stronger classical baseline of its n and budget."""
+        return compare_methods(self.results, self.config)
+
+    def makespan_common(self) -> dict[str, Any]:
+        """See ``common_makespan``."""
+        return common_makespan(self.results, self.config)
+
+
+def _pairs(config: ReproduceConfig) -> tuple[tuple[str, str], ...]:
+    pairs = COMPARISONS + (ABLATION_COMPARISONS if config.ablations else ())
+    return tuple((a, b) for a, b in pairs if a in config.methods and b in config.methods)
+
+
+def stronger_classical(results: list[EvalResult], n: int, budget: str) -> str:
+    """The classical planner (``CLASSICAL``) with the higher mean coverage at n and budget."""
+    means = {m: methods.find_result(results, m, n).summary[budget].coverage_mean
+             for m in CLASSICAL}  # fmt: skip
+    return max(CLASSICAL, key=lambda m: means[m])
+
+
+def compare_methods(results: list[EvalResult], config: ReproduceConfig) -> list[PairedComparison]:
+    """Paired differences on the same maps and seeds (``jaxgen.evaluate.paired_comparison``)."""
+    found = []
+    budgets = [b for b in COMPARE_BUDGETS if b in config.budgets]
+    for n in config.num_agents:
+        key = eval_key(config.eval_seed, n)
+        for budget in budgets:
+            pairs = list(_pairs(config))
+            strong = stronger_classical(results, n, budget)
+            pairs += [(m, f"{strong}") for m in ("ga_ddqn+", "ga_ddqn") if (m, strong) not in pairs]
+            for a, b in dict.fromkeys(pairs):
+                salt = zlib.crc32(f"{a}-{b}-{budget}".encode())
+                found.append(paired_comparison(
+                    methods.find_result(results, a, n), methods.find_result(results, b, n),
+                    jax.random.fold_in(key, salt), budget,
+                ))  # fmt: skip
+    return found
+
+
+def common_makespan(results: list[EvalResult], config: ReproduceConfig) -> dict[str, Any]:
+    """Makespan / LB on the maps that EVERY compared method finishes (all rows but random walk,
+    which rarely finishes, and the lower bound), per n and budget.
+
+    A learned row finishes a map when every seed does (its per-map ratio is the mean over
+    seeds). Returns ``{"n=<n>": {budget: {"methods": [...], "num_maps": m, "of": N,
+    "makespan_over_lb": {method: mean}}}}``; means are None when no map is common.
+    """
+    compared = [m for m in config.methods if m not in ("random_walk", "lower_bound")]
+    out: dict[str, Any] = {}
+    for n in config.num_agents:
+        per_budget = {}
+        for budget in config.budgets:
+            ratios = {m: np.asarray(methods.find_result(results, m, n).per_map[budget]
+                                    .makespan_over_lb, np.float64) for m in compared}  # fmt: skip
+            common = np.all([np.isfinite(r) for r in ratios.values()], axis=0)
+            per_budget[budget] = {
+                "methods": compared,
+                "num_maps": int(common.sum()),
+                "of": int(common.size),
+                "makespan_over_lb": {
+                    m: float(r[common].mean()) if common.any() else None for m, r in ratios.items()
+                },
+            }
+        out[f"n={n}"] = per_budget
+    return out
 
 
 def run_reproduce(
@@ -290,12 +502,15 @@ def run_reproduce(
     wall_start = time.perf_counter()
     out = Path(out)
     _check_saved_config(config, out, resume)
-    maps, map_meta, sha256 = config.map_family.heldout(config.num_maps, cache_dir)
+    if config.stream == "validation" and log is not None:
+        log("maps: the validation stream (for choices; final numbers use the held-out set)")
+    maps, map_meta, sha256 = config.map_family.maps(config.stream, config.num_maps, cache_dir)
     run = _Run(config, out, maps, sha256, resume, progress, log, mesh, should_stop)
-    with PieceProgress(progress, float(len(config.num_agents) * 6)) as run.bar:
+    pieces = 3 + 2 * len(config.q_methods)
+    with PieceProgress(progress, float(len(config.num_agents) * pieces)) as run.bar:
         for n in config.num_agents:
             run.agent_count(n, keep_checkpoints)
-    ordered = [run.results[m, n] for m in METHODS for n in config.num_agents]
+    ordered = [run.results[m, n] for m in config.methods for n in config.num_agents]
     meta = _meta(config, run, sha256, map_meta, resume)
     meta["wall_time_s"] = time.perf_counter() - wall_start
     params = {k: v["params"] for k, v in run.trained.items()}
@@ -376,16 +591,22 @@ class _Run:
         ga_config = config.ga_config(n)
         env_wp, _ = follower(config.height, config.width, n, ga_config.num_waypoints,
                              config.knowledge)  # fmt: skip
-        # Every seed's GA scores on seeds[0]'s training maps (as the committed results do).
+        # Each seed's GA scores its plans on that seed's own training maps.
         fitness_fn = rollout_fitness(env_wp, ga_config, config.seeds[0], family)
-        stage = self.piece("ga_search", n,
-                           lambda: run_ga_stage(fitness_fn, ga_config, config.seeds, n))  # fmt: skip
+        seed_maps = jax.tree.map(
+            lambda *xs: np.stack(xs),
+            *[family.training_maps(s, ga_config.num_maps) for s in config.seeds],
+        )
+        stage = self.piece("ga_search", n, lambda: run_ga_stage(
+            fitness_fn, ga_config, config.seeds, n, seed_maps=seed_maps))  # fmt: skip
         self.ga_stages[n] = stage
         self.results["ga", n] = self.piece(
             "ga", n, lambda: methods.ga(ev, stage.best, config.seeds)
         )
         env, _, _ = controllers(config.height, config.width, n, config.knowledge)
-        for method, env_m in (("ddqn", env), ("ga_ddqn", env_wp)):
+        for method in config.q_methods:
+            spec = Q_METHODS[method]
+            env_m = env_wp if spec.waypoints else env
             ckpt = self.out / "parts" / f"ckpt-{method}-n{n}"
             train = functools.partial(self.train, method, env_m, n, ckpt, fitness_fn, stage)
             training = self.piece(f"train_{method}", n, train)
@@ -393,23 +614,25 @@ class _Run:
                 shutil.rmtree(ckpt, ignore_errors=True)
             self.trained[method, n] = training
             evaluate = functools.partial(
-                methods.learned, ev, method, env_m, config.dqn_config(n), training["params"],
-                config.seeds, None if method == "ddqn" else stage.best,
+                methods.learned, ev, method, env_m, config.dqn_config(n, method),
+                training["params"], config.seeds, stage.best if spec.waypoints else None,
                 train_env_steps_per_seed=training["env_steps"], train_run_s=training["run_s"],
+                observation=config.observation_of(method), double_q=spec.double,
             )  # fmt: skip
             self.results[method, n] = self.piece(method, n, evaluate)
 
     def train(self, method, env, n, ckpt, fitness_fn, stage) -> dict[str, Any]:
-        """Trains ``ddqn`` (no waypoints) or ``ga_ddqn`` (each seed's W*) for every seed."""
+        """Trains a Q-learning row (``Q_METHODS``: no waypoints, or each seed's W*) for every
+        seed."""
         config, t0 = self.config, time.perf_counter()
         options = dict(
             env_params=config.map_family.params, checkpoint_dir=ckpt, resume=True,
             progress=self.progress, mesh=self.mesh, should_stop=self.should_stop,
             checkpoint_interval_s=60.0,
         )  # fmt: skip
-        dqn_config = config.dqn_config(n)
-        if method == "ddqn":
-            tr = run_training(env, dqn_config, config.seeds, tag={"method": "ddqn"}, **options)
+        dqn_config = config.dqn_config(n, method)
+        if not Q_METHODS[method].waypoints:
+            tr = run_training(env, dqn_config, config.seeds, tag={"method": method}, **options)
         else:
             tr = run_hybrid(env, config.ga_config(n), dqn_config, fitness_fn, config.seeds,
                             ga_stage=stage, **options).training  # fmt: skip
@@ -429,6 +652,7 @@ def _baselines(ev: methods.Evaluation) -> dict[str, EvalResult]:
         "random_walk": methods.random_walk(ev),
         "random_waypoints": methods.random_waypoints(ev),
         "greedy": methods.greedy(ev),
+        "greedy_split": methods.greedy_split(ev),
     }
     found["lower_bound"] = methods.lower_bound(found["random_walk"], ev.key)
     return found
@@ -440,17 +664,28 @@ def _meta(config: ReproduceConfig, run: _Run, sha256: str, map_meta: dict, resum
     return {
         "schema": RESULTS_SCHEMA,
         "command": "reproduce",
+        "argv": list(sys.argv),
+        "xla_flags": os.environ.get("XLA_FLAGS"),
+        "devices": None if run.mesh is None else int(run.mesh.devices.size),
         "config": config.to_dict(),
         "seeds": list(config.seeds),
         "eval_seed": config.eval_seed,
         "map_set_sha256": sha256,
         "map_set": map_meta,
+        "map_stream": config.stream,
+        **git_provenance(),
+        "observations": {m: config.observation_of(m) for m in config.q_methods},
+        "observation_doc": OBSERVATION_DOC,
         "num_maps": config.num_maps,
         "knowledge": config.knowledge,
         "waypoint_protocol": WAYPOINT_PROTOCOL,
         "num_waypoints": {str(n): waypoints_for(n, config.height, config.width) for n in agents},
         "ga_horizon": {str(n): config.ga_config(n).rollout_steps for n in agents},
         "train_env_steps_per_seed": {str(n): config.dqn_config(n).env_steps for n in agents},
+        "greedy_split": "each agent first takes frontier cells of its own part of a balanced "
+        "split of the grid into n wedges around the mean start position (start positions and "
+        "grid size only, as the follower gets)",
+        "random_waypoints": "k cells per map uniform over all H x W cells, independent of the map",
         "training": {
             f"{m}-n{n}": {k: v for k, v in t.items() if k != "params"}
             for (m, n), t in run.trained.items()
@@ -460,7 +695,8 @@ def _meta(config: ReproduceConfig, run: _Run, sha256: str, map_meta: dict, resum
         "pieces_reused": run.reused,
         "study_time_s": sum(run.timings.values()),
         "resumed": resume,
-        "ci": "95% bootstrap; over seeds for ga, ddqn, ga_ddqn; over maps for the others",
+        "ci": "95%; learned rows (ga and the Q-learning rows): Student t over seeds (df = S - 1);"
+        " the others: bootstrap over maps",
         "q_policy": "greedy (epsilon 0), invalid moves masked",
         "paper_table1": {
             "coverage_T100_range_over_n_1_to_5": {m: list(v) for m, v in PAPER_TABLE1.items()},

@@ -41,6 +41,9 @@ class FitnessFn:
       score: ``(key, population int32[P, k, 2]) -> float32[P]``, higher is better.
       height, width: the grid the waypoints live on.
       num_waypoints: the k it requires (the env's), or None if any k works.
+      on_maps: for a rollout fitness on fixed maps, ``maps -> FitnessFn``: the same fitness on
+        other fixed maps (same M; may be traced, e.g. each seed's training maps inside a
+        ``vmap`` over seeds; no checks). None otherwise.
     """
 
     name: str
@@ -48,6 +51,7 @@ class FitnessFn:
     height: int
     width: int
     num_waypoints: int | None = None
+    on_maps: Callable[[GridMap], FitnessFn] | None = None
 
     def __call__(self, key: jax.Array, population: jax.Array) -> jax.Array:
         return self.score(key, population)
@@ -229,6 +233,7 @@ def make_rollout_fitness(
         num_maps = int(np.shape(fixed.obstacles)[0])
         generator = None
     else:
+        fixed = None
         generator = env.map_generator if maps is None else maps
         shape = (getattr(generator, "height", None), getattr(generator, "width", None))
         if shape != (env.height, env.width):
@@ -253,12 +258,9 @@ def make_rollout_fitness(
         covered, overlap = jax.vmap(one_map, in_axes=(0, 0, None))(keys, map_batch, waypoints)
         return alpha * jnp.mean(covered) - beta * jnp.mean(overlap)  # (M,) -> ()
 
-    @jax.jit
-    def score(key: jax.Array, population: jax.Array) -> jax.Array:
+    def score_on(map_batch: GridMap | None, key: jax.Array, population: jax.Array) -> jax.Array:
         key_maps, key_roll = jax.random.split(key)
-        if generator is None:
-            map_batch = fixed
-        else:
+        if map_batch is None:
             map_keys = jax.random.split(key_maps, num_maps)
             map_batch = jax.vmap(generator, in_axes=(0, None))(map_keys, params)  # leading M
         keys = jax.random.split(key_roll, num_maps)  # (M,) one per map, shared by the population
@@ -266,12 +268,18 @@ def make_rollout_fitness(
         scores = jax.vmap(one, in_axes=(0, None, None))(population, map_batch, keys)  # (P,)
         return scores.astype(jnp.float32)
 
+    name = f"rollout({policy.name}, M={num_maps}, T={num_steps})"
+    score = jax.jit(lambda key, population: score_on(fixed, key, population))
+    on_maps = None
+    if generator is None:
+
+        def on_maps(other: GridMap) -> FitnessFn:
+            return FitnessFn(
+                name, lambda key, pop: score_on(other, key, pop), env.height, env.width, k
+            )
+
     return FitnessFn(
-        f"rollout({policy.name}, M={num_maps}, T={num_steps})",
-        _checked(score, env.height, env.width, k),
-        env.height,
-        env.width,
-        k,
+        name, _checked(score, env.height, env.width, k), env.height, env.width, k, on_maps
     )
 
 
