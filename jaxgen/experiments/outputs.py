@@ -142,9 +142,10 @@ def _md_header(result: ReproduceResult) -> list[str]:
         " bootstrap interval over maps.",
         "",
         f"Methods (code name in the CSV and JSON): {key}. The Q-network's input is in square"
-        f" brackets: {obs}. The paper's rows (`ddqn`, `ga_ddqn`) use the paper's state (`grid`);"
-        f" ours (`ddqn+`, `ga_ddqn+`) use `{config.variant_observation}`, chosen on validation"
-        " maps. `greedy_split`: each agent first takes frontier cells of its own part of a"
+        f" brackets: {obs}. The paper's rows (`ddqn`, `ga_ddqn`) use the paper's state (`grid`,"
+        " through a network that first re-centres the map on the agent);"
+        f" ours (`ga_ddqn+`) uses `{config.variant_observation}`, chosen on validation"
+        " maps (`bench/observation_choice.py`). `greedy_split`: each agent first takes frontier cells of its own part of a"
         " balanced split of the grid made at t = 0 from the start positions and the grid size"
         " only (what the follower gets). Random waypoints: uniform over all grid cells.",
     ]

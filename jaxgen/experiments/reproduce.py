@@ -13,9 +13,10 @@
     waypoint follower with that seed's W* on every map.
   * The Q-learning rows (``Q_METHODS``), S seeds vmapped, each naming what its network reads:
     ``ddqn`` (no waypoints) and ``ga_ddqn`` (each seed's W*, the same Stage 1 as ``ga``) with
-    the paper's state ``observation="grid"``; ``ddqn+`` / ``ga_ddqn+`` with our
-    ``variant_observation`` (chosen on validation maps); with ``ablations`` also plain DQN
-    (``dqn``, ``ga_dqn``) and the egocentric window (``ddqn_window``, ``ga_ddqn_window``).
+    the paper's state ``observation="grid"``; ``ga_ddqn+`` with our ``variant_observation``
+    (chosen on validation maps); with ``ablations`` also ``ddqn+`` (DDQN-only with our
+    observation), plain DQN (``dqn``, ``ga_dqn``) and the egocentric window (``ddqn_window``,
+    ``ga_ddqn_window``).
   * ``lower_bound``: the makespan lower bound of each map.
 
 Learned rows (``ga`` and every Q-learning row) report the mean over seeds with a Student-t 95%
@@ -99,8 +100,9 @@ class LearnedMethod:
     double: bool = True
 
 
-# The paper's rows (its grid state) and ours (the best observation), then the ablations of
-# ``--ablations``: plain DQN vs Double DQN on the paper's state, and the egocentric window.
+# The paper's rows (its grid state) and ours (the hybrid with the best observation), then the
+# ablations of ``--ablations``: DDQN-only with our observation, plain DQN vs Double DQN on the
+# paper's state, and the egocentric window.
 Q_METHODS = {
     m.name: m
     for m in (
@@ -114,9 +116,9 @@ Q_METHODS = {
         LearnedMethod("ga_ddqn_window", True, "window"),
     )
 }
-ABLATIONS = ("dqn", "ga_dqn", "ddqn_window", "ga_ddqn_window")
+ABLATIONS = ("ddqn+", "dqn", "ga_dqn", "ddqn_window", "ga_ddqn_window")
 METHODS = (
-    "random_walk", "random_waypoints", "ga", "ddqn", "ga_ddqn", "ddqn+", "ga_ddqn+", "greedy",
+    "random_walk", "random_waypoints", "ga", "ddqn", "ga_ddqn", "ga_ddqn+", "greedy",
     "greedy_split", "lower_bound",
 )  # fmt: skip
 LEARNED = ("ga", *Q_METHODS)  # rows with an interval over training seeds
@@ -124,13 +126,13 @@ CLASSICAL = ("greedy", "greedy_split")  # the tight-protocol claims are made aga
 # Paired differences a - b that results.json and table1.md report at every n (and budget).
 COMPARISONS = (
     ("ga_ddqn", "ddqn"), ("ga_ddqn", "ga"), ("ga_ddqn", "greedy"), ("ga_ddqn", "greedy_split"),
-    ("ga_ddqn+", "ddqn+"), ("ga_ddqn+", "ga_ddqn"), ("ga_ddqn+", "greedy"),
-    ("ga_ddqn+", "greedy_split"), ("ddqn+", "ddqn"), ("ga", "greedy"),
-    ("greedy_split", "greedy"),
+    ("ga_ddqn+", "ga_ddqn"), ("ga_ddqn+", "ga"), ("ga_ddqn+", "greedy"),
+    ("ga_ddqn+", "greedy_split"), ("ga", "greedy"), ("greedy_split", "greedy"),
 )  # fmt: skip
 ABLATION_COMPARISONS = (
-    ("ddqn", "dqn"), ("ga_ddqn", "ga_dqn"), ("ddqn", "ddqn_window"), ("ddqn+", "ddqn_window"),
-    ("ga_ddqn", "ga_ddqn_window"), ("ga_ddqn_window", "ddqn_window"),
+    ("ga_ddqn+", "ddqn+"), ("ddqn+", "ddqn"), ("ddqn", "dqn"), ("ga_ddqn", "ga_dqn"),
+    ("ddqn", "ddqn_window"), ("ddqn+", "ddqn_window"), ("ga_ddqn", "ga_ddqn_window"),
+    ("ga_ddqn_window", "ddqn_window"),
 )  # fmt: skip
 COMPARE_BUDGETS = ("T100", "tight")
 RESULTS_SCHEMA = "jaxgen-reproduce-v2"
@@ -201,8 +203,8 @@ class ReproduceConfig:
       observation: what the paper's rows (``ddqn``, ``ga_ddqn``, the ablations on the paper's
         state) feed the Q-network: ``"grid"``, the paper's state (the agent's whole knowledge
         map). Kept as an option for experiments; Table 1 uses the default.
-      variant_observation: the observation of our rows ``ddqn+`` / ``ga_ddqn+``, chosen on
-        validation maps (``bench/observation_choice.py``).
+      variant_observation: the observation of our row ``ga_ddqn+`` (and the ablation
+        ``ddqn+``), chosen on validation maps (``bench/observation_choice.py``).
       ablations: also run ``ABLATIONS`` (plain DQN, the window observation).
       stream: ``"heldout"`` (final numbers) or ``"validation"`` (every choice is made there).
       train_env_steps: env steps per seed at n = 1; n agents get
