@@ -2,8 +2,9 @@
 VALIDATION maps only.
 
 For each candidate observation and agent count: DDQN-only trained with the study's own budget
-rule (``ReproduceConfig().dqn_config(n)``) for S seeds (vmapped), snapshots at 1/3, 2/3 and the
-end of training, each evaluated greedily on the first N maps of the validation stream
+rule (``ReproduceConfig().dqn_config(n)``) for S seeds (vmapped), snapshots every
+``num_chunks // 3`` chunks and at the end of training (the JSON gives their env steps), each
+evaluated greedily on the first N maps of the validation stream
 (coverage at T = 100). Then paired differences of every candidate against ``hints`` (the
 previous default), per seed the mean over maps, Student t over seeds. The study's
 ``variant_observation`` is the candidate with the highest final mean unless no paired interval
@@ -118,7 +119,7 @@ def main(argv: list[str] | None = None) -> None:
                                                 if r["observation"] == o])) if better else INCUMBENT  # fmt: skip
     print_table(
         run.console, "DDQN-only on validation maps, coverage@T=100 (Student t over seeds)",
-        ["n", "observation", "env steps/seed", "1/3", "2/3", "final [95%]"],
+        ["n", "observation", "env steps/seed", "snapshot 1", "snapshot 2", "final [95%]"],
         [[r["num_agents"], r["observation"], f"{r['env_steps_per_seed']:,}",
           *([f"{c['coverage_T100']:.1f}" for c in r["curve"][:-1]] + ["—", "—"])[:2],
           f"{r['final']:.1f} [{r['final_ci'][0]:.1f}, {r['final_ci'][1]:.1f}]"]

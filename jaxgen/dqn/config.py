@@ -13,15 +13,25 @@ from jaxgen.env import canonical_observation
 class DQNConfig:
     """Hyper-parameters of ``make_train`` (frozen and hashable: it is static under jit).
 
-    Defaults are tuned for the paper family (10x10, density 0.2, T = 100) on a 2-core CPU. The
-    observation already carries shortest-path hints to the nearest frontier (see
-    ``GridCoverage``), so a small MLP learns a good policy in about a million env steps.
-    Measured on 200 held-out maps after ~60 s of training (n = 1 / n = 3, coverage@T=100):
-    the feature vector alone 93% / 99%, the egocentric window added 89% / 97%, a 16-channel conv
-    torso on the window was 6x slower per update on this CPU; gamma 0.9 with a hard target copy
-    every 1000 updates beat gamma 0.95 / every 250 (86%) and lr 3e-4 (88%); potential-based
-    shaping (``shaping``) did not help, so it is off. B = 256 envs learns as well as B = 64 per
-    second of training (93.7% vs 93.2% after ~55 s) at twice the env-steps/s, so it is the default.
+    Defaults are for the paper family (10x10, density 0.2, T = 100) on a 2-core CPU.
+
+    Re-measured on VALIDATION maps (``bench/observation_choice.py``, 200 validation maps, 3 seeds,
+    the study's budget: 3.08M env steps per seed at n = 1, 2.06M at n = 3; greedy policy,
+    coverage@T=100 with a Student-t 95% interval; ``bench/results/observation_choice.json``):
+    ``observation="hints"`` 92.8% [88.6, 97.1] / 97.8% [97.0, 98.5] (n = 1 / n = 3); the paper's
+    state ``grid`` 82.8% [80.1, 85.4] / 95.1% [94.3, 95.9] through the centred network, 40.6% at
+    n = 1 as the raw allocentric map (``centre_grid=False``); ``grid+hints`` 88.9% / 94.5%.
+    Paired by seed, every alternative is below ``hints`` with an interval that excludes 0, so
+    ``hints`` stays the default (and the observation of Table 1's ``ga_ddqn+`` row); ``grid``
+    is still rising at the end of its budget.
+
+    Earlier choices, measured on the first 200 maps of the held-out set before the validation
+    stream existed and NOT re-measured on validation maps (so they are weaker evidence): the
+    egocentric window added to the hints 89% / 97% (vs 93% / 99%); a 16-channel conv torso on
+    the window was 6x slower per update on this CPU; gamma 0.9 with a hard target copy every
+    1000 updates beat gamma 0.95 / every 250 (86%) and lr 3e-4 (88%); potential-based shaping
+    (``shaping``) did not help, so it is off; B = 256 envs learns as well as B = 64 per second
+    of training (93.7% vs 93.2% after ~55 s) at twice the env-steps/s.
 
     Attributes:
       num_envs: B, environments stepped in parallel (each env step adds n agent transitions).
@@ -39,8 +49,8 @@ class DQNConfig:
       gamma: discount in [0, 1).
       epsilon_start, epsilon_end: epsilon-greedy schedule end points (start >= end).
       epsilon_decay_steps: env steps of the linear decay.
-      target_update_period: updates between hard target copies (``tau`` = 1), or between Polyak
-        steps with rate ``tau`` < 1.
+      target_update_period: updates between hard target copies (``tau`` = 1); unused with
+        ``tau`` < 1, where every update takes one Polyak step.
       tau: target update rate in (0, 1].
       huber_delta: Huber loss threshold.
       mask_actions: exclude moves known to be blocked from acting and from the target's argmax.
