@@ -75,8 +75,11 @@ def test_reproduce_writes_every_output(reproduced):
     assert ("ga_ddqn", "ddqn", "T100") in pairs and ("ga_ddqn+", "greedy_split", "tight") in pairs
     for c in doc["comparisons"]:
         assert c["ci"][0] <= c["mean"] <= c["ci"][1] and c["num_agents"] == 1
-    common = doc["makespan_common"]["n=1"]["T100"]
+    common = doc["makespan_common"]["n=1"]["T100"]["all"]
     assert 0 <= common["num_maps"] <= common["of"] == 8 and "random_walk" not in common["methods"]
+    ours = doc["makespan_common"]["n=1"]["T100"]["ours_vs_planners"]
+    assert ours["methods"] == ["ga_ddqn+", "ga", "greedy", "greedy_split"]
+    assert common["num_maps"] <= ours["num_maps"] <= 8
     assert meta["seeds"] == [0, 1] and len(meta["map_set_sha256"]) == 64
     assert meta["jaxgen_version"] and meta["jax_version"] and "waypoint_protocol" in meta
     assert len(doc["per_seed"]["ga_ddqn-n1"]) == 2

@@ -267,32 +267,38 @@ def _md_comparisons(result: ReproduceResult) -> list[str]:
 
 
 def _md_makespan_common(result: ReproduceResult) -> list[str]:
-    """Makespan / LB on the maps every compared method covers fully."""
+    """Makespan / LB on the maps every method of a group covers fully."""
     config = result.config
     common = result.makespan_common()
     lines = []
     for budget in [b for b in ("T100", "tight") if b in config.budgets]:
-        first = common[f"n={config.num_agents[0]}"][budget]
-        lines += [
-            "",
-            f"## Makespan / LB on common maps ({'T = 100' if budget == 'T100' else 'tight budget'})",
-            "",
-            "Mean steps to 100% / LB over the maps that every compared method covers fully"
-            " within the budget (a learned row: every seed); compared: all rows but random walk"
-            " and the lower bound. The last line says on how many maps.",
-            "",
-            "| method | " + " | ".join(f"n={n}" for n in config.num_agents) + " |",
-            "|---|" + "---|" * len(config.num_agents),
-        ]
-        for method in first["methods"]:
-            cells = []
+        groups = common[f"n={config.num_agents[0]}"][budget]
+        for group, first in groups.items():
+            what = ("all rows but random walk and the lower bound" if group == "all"
+                    else "our hybrid, GA-only and the two classical planners")  # fmt: skip
+            lines += [
+                "",
+                f"## Makespan / LB on common maps ({'T = 100' if budget == 'T100' else 'tight budget'};"
+                f" {what})",
+                "",
+                "Mean steps to 100% / LB over the maps that every method of the group covers"
+                " fully within the budget (a learned row: every seed). The last line says on how"
+                " many maps.",
+                "",
+                "| method | " + " | ".join(f"n={n}" for n in config.num_agents) + " |",
+                "|---|" + "---|" * len(config.num_agents),
+            ]
+            for method in first["methods"]:
+                cells = []
+                for n in config.num_agents:
+                    value = common[f"n={n}"][budget][group]["makespan_over_lb"][method]
+                    cells.append("—" if value is None else f"{value:.2f}")
+                lines.append(f"| {_label(method, config)} | " + " | ".join(cells) + " |")
+            counts = []
             for n in config.num_agents:
-                value = common[f"n={n}"][budget]["makespan_over_lb"][method]
-                cells.append("—" if value is None else f"{value:.2f}")
-            lines.append(f"| {_label(method, config)} | " + " | ".join(cells) + " |")
-        counts = [f"{common[f'n={n}'][budget]['num_maps']} / {common[f'n={n}'][budget]['of']}"
-                  for n in config.num_agents]  # fmt: skip
-        lines.append("| common maps | " + " | ".join(counts) + " |")
+                entry = common[f"n={n}"][budget][group]
+                counts.append(f"{entry['num_maps']} / {entry['of']}")
+            lines.append("| common maps | " + " | ".join(counts) + " |")
     return lines
 
 

@@ -164,9 +164,9 @@ SCHEMA_DOC = {
     "comparisons": "paired differences a - b (coverage %, per n and budget): mean, 95% ci, "
     "interval ('student_t_over_seeds' when a learned method is involved: per seed the mean over"
     " maps of a - b, paired by seed; 'bootstrap_over_maps' otherwise), excludes_zero",
-    "makespan_common": "per n and budget: the maps that every compared method (all rows but "
-    "random_walk and lower_bound) covers fully, their count, and each method's mean makespan/LB"
-    " on them",
+    "makespan_common": "per n, budget and group (all: every row but random_walk and "
+    "lower_bound; ours_vs_planners: ga_ddqn+, ga, greedy, greedy_split): the maps that every "
+    "method of the group covers fully, their count, and each method's mean makespan/LB on them",
     "meta": "run metadata: config, seeds, map-set SHA-256 and stream, git commit, versions, wall"
     " times, waypoint protocol, observations",
 }
@@ -440,29 +440,38 @@ def compare_methods(results: list[EvalResult], config: ReproduceConfig) -> list[
 
 
 def common_makespan(results: list[EvalResult], config: ReproduceConfig) -> dict[str, Any]:
-    """Makespan / LB on the maps that EVERY compared method finishes (all rows but random walk,
-    which rarely finishes, and the lower bound), per n and budget.
+    """Makespan / LB on the maps that EVERY method of a group finishes, per n and budget.
 
-    A learned row finishes a map when every seed does (its per-map ratio is the mean over
-    seeds). Returns ``{"n=<n>": {budget: {"methods": [...], "num_maps": m, "of": N,
-    "makespan_over_lb": {method: mean}}}}``; means are None when no map is common.
+    Groups: ``all`` (every row but random walk, which rarely finishes, and the lower bound)
+    and ``ours_vs_planners`` (``ga_ddqn+``, GA-only and the two classical planners; the
+    paper-state rows finish few maps, which can leave ``all`` with none). A learned row
+    finishes a map when every seed does (its per-map ratio is the mean over seeds). Returns
+    ``{"n=<n>": {budget: {group: {"methods": [...], "num_maps": m, "of": N,
+    "makespan_over_lb": {method: mean}}}}}``; means are None when no map is common.
     """
-    compared = [m for m in config.methods if m not in ("random_walk", "lower_bound")]
+    every = [m for m in config.methods if m not in ("random_walk", "lower_bound")]
+    groups = {
+        "all": every,
+        "ours_vs_planners": [m for m in ("ga_ddqn+", "ga", *CLASSICAL) if m in every],
+    }
     out: dict[str, Any] = {}
     for n in config.num_agents:
-        per_budget = {}
+        per_budget: dict[str, Any] = {}
         for budget in config.budgets:
             ratios = {m: np.asarray(methods.find_result(results, m, n).per_map[budget]
-                                    .makespan_over_lb, np.float64) for m in compared}  # fmt: skip
-            common = np.all([np.isfinite(r) for r in ratios.values()], axis=0)
-            per_budget[budget] = {
-                "methods": compared,
-                "num_maps": int(common.sum()),
-                "of": int(common.size),
-                "makespan_over_lb": {
-                    m: float(r[common].mean()) if common.any() else None for m, r in ratios.items()
-                },
-            }
+                                    .makespan_over_lb, np.float64) for m in every}  # fmt: skip
+            per_budget[budget] = {}
+            for group, members in groups.items():
+                common = np.all([np.isfinite(ratios[m]) for m in members], axis=0)
+                per_budget[budget][group] = {
+                    "methods": members,
+                    "num_maps": int(common.sum()),
+                    "of": int(common.size),
+                    "makespan_over_lb": {
+                        m: float(ratios[m][common].mean()) if common.any() else None
+                        for m in members
+                    },
+                }
         out[f"n={n}"] = per_budget
     return out
 
