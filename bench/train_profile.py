@@ -124,9 +124,10 @@ def _variant_times(
 # timed as their own parts).
 
 
-def _env_step_fn(env: GridCoverage, b: int, n: int) -> Callable:
-    """``(key, state, checksum), pool -> same``: one vmapped ``AutoReset.step`` of B envs."""
-    auto, params_env = AutoReset(env), env.default_params
+def _env_step_fn(env: GridCoverage, b: int, n: int, observation: str) -> Callable:
+    """``(key, state, checksum), pool -> same``: one vmapped ``AutoReset.step`` of B envs,
+    keeping the observation fields the trainer keeps (its pool holds only those)."""
+    auto, params_env = AutoReset(env, observation), env.default_params
 
     def env_step(carry, pool):
         key, state, checksum = carry
@@ -177,7 +178,7 @@ def parts_alone(
     refresh_s = _per_step_s(trainer.refresh_pool, runner, min_time=t) / config.train_every
     return {
         "env step (AutoReset.step x B, with obs)": _per_step_s(
-            _env_step_fn(env, b, n), (key, runner.env_state, jnp.float32(0)), runner.pool,
+            _env_step_fn(env, b, n, config.observation), (key, runner.env_state, jnp.float32(0)), runner.pool,
             min_time=t,
         ),
         "acting (Trainer.act: Q forward + eps-greedy, B x n)": _per_step_s(
