@@ -678,6 +678,22 @@ def _summary_over_seeds(
     )
 
 
+def _check_pair(a: EvalResult, b: EvalResult, budget: str, metric: str) -> None:
+    """Raises ValueError unless ``a`` and ``b`` pair up: same map set, the budget, the metric."""
+    sha_a, sha_b = a.meta.get("map_set_sha256"), b.meta.get("map_set_sha256")
+    if a.num_maps != b.num_maps or (sha_a and sha_b and sha_a != sha_b):
+        raise ValueError(
+            f"results use different map sets ({a.num_maps} maps, sha256 {sha_a} vs"
+            f" {b.num_maps} maps, sha256 {sha_b}); a paired comparison needs the same maps"
+        )
+    for result in (a, b):
+        if budget not in result.per_map:
+            raise ValueError(f"budget {budget!r} not in {result.method}'s budgets {result.budgets}")
+    fields = {f.name for f in dataclasses.fields(EpisodeMetrics)}
+    if metric not in fields:
+        raise ValueError(f"unknown metric {metric!r}; allowed: {sorted(fields)}")
+
+
 def compare(
     a: EvalResult,
     b: EvalResult,
@@ -692,18 +708,7 @@ def compare(
       ValueError: the results come from different map sets (SHA-256 or N differ), or the budget
         or metric is unknown.
     """
-    sha_a, sha_b = a.meta.get("map_set_sha256"), b.meta.get("map_set_sha256")
-    if a.num_maps != b.num_maps or (sha_a and sha_b and sha_a != sha_b):
-        raise ValueError(
-            f"results use different map sets ({a.num_maps} maps, sha256 {sha_a} vs"
-            f" {b.num_maps} maps, sha256 {sha_b}); a paired comparison needs the same maps"
-        )
-    for result in (a, b):
-        if budget not in result.per_map:
-            raise ValueError(f"budget {budget!r} not in {result.method}'s budgets {result.budgets}")
-    fields = {f.name for f in dataclasses.fields(EpisodeMetrics)}
-    if metric not in fields:
-        raise ValueError(f"unknown metric {metric!r}; allowed: {sorted(fields)}")
+    _check_pair(a, b, budget, metric)
     return paired_difference(
         getattr(a.per_map[budget], metric), getattr(b.per_map[budget], metric), key, num_resamples
     )
@@ -770,7 +775,7 @@ def paired_comparison(
             a.method, b.method, a.num_agents, budget, metric, d.mean, d.ci,
             "bootstrap_over_maps", 1, d.num_pairs,
         )  # fmt: skip
-    compare(a, b, key, budget, metric, num_resamples=1)  # the same checks (maps, budget, metric)
+    _check_pair(a, b, budget, metric)
     if a.seed_per_map is not None and b.seed_per_map is not None and a.seeds != b.seeds:
         raise ValueError(
             f"{a.method} has seeds {a.seeds}, {b.method} seeds {b.seeds}: pairing by seed needs"

@@ -193,10 +193,7 @@ def _tight_bound(result: ReproduceResult) -> str:
 def _md_tight_protocol(result: ReproduceResult, rows: dict) -> list[str]:
     config = result.config
     agents = config.num_agents
-    header = [
-        "| method | " + " | ".join(f"n={n}" for n in agents) + " |",
-        "|---|" + "---|" * len(agents),
-    ]
+    header = _agents_header("method", agents)
     lines = [
         "",
         "## Tight protocol (T = ceil(1.3 LB) per map)",
@@ -230,6 +227,12 @@ def _md_tight_protocol(result: ReproduceResult, rows: dict) -> list[str]:
     return lines
 
 
+def _agents_header(first: str, agents: tuple[int, ...]) -> list[str]:
+    """The two header lines of a Markdown table with one column per agent count."""
+    return ["| " + first + " | " + " | ".join(f"n={n}" for n in agents) + " |",
+            "|---|" + "---|" * len(agents)]  # fmt: skip
+
+
 def _fmt_diff(c: Any) -> str:
     mark = "" if c.excludes_zero else " (n.s.)"
     return f"{c.mean:+.1f} [{c.ci[0]:+.1f}, {c.ci[1]:+.1f}]{mark}"
@@ -253,8 +256,7 @@ def _md_comparisons(result: ReproduceResult) -> list[str]:
             " over the seeds; two planners: bootstrap over maps. (n.s.): the interval includes"
             " 0, so no ranking is stated.",
             "",
-            "| a − b | " + " | ".join(f"n={n}" for n in config.num_agents) + " |",
-            "|---|" + "---|" * len(config.num_agents),
+            *_agents_header("a − b", config.num_agents),
         ]
         for a, b in pairs:
             cells = [_fmt_diff(table[a, b, n]) if (a, b, n) in table else "—"
@@ -285,8 +287,7 @@ def _md_makespan_common(result: ReproduceResult) -> list[str]:
                 " fully within the budget (a learned row: every seed). The last line says on how"
                 " many maps.",
                 "",
-                "| method | " + " | ".join(f"n={n}" for n in config.num_agents) + " |",
-                "|---|" + "---|" * len(config.num_agents),
+                *_agents_header("method", config.num_agents),
             ]
             for method in first["methods"]:
                 cells = []

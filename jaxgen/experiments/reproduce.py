@@ -429,7 +429,7 @@ def compare_methods(results: list[EvalResult], config: ReproduceConfig) -> list[
         for budget in budgets:
             pairs = list(_pairs(config))
             strong = stronger_classical(results, n, budget)
-            pairs += [(m, f"{strong}") for m in ("ga_ddqn+", "ga_ddqn") if (m, strong) not in pairs]
+            pairs += [(m, strong) for m in ("ga_ddqn+", "ga_ddqn") if (m, strong) not in pairs]
             for a, b in dict.fromkeys(pairs):
                 salt = zlib.crc32(f"{a}-{b}-{budget}".encode())
                 found.append(paired_comparison(
