@@ -10,6 +10,8 @@ from jaxgen.env import (  # noqa: E402
     Observation,
     coverage,
     from_ascii,
+    make,
+    registered_environments,
 )
 
 __all__ = [
@@ -22,4 +24,6 @@ __all__ = [
     "__version__",
     "coverage",
     "from_ascii",
+    "make",
+    "registered_environments",
 ]

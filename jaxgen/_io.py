@@ -220,3 +220,104 @@ def git_provenance(path: str | os.PathLike | None = None) -> dict[str, Any]:
     except (OSError, subprocess.SubprocessError):
         return {"git_commit": None, "git_dirty": None}
     return {"git_commit": commit or None, "git_dirty": bool(status)}
+
+
+# ------------------------------------------------------------------ pickle-free trees
+# Resumable pieces and other Python values are stored as one ``.npz``: every array (and numpy
+# scalar, so its dtype survives) as an entry, and the structure as JSON in the entry
+# ``__tree__``. Loading uses ``allow_pickle=False`` and rebuilds only the dataclasses the caller
+# names, so a file received from someone else cannot run code (a pickle can).
+
+TREE_FORMAT = "jaxgen-tree-v1"
+
+
+def save_tree(path: str | os.PathLike, value: Any) -> Path:
+    """Writes ``value`` (dicts with str keys, lists, tuples, None/bool/int/float/str, numpy or JAX
+    arrays and scalars, and dataclasses of those) to ``path`` as ``.npz``, atomically.
+
+    Raises:
+      TypeError: a value of another type (or a dict key that is not a str).
+    """
+    import dataclasses
+    import io
+
+    import jax
+
+    arrays: dict[str, np.ndarray] = {}
+
+    def encode(x: Any) -> Any:
+        if x is None or isinstance(x, (bool, str)):
+            return x
+        if isinstance(x, (int, float)) and not isinstance(x, np.generic):
+            return {"__float__": repr(x)} if isinstance(x, float) and not math.isfinite(x) else x
+        if isinstance(x, (np.ndarray, np.generic, jax.Array)):
+            name = f"a{len(arrays)}"
+            array = np.asarray(x)
+            if array.dtype == object:
+                raise TypeError(f"cannot store an object array ({array.shape})")
+            arrays[name] = array
+            return {"__array__": name, "scalar": isinstance(x, np.generic)}
+        if isinstance(x, dict):
+            bad = [k for k in x if not isinstance(k, str)]
+            if bad:
+                raise TypeError(f"dict keys must be str, got {bad[0]!r}")
+            return {"__dict__": {k: encode(v) for k, v in x.items()}}
+        if isinstance(x, tuple):
+            return {"__tuple__": [encode(v) for v in x]}
+        if isinstance(x, list):
+            return [encode(v) for v in x]
+        if dataclasses.is_dataclass(x) and not isinstance(x, type):
+            fields = {f.name: encode(getattr(x, f.name)) for f in dataclasses.fields(x)}
+            return {"__dataclass__": type(x).__qualname__, "fields": fields}
+        raise TypeError(f"cannot store a {type(x).__module__}.{type(x).__qualname__}")
+
+    import json
+
+    tree = json.dumps({"format": TREE_FORMAT, "value": encode(value)})
+    buffer = io.BytesIO()
+    np.savez(buffer, __tree__=np.array(tree), **arrays)
+    return atomic_write_bytes(path, buffer.getvalue())
+
+
+def load_tree(path: str | os.PathLike, classes: dict[str, type] | None = None) -> Any:
+    """Reads a file of ``save_tree``; dataclasses are rebuilt from ``classes`` (qualname -> class)
+    only, never imported by name.
+
+    Raises:
+      ValueError: not such a file, or it names a dataclass outside ``classes``.
+    """
+    import json
+
+    classes = classes or {}
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {k: data[k] for k in data.files}
+        doc = json.loads(str(arrays.pop("__tree__")[()]))
+    except (OSError, ValueError, KeyError) as err:
+        raise ValueError(f"{path} is not a readable jaxgen tree file: {err}") from None
+    if not isinstance(doc, dict) or doc.get("format") != TREE_FORMAT:
+        raise ValueError(f"{path} is not a {TREE_FORMAT} file")
+
+    def decode(x: Any) -> Any:
+        if isinstance(x, list):
+            return [decode(v) for v in x]
+        if not isinstance(x, dict):
+            return x
+        if "__array__" in x:
+            array = arrays[x["__array__"]]
+            return array[()] if x.get("scalar") else array
+        if "__float__" in x:
+            return float(x["__float__"])
+        if "__dict__" in x:
+            return {k: decode(v) for k, v in x["__dict__"].items()}
+        if "__tuple__" in x:
+            return tuple(decode(v) for v in x["__tuple__"])
+        if "__dataclass__" in x:
+            name = x["__dataclass__"]
+            if name not in classes:
+                raise ValueError(f"{path} names a type {name!r} this reader does not build")
+            return classes[name](**{k: decode(v) for k, v in x["fields"].items()})
+        raise ValueError(f"{path} has an unknown node {sorted(x)}")
+
+    return decode(doc["value"])

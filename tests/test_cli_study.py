@@ -6,6 +6,8 @@ import json
 import zlib
 
 import jax
+import jax.numpy as jnp
+import numpy as np
 import pytest
 
 from jaxgen.baselines import greedy_frontier
@@ -102,12 +104,51 @@ def test_existing_folder_is_not_overwritten_without_force(reproduced, capsys):
 def test_resume_reuses_finished_pieces_and_retrains_lost_ones(reproduced, capsys):
     rows = _rows(reproduced)
     # As if killed after Stage 1: the trained hybrid and its evaluation are gone.
-    for name in ("train_ga_ddqn-n1.pkl", "ga_ddqn-n1.pkl"):
+    for name in ("train_ga_ddqn-n1.npz", "ga_ddqn-n1.npz"):
         (reproduced / "parts" / name).unlink()
     assert main(["reproduce", *TINY, "--out", str(reproduced), "--resume", "--no-figures"]) == 0
     out = capsys.readouterr().out
     assert "reused" in out
     assert _rows(reproduced) == rows  # same seeds, same numbers
+
+
+def test_resumable_pieces_are_npz_never_pickle(reproduced):
+    from jaxgen._io import load_tree
+    from jaxgen.experiments.reproduce import PART_CLASSES
+
+    parts = reproduced / "parts"
+    assert not list(parts.glob("*.pkl")) and len(list(parts.glob("*.npz"))) >= 7
+    for path in parts.glob("*.npz"):
+        with np.load(path, allow_pickle=False) as data:  # no object arrays anywhere
+            assert all(data[k].dtype != object for k in data.files)
+    # A stored dataclass is rebuilt only from the reader's own list of classes.
+    with pytest.raises(ValueError, match="names a type 'EvalResult' this reader does not build"):
+        load_tree(parts / "ga-n1.npz", {k: v for k, v in PART_CLASSES.items() if k != "EvalResult"})
+    assert load_tree(parts / "ga-n1.npz", PART_CLASSES).method == "ga"
+
+
+def test_reproduce_policy_files_evaluate_to_their_rows(reproduced, tmp_path):
+    doc = json.loads((reproduced / "results.json").read_text())
+    listed = {(p["method"], p["seed"]): p for p in doc["policies"]}
+    q_rows = {r["method"] for r in doc["rows"] if r["observation"] is not None}
+    assert set(listed) == {(m, s) for m in q_rows for s in (0, 1)}
+    for method, seed in (("ddqn", 0), ("ga_ddqn", 1)):
+        entry = listed[method, seed]
+        assert entry["num_agents"] == 1 and entry["waypoints"] == method.startswith("ga_")
+        out = tmp_path / f"{method}-{seed}"
+        args = ["evaluate", "--policy", str(reproduced / entry["file"]), "--agents", "1",
+                "--maps", "8", "--seed", str(doc["meta"]["eval_seed"]), "--out", str(out)]  # fmt: skip
+        assert main(args) == 0
+        rows = json.loads((out / "results.json").read_text())["rows"]
+        got = {r["budget"]: r["coverage_mean"] for r in rows}
+        expected = doc["per_seed"][f"{method}-n1"][seed]
+        for budget in ("T100", "tight"):  # float32 means in another order: 1e-4 is < one map
+            assert got[budget] == pytest.approx(expected[budget]["coverage_mean"], abs=1e-4)
+    render_out = tmp_path / "render"
+    policy = str(reproduced / listed["ga_ddqn", 0]["file"])
+    assert main(["render", "--policy", policy, "--steps", "10", "--out", str(render_out)]) == 0
+    summary = json.loads((render_out / "summary.json").read_text())
+    assert summary["policy"] == policy and summary["config"]["agents"] == 1
 
 
 def test_resume_with_other_options_is_refused(reproduced, capsys):
@@ -145,6 +186,7 @@ def test_force_reruns_from_scratch_with_the_same_numbers(reproduced, tmp_path):
         (["evaluate", "--method", "oracle"], "--method"),
         (["evaluate", "--agents", "0"], "--agents"),
         (["evaluate", "--policy", "/nonexistent/p.msgpack"], "--policy"),
+        (["render", "--policy", "/nonexistent/p.msgpack"], "--policy must be one of"),
         (["train", "--train-steps", "0"], "--train-steps"),
         (["train", "--checkpoint-every", "0"], "--checkpoint-every"),
         (["train", "--resume"], "--resume"),  # nothing to resume in the (missing) folder
@@ -208,6 +250,79 @@ def test_ga_train_evaluate_render_commands(tmp_path, capsys):
     shown = capsys.readouterr().out
     assert "jaxgen render" in shown and "jaxgen demo" not in shown  # the summary's title
     assert (render_out / "episode.gif").stat().st_size > 0
+
+
+MAPS_3 = """
+S..#....
+S..#..#.
+...#..#.
+......#.
+.####...
+........
+
+S.......
+S.####..
+..#..#..
+..#..#..
+........
+........
+
+SS......
+...##...
+...##...
+........
+.#....#.
+.#....#.
+"""
+
+
+def test_evaluate_and_render_on_a_map_file_of_hand_drawn_maps(tmp_path, capsys):
+    from jaxgen.env import from_ascii
+
+    path = tmp_path / "mine.txt"
+    path.write_text(MAPS_3)
+    out = tmp_path / "ev"
+    assert main(["evaluate", "--method", "greedy", "--agents", "2", "--map-file", str(path),
+                 "--out", str(out)]) == 0  # fmt: skip
+    doc = json.loads((out / "results.json").read_text())
+    rows = {r["budget"]: r for r in doc["rows"]}
+    maps = [from_ascii(block) for block in MAPS_3.strip().split("\n\n")]
+    grid = jax.tree.map(lambda *xs: jnp.stack(xs), *maps)
+    env = GridCoverage(6, 8, 2)
+    key = jax.random.fold_in(jax.random.fold_in(jax.random.key(0), zlib.crc32(b"eval")), 2)
+    expected = evaluate_policy(env, greedy_frontier(env), grid, EnvParams(max_steps=100), key)
+    assert rows["T100"]["coverage_mean"] == pytest.approx(expected.summary["T100"].coverage_mean)
+    assert "3 maps" in capsys.readouterr().out
+    for index in (0, 2):
+        render_out = tmp_path / f"render{index}"
+        assert main(["render", "--map-file", str(path), "--map-index", str(index), "--agents",
+                     "2", "--steps", "15", "--out", str(render_out)]) == 0  # fmt: skip
+        summary = json.loads((render_out / "summary.json").read_text())
+        assert summary["config"]["map_index"] == index and summary["coverable_cells"] > 30
+        assert (render_out / "episode.png").stat().st_size > 0
+
+
+@pytest.mark.parametrize(
+    "text, command, problem",
+    [
+        ("S...\n....\n\nS..\n.x.\n", "evaluate", "map 1 (line 4): ASCII map row 1 uses 'x'"),
+        ("S...\n....\n\nS..\n...\n", "evaluate", "map 1 (line 4) is 2x3, map 0 is 2x4"),
+        ("S..\n..\n", "render", "map 0 (line 1): ASCII map is ragged"),
+        ("....\n....\n", "evaluate", "map 0 (line 1): ASCII map has no start cell 'S'"),
+        ("\n\n", "evaluate", "holds no map"),
+        ("S...\n....\n", "evaluate", "fewer candidate start cells"),  # 1 S for 2 agents
+        ("SS..\n....\n", "render --map-index 3", "--map-index must be in [0, 0]"),
+    ],
+)
+def test_a_malformed_map_file_exits_2_naming_the_map(text, command, problem, tmp_path, capsys):
+    path = tmp_path / "maps.txt"
+    path.write_text(text)
+    args = [*command.split(), "--map-file", str(path), "--agents", "2", "--out",
+            str(tmp_path / "o")]  # fmt: skip
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("jaxgen: error:") and problem in err and err.count("\n") == 1
+    assert not (tmp_path / "o").exists()
 
 
 def test_evaluate_command_equals_evaluate_policy(tmp_path):

@@ -59,6 +59,9 @@ def test_every_import_in_the_readme_resolves() -> None:
     ]
     assert len(imports) >= 10, imports
     for line in imports:
+        if line.startswith("import "):  # `import jaxgen` / `import jaxgen.x as y`
+            importlib.import_module(line.removeprefix("import ").split(" as ")[0].strip())
+            continue
         module, _, names = line.removeprefix("from ").partition(" import ")
         loaded = importlib.import_module(module)
         for name in (n.strip() for n in names.split(",") if n.strip()):

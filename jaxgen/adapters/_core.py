@@ -40,3 +40,54 @@ def render_rgb(state: EnvState) -> np.ndarray:
     fig = render.render(state)
     fig.canvas.draw()
     return np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
+
+
+def resolve_env(
+    env: GridCoverage | str, params: EnvParams | None, overrides: dict
+) -> tuple[GridCoverage, EnvParams]:
+    """An adapter's env from a registered name (with ``make`` overrides) or a ``GridCoverage``."""
+    from jaxgen.env import make
+
+    if isinstance(env, str):
+        env, default = make(env, **overrides)
+        params = default if params is None else params
+    elif isinstance(env, GridCoverage):
+        if overrides:
+            raise ValueError(
+                f"overrides {', '.join(sorted(overrides))} apply to a registered name only;"
+                " build the GridCoverage with them instead"
+            )
+        params = env.default_params if params is None else params
+    else:
+        raise ValueError(f"env must be a registered name or a GridCoverage, got {env!r}")
+    env.validate_params(params)
+    return env, params
+
+
+def flat_size(env: GridCoverage, observation: str) -> int:
+    """Length of one agent's flat observation (see ``flatten_observation``)."""
+    from jaxgen.env import constants, observation_parts
+
+    sizes = {
+        "grid": env.height * env.width * len(constants.MAP_CHANNELS),
+        "window": env.obs_side * env.obs_side * len(constants.CHANNELS),
+        "hints": constants.NUM_FEATURES,
+    }
+    return sum(sizes[part] for part in observation_parts(observation))
+
+
+def flatten_observation(obs, observation: str):
+    """float32[..., n, d]: each agent's ``observation`` parts (``observation_parts`` order:
+    the knowledge map, the window, the hints), each flattened, concatenated. The action mask is
+    not part of it (the adapters hand it out as the available actions)."""
+    import jax.numpy as jnp
+
+    from jaxgen.env import observation_parts
+
+    fields = {"grid": obs.map, "window": obs.grid, "hints": obs.features}
+    lead = obs.action_mask.shape[:-1]  # (..., n)
+    parts = [
+        jnp.reshape(fields[part], (*lead, -1)).astype(jnp.float32)
+        for part in observation_parts(observation)
+    ]
+    return jnp.concatenate(parts, axis=-1)

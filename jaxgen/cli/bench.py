@@ -23,6 +23,7 @@ BENCHES = (
     "dqn_learning",
     "observation_choice",
     "core_ceiling",
+    "ippo_jaxmarl",
 )
 
 

@@ -40,18 +40,27 @@ def add_commands(commands: Any) -> None:
         formatter_class=HelpFormatter,
     )
     episode_args(demo)
-    demo.set_defaults(handler=run_demo, policy="random_walk")
+    demo.set_defaults(handler=run_demo, policy="random_walk", map_file=None, map_index=0)
 
     render = commands.add_parser(
         "render",
-        help="render one episode of a baseline policy (PNG of the final state, GIF)",
-        description="Roll out a baseline policy on one map and write episode.png, episode.gif and"
-        " summary.json into --out (a trained Q-policy is rendered by `jaxgen evaluate --policy"
-        " FILE --gif`).",
+        help="render one episode of a baseline or a trained policy (PNG of the final state, GIF)",
+        description="Roll out a baseline or a policy file (from `jaxgen train` or the policies/"
+        " folder of `jaxgen reproduce`) on one map (drawn from --map, or map --map-index of"
+        " --map-file) and write episode.png, episode.gif and summary.json into --out.",
         formatter_class=HelpFormatter,
     )
     episode_args(render)
-    render.add_argument("--policy", choices=RENDER_POLICIES, default="greedy", help="policy")
+    render.add_argument(
+        "--policy", default="greedy",
+        help=f"a baseline ({', '.join(RENDER_POLICIES)}) or a policy file; a policy file brings"
+        " its own agent count, grid size and waypoints",
+    )  # fmt: skip
+    render.add_argument(
+        "--map-file", default=None,
+        help="your own maps: a .npz map set or a text file of ASCII maps separated by blank lines",
+    )  # fmt: skip
+    render.add_argument("--map-index", type=int, default=0, help="which map of --map-file (from 0)")
     render.set_defaults(handler=run_demo)
 
 
@@ -154,20 +163,27 @@ def run_demo(args: argparse.Namespace) -> int:
     )
     started = time.perf_counter()
     key_map, key_rollout = jax.random.split(jax.random.key(args.seed))
-    env, generator, policy, params = _episode_setup(args)
+    grid_map = _map_from_file(args)
+    env, generator, policy, params, waypoints = _episode_setup(args)
     prepare_out(out, args.force)
     console = Console()
-    # The env's constructor has already checked that its maps have room for the agents.
-    with console.status(f"Drawing a {args.map} map..."):
-        grid_map = jax.jit(generator)(key_map, params)
+    if grid_map is None:
+        # The env's constructor has already checked that its maps have room for the agents.
+        with console.status(f"Drawing a {args.map} map..."):
+            grid_map = jax.jit(generator)(key_map, params)
+    else:
+        try:
+            env.validate_map(grid_map)
+        except ValueError as err:
+            raise UsageError(f"--map-file {args.map_file}, map {args.map_index}: {err}") from None
     rollout = make_rollout(env, policy, args.steps, record_states=True)
     with console.status(f"Compiling a {args.steps}-step rollout..."):
         t0 = time.perf_counter()
-        compiled = jax.jit(rollout).lower(key_rollout, grid_map, params).compile()
+        compiled = jax.jit(rollout).lower(key_rollout, grid_map, params, waypoints).compile()
         timings = {"compile_s": time.perf_counter() - t0}
     with console.status(f"Rolling out {args.steps} steps..."):
         t0 = time.perf_counter()
-        state, _, trace = jax.block_until_ready(compiled(key_rollout, grid_map, params))
+        state, _, trace = jax.block_until_ready(compiled(key_rollout, grid_map, params, waypoints))
         timings["run_s"] = time.perf_counter() - t0
     final = jax.tree.map(lambda x: x[-1], trace.states)
     with console.status("Writing episode.png and episode.gif..."):
@@ -181,25 +197,87 @@ def run_demo(args: argparse.Namespace) -> int:
     return 0
 
 
-def _episode_setup(args: argparse.Namespace) -> tuple[Any, Any, Any, Any]:
-    """(env, map generator, policy, env params) of the options; ``UsageError`` names the option."""
+def _map_from_file(args: argparse.Namespace) -> Any:
+    """Map ``--map-index`` of ``--map-file`` (None without one); sets --height/--width from it."""
+    if args.map_file is None:
+        return None
+    from jaxgen.evaluate import load_map_file
+
     try:
-        extra = {"min_reachable_cells": args.agents} if args.map == "random" else {}
-        generator = make_generator(args.map, args.height, args.width, **extra)
-        k = 0
+        maps, meta, _ = load_map_file(args.map_file)
+    except ValueError as err:
+        raise UsageError(f"--map-file: {err}") from None
+    count = int(maps.obstacles.shape[0])
+    if not 0 <= args.map_index < count:
+        raise UsageError(
+            f"--map-index must be in [0, {count - 1}] for {args.map_file}, got {args.map_index}"
+        )
+    args.height, args.width = (int(x) for x in maps.obstacles.shape[1:])
+    args.map = "file"
+    return jax.tree.map(lambda x: x[args.map_index], maps)
+
+
+def _load_policy_file(args: argparse.Namespace) -> tuple[Any, GridCoverage, Any]:
+    """(policy, its env, its waypoints or None) of ``--policy FILE``."""
+    from jaxgen.dqn import load_policy
+
+    path = Path(args.policy)
+    if not path.is_file():
+        raise UsageError(
+            f"--policy must be one of {', '.join(RENDER_POLICIES)} or a policy file,"
+            f" got {args.policy!r}"
+        )
+    try:
+        policy, env, meta = load_policy(path)
+    except ValueError as err:
+        raise UsageError(f"--policy: {err}") from None
+    if (env.height, env.width) != (args.height, args.width):
+        raise UsageError(
+            f"--policy was trained on {env.height}x{env.width}, the map is"
+            f" {args.height}x{args.width}"
+        )
+    waypoints = None
+    if env.num_waypoints:
+        waypoints = jnp.asarray(np.asarray(meta.get("waypoints"), np.int32))
+    return policy, env, waypoints
+
+
+def _episode_setup(args: argparse.Namespace) -> tuple[Any, Any, Any, Any, Any]:
+    """(env, map generator, policy, env params, waypoints) of the options; ``UsageError`` names
+    the option. A policy file sets the agent count and the waypoints."""
+    policy = waypoints = None
+    if args.policy not in RENDER_POLICIES:
+        policy, trained, waypoints = _load_policy_file(args)
+        args.agents = trained.num_agents
+    try:
+        generator = None
+        if args.map_file is None:
+            extra = {"min_reachable_cells": args.agents} if args.map == "random" else {}
+            generator = make_generator(args.map, args.height, args.width, **extra)
+        k, sensing = 0, {}
         if args.policy == "random_waypoints":
             from jaxgen.experiments import waypoints_for
 
             k = waypoints_for(args.agents, args.height, args.width)
+        elif policy is not None:  # the env the policy was trained in, on this map
+            if trained.knowledge != args.knowledge:
+                raise UsageError(
+                    f"--knowledge {args.knowledge} does not match the policy's"
+                    f" {trained.knowledge!r}; pass --knowledge {trained.knowledge}"
+                )
+            k = trained.num_waypoints
+            sensing = {"view_radius": trained.view_radius, "obs_radius": trained.obs_radius}
         env = GridCoverage(
             args.height, args.width, args.agents, num_waypoints=k, max_steps=args.steps,
-            knowledge=args.knowledge, map_generator=generator,
+            knowledge=args.knowledge, map_generator=generator, **sensing,
         )  # fmt: skip
         params = env.default_params.replace(obstacle_density=args.density)
         env.validate_params(params)
     except ValueError as err:  # the library names the bad value; say which option set it
         raise UsageError(with_option(str(err))) from None
-    return env, generator, _render_policy(args.policy, env), params
+    if policy is None:
+        policy = _render_policy(args.policy, env)
+    return env, generator, policy, params, waypoints
 
 
 def _summary(args, env, trace, gif_frames: int, timings: dict, out: Path) -> dict[str, Any]:
@@ -222,6 +300,8 @@ def _summary(args, env, trace, gif_frames: int, timings: dict, out: Path) -> dic
             "seed": args.seed,
             "knowledge": args.knowledge,
             "map": args.map,
+            "map_file": args.map_file,
+            "map_index": args.map_index if args.map_file else None,
             "view_radius": env.view_radius,
             "obs_radius": env.obs_radius,
             "start": env.start,

@@ -109,10 +109,11 @@ def add_commands(commands: Any) -> None:
     ev = commands.add_parser(
         "evaluate",
         help="evaluate a baseline or a saved policy on the held-out maps",
-        description="Evaluate a baseline (--method) or a policy file from `jaxgen train`"
-        " (--policy) on the first --maps maps of the protocol's held-out set, with n agents for"
-        " T=100 steps; write results.json, results.md and coverage.png into --out. A policy runs"
-        " with the agent count and grid it was trained for (--agents must match it).",
+        description="Evaluate a baseline (--method) or a policy file from `jaxgen train` or"
+        " `jaxgen reproduce` (--policy) on the first --maps maps of the protocol's held-out set"
+        " (or on the maps of --map-file), with n agents for T=100 steps; write results.json,"
+        " results.md and coverage.png into --out. A policy runs with the agent count and grid it"
+        " was trained for (--agents must match it).",
         formatter_class=fmt,
     )
     study_args(ev, agents_default=1)
@@ -121,7 +122,16 @@ def add_commands(commands: Any) -> None:
         default="greedy",
         help=f"one of {', '.join(EVALUATE_METHODS)} (policy: with --policy)",
     )
-    ev.add_argument("--policy", default=None, help="policy file from `jaxgen train`")
+    ev.add_argument(
+        "--policy", default=None,
+        help="policy file from `jaxgen train` or `jaxgen reproduce` (its policies/ folder)",
+    )  # fmt: skip
+    ev.add_argument(
+        "--map-file", default=None,
+        help="evaluate on your own maps instead: a .npz map set, or a text file of ASCII maps"
+        " ('#' obstacle, '.' free, 'S' start cell) separated by blank lines; the grid size"
+        " comes from the file",
+    )  # fmt: skip
     ev.add_argument("--seed", type=int, default=0, help="evaluation seed")
     ev.set_defaults(handler=run_evaluate)
 
@@ -252,8 +262,9 @@ def _reproduce_config(args: argparse.Namespace) -> Any:
 
 def _clear_reproduce(out: Path) -> None:
     """--force: removes what an earlier reproduce wrote there (and only that)."""
-    if (out / "parts").is_dir():
-        shutil.rmtree(out / "parts")
+    for folder in ("parts", "policies"):
+        if (out / folder).is_dir():
+            shutil.rmtree(out / folder)
     for name in REPRODUCE_OUTPUTS:
         (out / name).unlink(missing_ok=True)
 
@@ -278,10 +289,22 @@ def run_evaluate(args: argparse.Namespace) -> int:
     if policy_path is not None and not policy_path.is_file():
         raise UsageError(f"--policy {policy_path} is not a file")
 
+    import jax
+
     from jaxgen.dqn import load_policy
+    from jaxgen.env import GridCoverage
     from jaxgen.evaluate import plot_coverage, write_json, write_markdown
     from jaxgen.experiments import MapFamily, methods
 
+    map_file = None
+    if args.map_file is not None:
+        from jaxgen.evaluate import load_map_file
+
+        try:
+            map_file = load_map_file(args.map_file)
+        except ValueError as err:
+            raise UsageError(f"--map-file: {err}") from None
+        args.height, args.width = (int(x) for x in map_file[0].obstacles.shape[1:])
     waypoints = policy = env = None
     if policy_path is not None:
         try:
@@ -289,8 +312,10 @@ def run_evaluate(args: argparse.Namespace) -> int:
         except ValueError as err:
             raise UsageError(f"--policy: {err}") from None
         if (env.height, env.width) != (args.height, args.width):
+            where = "--map-file's maps are" if map_file else "pass --height/--width to match"
             raise UsageError(
-                f"--policy was trained on {env.height}x{env.width}; pass --height/--width to match"
+                f"--policy was trained on {env.height}x{env.width};"
+                f" {where}{f' {args.height}x{args.width}' if map_file else ''}"
             )
         if env.num_agents != n:
             raise UsageError(
@@ -303,14 +328,31 @@ def run_evaluate(args: argparse.Namespace) -> int:
     else:
         method = args.method
     out = out_folder(args, "evaluate", f"{method}-n{n}")
-    prepare_out(out, args.force)
-    num_maps = args.maps or 1000
     family = MapFamily("random", args.height, args.width, float(args.density))
-    maps, map_meta, sha = family.heldout(num_maps)
+    if map_file is None:
+        num_maps = args.maps or 1000
+        maps, map_meta, sha = family.heldout(num_maps)
+        where = "held-out maps"
+    else:
+        maps, map_meta, sha = map_file
+        if args.maps is not None and args.maps > map_meta["num_maps"]:
+            raise UsageError(
+                f"--maps {args.maps} exceeds the {map_meta['num_maps']} map(s) of --map-file"
+            )
+        num_maps = args.maps or map_meta["num_maps"]
+        maps = jax.tree.map(lambda x: x[:num_maps], maps)
+        where = f"maps of {Path(args.map_file).name}"
+        from jaxgen.evaluate.harness import validate_maps
+
+        try:
+            validate_maps(env or GridCoverage(args.height, args.width, n), maps)
+        except ValueError as err:
+            raise UsageError(f"--map-file {args.map_file}: {err}") from None
+    prepare_out(out, args.force)
     ev = methods.Evaluation(maps, sha, family.params, n, args.knowledge, args.seed,
                             extra_meta={"map_set": map_meta})  # fmt: skip
     console = make_console()
-    with console.status(f"Evaluating {method} (n={n}) on {num_maps} held-out maps..."):
+    with console.status(f"Evaluating {method} (n={n}) on {num_maps} {where}..."):
         if policy is not None:  # a policy file: its own env, agents and waypoints
             result = ev.run(env, policy, method, waypoints)
         else:  # the same functions the Table 1 study calls

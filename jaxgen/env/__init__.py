@@ -11,6 +11,7 @@ from jaxgen.env.maps import (
     make_generator,
     to_ascii,
 )
+from jaxgen.env.registry import EnvSpec, make, registered_environments, spec
 from jaxgen.env.types import (
     EnvParams,
     EnvState,
@@ -28,6 +29,7 @@ __all__ = [
     "canonical_observation",
     "observation_parts",
     "EnvParams",
+    "EnvSpec",
     "EnvState",
     "FixedMaps",
     "GridCoverage",
@@ -41,6 +43,9 @@ __all__ = [
     "constants",
     "coverage",
     "from_ascii",
+    "make",
     "make_generator",
+    "registered_environments",
+    "spec",
     "to_ascii",
 ]

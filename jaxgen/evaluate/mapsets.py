@@ -29,7 +29,7 @@ import numpy as np
 
 from jaxgen._io import atomic_write_bytes
 from jaxgen._version import __version__ as jaxgen_version
-from jaxgen.env.maps import MapGenerator, make_generator
+from jaxgen.env.maps import MapGenerator, from_ascii, make_generator
 from jaxgen.env.types import EnvParams, GridMap
 from jaxgen.keys import EVAL_STREAM, STREAMS, VALID_STREAM, stream_key
 
@@ -380,3 +380,57 @@ def default_heldout_set(
     """
     cache_dir = DEFAULT_CACHE_DIR / "mapsets" if cache_dir is None else Path(cache_dir)
     return cached_map_set(cache_dir, **DEFAULT_HELDOUT)
+
+
+def load_map_file(path: str | os.PathLike) -> tuple[GridMap, dict[str, Any], str]:
+    """Your own maps: a ``.npz`` map set (``save_map_set``) or a text file of ASCII maps
+    (``jaxgen.env.from_ascii``: ``#`` obstacle, ``.`` free, ``S`` start) separated by blank lines.
+
+    Returns:
+      (maps with arrays (N, H, W), metadata, SHA-256 of the file).
+
+    Raises:
+      ValueError: one line naming the file, the map (index and first line) and the problem: an
+        unreadable file, a malformed map, maps of different sizes, or no map at all.
+    """
+    path = Path(path)
+    if path.suffix == ".npz":
+        return load_map_set(path)
+    try:
+        data = path.read_bytes()
+        text = data.decode("utf-8")
+    except (OSError, UnicodeDecodeError) as error:
+        raise ValueError(f"cannot read map file {path}: {error}") from None
+    blocks: list[tuple[int, list[str]]] = []  # (first line number, lines) per map
+    current: list[str] | None = None
+    for number, line in enumerate(text.splitlines(), start=1):
+        if not line.strip():
+            current = None  # a blank line closes the map
+        elif current is None:
+            current = [line]
+            blocks.append((number, current))
+        else:
+            current.append(line)
+    if not blocks:
+        raise ValueError(f"map file {path} holds no map (ASCII maps separated by blank lines)")
+    maps = []
+    for index, (first, lines) in enumerate(blocks):
+        try:
+            grid_map = from_ascii("\n".join(lines))
+        except ValueError as error:
+            raise ValueError(f"map file {path}: map {index} (line {first}): {error}") from None
+        shape, expected = grid_map.obstacles.shape, maps[0].obstacles.shape if maps else None
+        if expected is not None and shape != expected:
+            raise ValueError(
+                f"map file {path}: map {index} (line {first}) is {shape[0]}x{shape[1]}, map 0 is"
+                f" {expected[0]}x{expected[1]}; one file holds maps of one size"
+            )
+        maps.append(grid_map)
+    stacked = GridMap(
+        obstacles=jnp.stack([m.obstacles for m in maps]),
+        starts=jnp.stack([m.starts for m in maps]),
+    )
+    height, width = (int(x) for x in stacked.obstacles.shape[1:])
+    meta = {"source": str(path), "format": "ascii", "num_maps": len(maps), "height": height,
+            "width": width}  # fmt: skip
+    return stacked, meta, hashlib.sha256(data).hexdigest()

@@ -334,6 +334,7 @@ def results_json(result: ReproduceResult) -> str:
         "comparisons": [c.to_dict() for c in result.comparisons()],
         "makespan_common": result.makespan_common(),
         "per_seed": per_seed,
+        "policies": result.meta.get("policies", []),
     }
     return json.dumps(json_safe(document), indent=1, allow_nan=False) + "\n"
 

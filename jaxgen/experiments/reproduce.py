@@ -29,9 +29,10 @@ numbers). Q-policies act greedily (epsilon 0, invalid moves masked).
 Output folder (``write_outputs``): ``table1.md``, ``table1.csv``, ``results.json`` (schema
 ``RESULTS_SCHEMA``, documented in ``SCHEMA_DOC``; with the git commit that made it),
 ``fig3_random_waypoints.png``, ``fig4_ga_waypoints.png``, ``fig5_ga_fitness.png``,
-``fig6_coverage_vs_agents.png``, ``coverage_vs_steps.png``, ``hybrid_episode.gif``, and
-``parts/`` (one file per finished piece, so an interrupted run resumes where it stopped;
-training pieces also keep orbax checkpoints there).
+``fig6_coverage_vs_agents.png``, ``coverage_vs_steps.png``, ``hybrid_episode.gif``,
+``policies/`` (every trained Q-policy, method x n x seed, as a ``jaxgen evaluate --policy`` file;
+``results.json`` lists them), and ``parts/`` (one ``.npz`` per finished piece, never a pickle, so
+an interrupted run resumes where it stopped; training pieces also keep orbax checkpoints there).
 """
 
 from __future__ import annotations
@@ -40,7 +41,6 @@ import dataclasses
 import functools
 import json
 import os
-import pickle
 import shutil
 import sys
 import time
@@ -53,7 +53,7 @@ import jax
 import numpy as np
 
 from jaxgen._checks import check_choice, check_int
-from jaxgen._io import atomic_write_bytes, atomic_write_text, git_provenance, json_safe
+from jaxgen._io import atomic_write_text, git_provenance, json_safe, load_tree, save_tree
 from jaxgen._signals import Interrupted
 from jaxgen._version import __version__ as jaxgen_version
 from jaxgen.dqn import DQNConfig, run_training
@@ -61,6 +61,8 @@ from jaxgen.env import canonical_observation
 from jaxgen.evaluate import (
     BUDGETS,
     DEFAULT_HELDOUT,
+    BudgetSummary,
+    EpisodeMetrics,
     EvalResult,
     PairedComparison,
     paired_comparison,
@@ -77,7 +79,7 @@ from jaxgen.experiments.family import (
 )
 from jaxgen.experiments.hybrid import WAYPOINT_PROTOCOL, GAStage, run_ga_stage, run_hybrid
 from jaxgen.experiments.progress import PieceProgress
-from jaxgen.ga import GAConfig
+from jaxgen.ga import GAConfig, GAHistory
 from jaxgen.keys import STREAMS, eval_key
 
 
@@ -167,6 +169,9 @@ SCHEMA_DOC = {
     "makespan_common": "per n, budget and group (all: every row but random_walk and "
     "lower_bound; ours_vs_planners: ga_ddqn+, ga, greedy, greedy_split): the maps that every "
     "method of the group covers fully, their count, and each method's mean makespan/LB on them",
+    "policies": "every trained Q-policy (method x n x seed): a policy file relative to the "
+    "results folder, for `jaxgen evaluate --policy FILE --agents n --maps M --seed eval_seed` "
+    "(which gives that seed's coverage on these maps) and `jaxgen render --policy FILE`",
     "meta": "run metadata: config, seeds, map-set SHA-256 and stream, git commit, versions, wall"
     " times, waypoint protocol, observations",
 }
@@ -353,25 +358,33 @@ def quick_config(**overrides: Any) -> ReproduceConfig:
 # ------------------------------------------------------------------------------------ pieces
 
 
+# The only types a stored piece may rebuild (``jaxgen._io.load_tree`` builds nothing else).
+PART_CLASSES = {
+    cls.__qualname__: cls for cls in (EvalResult, BudgetSummary, EpisodeMetrics, GAStage, GAHistory)
+}
+
+
 class _Parts:
-    """One pickle per finished piece in ``out/parts`` (written atomically), for ``--resume``."""
+    """One ``.npz`` per finished piece in ``out/parts`` (``jaxgen._io.save_tree``: arrays plus a
+    JSON structure, written atomically), for ``--resume``. Never a pickle: resuming a results
+    folder received from someone else must not run code. ``*.pkl`` pieces of older versions are
+    not read (those pieces are recomputed)."""
 
     def __init__(self, out: Path):
         self.dir = out / "parts"
         self.dir.mkdir(parents=True, exist_ok=True)
 
     def path(self, name: str) -> Path:
-        return self.dir / f"{name}.pkl"
+        return self.dir / f"{name}.npz"
 
     def get(self, name: str) -> Any:
         path = self.path(name)
         if not path.exists():
             return None
-        with open(path, "rb") as f:
-            return pickle.load(f)
+        return load_tree(path, PART_CLASSES)
 
     def put(self, name: str, value: Any) -> Any:
-        atomic_write_bytes(self.path(name), pickle.dumps(value, protocol=pickle.HIGHEST_PROTOCOL))
+        save_tree(self.path(name), value)
         return value
 
 
@@ -557,6 +570,7 @@ class _Run:
         self.results: dict[tuple[str, int], EvalResult] = {}
         self.ga_stages: dict[int, GAStage] = {}
         self.trained: dict[tuple[str, int], Any] = {}
+        self.policies: list[dict[str, Any]] = []
         # Seconds per piece, kept in parts/ so that a resumed run still reports what each
         # reused piece took when it was computed.
         self.timings_path = out / "parts" / "timings.json"
@@ -624,6 +638,7 @@ class _Run:
             if not keep_checkpoints:  # the stored piece holds the trained parameters
                 shutil.rmtree(ckpt, ignore_errors=True)
             self.trained[method, n] = training
+            self.policies += self.write_policies(method, env_m, n, training["params"], stage)
             evaluate = functools.partial(
                 methods.learned, ev, method, env_m, config.dqn_config(n, method),
                 training["params"], config.seeds, stage.best if spec.waypoints else None,
@@ -631,6 +646,28 @@ class _Run:
                 observation=config.observation_of(method), double_q=spec.double,
             )  # fmt: skip
             self.results[method, n] = self.piece(method, n, evaluate)
+
+    def write_policies(self, method, env, n, params, stage) -> list[dict[str, Any]]:
+        """One policy file per seed (``jaxgen.dqn.save_policy``: the format ``jaxgen evaluate
+        --policy`` and ``jaxgen render --policy`` read), with the seed's W* for GA rows, into
+        ``out/policies/<method>-n<n>-seed<s>.msgpack``. Rewritten on resume (cheap)."""
+        from jaxgen.dqn import save_policy
+
+        config = self.config
+        spec = Q_METHODS[method]
+        entries = []
+        for i, seed in enumerate(config.seeds):
+            one = jax.tree.map(lambda x, i=i: np.asarray(x)[i], params)
+            extra: dict[str, Any] = {"method": method, "study": "reproduce",
+                                     "observation": config.observation_of(method)}  # fmt: skip
+            if spec.waypoints:
+                extra["waypoints"] = np.asarray(stage.best[i]).tolist()
+            name = f"{method}-n{n}-seed{seed}.msgpack"
+            save_policy(self.out / "policies" / name, one, config.dqn_config(n, method), env,
+                        seed, extra)  # fmt: skip
+            entries.append({"method": method, "num_agents": n, "seed": int(seed),
+                            "file": f"policies/{name}", "waypoints": spec.waypoints})  # fmt: skip
+        return entries
 
     def train(self, method, env, n, ckpt, fitness_fn, stage) -> dict[str, Any]:
         """Trains a Q-learning row (``Q_METHODS``: no waypoints, or each seed's W*) for every
@@ -702,6 +739,7 @@ def _meta(config: ReproduceConfig, run: _Run, sha256: str, map_meta: dict, resum
             for (m, n), t in run.trained.items()
         },
         "ga": {str(n): s.to_dict() for n, s in run.ga_stages.items()},
+        "policies": run.policies,
         "piece_wall_time_s": run.timings,  # reused pieces: the time they took when computed
         "pieces_reused": run.reused,
         "study_time_s": sum(run.timings.values()),
