@@ -83,3 +83,25 @@ def test_render_returns_an_rgb_picture_and_bad_render_mode_is_refused():
     assert picture.ndim == 3 and picture.shape[-1] == 3 and picture.dtype == np.uint8
     with pytest.raises(ValueError, match="render_mode"):
         CoverageParallelEnv(6, 7, 2, render_mode="human")
+
+
+def test_every_adapter_accepts_a_registered_name():
+    pytest.importorskip("jumanji")
+    import jax
+
+    from jaxgen.adapters.jumanji_env import JumanjiCoverage
+
+    env = CoverageEnv.from_name("Coverage-Maze-11x11-v0", flatten=True, max_steps=15)
+    assert (env.core.height, env.core.num_agents, env.core.max_steps) == (11, 1, 15)
+    check_env(env, skip_render_check=True)
+    venv = CoverageVectorEnv.from_name("Coverage-Random-7x13-v0", num_envs=2, pool_size=4)
+    obs, _ = venv.reset(seed=0)
+    assert venv.observation_space.contains(obs) and venv.core.width == 13
+    par = CoverageParallelEnv.from_name("Coverage-Rooms-14x14-v0", num_agents=2, max_steps=20)
+    parallel_api_test(par, num_cycles=30)
+    jenv = JumanjiCoverage("Coverage-Paper-Shared-v0", num_agents=2)
+    assert jenv.env.knowledge == "shared" and jenv.env.num_agents == 2
+    _, ts = jax.jit(jenv.reset)(jax.random.key(0))
+    jenv.observation_spec.validate(ts.observation)
+    with pytest.raises(ValueError, match="did you mean 'Coverage-Paper-v0'"):
+        CoverageEnv.from_name("Coverage-Papr-v0")

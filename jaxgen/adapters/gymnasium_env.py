@@ -13,7 +13,7 @@ import jax.numpy as jnp
 import numpy as np
 from gymnasium import spaces
 
-from jaxgen.adapters._core import check_render_mode, make_core, render_rgb
+from jaxgen.adapters._core import check_render_mode, make_core, render_rgb, resolve_env
 from jaxgen.env import AutoReset, GridCoverage, constants
 from jaxgen.env.types import Observation
 
@@ -91,10 +91,26 @@ class CoverageEnv(gym.Env):
         flatten: bool = False,
         render_mode: str | None = None,
     ):
-        check_render_mode(render_mode)
-        self.core, self.params = make_core(
+        core, params = make_core(
             height, width, num_agents, num_waypoints, knowledge, max_steps, density, view_radius
         )
+        self._setup(core, params, flatten, render_mode)
+
+    @classmethod
+    def from_name(
+        cls, name: str, *, flatten: bool = False, render_mode: str | None = None, **overrides: Any
+    ) -> CoverageEnv:
+        """The env of a registered name (``jaxgen.make(name, **overrides)``; one agent unless
+        ``num_agents`` says otherwise)."""
+        overrides.setdefault("num_agents", 1)
+        core, params = resolve_env(name, None, overrides)
+        self = cls.__new__(cls)
+        self._setup(core, params, flatten, render_mode)
+        return self
+
+    def _setup(self, core, params, flatten: bool, render_mode: str | None) -> None:
+        check_render_mode(render_mode)
+        self.core, self.params = core, params
         self.flatten = bool(flatten)
         self.render_mode = render_mode
         self.observation_space = observation_space(self.core, self.flatten)
@@ -172,11 +188,33 @@ class CoverageVectorEnv(gym.vector.VectorEnv):
         flatten: bool = False,
         pool_size: int = 1024,
     ):
-        if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
-            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
-        self.core, self.params = make_core(
+        core, params = make_core(
             height, width, num_agents, num_waypoints, knowledge, max_steps, density
         )
+        self._setup(core, params, num_envs, flatten, pool_size)
+
+    @classmethod
+    def from_name(
+        cls,
+        name: str,
+        *,
+        num_envs: int = 64,
+        flatten: bool = False,
+        pool_size: int = 1024,
+        **overrides: Any,
+    ) -> CoverageVectorEnv:
+        """B envs of a registered name (``jaxgen.make(name, **overrides)``; one agent unless
+        ``num_agents`` says otherwise)."""
+        overrides.setdefault("num_agents", 1)
+        core, params = resolve_env(name, None, overrides)
+        self = cls.__new__(cls)
+        self._setup(core, params, num_envs, flatten, pool_size)
+        return self
+
+    def _setup(self, core, params, num_envs: int, flatten: bool, pool_size: int) -> None:
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
+            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        self.core, self.params = core, params
         self.num_envs = num_envs
         self.flatten = bool(flatten)
         self.pool_size = pool_size

@@ -23,6 +23,7 @@ from jumanji import specs
 from jumanji.env import Environment
 from jumanji.types import StepType, TimeStep
 
+from jaxgen.adapters._core import resolve_env
 from jaxgen.env import GridCoverage, constants
 from jaxgen.env.types import EnvParams, EnvState, Observation
 
@@ -36,10 +37,13 @@ class JumanjiState:
 class JumanjiCoverage(Environment):
     """jaxgen's ``GridCoverage`` (paper family by default) as a jumanji ``Environment``."""
 
-    def __init__(self, env: GridCoverage | None = None, params: EnvParams | None = None):
-        self.env = GridCoverage(10, 10, 3) if env is None else env
-        self.params = self.env.default_params if params is None else params
-        self.env.validate_params(self.params)
+    def __init__(
+        self, env: GridCoverage | str | None = None, params: EnvParams | None = None, **overrides
+    ):
+        """``env``: a ``GridCoverage`` or a registered name (``jaxgen.make(env, **overrides)``);
+        default the paper family with 3 agents."""
+        env = GridCoverage(10, 10, 3) if env is None else env
+        self.env, self.params = resolve_env(env, params, overrides)
         super().__init__()
 
     def __repr__(self) -> str:

@@ -14,7 +14,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
-from jaxgen.adapters._core import check_render_mode, make_core, render_rgb
+from jaxgen.adapters._core import check_render_mode, make_core, render_rgb, resolve_env
 from jaxgen.env import constants
 
 
@@ -43,12 +43,26 @@ class CoverageParallelEnv(ParallelEnv):
         density: float = 0.2,
         render_mode: str | None = None,
     ):
-        check_render_mode(render_mode)
-        self.core, self.params = make_core(
+        core, params = make_core(
             height, width, num_agents, num_waypoints, knowledge, max_steps, density
         )
+        self._setup(core, params, render_mode)
+
+    @classmethod
+    def from_name(
+        cls, name: str, *, render_mode: str | None = None, **overrides: Any
+    ) -> CoverageParallelEnv:
+        """The env of a registered name (``jaxgen.make(name, **overrides)``)."""
+        core, params = resolve_env(name, None, overrides)
+        self = cls.__new__(cls)
+        self._setup(core, params, render_mode)
+        return self
+
+    def _setup(self, core, params, render_mode: str | None) -> None:
+        check_render_mode(render_mode)
+        self.core, self.params = core, params
         self.render_mode = render_mode
-        self.possible_agents = [f"agent_{i}" for i in range(num_agents)]
+        self.possible_agents = [f"agent_{i}" for i in range(core.num_agents)]
         self.agents: list[str] = []
         self._reset = self.core._reset_jit  # already jitted
         self._step = self.core._step_jit
