@@ -203,7 +203,9 @@ def run_reproduce(args: argparse.Namespace) -> int:
     console.print(summary_key(result), soft_wrap=True, highlight=False, markup=False)
     console.print(
         f"wrote {out}/table1.md, table1.csv, results.json"
-        + ("" if args.no_figures else " and figures")
+        + ("" if args.no_figures else ", figures")
+        + f" and {len(result.meta['policies'])} policy files (policies/, for"
+        " `jaxgen evaluate --policy`)"
         + f" in {time.perf_counter() - started:.0f} s",
         soft_wrap=True,
     )
