@@ -24,6 +24,7 @@ BENCHES = (
     "observation_choice",
     "core_ceiling",
     "ippo_jaxmarl",
+    "ga_horizon",
 )
 
 
