@@ -286,12 +286,18 @@ def main(argv: list[str] | None = None) -> None:
     settings = settings_from(args, QUICK, FULL, ("total_timesteps", "lr"))
     run = BenchRun("ippo_jaxmarl", args.quick)
     env = make_env(settings)
-    train = jax.jit(jax.vmap(make_train(settings, env)))
+    # One compiled run per seed, called once per seed. (Vmapping the 1M-step run over 3 seeds
+    # hung in XLA:CPU on this machine with every thread in a futex wait, reproducibly; 3 seeds
+    # x 32k steps and 1 seed x 1M ran. Seeds run one after another instead.)
+    train = jax.jit(make_train(settings, env))
     run.console.print(f"IPPO on {env!r}: {len(settings.seeds)} seeds x"
-                      f" {settings.total_timesteps:,} env steps (vmapped)")  # fmt: skip
+                      f" {settings.total_timesteps:,} env steps, one after another")  # fmt: skip
     start = time.perf_counter()
-    out = jax.block_until_ready(train(jnp.stack([jax.random.key(s) for s in settings.seeds])))
+    outs = []
+    for seed in run.track(settings.seeds, lambda s: f"IPPO seed {s}"):
+        outs.append(jax.block_until_ready(train(jax.random.key(seed))))
     train_s = time.perf_counter() - start
+    out = jax.tree.map(lambda *xs: jnp.stack(xs), *outs)
     returns = np.asarray(out["metrics"]["returned_episode_returns"])  # (seeds, updates)
     all_params = out["runner_state"][0].params
 
