@@ -92,6 +92,8 @@ class JaxMARLCoverage(MultiAgentEnv):
     def agent_classes(self) -> dict:
         return {"agent": list(self.agents)}
 
+    # The comprehensions over self.agents below only slice one batched array into JaxMARL's
+    # per-agent dicts (its API); every computation runs on the (n, ...) arrays at once.
     def _obs_dict(self, obs) -> dict[str, jax.Array]:
         flat = flatten_observation(obs, self.observation)
         return {a: flat[i] for i, a in enumerate(self.agents)}
