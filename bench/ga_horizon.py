@@ -17,17 +17,14 @@ factor is better at every n >= 2 with an interval above 0 on both budgets.
 from __future__ import annotations
 
 import dataclasses
-import math
-
-import jax
-import numpy as np
 
 from bench._common import BenchRun, bench_parser, print_table, settings_from
 from jaxgen.evaluate import paired_comparison
 from jaxgen.experiments import MapFamily, ReproduceConfig, follower, methods, rollout_fitness
+from jaxgen.experiments.family import GA_HORIZON_FACTOR, ga_horizon
 from jaxgen.experiments.hybrid import run_ga_stage
 
-RULE = 1.3
+RULE = GA_HORIZON_FACTOR
 
 
 @dataclasses.dataclass(frozen=True)
@@ -43,10 +40,10 @@ FULL = Settings()
 
 
 def horizon(factor: str, n: int, family: MapFamily, cap: int) -> int:
+    """The study's ``ga_horizon`` with another factor (``"T"``: the cap, the full T)."""
     if factor == "T":
         return cap
-    cells = (1.0 - family.density) * family.cells / n
-    return int(min(cap, math.ceil(float(factor) * cells)))
+    return ga_horizon(n, family.height, family.width, family.density, cap, float(factor))
 
 
 def measure(n: int, factor: str, settings: Settings, ev: methods.Evaluation) -> dict:
@@ -56,10 +53,7 @@ def measure(n: int, factor: str, settings: Settings, ev: methods.Evaluation) -> 
     config = base.replace(rollout_steps=horizon(factor, n, family, study.ga.rollout_steps))
     env_wp, _ = follower(family.height, family.width, n, config.num_waypoints, study.knowledge)
     fitness = rollout_fitness(env_wp, config, settings.seeds[0], family)
-    seed_maps = jax.tree.map(
-        lambda *xs: np.stack(xs),
-        *[family.training_maps(s, config.num_maps) for s in settings.seeds],
-    )
+    seed_maps = family.seed_training_maps(settings.seeds, config.num_maps)
     stage = run_ga_stage(fitness, config, settings.seeds, n, seed_maps=seed_maps)
     result = methods.ga(ev, stage.best, settings.seeds)
     result = dataclasses.replace(result, method=f"ga@{factor}")

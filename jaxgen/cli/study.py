@@ -205,8 +205,7 @@ def run_reproduce(args: argparse.Namespace) -> int:
         f"wrote {out}/table1.md, table1.csv, results.json"
         + ("" if args.no_figures else ", figures")
         + f" and {len(result.meta['policies'])} policy files (policies/, for"
-        " `jaxgen evaluate --policy`)"
-        + f" in {time.perf_counter() - started:.0f} s",
+        f" `jaxgen evaluate --policy`) in {time.perf_counter() - started:.0f} s",
         soft_wrap=True,
     )
     return 0

@@ -269,13 +269,8 @@ def _train(args, n, dqn, seeds, params, extra, options) -> tuple[Any, Any, Any]:
     env, _ = follower(args.height, args.width, n, k, args.knowledge)
     ga_config = study.ga_config(n)
     family = MapFamily("random", args.height, args.width, float(args.density))
-    import jax
-    import numpy as np
-
     fitness = rollout_fitness(env, ga_config, seeds[0], family)
-    seed_maps = jax.tree.map(  # each seed's GA scores on its own training maps
-        lambda *xs: np.stack(xs), *[family.training_maps(s, ga_config.num_maps) for s in seeds]
-    )
+    seed_maps = family.seed_training_maps(seeds, ga_config.num_maps)  # each seed its own maps
     stage = run_ga_stage(fitness, ga_config, seeds, n, seed_maps=seed_maps)
     hybrid = run_hybrid(
         env, ga_config, dqn, fitness, seeds, env_params=params, ga_stage=stage, **options

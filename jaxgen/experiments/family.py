@@ -22,7 +22,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -109,6 +109,13 @@ class MapFamily:
         """M maps from the training stream of ``seed``, drawn with the held-out set's generator."""
         return _training_maps(seed, self, num_maps)
 
+    def seed_training_maps(self, seeds: Sequence[int], num_maps: int) -> GridMap:
+        """Every seed's ``training_maps``, stacked: arrays (S, M, H, W) (``run_ga_stage``'s
+        ``seed_maps``: each seed's GA scores its plans on its own maps)."""
+        return jax.tree.map(
+            lambda *xs: np.stack(xs), *[self.training_maps(s, num_maps) for s in seeds]
+        )
+
 
 @functools.lru_cache(maxsize=64)
 def _training_maps(seed: int, family: MapFamily, num_maps: int) -> GridMap:
@@ -117,10 +124,20 @@ def _training_maps(seed: int, family: MapFamily, num_maps: int) -> GridMap:
     return jax.tree.map(np.asarray, maps)
 
 
-def ga_horizon(num_agents: int, height: int, width: int, density: float, cap: int) -> int:
+GA_HORIZON_FACTOR = 1.3  # the tight budget's factor: T = ceil(1.3 LB)
+
+
+def ga_horizon(
+    num_agents: int,
+    height: int,
+    width: int,
+    density: float,
+    cap: int,
+    factor: float = GA_HORIZON_FACTOR,
+) -> int:
     """Rollout steps the GA scores a plan over: about the protocol's tight budget.
 
-    ``min(cap, ceil(1.3 * (1 - density) * H * W / n))``. At T = 100 almost every plan lets n >= 2
+    ``min(cap, ceil(factor * (1 - density) * H * W / n))`` with ``factor`` = 1.3. At T = 100 almost every plan lets n >= 2
     agents cover all training maps, and since every agent-step either covers a new cell or
     counts as overlap, f = alpha * coverage - beta * overlap is then the same for all of them: the
     GA has nothing to select on (measured: best fitness flat from generation 0 for n = 2..5).
@@ -132,7 +149,7 @@ def ga_horizon(num_agents: int, height: int, width: int, density: float, cap: in
     [-11.2, -1.5]) and a factor 2.0 at n = 4 (-2.5 [-4.9, -0.0]); 1.0 is not distinguishable
     from 1.3 at any n or budget. No factor beats the rule, so it stays.
     """
-    return int(min(cap, math.ceil(1.3 * (1.0 - density) * height * width / num_agents)))
+    return int(min(cap, math.ceil(factor * (1.0 - density) * height * width / num_agents)))
 
 
 def waypoints_for(

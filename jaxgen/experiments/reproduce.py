@@ -618,10 +618,7 @@ class _Run:
                              config.knowledge)  # fmt: skip
         # Each seed's GA scores its plans on that seed's own training maps.
         fitness_fn = rollout_fitness(env_wp, ga_config, config.seeds[0], family)
-        seed_maps = jax.tree.map(
-            lambda *xs: np.stack(xs),
-            *[family.training_maps(s, ga_config.num_maps) for s in config.seeds],
-        )
+        seed_maps = family.seed_training_maps(config.seeds, ga_config.num_maps)
         stage = self.piece("ga_search", n, lambda: run_ga_stage(
             fitness_fn, ga_config, config.seeds, n, seed_maps=seed_maps))  # fmt: skip
         self.ga_stages[n] = stage
