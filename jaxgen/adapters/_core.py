@@ -1,11 +1,27 @@
-"""What every adapter shares: the wrapped env with its params, and an RGB picture of a state."""
+"""What every adapter shares: the wrapped env with its params (from arguments or a registered
+name), the JAX adapters' pooled env and flat observations, and an RGB picture of a state."""
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
 import numpy as np
 
-from jaxgen.env import EnvParams, GridCoverage
+from jaxgen.env import (
+    AutoReset,
+    EnvParams,
+    GridCoverage,
+    ResetPool,
+    canonical_observation,
+    constants,
+    make,
+    observation_parts,
+)
 from jaxgen.env.types import EnvState
+
+DEFAULT_OBSERVATION = "window+hints"  # the JAX adapters' default observation choice
 
 
 def make_core(
@@ -46,8 +62,6 @@ def resolve_env(
     env: GridCoverage | str, params: EnvParams | None, overrides: dict
 ) -> tuple[GridCoverage, EnvParams]:
     """An adapter's env from a registered name (with ``make`` overrides) or a ``GridCoverage``."""
-    from jaxgen.env import make
-
     if isinstance(env, str):
         env, default = make(env, **overrides)
         params = default if params is None else params
@@ -66,8 +80,6 @@ def resolve_env(
 
 def flat_size(env: GridCoverage, observation: str) -> int:
     """Length of one agent's flat observation (see ``flatten_observation``)."""
-    from jaxgen.env import constants, observation_parts
-
     sizes = {
         "grid": env.height * env.width * len(constants.MAP_CHANNELS),
         "window": env.obs_side * env.obs_side * len(constants.CHANNELS),
@@ -80,10 +92,6 @@ def flatten_observation(obs, observation: str):
     """float32[..., n, d]: each agent's ``observation`` parts (``observation_parts`` order:
     the knowledge map, the window, the hints), each flattened, concatenated. The action mask is
     not part of it (the adapters hand it out as the available actions)."""
-    import jax.numpy as jnp
-
-    from jaxgen.env import observation_parts
-
     fields = {"grid": obs.map, "window": obs.grid, "hints": obs.features}
     lead = obs.action_mask.shape[:-1]  # (..., n)
     parts = [
@@ -91,3 +99,25 @@ def flatten_observation(obs, observation: str):
         for part in observation_parts(observation)
     ]
     return jnp.concatenate(parts, axis=-1)
+
+
+class PooledEnv(NamedTuple):
+    """What the JAX adapters run on: the env, its params, the canonical observation choice, the
+    auto-reset wrapper that keeps only that observation, its reset pool, and the flat size."""
+
+    core: GridCoverage
+    params: EnvParams
+    observation: str
+    auto: AutoReset
+    pool: ResetPool
+    size: int
+
+
+def pooled_env(
+    env: GridCoverage, params: EnvParams, observation: str, pool_size: int, pool_seed: int
+) -> PooledEnv:
+    """``env`` with a ``pool_size`` reset pool drawn from ``pool_seed`` under ``params``."""
+    observation = canonical_observation(observation)
+    auto = AutoReset(env, observation)
+    pool = auto.make_pool(jax.random.key(pool_seed), params, pool_size)
+    return PooledEnv(env, params, observation, auto, pool, flat_size(env, observation))

@@ -25,8 +25,13 @@ import jax
 import jax.numpy as jnp
 from gymnax.environments import environment, spaces
 
-from jaxgen.adapters._core import flat_size, flatten_observation, resolve_env
-from jaxgen.env import AutoReset, GridCoverage, canonical_observation
+from jaxgen.adapters._core import (
+    DEFAULT_OBSERVATION,
+    flatten_observation,
+    pooled_env,
+    resolve_env,
+)
+from jaxgen.env import GridCoverage
 from jaxgen.env.types import EnvParams, EnvState
 
 
@@ -47,7 +52,7 @@ class GymnaxCoverage(environment.Environment):
         env: GridCoverage | str = "Coverage-Paper-v0",
         params: EnvParams | None = None,
         *,
-        observation: str = "window+hints",
+        observation: str = DEFAULT_OBSERVATION,
         pool_size: int = 1024,
         pool_seed: int = 0,
         **overrides,
@@ -55,16 +60,14 @@ class GymnaxCoverage(environment.Environment):
         if isinstance(env, str):
             overrides.setdefault("num_agents", 1)
         self._name = env if isinstance(env, str) else type(self).__name__
-        self.core, self._params = resolve_env(env, params, overrides)
-        if self.core.num_agents != 1:
+        core, params = resolve_env(env, params, overrides)
+        if core.num_agents != 1:  # checked before the pool is drawn
             raise ValueError(
                 f"GymnaxCoverage is single-agent: num_agents must be 1, got"
-                f" {self.core.num_agents} (use jaxgen.adapters.jaxmarl_env for teams)"
+                f" {core.num_agents} (use jaxgen.adapters.jaxmarl_env for teams)"
             )
-        self.observation = canonical_observation(observation)
-        self.auto = AutoReset(self.core, self.observation)
-        self.pool = self.auto.make_pool(jax.random.key(pool_seed), self._params, pool_size)
-        self._size = flat_size(self.core, self.observation)
+        pooled = pooled_env(core, params, observation, pool_size, pool_seed)
+        self.core, self._params, self.observation, self.auto, self.pool, self._size = pooled
 
     def __repr__(self) -> str:
         return f"GymnaxCoverage({self._name!r}, {self.core!r}, observation={self.observation!r})"

@@ -34,11 +34,14 @@ from flax import struct
 from jaxmarl.environments import spaces
 from jaxmarl.environments.multi_agent_env import MultiAgentEnv, State
 
-from jaxgen.adapters._core import flat_size, flatten_observation, resolve_env
-from jaxgen.env import AutoReset, GridCoverage, canonical_observation
+from jaxgen.adapters._core import (
+    DEFAULT_OBSERVATION,
+    flatten_observation,
+    pooled_env,
+    resolve_env,
+)
+from jaxgen.env import GridCoverage
 from jaxgen.env.types import EnvParams, EnvState
-
-DEFAULT_OBSERVATION = "window+hints"
 
 
 @struct.dataclass
@@ -70,12 +73,10 @@ class JaxMARLCoverage(MultiAgentEnv):
         **overrides,
     ):
         self._name = env if isinstance(env, str) else type(self).__name__
-        self.core, self.params = resolve_env(env, params, overrides)
+        core, params = resolve_env(env, params, overrides)
+        pooled = pooled_env(core, params, observation, pool_size, pool_seed)
+        self.core, self.params, self.observation, self.auto, self.pool, size = pooled
         super().__init__(self.core.num_agents)
-        self.observation = canonical_observation(observation)
-        self.auto = AutoReset(self.core, self.observation)
-        self.pool = self.auto.make_pool(jax.random.key(pool_seed), self.params, pool_size)
-        size = flat_size(self.core, self.observation)
         self.observation_spaces = {
             a: spaces.Box(0.0, 1.0, (size,), jnp.float32) for a in self.agents
         }
