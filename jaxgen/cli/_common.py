@@ -220,3 +220,29 @@ def say_interrupted(err: Any, args: argparse.Namespace, out: Path) -> None:
     else:
         what = str(err)
     print(f"jaxgen: {what}; resume with: jaxgen {shlex.join(argv)}", file=sys.stderr)
+
+
+def read_policy_file(path: Path) -> tuple[Any, Any, dict[str, Any], Any]:
+    """``--policy FILE`` (from ``jaxgen train`` or ``jaxgen reproduce``): (policy, the env it
+    was trained in, its metadata, its waypoints: int32[k, 2] for a GA policy, else None)."""
+    import numpy as np
+
+    from jaxgen.dqn import load_policy
+
+    try:
+        policy, env, meta = load_policy(path)
+    except ValueError as err:
+        raise UsageError(f"--policy: {err}") from None
+    waypoints = np.asarray(meta.get("waypoints"), np.int32) if env.num_waypoints else None
+    return policy, env, meta, waypoints
+
+
+def read_map_file(path: str) -> tuple[Any, dict[str, Any], str]:
+    """``--map-file FILE``: (maps with arrays (N, H, W), metadata, SHA-256); one-line usage
+    error naming the map and the problem."""
+    from jaxgen.evaluate import load_map_file
+
+    try:
+        return load_map_file(path)
+    except ValueError as err:
+        raise UsageError(f"--map-file: {err}") from None

@@ -22,6 +22,8 @@ from jaxgen.cli._common import (
     UsageError,
     fresh_folder,
     prepare_out,
+    read_map_file,
+    read_policy_file,
 )
 from jaxgen.env import GridCoverage, constants, make_generator
 from jaxgen.env.types import EnvState
@@ -201,12 +203,7 @@ def _map_from_file(args: argparse.Namespace) -> Any:
     """Map ``--map-index`` of ``--map-file`` (None without one); sets --height/--width from it."""
     if args.map_file is None:
         return None
-    from jaxgen.evaluate import load_map_file
-
-    try:
-        maps, meta, _ = load_map_file(args.map_file)
-    except ValueError as err:
-        raise UsageError(f"--map-file: {err}") from None
+    maps, _, _ = read_map_file(args.map_file)
     count = int(maps.obstacles.shape[0])
     if not 0 <= args.map_index < count:
         raise UsageError(
@@ -219,27 +216,19 @@ def _map_from_file(args: argparse.Namespace) -> Any:
 
 def _load_policy_file(args: argparse.Namespace) -> tuple[Any, GridCoverage, Any]:
     """(policy, its env, its waypoints or None) of ``--policy FILE``."""
-    from jaxgen.dqn import load_policy
-
     path = Path(args.policy)
     if not path.is_file():
         raise UsageError(
             f"--policy must be one of {', '.join(RENDER_POLICIES)} or a policy file,"
             f" got {args.policy!r}"
         )
-    try:
-        policy, env, meta = load_policy(path)
-    except ValueError as err:
-        raise UsageError(f"--policy: {err}") from None
+    policy, env, _, waypoints = read_policy_file(path)
     if (env.height, env.width) != (args.height, args.width):
         raise UsageError(
             f"--policy was trained on {env.height}x{env.width}, the map is"
             f" {args.height}x{args.width}"
         )
-    waypoints = None
-    if env.num_waypoints:
-        waypoints = jnp.asarray(np.asarray(meta.get("waypoints"), np.int32))
-    return policy, env, waypoints
+    return policy, env, None if waypoints is None else jnp.asarray(waypoints)
 
 
 def _episode_setup(args: argparse.Namespace) -> tuple[Any, Any, Any, Any, Any]:

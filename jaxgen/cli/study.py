@@ -31,6 +31,8 @@ from jaxgen.cli._common import (
     out_folder,
     positive,
     prepare_out,
+    read_map_file,
+    read_policy_file,
     say_interrupted,
     start_hosts,
     study_args,
@@ -292,26 +294,17 @@ def run_evaluate(args: argparse.Namespace) -> int:
 
     import jax
 
-    from jaxgen.dqn import load_policy
     from jaxgen.env import GridCoverage
     from jaxgen.evaluate import plot_coverage, write_json, write_markdown
     from jaxgen.experiments import MapFamily, methods
 
     map_file = None
     if args.map_file is not None:
-        from jaxgen.evaluate import load_map_file
-
-        try:
-            map_file = load_map_file(args.map_file)
-        except ValueError as err:
-            raise UsageError(f"--map-file: {err}") from None
+        map_file = read_map_file(args.map_file)
         args.height, args.width = (int(x) for x in map_file[0].obstacles.shape[1:])
     waypoints = policy = env = None
     if policy_path is not None:
-        try:
-            policy, env, meta = load_policy(policy_path)
-        except ValueError as err:
-            raise UsageError(f"--policy: {err}") from None
+        policy, env, meta, waypoints = read_policy_file(policy_path)
         if (env.height, env.width) != (args.height, args.width):
             where = "--map-file's maps are" if map_file else "pass --height/--width to match"
             raise UsageError(
@@ -324,8 +317,6 @@ def run_evaluate(args: argparse.Namespace) -> int:
                 f" {env.num_agents} agent(s); pass --agents {env.num_agents}"
             )
         method = meta.get("method", "policy")
-        if env.num_waypoints:
-            waypoints = np.asarray(meta.get("waypoints"), np.int32)
     else:
         method = args.method
     out = out_folder(args, "evaluate", f"{method}-n{n}")
