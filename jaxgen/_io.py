@@ -10,8 +10,11 @@
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import datetime as _dt
 import functools
+import io
+import json
 import math
 import os
 import tempfile
@@ -238,10 +241,7 @@ def save_tree(path: str | os.PathLike, value: Any) -> Path:
     Raises:
       TypeError: a value of another type (or a dict key that is not a str).
     """
-    import dataclasses
-    import io
-
-    import jax
+    import jax  # here, not at the top: the other helpers of this module need no jax
 
     arrays: dict[str, np.ndarray] = {}
 
@@ -271,8 +271,6 @@ def save_tree(path: str | os.PathLike, value: Any) -> Path:
             return {"__dataclass__": type(x).__qualname__, "fields": fields}
         raise TypeError(f"cannot store a {type(x).__module__}.{type(x).__qualname__}")
 
-    import json
-
     tree = json.dumps({"format": TREE_FORMAT, "value": encode(value)})
     buffer = io.BytesIO()
     np.savez(buffer, __tree__=np.array(tree), **arrays)
@@ -286,8 +284,6 @@ def load_tree(path: str | os.PathLike, classes: dict[str, type] | None = None) -
     Raises:
       ValueError: not such a file, or it names a dataclass outside ``classes``.
     """
-    import json
-
     classes = classes or {}
     path = Path(path)
     try:

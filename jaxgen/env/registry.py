@@ -34,6 +34,7 @@ import dataclasses
 import difflib
 from typing import Any
 
+from jaxgen._checks import check_int
 from jaxgen.env.env import GridCoverage
 from jaxgen.env.maps import MapGenerator, RandomObstacles, make_generator
 from jaxgen.env.types import EnvParams
@@ -142,9 +143,8 @@ def make(name: str, **overrides: Any) -> tuple[GridCoverage, EnvParams]:
     env_kwargs.setdefault("num_agents", DEFAULT_NUM_AGENTS)
     env_kwargs.setdefault("max_steps", env_spec.max_steps)
     env_kwargs.setdefault("knowledge", env_spec.knowledge)
-    num_agents = env_kwargs["num_agents"]
-    if isinstance(num_agents, bool) or not isinstance(num_agents, int) or num_agents < 1:
-        raise ValueError(f"num_agents must be an integer >= 1, got {num_agents!r}")
+    # checked here because the map generator needs it before GridCoverage checks it
+    num_agents = check_int("num_agents", env_kwargs["num_agents"], low=1)
     env = GridCoverage(
         env_spec.height, env_spec.width, map_generator=env_spec.generator(num_agents), **env_kwargs
     )

@@ -56,7 +56,7 @@ from jaxgen._checks import check_choice, check_int
 from jaxgen._io import atomic_write_text, git_provenance, json_safe, load_tree, save_tree
 from jaxgen._signals import Interrupted
 from jaxgen._version import __version__ as jaxgen_version
-from jaxgen.dqn import DQNConfig, run_training
+from jaxgen.dqn import DQNConfig, run_training, save_policy
 from jaxgen.env import canonical_observation
 from jaxgen.evaluate import (
     BUDGETS,
@@ -648,8 +648,6 @@ class _Run:
         """One policy file per seed (``jaxgen.dqn.save_policy``: the format ``jaxgen evaluate
         --policy`` and ``jaxgen render --policy`` read), with the seed's W* for GA rows, into
         ``out/policies/<method>-n<n>-seed<s>.msgpack``. Rewritten on resume (cheap)."""
-        from jaxgen.dqn import save_policy
-
         config = self.config
         spec = Q_METHODS[method]
         entries = []
