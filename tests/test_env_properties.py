@@ -19,6 +19,8 @@ CONFIGS = [
     dict(height=7, width=5, num_agents=2, knowledge="shared"),
     dict(height=2, width=3, num_agents=2, knowledge="private"),
     dict(height=6, width=6, num_agents=4, knowledge="private", start="random", num_waypoints=3),
+    # Wider than one 32-cell word of the packed state, with a view box that straddles words.
+    dict(height=3, width=40, num_agents=3, knowledge="private", view_radius=2, num_waypoints=2),
 ]
 
 
@@ -341,3 +343,58 @@ def _reachable(passable, sources):
     from jaxgen.env import grid
 
     return grid.reachable(passable, sources)
+
+
+# The packed-state primitives of EnvState against their boolean definitions, at widths around the
+# 32-cell word (one word, exactly one, spilling into a second, a third) and with leading axes.
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    height=st.sampled_from([1, 3, 7]),
+    width=st.sampled_from([1, 5, 31, 32, 33, 64, 70]),
+    radius=st.integers(0, 3),
+)
+def test_packed_state_primitives_equal_their_boolean_definitions(seed, height, width, radius):
+    from jaxgen.env import grid
+
+    rng = np.random.default_rng(seed)
+    masks = rng.random((2, 3, height, width)) < 0.5
+    packed = grid.pack_bits(jnp.asarray(masks))
+    assert packed.shape == (2, 3, height, -(-width // 32)) and packed.dtype == jnp.uint32
+    assert (np.asarray(grid.unpack_bits(packed, width)) == masks).all()
+    # Padding bits stay clear, so complements masked by full_bits and counts are exact.
+    assert (np.asarray(grid.count_bits(packed)) == masks.sum((-2, -1))).all()
+    full = grid.full_bits(height, width)
+    assert (np.asarray(grid.unpack_bits(~packed & full[None, None], width)) == ~masks).all()
+    assert np.asarray(grid.count_bits(~packed[0, 0] & full)) == (~masks[0, 0]).sum()
+    rows = rng.integers(0, height, 5).astype(np.int32)
+    cols = rng.integers(0, width, 5).astype(np.int32)
+    read = np.asarray(grid.read_bits(packed[0, 0], jnp.asarray(rows), jnp.asarray(cols)))
+    assert (read == masks[0, 0, rows, cols]).all()
+    one_hot = np.zeros((5, height, width), bool)
+    one_hot[np.arange(5), rows, cols] = True
+    cells = np.asarray(grid.unpack_bits(grid.cell_bits(rows, cols, height, width), width))
+    assert (cells == one_hot).all()
+    assert (np.asarray(grid.unpack_bits(grid.any_bits(packed[0]), width)) == masks[0].any(0)).all()
+    box = np.asarray(grid.unpack_bits(grid.box_bits(rows, cols, radius, height, width), width))
+    r_grid, c_grid = np.arange(height)[None, :, None], np.arange(width)[None, None, :]
+    expected = (np.abs(r_grid - rows[:, None, None]) <= radius) & (
+        np.abs(c_grid - cols[:, None, None]) <= radius
+    )
+    assert (box == expected).all()
+
+
+def test_env_state_views_are_the_packed_masks_and_replace_packs_them():
+    env = GridCoverage(4, 40, 2, view_radius=2)
+    _, state = env.reset(jax.random.key(0), env.default_params)
+    assert state.obstacle_bits.shape == (4, 2) and state.seen_bits.shape == (2, 4, 2)
+    assert state.obstacles.shape == (4, 40) and state.seen.shape == (2, 4, 40)
+    flipped = ~np.asarray(state.covered)
+    other = state.replace(covered=flipped)
+    assert (np.asarray(other.covered) == flipped).all()
+    assert (np.asarray(other.obstacles) == np.asarray(state.obstacles)).all()
+    # Batched states keep their leading axes in the views.
+    _, batch = jax.vmap(env.reset, in_axes=(0, None))(
+        jax.random.split(jax.random.key(1), 3), env.default_params
+    )
+    assert batch.seen.shape == (3, 2, 4, 40) and coverage(batch).shape == (3,)

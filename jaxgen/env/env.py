@@ -132,6 +132,11 @@ class GridCoverage:
         self._step_core_jit = jax.jit(self._step_core)
         self._observe_jit = jax.jit(self._observe)
 
+    @property
+    def _full_bits(self) -> jax.Array:
+        """uint32[H, words]: every cell set (a constant under jit)."""
+        return grid.full_bits(self.height, self.width)
+
     def __repr__(self) -> str:
         return (
             f"GridCoverage(height={self.height}, width={self.width}, num_agents={self.num_agents},"
@@ -236,12 +241,14 @@ class GridCoverage:
         self, key: jax.Array, state: EnvState, actions: jax.Array, params: EnvParams
     ) -> tuple[EnvState, jax.Array, jax.Array, jax.Array, dict[str, jax.Array]]:
         del key  # the dynamics are deterministic; the key is kept for the gymnax signature
-        positions, moved = self._resolve_moves(state.obstacles, state.positions, actions)
+        positions, moved = self._resolve_moves(state.obstacle_bits, state.positions, actions)
         rows, cols = positions[:, 0], positions[:, 1]
-        was_covered = state.covered[rows, cols]
+        was_covered = grid.read_bits(state.covered_bits, rows, cols)
         new_cell = ~was_covered
         agent_ids = jnp.arange(self.num_agents, dtype=jnp.int16)
-        covered = state.covered.at[rows, cols].set(True)
+        covered = state.covered_bits | grid.any_bits(
+            grid.cell_bits(rows, cols, self.height, self.width)
+        )
         covered_by = state.covered_by.at[rows, cols].set(
             jnp.where(was_covered, state.covered_by[rows, cols], agent_ids)
         )
@@ -256,7 +263,7 @@ class GridCoverage:
             - params.revisit_penalty * was_covered
         ).astype(jnp.float32)
         state = state.replace(
-            covered=covered,
+            covered_bits=covered,
             covered_by=covered_by,
             positions=positions,
             waypoint_reached=state.waypoint_reached | jnp.any(newly_reached, axis=0),
@@ -265,7 +272,7 @@ class GridCoverage:
             overlap=state.overlap + was_covered,
         )
         state = self._sense(state)
-        terminated = jnp.all(state.covered | state.obstacles)
+        terminated = jnp.all((state.covered_bits | state.obstacle_bits) == self._full_bits)
         truncated = (state.time >= params.max_steps) & ~terminated
         info = {
             "coverage": coverage(state),
@@ -277,11 +284,12 @@ class GridCoverage:
 
     def agent_knowledge(self, state: EnvState) -> Knowledge:
         """The agents' knowledge: what a policy may read (pure; use it inside jit)."""
+        seen = state.seen
         return Knowledge(
             positions=state.positions,
-            seen=state.seen,
-            known_obstacle=state.seen & state.obstacles[None],
-            known_covered=state.known_covered & state.seen,
+            seen=seen,
+            known_obstacle=seen & state.obstacles[None],
+            known_covered=state.known_covered & seen,
             waypoints=state.waypoints,
             known_reached=state.known_reached,
             sees_agent=self._sees_agent(state.positions),
@@ -307,8 +315,8 @@ class GridCoverage:
             state,
             params,
             state.positions,
-            state.seen,
-            state.known_covered,
+            state.seen_bits,
+            state.known_covered_bits,
             state.known_reached,
             sees_agent,
         )
@@ -316,9 +324,10 @@ class GridCoverage:
     # ------------------------------------------------------------------ dynamics
 
     def _resolve_moves(
-        self, obstacles: jax.Array, positions: jax.Array, actions: jax.Array
+        self, obstacle_bits: jax.Array, positions: jax.Array, actions: jax.Array
     ) -> tuple[jax.Array, jax.Array]:
-        """Applies the blocking rules of the class docstring; returns (new positions, moved)."""
+        """Applies the blocking rules of the class docstring; returns (new positions, moved).
+        ``obstacle_bits``: the packed true map."""
         n = self.num_agents
         valid_action = (actions >= 0) & (actions < constants.NUM_ACTIONS)
         moves = jnp.asarray(constants.MOVES)[jnp.clip(actions, 0, constants.NUM_ACTIONS - 1)]
@@ -331,7 +340,7 @@ class GridCoverage:
         )
         # Clipping only keeps the gather in bounds; out-of-grid targets are already `~inside`.
         safe = jnp.clip(target, 0, jnp.array([[self.height - 1, self.width - 1]]))
-        proposes = valid_action & inside & ~obstacles[safe[:, 0], safe[:, 1]]  # rule 1
+        proposes = valid_action & inside & ~grid.read_bits(obstacle_bits, safe[:, 0], safe[:, 1])
         same_target = jnp.all(target[:, None, :] == target[None, :, :], axis=-1)  # (n, n)
         lower = jnp.tril(jnp.ones((n, n), bool), k=-1)  # [i, j]: j < i
         vertex_lost = jnp.any(same_target & lower & proposes[None, :], axis=1)  # rule 2
@@ -342,29 +351,39 @@ class GridCoverage:
         def stay_blocks(_, moving):  # rule 4, to a fixed point (at most n rounds change anything)
             return moving & ~jnp.any(enters & ~moving[None, :], axis=1)
 
-        moving = jax.lax.fori_loop(0, n, stay_blocks, moving)
+        # Unrolled: n is static and small, and under vmap a rolled loop of n tiny rounds costs
+        # more in loop overhead than its work (the whole core step ran 1.6x slower rolled).
+        moving = jax.lax.fori_loop(0, n, stay_blocks, moving, unroll=True)
         return jnp.where(moving[:, None], target, positions), moving
 
     def _in_view(self, positions: jax.Array) -> jax.Array:
         """bool[n, H, W]: cells each agent senses now (pooled over the team if shared)."""
-        rows = jnp.arange(self.height)[None, :, None]
-        cols = jnp.arange(self.width)[None, None, :]
-        v = self.view_radius
-        in_view = (jnp.abs(rows - positions[:, 0, None, None]) <= v) & (
-            jnp.abs(cols - positions[:, 1, None, None]) <= v
+        return grid.unpack_bits(self._in_view_bits(positions), self.width)
+
+    def _in_view_bits(self, positions: jax.Array) -> jax.Array:
+        """uint32[n, H, words]: packed cells each agent senses now (pooled over the team if
+        shared): the Chebyshev box of radius ``view_radius`` around it, clipped to the grid."""
+        in_view = grid.box_bits(
+            positions[:, 0], positions[:, 1], self.view_radius, self.height, self.width
         )
         if self.knowledge == "shared":
-            in_view = jnp.broadcast_to(jnp.any(in_view, axis=0, keepdims=True), in_view.shape)
+            in_view = jnp.broadcast_to(grid.any_bits(in_view)[None], in_view.shape)
         return in_view
 
     def _sense(self, state: EnvState) -> EnvState:
-        in_view = self._in_view(state.positions)
+        in_view = self._in_view_bits(state.positions)
         wp_rows, wp_cols = state.waypoints[:, 0], state.waypoints[:, 1]
-        wp_in_view = in_view[:, wp_rows, wp_cols]  # (n, k)
-        wp_done = state.waypoint_reached | state.obstacles[wp_rows, wp_cols]  # (k,)
+        # Waypoint i is in agent a's view iff it lies in a's box (the same cells as ``in_view``,
+        # read from k x n position differences instead of the packed masks).
+        gap = jnp.abs(state.positions[:, None, :] - state.waypoints[None, :, :])  # (n, k, 2)
+        wp_in_view = jnp.all(gap <= self.view_radius, axis=-1)  # (n, k)
+        if self.knowledge == "shared":
+            wp_in_view = jnp.broadcast_to(jnp.any(wp_in_view, axis=0), wp_in_view.shape)
+        wp_done = state.waypoint_reached | grid.read_bits(state.obstacle_bits, wp_rows, wp_cols)
         return state.replace(
-            seen=state.seen | in_view,
-            known_covered=jnp.where(in_view, state.covered[None], state.known_covered),
+            seen_bits=state.seen_bits | in_view,
+            known_covered_bits=(in_view & state.covered_bits[None])
+            | (~in_view & state.known_covered_bits),
             known_reached=jnp.where(wp_in_view, wp_done[None], state.known_reached),
         )
 
@@ -399,14 +418,15 @@ class GridCoverage:
             jnp.full((h, w), -1, jnp.int16).at[positions[:, 0], positions[:, 1]].set(agent_ids)
         )
         at_waypoint = jnp.all(positions[:, None, :] == waypoints[None, :, :], axis=-1)
+        no_cells = jnp.zeros((n, h, grid.num_words(w)), jnp.uint32)
         state = EnvState(
-            obstacles=obstacles,
-            covered=start_cells,
+            obstacle_bits=grid.pack_bits(obstacles),
+            covered_bits=grid.pack_bits(start_cells),
             covered_by=covered_by,
             positions=positions,
             start_positions=positions,
-            seen=jnp.zeros((n, h, w), bool),
-            known_covered=jnp.zeros((n, h, w), bool),
+            seen_bits=no_cells,
+            known_covered_bits=no_cells,
             waypoints=waypoints,
             waypoint_reached=jnp.any(at_waypoint, axis=0),
             known_reached=jnp.zeros((n, k), bool),
@@ -424,8 +444,8 @@ class GridCoverage:
         state: EnvState,
         params: EnvParams,
         position: jax.Array,  # (2,)
-        seen: jax.Array,  # (H, W)
-        known_covered: jax.Array,  # (H, W)
+        seen_bits: jax.Array,  # (H, words) packed
+        known_covered_bits: jax.Array,  # (H, words) packed
         known_reached: jax.Array,  # (k,)
         sees_agent: jax.Array,  # (n,)
     ) -> Observation:
@@ -436,7 +456,12 @@ class GridCoverage:
         frontier); the layout is documented in the class docstring.
         """
         h, w, r = self.height, self.width, self.obs_radius
+        seen = grid.unpack_bits(seen_bits, w)
+        known_covered = grid.unpack_bits(known_covered_bits, w)
         known_obstacle = seen & state.obstacles
+        # The BFS hints run on the packed masks directly (no unpack / re-pack per agent).
+        open_bits = ~(seen_bits & state.obstacle_bits) & self._full_bits
+        known_cov_bits = known_covered_bits & seen_bits
         others = (
             jnp.zeros((h, w), bool).at[state.positions[:, 0], state.positions[:, 1]].max(sees_agent)
         )
@@ -464,19 +489,20 @@ class GridCoverage:
         action_mask = nbr_open & ~others[safe[:, 0], safe[:, 1]]
 
         def towards(targets):  # per move: 0 on a shortest path, 0.5 one longer, 1 otherwise
-            d = grid.distances_at(passable, targets, safe, nbr_open, slack=2)  # clip is 2
+            d = grid.distances_at_packed(open_bits, targets, safe, nbr_open, slack=2)  # clip is 2
             best = jnp.min(d)
             step = jnp.where(d >= grid.UNREACHED, 1.0, jnp.clip(d - best, 0, 2) / 2.0)
             distance = jnp.where(best >= grid.UNREACHED, 1.0, (best + 1.0) / (h + w))
             return step, jnp.minimum(distance, 1.0)
 
-        frontier = ~(known_covered & seen) & passable
-        frontier_step, frontier_dist = towards(frontier)
+        frontier_step, frontier_dist = towards(~known_cov_bits & open_bits)
         if self.num_waypoints > 0:
-            wp_step, wp_dist = towards(wp_map & passable)
+            wp_step, wp_dist = towards(grid.pack_bits(wp_map) & open_bits)
         else:
             wp_step, wp_dist = jnp.ones((4,)), jnp.float32(1.0)
-        known_cov_fraction = jnp.sum(known_covered & seen) / jnp.maximum(jnp.sum(passable), 1)
+        known_cov_fraction = grid.count_bits(known_cov_bits) / jnp.maximum(
+            grid.count_bits(open_bits), 1
+        )
         features = jnp.concatenate(
             [
                 frontier_step,

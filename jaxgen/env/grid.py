@@ -35,24 +35,90 @@ def dilate(mask: jax.Array) -> jax.Array:
 
 
 WORD = 32  # cells per packed word
+ALL_BITS = 0xFFFFFFFF
+
+
+def num_words(width: int) -> int:
+    """uint32 words per packed row of ``width`` cells."""
+    return -(-width // WORD)
+
+
+def pack_bits(mask: jax.Array) -> jax.Array:
+    """bool[..., H, W] -> uint32[..., H, ceil(W / 32)]: bit j of word k of a row is column
+    32 k + j. Bits past the width are 0 (the padding invariant every packed mask keeps)."""
+    *lead, w = mask.shape
+    words = num_words(w)
+    per_word = min(w, WORD)  # a grid narrower than a word is not padded to 32 columns
+    pad = [(0, 0)] * len(lead) + [(0, words * per_word - w)]
+    bits = jnp.pad(mask.astype(jnp.uint32), pad).reshape(*lead, words, per_word)
+    shifts = jnp.arange(per_word, dtype=jnp.uint32).reshape((1,) * (len(lead) + 1) + (per_word,))
+    bits = bits << shifts
+    return jnp.sum(bits, axis=-1, dtype=jnp.uint32)  # distinct bits: the sum is their OR
+
+
+def unpack_bits(packed: jax.Array, width: int) -> jax.Array:
+    """The inverse of ``pack_bits``: uint32[..., H, ceil(W / 32)] -> bool[..., H, width]."""
+    per_word = min(width, WORD)
+    shifts = jnp.arange(per_word, dtype=jnp.uint32).reshape((1,) * packed.ndim + (per_word,))
+    bits = (packed[..., None] >> shifts) & 1
+    return bits.reshape(*packed.shape[:-1], -1)[..., :width].astype(bool)
 
 
 def pack_rows(mask: jax.Array) -> jax.Array:
-    """bool[H, W] -> uint32[H, ceil(W / 32)]: bit j of word k of row r is cell (r, 32 k + j)."""
-    h, w = mask.shape
-    words = -(-w // WORD)
-    per_word = min(w, WORD)  # a grid narrower than a word is not padded to 32 columns
-    bits = jnp.pad(mask.astype(jnp.uint32), ((0, 0), (0, words * per_word - w)))
-    bits = bits.reshape(h, words, per_word) << jnp.arange(per_word, dtype=jnp.uint32)[None, None, :]
-    return jnp.sum(bits, axis=-1, dtype=jnp.uint32)  # distinct bits: the sum is their OR
+    """bool[H, W] -> uint32[H, ceil(W / 32)] (``pack_bits`` of one grid)."""
+    return pack_bits(mask)
 
 
 def unpack_rows(packed: jax.Array, width: int) -> jax.Array:
     """The inverse of ``pack_rows``: uint32[H, ceil(W / 32)] -> bool[H, width]."""
-    h = packed.shape[0]
-    per_word = min(width, WORD)
-    bits = (packed[:, :, None] >> jnp.arange(per_word, dtype=jnp.uint32)[None, None, :]) & 1
-    return bits.reshape(h, -1)[:, :width].astype(bool)
+    return unpack_bits(packed, width)
+
+
+def full_bits(height: int, width: int) -> jax.Array:
+    """uint32[H, words]: every cell of the grid set (the padding bits clear)."""
+    return pack_bits(jnp.ones((height, width), bool))
+
+
+def read_bits(packed: jax.Array, rows: jax.Array, cols: jax.Array) -> jax.Array:
+    """bool[m]: cells (rows[i], cols[i]) of one packed grid uint32[H, words] (in-bounds cells)."""
+    word = packed[rows, cols // WORD]
+    return ((word >> (cols % WORD).astype(jnp.uint32)) & 1).astype(bool)
+
+
+def cell_bits(rows: jax.Array, cols: jax.Array, height: int, width: int) -> jax.Array:
+    """uint32[m, H, words]: one packed grid per cell (rows[i], cols[i]) with that cell set."""
+    words = num_words(width)
+    hit = (jnp.arange(height)[None, :, None] == rows[:, None, None]) & (
+        jnp.arange(words)[None, None, :] == (cols // WORD)[:, None, None]
+    )
+    bit = jnp.uint32(1) << (cols % WORD).astype(jnp.uint32)
+    return jnp.where(hit, bit[:, None, None], jnp.zeros((1, 1, 1), jnp.uint32))
+
+
+def box_bits(rows: jax.Array, cols: jax.Array, radius: int, height: int, width: int) -> jax.Array:
+    """uint32[m, H, words]: per centre (rows[i], cols[i]), the cells within Chebyshev distance
+    ``radius`` that lie on the grid."""
+    words = num_words(width)
+    first = jnp.arange(words, dtype=jnp.int32)[None, :] * WORD  # column of each word's bit 0
+    lo = jnp.maximum(cols[:, None] - radius, 0) - first  # (m, words), bit offsets in the word
+    hi = jnp.minimum(cols[:, None] + radius, width - 1) - first
+    empty = (hi < 0) | (lo > WORD - 1)
+    lo_bits = jnp.uint32(ALL_BITS) << jnp.clip(lo, 0, WORD - 1).astype(jnp.uint32)
+    hi_bits = jnp.uint32(ALL_BITS) >> (WORD - 1 - jnp.clip(hi, 0, WORD - 1)).astype(jnp.uint32)
+    row_mask = jnp.where(empty, jnp.uint32(0), lo_bits & hi_bits)  # (m, words)
+    near = jnp.abs(jnp.arange(height)[None, :] - rows[:, None]) <= radius  # (m, H)
+    return jnp.where(near[:, :, None], row_mask[:, None, :], jnp.zeros((1, 1, 1), jnp.uint32))
+
+
+def any_bits(packed: jax.Array, axis: int = 0) -> jax.Array:
+    """Bitwise OR over one axis of packed grids."""
+    return jax.lax.reduce(packed, jnp.uint32(0), jax.lax.bitwise_or, (axis % packed.ndim,))
+
+
+def count_bits(packed: jax.Array) -> jax.Array:
+    """int32[...]: set cells of packed grids uint32[..., H, words]."""
+    counts = jax.lax.population_count(packed).astype(jnp.int32)
+    return jnp.sum(counts, axis=(-2, -1))
 
 
 def dilate_packed(packed: jax.Array) -> jax.Array:
@@ -142,19 +208,33 @@ def distances_at(
         cells (an argmin, or distances relative to the nearest, clipped) lose nothing, and under
         ``vmap`` the loop no longer runs to the farthest neighbour of the worst env.
     """
-    h, w = passable.shape
+    return distances_at_packed(
+        pack_rows(passable.astype(bool)), pack_rows(sources.astype(bool)), cells, cells_valid,
+        slack,
+    )  # fmt: skip
+
+
+def distances_at_packed(
+    open_bits: jax.Array,
+    source_bits: jax.Array,
+    cells: jax.Array,
+    cells_valid: jax.Array,
+    slack: int | None = None,
+) -> jax.Array:
+    """``distances_at`` on packed rows: ``open_bits`` and ``source_bits`` are uint32[H, words]
+    (``pack_bits`` of passable and sources; the env keeps its masks packed, so it calls this)."""
+    h, words = open_bits.shape
     rows, cols = cells[:, 0], cells[:, 1]
-    open_bits = pack_rows(passable.astype(bool))
     # Reading m cells of packed rows: a one-hot select of (row, word), then the bit. Under vmap a
     # gather of m words per env and layer costs more on CPU than this masked OR-reduction.
     select = (rows[:, None, None] == jnp.arange(h)[None, :, None]) & (
-        (cols // WORD)[:, None, None] == jnp.arange(open_bits.shape[1])[None, None, :]
+        (cols // WORD)[:, None, None] == jnp.arange(words)[None, None, :]
     )  # (m, H, words)
     bit = (cols % WORD).astype(jnp.uint32)
 
     def read(packed):  # bool[m]: whether each cell is set in ``packed``
-        words = jnp.where(select, packed[None], jnp.uint32(0))
-        word = jax.lax.reduce(words, jnp.uint32(0), jax.lax.bitwise_or, (1, 2))
+        picked = jnp.where(select, packed[None], jnp.uint32(0))
+        word = jax.lax.reduce(picked, jnp.uint32(0), jax.lax.bitwise_or, (1, 2))
         return ((word >> bit) & 1).astype(bool)
 
     def cond(carry):
@@ -171,7 +251,6 @@ def distances_at(
         dist = jnp.where(read(grown) & (dist >= UNREACHED), layer + 1, dist)
         return reached | grown, dist, changed, layer + 1
 
-    source_bits = pack_rows(sources.astype(bool))
     dist0 = jnp.where(read(source_bits), 0, UNREACHED).astype(jnp.int32)
     init = (source_bits, dist0, jnp.array(True), jnp.int32(0))
     _, dist, _, _ = jax.lax.while_loop(cond, body, init)

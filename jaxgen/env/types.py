@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 from flax import struct
 
+from jaxgen.env import grid
 from jaxgen.env.constants import OBSERVATION_PARTS
 
 
@@ -51,14 +54,24 @@ class EnvParams:
 class EnvState:
     """Full state of one episode. n = num_agents, k = num_waypoints.
 
+    The (H, W) masks are stored bit-packed, one uint32 word per 32 cells of a row
+    (``jaxgen.env.grid.pack_bits``; a 10x10 grid is 10 words): the step's sensing, coverage and
+    termination are a few word operations per row instead of passes over H x W booleans, and a
+    state is 8x smaller (the n x H x W knowledge maps dominate it). The boolean views
+    ``obstacles``, ``covered``, ``seen`` and ``known_covered`` are derived (properties), for
+    rendering, planners and tests; ``replace`` accepts them too and packs them.
+
     Attributes:
-      obstacles: true map after reachability repair; every free cell is coverable.
-      covered: cells some agent has stood on.
+      obstacle_bits: packed true map after reachability repair; every free cell is coverable.
+      covered_bits: packed cells some agent has stood on.
       covered_by: index of the agent that covered each cell first, -1 if uncovered (rendering).
+        Its shape (H, W) also gives the grid's width to the boolean views.
       positions: row, column of each agent.
       start_positions: where each agent started.
-      seen: per-agent knowledge, cells the agent has sensed (pooled over agents in "shared").
-      known_covered: per-agent knowledge, cells the agent believes covered (as last sensed).
+      seen_bits: packed per-agent knowledge, cells the agent has sensed (pooled over agents in
+        "shared").
+      known_covered_bits: packed per-agent knowledge, cells the agent believes covered (as last
+        sensed).
       waypoints: row, column of each waypoint.
       waypoint_reached: whether some agent has stood on the waypoint.
       known_reached: per-agent knowledge of ``waypoint_reached`` (as last sensed).
@@ -68,13 +81,13 @@ class EnvState:
       num_coverable: F, free reachable cells (start cells included).
     """
 
-    obstacles: jax.Array  # (H, W) bool
-    covered: jax.Array  # (H, W) bool
+    obstacle_bits: jax.Array  # (H, words) uint32
+    covered_bits: jax.Array  # (H, words) uint32
     covered_by: jax.Array  # (H, W) int16
     positions: jax.Array  # (n, 2) int32
     start_positions: jax.Array  # (n, 2) int32
-    seen: jax.Array  # (n, H, W) bool
-    known_covered: jax.Array  # (n, H, W) bool
+    seen_bits: jax.Array  # (n, H, words) uint32
+    known_covered_bits: jax.Array  # (n, H, words) uint32
     waypoints: jax.Array  # (k, 2) int32
     waypoint_reached: jax.Array  # (k,) bool
     known_reached: jax.Array  # (n, k) bool
@@ -82,6 +95,50 @@ class EnvState:
     collisions: jax.Array  # (n,) int32
     overlap: jax.Array  # (n,) int32
     num_coverable: jax.Array  # () int32
+
+    @property
+    def width(self) -> int:
+        return self.covered_by.shape[-1]
+
+    @property
+    def obstacles(self) -> jax.Array:
+        """bool[H, W] (leading batch axes kept): the true map."""
+        return grid.unpack_bits(self.obstacle_bits, self.width)
+
+    @property
+    def covered(self) -> jax.Array:
+        """bool[H, W]: cells some agent has stood on."""
+        return grid.unpack_bits(self.covered_bits, self.width)
+
+    @property
+    def seen(self) -> jax.Array:
+        """bool[n, H, W]: cells each agent has sensed."""
+        return grid.unpack_bits(self.seen_bits, self.width)
+
+    @property
+    def known_covered(self) -> jax.Array:
+        """bool[n, H, W]: cells each agent believes covered, as last sensed."""
+        return grid.unpack_bits(self.known_covered_bits, self.width)
+
+
+_PACKED_VIEWS = {
+    "obstacles": "obstacle_bits",
+    "covered": "covered_bits",
+    "seen": "seen_bits",
+    "known_covered": "known_covered_bits",
+}
+
+
+def _replace_state(self: EnvState, **updates) -> EnvState:
+    """``dataclasses.replace``, where a boolean view (``obstacles=...``) is packed into its field."""
+    for view, field in _PACKED_VIEWS.items():
+        if view in updates:
+            updates[field] = grid.pack_bits(jnp.asarray(updates.pop(view), bool))
+    return dataclasses.replace(self, **updates)
+
+
+# flax.struct.dataclass installs its own ``replace``; this one also takes the boolean views.
+EnvState.replace = _replace_state
 
 
 @struct.dataclass
@@ -180,5 +237,5 @@ class Knowledge:
 
 def coverage(state: EnvState) -> jax.Array:
     """Share of coverable cells covered, in [0, 1]. Works on batched states too."""
-    covered = jnp.sum(state.covered & ~state.obstacles, axis=(-2, -1))
+    covered = grid.count_bits(state.covered_bits & ~state.obstacle_bits)
     return covered / jnp.maximum(state.num_coverable, 1)
