@@ -294,6 +294,11 @@ PEER_MODULES: dict[str, tuple[str, ...]] = {
         "jumanji.environments.routing.cleaner.generator",
         "jumanji.wrappers",
     ),
+    # bench.grid_peers: JAX grid worlds with egocentric views
+    "xminigrid": ("xminigrid", "xminigrid.wrappers"),
+    "navix": ("navix",),
+    # bench.rejax_peer: rejax's DQN on jaxgen's gymnax adapter
+    "rejax": ("rejax", "gymnax"),
 }
 PEER_INSTALL = "pip install -e '.[bench]'"
 

@@ -58,7 +58,7 @@ RATIOS = (
 )
 # (ratio name, minimum) checked at TARGET_CONFIG, on agent-steps/s.
 TARGETS = (
-    ("core/Cleaner-raw", 10.0),
+    ("core/Cleaner-raw", 4.0),  # the speed issue's target (the earlier one was 10x)
     ("full/Cleaner-raw", 2.0),
     ("autoreset/Cleaner-autoreset", 20.0),
 )

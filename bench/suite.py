@@ -11,6 +11,8 @@ writing into one folder:
     where SB3/torch are not installed), and where a chunk's time goes (``bench.train_profile``;
     not in ``--quick``);
   * device scaling 1/2/4/8 forced host devices (``bench.device_scaling``);
+  * the full step (observation included) vs XLand-MiniGrid and Navix (``bench.grid_peers``);
+  * training at equal work vs rejax's DQN on jaxgen's gymnax adapter (``bench.rejax_peer``);
   * the plain NumPy implementation of the same rules (``bench.numpy_peer``), compared with
     jaxgen's core step at B = 4096 in this run.
 
@@ -37,7 +39,7 @@ from bench._common import RESULTS_DIR, BenchRun, bench_parser, md_table, write_j
 from jaxgen._io import atomic_write_bytes, atomic_write_text
 
 ROOT = Path(__file__).resolve().parent.parent
-TARGETS = {"train_vs_sb3": 100.0, "core_vs_cleaner": 10.0, "core_vs_numpy": 1000.0}
+TARGETS = {"train_vs_sb3": 100.0, "core_vs_cleaner": 4.0, "core_vs_numpy": 1000.0}
 
 
 def parts(quick: bool) -> dict[str, list[str]]:
@@ -58,6 +60,8 @@ def parts(quick: bool) -> dict[str, list[str]]:
             "ga_throughput": ["--quick"],
             "train_throughput": ["--quick"],
             "device_scaling": ["--quick"],
+            "grid_peers": ["--quick"],
+            "rejax_peer": ["--quick"],
         }
     return {
         "env_throughput": [
@@ -68,6 +72,8 @@ def parts(quick: bool) -> dict[str, list[str]]:
         "train_throughput": [],
         "train_profile": [],
         "device_scaling": [],
+        "grid_peers": [],
+        "rejax_peer": [],
     }  # fmt: skip
 
 
@@ -120,6 +126,15 @@ def summarise(results: dict, numpy_rows: list[dict], quick: bool) -> list[dict]:
         checks.append({"comparison": "training vs SB3 DQN", "ratio": None,
                        "target": TARGETS["train_vs_sb3"],
                        "note": train.get("sb3_skipped_reason") or "SB3 not run"})  # fmt: skip
+    grid = results.get("grid_peers", {})
+    for t in grid.get("targets", []):  # full step vs XLand-MiniGrid / Navix
+        checks.append({"comparison": f"full step {t['comparison']}", "ratio": t["ratio"],
+                       "target": t["target"], "note": None if t["ratio"] else "peer not run"})  # fmt: skip
+    rejax = results.get("rejax_peer", {}).get("target")
+    if rejax:  # training at equal work vs rejax DQN on jaxgen's gymnax adapter
+        checks.append({"comparison": f"training {rejax['comparison']} (equal work)",
+                       "ratio": rejax["ratio"], "target": rejax["target"],
+                       "note": None if rejax["ratio"] else "rejax not run"})  # fmt: skip
     for c in checks:
         r, t = c.get("ratio"), c.get("target")
         measured = isinstance(r, (int, float)) and math.isfinite(r)

@@ -98,3 +98,33 @@ def test_core_ceiling_sketch_agrees_with_jaxgen_and_reports_three_rates(tmp_path
     assert set(rates) == {"jaxgen-core", "cleaner-raw", "packed-sketch"}
     assert all(math.isfinite(v) and v > 0 for v in rates.values())
     assert result["ten_x_cleaner_env_steps_per_s"] == pytest.approx(10 * rates["cleaner-raw"])
+
+
+def test_grid_peers_quick_measures_every_path_and_checks_both_targets(tmp_path):
+    from bench import grid_peers
+
+    out = tmp_path / "grid_peers.json"
+    assert grid_peers.main(["--quick", "--batch", "8", "--repeats", "1", "--out", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    paths = [r["path"] for r in doc["rows"]]
+    assert paths == ["jaxgen-window", "jaxgen-hints", "jaxgen-grid", "xminigrid", "navix"]
+    assert all(r["env_steps_per_s"] > 0 for r in doc["rows"]), doc["rows"]
+    assert [t["comparison"] for t in doc["targets"]] == [
+        "jaxgen-window / navix",
+        "jaxgen-hints / xminigrid",
+    ]
+    assert all(t["ratio"] > 0 and t["met"] in (True, False) for t in doc["targets"])
+
+
+def test_rejax_peer_quick_trains_both_learners_at_equal_work(tmp_path):
+    from bench import rejax_peer
+
+    out = tmp_path / "rejax_peer.json"
+    argv = ["--quick", "--env-steps", "8192", "--out", str(out)]
+    assert rejax_peer.main(argv) == 0
+    doc = json.loads(out.read_text())
+    rows = {r["learner"]: r for r in doc["rows"]}
+    assert set(rows) == {"jaxgen DDQN", "rejax DQN"}
+    assert rows["jaxgen DDQN"]["env_steps"] == rows["rejax DQN"]["env_steps"] == 8192
+    assert all(r["env_steps_per_s"] > 0 for r in rows.values())
+    assert doc["target"]["ratio"] > 0 and doc["target"]["target"] == 1.5

@@ -31,6 +31,8 @@ def test_suite_quick_end_to_end(tmp_path):
         "ga_throughput",
         "train_throughput",
         "device_scaling",
+        "grid_peers",
+        "rejax_peer",
     }
     for name in doc["parts"]:
         assert "error" not in doc["results"][name], doc["results"][name]

@@ -1,0 +1,224 @@
+"""Full env steps (observation included) against JAX grid worlds: XLand-MiniGrid and Navix.
+
+Every path steps a batch of B environments with uniformly random actions
+(``bench._common.random_actions``) and auto-resets finished episodes, inside one jitted loop timed
+as in ``bench.env_throughput`` (same ``make_loop`` / ``measure``: calibrated step count, median of
+the repeats, a checksum of everything a consumer reads folded into the carry so nothing is dead
+code):
+
+  jaxgen-window     ``AutoReset(GridCoverage).step`` on the paper's 10 x 10 map family (p = 0.2,
+                    unknown map), n = 1; the consumer reads the egocentric window and the action
+                    mask only (observation ``"window"``), so XLA drops the BFS hints and the
+                    knowledge map.
+  jaxgen-hints      the same env, the consumer reads the default observation of jaxgen's adapters
+                    and ``jaxgen train`` variant rows: window + hints (two BFS per agent and step).
+  jaxgen-grid       the same env, the paper's DDQN state only (the H x W x 7 knowledge map).
+  xminigrid         ``xminigrid.make("MiniGrid-Empty-8x8")`` with its ``GymAutoResetWrapper``;
+                    observation: the agent's 7 x 7 egocentric view.
+  navix             ``navix.make("Navix-Empty-8x8-v0")`` (its ``step`` auto-resets); observation:
+                    its registered default (``symbolic``).
+
+The peers' empty 8 x 8 rooms are smaller and simpler than jaxgen's 10 x 10 random maps; the
+comparison is per env step, as the speed issue states it. Targets (speed issue): window-only
+>= Navix, window + hints >= 2x XLand-MiniGrid, both at B = 4096 in the same run.
+
+    python -m bench.grid_peers [--quick] [--batch 4096] [--out FILE.json]
+
+(from the repository root; the peers come with ``pip install -e '.[bench]'``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+from dataclasses import dataclass
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+
+from bench._common import (
+    BenchRun,
+    at_least,
+    bench_parser,
+    peer_unavailable,
+    print_table,
+    random_actions,
+    settings_from,
+    si,
+)
+from bench.env_throughput import ScanCarry, _total, make_loop, measure
+from jaxgen.env import AutoReset, make
+
+PACKAGES = ("jaxlib", "xminigrid", "navix", "flax")
+JAXGEN_PATHS = {"jaxgen-window": "window", "jaxgen-hints": "window+hints", "jaxgen-grid": "grid"}
+PEERS = ("xminigrid", "navix")  # names in bench._common.PEER_MODULES
+# (name, numerator path, denominator path, minimum ratio of env-steps/s)
+TARGETS = (
+    ("jaxgen-window / navix", "jaxgen-window", "navix", 1.0),
+    ("jaxgen-hints / xminigrid", "jaxgen-hints", "xminigrid", 2.0),
+)
+ENV_NAME = "Coverage-Paper-v0"
+
+
+@dataclass(frozen=True)
+class Settings:
+    batch: int
+    repeats: int
+    min_time: float
+    long_call_s: float
+    pool_size: int
+
+
+FULL = Settings(batch=4096, repeats=3, min_time=0.5, long_call_s=4.0, pool_size=1024)
+QUICK = dataclasses.replace(FULL, batch=64, repeats=2, min_time=0.05, pool_size=32)
+
+
+# ---------------------------------------------------------------------- jaxgen
+
+
+def jaxgen_case(key: jax.Array, settings: Settings, observation: str):
+    """(loop, carry, constants) for jaxgen's auto-reset step, reading ``observation`` only."""
+    env, params = make(ENV_NAME, num_agents=1)
+    auto = AutoReset(env)
+    pool = jax.block_until_ready(
+        jax.jit(auto.make_pool, static_argnums=2)(key, params, settings.pool_size)
+    )
+    batch = settings.batch
+
+    def batch_step(key, state, params, pool):
+        key_actions, key_env = jax.random.split(key)
+        actions = random_actions(key_actions, (batch, 1), 4)
+        keys = jax.random.split(key_env, batch)
+        step = jax.vmap(auto.step, in_axes=(0, 0, 0, None, None))
+        obs, state, reward, terminated, truncated, _ = step(keys, state, actions, params, pool)
+        obs = obs.select(observation)  # what this consumer reads
+        checksum = _total(reward, terminated, truncated, obs.grid, obs.features, obs.map,
+                          obs.action_mask)  # fmt: skip
+        return state, checksum
+
+    index = jax.random.randint(jax.random.fold_in(key, 1), (batch,), 0, settings.pool_size)
+    state = jax.tree.map(lambda x: x[index], pool.states)
+    carry = ScanCarry(key=jax.random.fold_in(key, 2), state=state, checksum=jnp.float32(0))
+    return make_loop(batch_step), carry, (params, pool)
+
+
+# ---------------------------------------------------------------------- peers
+
+
+def xminigrid_case(key: jax.Array, settings: Settings):
+    import xminigrid
+    from xminigrid.wrappers import GymAutoResetWrapper
+
+    env, env_params = xminigrid.make("MiniGrid-Empty-8x8")
+    env = GymAutoResetWrapper(env)
+    batch = settings.batch
+    timestep = jax.jit(jax.vmap(env.reset, in_axes=(None, 0)))(
+        env_params, jax.random.split(key, batch)
+    )
+
+    def batch_step(key, timestep, env_params):
+        actions = random_actions(key, (batch,), env.num_actions(env_params))
+        timestep = jax.vmap(env.step, in_axes=(None, 0, 0))(env_params, timestep, actions)
+        return timestep, _total(timestep.reward, timestep.last(), timestep.observation)
+
+    carry = ScanCarry(key=jax.random.fold_in(key, 2), state=timestep, checksum=jnp.float32(0))
+    return make_loop(batch_step), carry, (env_params,)
+
+
+def navix_case(key: jax.Array, settings: Settings):
+    import navix as nx
+
+    env = nx.make("Navix-Empty-8x8-v0")
+    batch = settings.batch
+    num_actions = len(env.action_set)
+    timestep = jax.jit(jax.vmap(env.reset))(jax.random.split(key, batch))
+
+    def batch_step(key, timestep):
+        actions = random_actions(key, (batch,), num_actions)
+        timestep = jax.vmap(env.step)(timestep, actions)
+        done = timestep.step_type > 0
+        return timestep, _total(timestep.reward, done, timestep.observation)
+
+    carry = ScanCarry(key=jax.random.fold_in(key, 2), state=timestep, checksum=jnp.float32(0))
+    return make_loop(batch_step), carry, ()
+
+
+# ---------------------------------------------------------------------- run
+
+
+def run_all(settings: Settings, run: BenchRun) -> list[dict[str, Any]]:
+    cases: list[tuple[str, Any]] = [
+        (path, lambda key, obs=obs: jaxgen_case(key, settings, obs))
+        for path, obs in JAXGEN_PATHS.items()
+    ]
+    cases += [("xminigrid", lambda key: xminigrid_case(key, settings)),
+              ("navix", lambda key: navix_case(key, settings))]  # fmt: skip
+    rows = []
+    for path, build in run.track(cases, lambda case: f"{case[0]}, B={settings.batch}"):
+        missing = peer_unavailable(path) if path in PEERS else None
+        row: dict[str, Any] = {"path": path, "batch": settings.batch}
+        if path in JAXGEN_PATHS:
+            row["env"] = f"{ENV_NAME} (10x10, p=0.2, n=1)"
+            row["observation"] = JAXGEN_PATHS[path]
+        else:
+            row["env"] = "MiniGrid-Empty-8x8" if path == "xminigrid" else "Navix-Empty-8x8-v0"
+        if missing is not None:
+            rows.append({**row, "skipped": missing})
+            continue
+        # The peers' own code relies on implicit rank promotion (jaxgen's tests forbid it).
+        promotion = "allow" if path in PEERS else jax.config.jax_numpy_rank_promotion
+        with jax.numpy_rank_promotion(promotion):
+            loop, carry, constants_ = build(jax.random.key(0))
+            row.update(measure(loop, carry, constants_, settings=settings, batch=settings.batch,
+                               num_agents=1))  # fmt: skip
+        rows.append(row)
+    return rows
+
+
+def check_targets(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    rate = {r["path"]: r.get("env_steps_per_s") for r in rows}
+    checks = []
+    for name, top, bottom, minimum in TARGETS:
+        ratio = None
+        if rate.get(top) and rate.get(bottom):
+            ratio = rate[top] / rate[bottom]
+        checks.append({"comparison": name, "ratio": ratio, "target": minimum,
+                       "met": None if ratio is None else ratio >= minimum})  # fmt: skip
+    return checks
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = bench_parser(__doc__, "grid_peers", quick="B = 64, short timings")
+    parser.add_argument("--batch", type=at_least(1), help="environments per batch")
+    parser.add_argument("--repeats", type=at_least(1), help="timed repeats per path")
+    args = parser.parse_args(argv)
+    settings = settings_from(args, QUICK, FULL, ("batch", "repeats"))
+    run = BenchRun("grid_peers", args.quick)
+    rows = run_all(settings, run)
+    checks = check_targets(rows)
+    print_table(
+        run.console,
+        f"Full step with auto-reset and observation, B = {settings.batch} (env-steps/s)",
+        ["path", "env", "observation", "env-steps/s", "compile s"],
+        [[r["path"], r["env"], r.get("observation", "(its own)"),
+          si(r["env_steps_per_s"]) if "env_steps_per_s" in r else r["skipped"],
+          f"{r['compile_s']:.1f}" if "compile_s" in r else "-"] for r in rows],
+    )  # fmt: skip
+    print_table(
+        run.console,
+        "Targets (speed issue)",
+        ["comparison", "ratio", "target", "met"],
+        [[c["comparison"], "-" if c["ratio"] is None else f"{c['ratio']:.2f}x",
+          f">= {c['target']:g}x", {None: "not measured", True: "yes", False: "NO"}[c["met"]]]
+         for c in checks],
+    )  # fmt: skip
+    finite = all(math.isfinite(r["checksum"]) for r in rows if r.get("checksum") is not None)
+    run.finish(args.out, {"rows": rows, "targets": checks, "checksums_finite": finite},
+               settings=settings, packages=PACKAGES)  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
