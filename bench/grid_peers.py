@@ -48,7 +48,7 @@ from bench._common import (
     settings_from,
     si,
 )
-from bench.env_throughput import ScanCarry, _total, make_loop, measure
+from bench.env_throughput import ScanCarry, make_loop, measure
 from jaxgen.env import AutoReset, make
 
 PACKAGES = ("jaxlib", "xminigrid", "navix", "flax")
@@ -73,6 +73,11 @@ class Settings:
 
 FULL = Settings(batch=4096, repeats=3, min_time=0.5, long_call_s=4.0, pool_size=1024)
 QUICK = dataclasses.replace(FULL, batch=64, repeats=2, min_time=0.05, pool_size=32)
+
+
+def _total(*arrays: jax.Array) -> jax.Array:
+    """The checksum a batch step adds: everything the consumer reads, summed."""
+    return sum(jnp.sum(a.astype(jnp.float32)) for a in arrays)
 
 
 # ---------------------------------------------------------------------- jaxgen

@@ -32,7 +32,7 @@ from flax.linen.initializers import constant, orthogonal
 from flax.training.train_state import TrainState
 from jaxmarl.wrappers.baselines import LogWrapper
 
-from bench._common import BenchRun, bench_parser, print_table, settings_from
+from bench._common import BenchRun, at_least, bench_parser, print_table, settings_from
 from jaxgen.adapters._core import flatten_observation
 from jaxgen.adapters.jaxmarl_env import JaxMARLCoverage
 from jaxgen.baselines import greedy_frontier, random_walk
@@ -282,8 +282,11 @@ def main(argv: list[str] | None = None) -> None:
         help="env steps per seed (default: 1M; --quick: 100k)",
     )
     parser.add_argument("--lr", type=float, default=None, help="Adam learning rate")
+    parser.add_argument(
+        "--agents", dest="num_agents", type=at_least(1), default=None, help="n (default: 3)"
+    )
     args = parser.parse_args(argv)
-    settings = settings_from(args, QUICK, FULL, ("total_timesteps", "lr"))
+    settings = settings_from(args, QUICK, FULL, ("total_timesteps", "lr", "num_agents"))
     run = BenchRun("ippo_jaxmarl", args.quick)
     env = make_env(settings)
     # One compiled run per seed, called once per seed. (Vmapping the 1M-step run over 3 seeds

@@ -117,3 +117,21 @@ def test_quick_sb3_peer_writes_json(tmp_path: Path) -> None:
     sb3 = result["sb3"]
     assert sb3["timed_steps"] == 1_000
     assert sb3["env_steps_per_s"] == pytest.approx(sb3["block_steps"] / sb3["median_s"])
+
+
+def test_dqn_variants_parse_names_fields_and_reject_unknown_ones():
+    import argparse
+
+    from bench.dqn_variants import parse_variant
+
+    assert parse_variant("base=") == ("base", {})
+    name, changes = parse_variant("big=hidden:256-128,train_every:1,gamma:0.97,steps_x:3")
+    assert name == "big"
+    assert changes == {"hidden": (256, 128), "train_every": 1, "gamma": 0.97, "steps_x": 3.0}
+    assert parse_variant("o=observation:grid+hints,double:false")[1] == {
+        "observation": "grid+hints",
+        "double": False,
+    }
+    for bad in ("nameless", "=gamma:0.9", "x=gamma", "x=no_such_field:1"):
+        with pytest.raises(argparse.ArgumentTypeError, match="variant|NAME=FIELD"):
+            parse_variant(bad)

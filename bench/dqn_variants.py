@@ -1,0 +1,149 @@
+"""Which training ingredients make the learned row stronger? DDQN variants on VALIDATION maps.
+
+Each variant is the study's DDQN-only config for n agents (``ReproduceConfig().dqn_config(n)``,
+the ``hints`` observation of the ``+`` rows unless a variant says otherwise) with a few fields
+replaced, trained for S seeds (vmapped) and evaluated greedily on the first N maps of the
+validation stream (coverage at T = 100, the maps' common per-map keys). Every variant is paired
+against the first one (the baseline) and against the greedy frontier planner on the same maps:
+per seed the mean over maps of the difference, Student t over seeds. Nothing here reads the
+held-out set.
+
+Variants are ``NAME=FIELD:VALUE[,FIELD:VALUE...]`` (``DQNConfig`` fields; a tuple as
+``hidden:256-128``), and ``steps_x:K`` scales the study's env-step budget by K::
+
+    python -m bench.dqn_variants --agents 1 --variant base= --variant long=steps_x:3 \\
+        --variant more_updates=train_every:1
+
+(from the repository root; writes ``--out`` JSON, default bench/results/dqn_variants.json).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+from typing import Any
+
+import numpy as np
+
+from bench._common import BenchRun, at_least, bench_parser, print_table
+from jaxgen.baselines import greedy_frontier
+from jaxgen.dqn import DQNConfig, run_training
+from jaxgen.evaluate import evaluate_policy, evaluate_seeds, student_t_ci
+from jaxgen.experiments import MapFamily, ReproduceConfig, controllers, methods
+from jaxgen.keys import eval_key
+
+DEFAULT_VARIANTS = ("base=",)
+
+
+def parse_variant(text: str) -> tuple[str, dict[str, Any]]:
+    """``NAME=FIELD:VALUE,...`` -> (name, {field: value}); raises ArgumentTypeError naming it."""
+    name, sep, body = text.partition("=")
+    if not sep or not name:
+        raise argparse.ArgumentTypeError(f"a variant is NAME=FIELD:VALUE[,...], got {text!r}")
+    fields = {f.name: f for f in dataclasses.fields(DQNConfig)}
+    changes: dict[str, Any] = {}
+    for item in filter(None, body.split(",")):
+        key, sep, value = item.partition(":")
+        if not sep or (key not in fields and key != "steps_x"):
+            raise argparse.ArgumentTypeError(
+                f"variant {name!r}: {item!r} is not FIELD:VALUE with FIELD a DQNConfig field"
+                " or steps_x"
+            )
+        if key in ("observation",):
+            changes[key] = value
+        elif key == "hidden" or key == "conv_channels":
+            changes[key] = tuple(int(v) for v in value.split("-") if v)
+        elif value in ("true", "false"):
+            changes[key] = value == "true"
+        else:
+            number = float(value)
+            changes[key] = int(number) if number.is_integer() and key != "steps_x" else number
+    return name, changes
+
+
+def train_and_evaluate(n, name, changes, seeds, maps, sha, family, run) -> dict[str, Any]:
+    changes = dict(changes)
+    scale = float(changes.pop("steps_x", 1.0))
+    base = dataclasses.replace(ReproduceConfig().dqn_config(n), observation="hints")
+    config = dataclasses.replace(base, **changes)
+    config = config.with_env_steps(int(config.env_steps * scale))
+    env, _, _ = controllers(10, 10, n, "private")
+    result = run_training(env, config, seeds, env_params=family.params, progress=True)
+    factory = methods.q_factory(methods.network(env, config), config.mask_actions)
+    per_seed = evaluate_seeds(
+        env, factory, result.params, maps, family.params, eval_key(0, n), budgets=("T100",),
+        method=f"ddqn[{name}]", seeds=seeds, map_set_sha256=sha,
+    )  # fmt: skip
+    per_map = np.stack([np.asarray(r.per_map["T100"].coverage, np.float64) for r in per_seed])
+    mean, low, high = student_t_ci(per_map.mean(axis=1))
+    run.console.print(f"n={n} {name}: {result.env_steps:,} env steps/seed, {mean:.2f}%"
+                      f" [{low:.2f}, {high:.2f}] ({result.run_s:.0f} s training)")  # fmt: skip
+    return {
+        "num_agents": n, "variant": name, "changes": {k: list(v) if isinstance(v, tuple) else v
+                                                      for k, v in changes.items()},
+        "steps_x": scale, "env_steps_per_seed": int(result.env_steps),
+        "train_s": float(result.run_s), "coverage_T100": mean, "ci": [low, high],
+        "per_seed": per_map.mean(axis=1).tolist(), "_per_map": per_map,
+    }  # fmt: skip
+
+
+def paired(a: np.ndarray, b: np.ndarray) -> dict[str, Any]:
+    """a - b per seed (mean over maps; b may be (N,) for a deterministic planner), Student t."""
+    diff = (a - (b[None] if b.ndim == 1 else b)).mean(axis=1)
+    mean, low, high = student_t_ci(diff)
+    return {"mean": mean, "ci": [low, high], "excludes_zero": bool(low > 0 or high < 0)}
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = bench_parser(__doc__, "dqn_variants", quick="n = 1, 2 seeds, 50 maps, 0.1x budget")
+    parser.add_argument("--agents", type=at_least(1), nargs="+", default=None)
+    parser.add_argument("--variant", type=parse_variant, action="append", default=None,
+                        help="NAME=FIELD:VALUE[,...]; the first is the baseline")  # fmt: skip
+    parser.add_argument("--seeds", type=at_least(1), default=None, help="seeds per variant")
+    parser.add_argument("--maps", type=at_least(1), default=None, help="validation maps")
+    args = parser.parse_args(argv)
+    agents = args.agents or [1]
+    variants = args.variant or [parse_variant(v) for v in DEFAULT_VARIANTS]
+    if args.quick:
+        variants = [(name, {**c, "steps_x": 0.1 * float(c.get("steps_x", 1))})
+                    for name, c in variants]  # fmt: skip
+    seeds = tuple(range(args.seeds or (2 if args.quick else 3)))
+    num_maps = args.maps or (50 if args.quick else 200)
+    run = BenchRun("dqn_variants", args.quick)
+    family = MapFamily()
+    maps, meta, sha = family.validation(num_maps)
+    rows, greedy = [], {}
+    for n in agents:
+        env, _, _ = controllers(10, 10, n, "private")
+        g = evaluate_policy(env, greedy_frontier(env), maps, family.params, eval_key(0, n),
+                            budgets=("T100",), map_set_sha256=sha)  # fmt: skip
+        greedy[n] = np.asarray(g.per_map["T100"].coverage, np.float64)
+        for name, changes in variants:
+            rows.append(train_and_evaluate(n, name, changes, seeds, maps, sha, family, run))
+    for r in rows:
+        n = r["num_agents"]
+        base = next(b for b in rows if b["num_agents"] == n)
+        r["vs_base"] = None if r is base else paired(r["_per_map"], base["_per_map"])
+        r["vs_greedy"] = paired(r["_per_map"], greedy[n])
+
+    def show(p):
+        return "-" if p is None else f"{p['mean']:+.2f} [{p['ci'][0]:+.2f}, {p['ci'][1]:+.2f}]"
+
+    print_table(
+        run.console, f"DDQN variants on {num_maps} validation maps, coverage@T=100,"
+        f" {len(seeds)} seeds (greedy: " + ", ".join(f"n={n} {v.mean():.2f}%" for n, v in greedy.items()) + ")",
+        ["n", "variant", "env steps/seed", "train s", "coverage [95%]", "- baseline", "- greedy"],
+        [[r["num_agents"], r["variant"], f"{r['env_steps_per_seed']:,}", f"{r['train_s']:.0f}",
+          f"{r['coverage_T100']:.2f} [{r['ci'][0]:.2f}, {r['ci'][1]:.2f}]", show(r["vs_base"]),
+          show(r["vs_greedy"])] for r in rows],
+    )  # fmt: skip
+    for r in rows:
+        r.pop("_per_map")
+    run.finish(args.out, {"rows": rows, "greedy_T100": {str(n): float(v.mean())
+                                                        for n, v in greedy.items()},
+                          "seeds": list(seeds), "validation_set": meta,
+                          "validation_sha256": sha})  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
