@@ -25,6 +25,9 @@ BENCHES = (
     "core_ceiling",
     "ippo_jaxmarl",
     "ga_horizon",
+    "grid_peers",
+    "rejax_peer",
+    "dqn_variants",
 )
 
 
