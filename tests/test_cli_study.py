@@ -343,3 +343,21 @@ def test_evaluate_command_equals_evaluate_policy(tmp_path):
         for field in ("coverage_mean", "steps_to_90", "collisions"):
             assert rows[name][field] == pytest.approx(getattr(summary, field), rel=1e-9), field
     assert rows["T100"]["steps_to_90"] > 1  # not a trivial episode
+
+
+def test_the_console_script_turns_on_the_compile_cache_unless_told_off(tmp_path, monkeypatch):
+    import jax
+
+    from jaxgen import cli
+
+    before = jax.config.jax_compilation_cache_dir
+    try:
+        monkeypatch.setenv(cli.COMPILE_CACHE_VARIABLE, "off")
+        assert cli.enable_compile_cache() is None
+        assert jax.config.jax_compilation_cache_dir == before
+        folder = tmp_path / "xla"
+        monkeypatch.setenv(cli.COMPILE_CACHE_VARIABLE, str(folder))
+        assert cli.enable_compile_cache() == str(folder) and folder.is_dir()
+        assert jax.config.jax_compilation_cache_dir == str(folder)
+    finally:
+        jax.config.update("jax_compilation_cache_dir", before)

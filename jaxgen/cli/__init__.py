@@ -12,6 +12,9 @@ import argparse
 import os
 import sys
 from collections.abc import Sequence
+from pathlib import Path
+
+import jax
 
 import jaxgen
 from jaxgen.cli import bench, demo, study, train
@@ -54,14 +57,41 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
 
 
+COMPILE_CACHE_VARIABLE = "JAXGEN_COMPILE_CACHE"
+
+
+def enable_compile_cache() -> str | None:
+    """Turns on JAX's persistent compilation cache for the console script; returns its folder.
+
+    A second ``jaxgen reproduce`` (or ``train``, ``evaluate``) then loads its XLA programs from
+    disk instead of compiling them again (the quick study compiles ~20 programs of 2-12 s each on
+    this CPU). The programs are the same executables, so results are the same bits. The folder is
+    ``$JAXGEN_COMPILE_CACHE`` or ``~/.cache/jaxgen/xla``; ``JAXGEN_COMPILE_CACHE=off`` disables
+    it, as does a folder that cannot be created. ``main`` (what tests and notebooks call) leaves
+    the cache alone.
+    """
+    where = os.environ.get(COMPILE_CACHE_VARIABLE, "")
+    if where.lower() in ("off", "0", "false", "no"):
+        return None
+    folder = Path(where).expanduser() if where else Path.home() / ".cache" / "jaxgen" / "xla"
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return None
+    jax.config.update("jax_compilation_cache_dir", str(folder))
+    return str(folder)
+
+
 def entry() -> None:
-    """The console script: ``main`` with its exit code.
+    """The console script: ``main`` with its exit code (with the compile cache, see
+    ``enable_compile_cache``).
 
     After an interruption (130) the process ends with ``os._exit``: a ``KeyboardInterrupt``
     that unwound out of a jitted call can leave XLA threads running, and the interpreter's
     shutdown then segfaulted (exit -11). Everything the command writes is written atomically
     before it returns, so skipping the shutdown loses nothing.
     """
+    enable_compile_cache()
     code = main()
     if code == 130:
         sys.stdout.flush()
