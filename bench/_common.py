@@ -303,6 +303,13 @@ PEER_MODULES: dict[str, tuple[str, ...]] = {
 PEER_INSTALL = "pip install -e '.[bench]'"
 
 
+def rank_promotion_for(peer: bool) -> Any:
+    """The ``jax.numpy_rank_promotion`` context to trace a benchmark part in: "allow" for a
+    peer's own code (XLand-MiniGrid, Navix and rejax rely on implicit rank promotion, which
+    jaxgen's tests forbid), the current setting for jaxgen's."""
+    return jax.numpy_rank_promotion("allow" if peer else jax.config.jax_numpy_rank_promotion)
+
+
 def peer_unavailable(name: str) -> str | None:
     """Why the peer ``name`` cannot run, as one line naming the missing module (None: it can).
 

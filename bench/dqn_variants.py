@@ -49,7 +49,7 @@ def parse_variant(text: str) -> tuple[str, dict[str, Any]]:
                 f"variant {name!r}: {item!r} is not FIELD:VALUE with FIELD a DQNConfig field"
                 " or steps_x"
             )
-        if key in ("observation",):
+        if key == "observation":
             changes[key] = value
         elif key == "hidden" or key == "conv_channels":
             changes[key] = tuple(int(v) for v in value.split("-") if v)

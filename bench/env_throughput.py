@@ -104,7 +104,8 @@ class ScanCarry:
 BatchStep = Callable[..., tuple[Any, jax.Array]]
 
 
-def _total(*arrays: jax.Array) -> jax.Array:
+def total(*arrays: jax.Array) -> jax.Array:
+    """The checksum a benchmark step folds into its carry: every array it read, summed."""
     return sum(jnp.sum(a.astype(jnp.float32)) for a in arrays)
 
 
@@ -140,7 +141,7 @@ def jaxgen_batch_step(path: str, env: GridCoverage, batch: int) -> BatchStep:
         if path == "core":
             step = jax.vmap(env.step_core, in_axes=(0, 0, 0, None))
             state, reward, terminated, truncated, _ = step(keys, state, actions, params)
-            return state, _total(reward, terminated, truncated)
+            return state, total(reward, terminated, truncated)
         if path == "full":
             step = jax.vmap(env.step, in_axes=(0, 0, 0, None))
             obs, state, reward, terminated, truncated, _ = step(keys, state, actions, params)
@@ -149,7 +150,7 @@ def jaxgen_batch_step(path: str, env: GridCoverage, batch: int) -> BatchStep:
             obs, state, reward, terminated, truncated, _ = step(keys, state, actions, params, pool)
         else:
             raise ValueError(f"unknown jaxgen path {path!r}, expected one of {JAXGEN_PATHS}")
-        checksum = _total(reward, terminated, truncated, obs.grid, obs.features, obs.action_mask)
+        checksum = total(reward, terminated, truncated, obs.grid, obs.features, obs.action_mask)
         return state, checksum
 
     return batch_step
@@ -186,7 +187,7 @@ def cleaner_batch_step(env: Any, batch: int, num_agents: int) -> BatchStep:
         actions = random_actions(key, (batch, num_agents), 4)
         state, timestep = jax.vmap(env.step)(state, actions)
         obs = timestep.observation
-        checksum = _total(
+        checksum = total(
             timestep.reward,
             timestep.last(),
             obs.grid,

@@ -45,10 +45,11 @@ from bench._common import (
     peer_unavailable,
     print_table,
     random_actions,
+    rank_promotion_for,
     settings_from,
     si,
 )
-from bench.env_throughput import ScanCarry, make_loop, measure
+from bench.env_throughput import ScanCarry, make_loop, measure, total
 from jaxgen.env import AutoReset, make
 
 PACKAGES = ("jaxlib", "xminigrid", "navix", "flax")
@@ -75,11 +76,6 @@ FULL = Settings(batch=4096, repeats=3, min_time=0.5, long_call_s=4.0, pool_size=
 QUICK = dataclasses.replace(FULL, batch=64, repeats=2, min_time=0.05, pool_size=32)
 
 
-def _total(*arrays: jax.Array) -> jax.Array:
-    """The checksum a batch step adds: everything the consumer reads, summed."""
-    return sum(jnp.sum(a.astype(jnp.float32)) for a in arrays)
-
-
 # ---------------------------------------------------------------------- jaxgen
 
 
@@ -99,7 +95,7 @@ def jaxgen_case(key: jax.Array, settings: Settings, observation: str):
         step = jax.vmap(auto.step, in_axes=(0, 0, 0, None, None))
         obs, state, reward, terminated, truncated, _ = step(keys, state, actions, params, pool)
         obs = obs.select(observation)  # what this consumer reads
-        checksum = _total(reward, terminated, truncated, obs.grid, obs.features, obs.map,
+        checksum = total(reward, terminated, truncated, obs.grid, obs.features, obs.map,
                           obs.action_mask)  # fmt: skip
         return state, checksum
 
@@ -126,7 +122,7 @@ def xminigrid_case(key: jax.Array, settings: Settings):
     def batch_step(key, timestep, env_params):
         actions = random_actions(key, (batch,), env.num_actions(env_params))
         timestep = jax.vmap(env.step, in_axes=(None, 0, 0))(env_params, timestep, actions)
-        return timestep, _total(timestep.reward, timestep.last(), timestep.observation)
+        return timestep, total(timestep.reward, timestep.last(), timestep.observation)
 
     carry = ScanCarry(key=jax.random.fold_in(key, 2), state=timestep, checksum=jnp.float32(0))
     return make_loop(batch_step), carry, (env_params,)
@@ -144,7 +140,7 @@ def navix_case(key: jax.Array, settings: Settings):
         actions = random_actions(key, (batch,), num_actions)
         timestep = jax.vmap(env.step)(timestep, actions)
         done = timestep.step_type > 0
-        return timestep, _total(timestep.reward, done, timestep.observation)
+        return timestep, total(timestep.reward, done, timestep.observation)
 
     carry = ScanCarry(key=jax.random.fold_in(key, 2), state=timestep, checksum=jnp.float32(0))
     return make_loop(batch_step), carry, ()
@@ -172,9 +168,7 @@ def run_all(settings: Settings, run: BenchRun) -> list[dict[str, Any]]:
         if missing is not None:
             rows.append({**row, "skipped": missing})
             continue
-        # The peers' own code relies on implicit rank promotion (jaxgen's tests forbid it).
-        promotion = "allow" if path in PEERS else jax.config.jax_numpy_rank_promotion
-        with jax.numpy_rank_promotion(promotion):
+        with rank_promotion_for(peer=path in PEERS):
             loop, carry, constants_ = build(jax.random.key(0))
             row.update(measure(loop, carry, constants_, settings=settings, batch=settings.batch,
                                num_agents=1))  # fmt: skip

@@ -46,9 +46,11 @@ from bench._common import (
     bench_parser,
     peer_unavailable,
     print_table,
+    rank_promotion_for,
     settings_from,
     si,
 )
+from bench.env_throughput import total
 from jaxgen.dqn import DQNConfig, make_train
 from jaxgen.env import make
 from jaxgen.keys import train_key
@@ -85,7 +87,7 @@ def timed(fn, *args) -> tuple[Any, float]:
 def param_checksum(params) -> jax.Array:
     """What each timed run returns: the trained parameters, summed (so XLA cannot drop the
     training as dead code; returning a step counter would let it)."""
-    return sum(jnp.sum(leaf) for leaf in jax.tree.leaves(params))
+    return total(*jax.tree.leaves(params))
 
 
 def run_twice(train, keys) -> dict[str, Any]:
@@ -186,9 +188,7 @@ def main(argv: list[str] | None = None) -> int:
         if name == "rejax DQN" and missing is not None:
             rows.append({"learner": name, "skipped": missing})
             continue
-        # rejax's own code relies on implicit rank promotion (jaxgen's tests forbid it).
-        promotion = "allow" if name == "rejax DQN" else jax.config.jax_numpy_rank_promotion
-        with jax.numpy_rank_promotion(promotion):
+        with rank_promotion_for(peer=name == "rejax DQN"):
             row = build(settings)
         row["env_steps_per_s"] = row["env_steps"] / row["median_run_s"]
         rows.append(row)
