@@ -200,6 +200,36 @@ def test_q_policy_passes_check_policy():
     check_policy(env, q_policy(network, params, epsilon=0.2), grid_map)
 
 
+def test_planner_prior_subtracts_k_times_the_frontier_step_and_nothing_else():
+    env, grid_map = tiny_env()
+    obs, _ = env.reset_to(jax.random.key(0), grid_map, env.default_params)
+    base = QNetwork(env.num_actions, (16,), (), "hints")
+    prior = QNetwork(env.num_actions, (16,), (), "hints", planner_prior=0.5)
+    params = base.init(jax.random.key(1), obs)
+    # No parameters of its own: the same params serve both networks.
+    chex.assert_trees_all_equal_shapes(params, prior.init(jax.random.key(1), obs))
+    frontier_step = np.asarray(obs.features[..., :4])
+    assert set(np.unique(frontier_step)) <= {0.0, 0.5, 1.0} and frontier_step.min() == 0.0
+    np.testing.assert_allclose(
+        np.asarray(prior.apply(params, obs)) - np.asarray(base.apply(params, obs)),
+        -0.5 * frontier_step, atol=1e-6,
+    )  # fmt: skip
+
+
+def test_planner_prior_config_checks_and_separate_policy_factories():
+    assert DQNConfig().planner_prior == 0.0  # off by default
+    with pytest.raises(ValueError, match="planner_prior must be a finite number >= 0"):
+        DQNConfig(planner_prior=-1.0)
+    with pytest.raises(ValueError, match="has no 'hints'"):
+        DQNConfig(planner_prior=1.0, observation="grid")
+    from jaxgen.experiments import methods
+
+    # Regression: the factory cache once ignored the prior and evaluated a prior net without it.
+    net = QNetwork(4, (16,), (), "hints")
+    with_prior = QNetwork(4, (16,), (), "hints", planner_prior=2.0)
+    assert methods.q_factory(net, True) is not methods.q_factory(with_prior, True)
+
+
 def test_vmap_over_seeds_equals_separate_runs_and_seeds_differ():
     env, trainer, init, chunk = tiny_trainer()
     keys = jax.random.split(jax.random.key(3), 2)

@@ -4,6 +4,7 @@
 because every baseline user needs them next to the controllers.
 """
 
+from jaxgen.baselines.oracle import oracle_env, oracle_planner, plan_tours
 from jaxgen.baselines.planning import (
     PlannerState,
     assign_waypoints,
@@ -36,6 +37,9 @@ __all__ = [
     "make_planner",
     "make_rollout",
     "masked_uniform",
+    "oracle_env",
+    "oracle_planner",
+    "plan_tours",
     "random_walk",
     "rollout_keys",
     "split_regions",

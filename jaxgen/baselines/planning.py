@@ -25,6 +25,7 @@ An agent with no target left makes a random allowed move.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
@@ -47,6 +48,9 @@ class PlannerState:
       waypoint_order: the waypoint's place in its agent's visiting order.
       region: the split planner's part of the grid per agent (``split_regions``); shape
         (n, 0) for the other planners.
+      rank: a planned visiting order per agent (``make_planner``'s ``plan``: the oracle's
+        tours): the cell's place in the agent's own tour, ``INF`` for cells of other tours;
+        shape (n, 0) for the planners without a plan.
     """
 
     previous_positions: jax.Array  # (n, 2) int32
@@ -54,6 +58,7 @@ class PlannerState:
     waypoint_agent: jax.Array  # (k,) int32
     waypoint_order: jax.Array  # (k,) int32
     region: jax.Array  # (n, H * W) bool, or (n, 0)
+    rank: jax.Array  # (n, H * W) int32, or (n, 0)
 
 
 def split_regions(positions: jax.Array, height: int, width: int) -> jax.Array:
@@ -186,10 +191,13 @@ def make_planner(
     unstick_prob: float = 0.5,
     name: str | None = None,
     split: bool = False,
+    plan: Callable[[Knowledge], jax.Array] | None = None,
 ) -> Policy:
     """Builds the greedy frontier (``follow_waypoints=False``) or the waypoint follower;
     ``split``: frontier cells of the agent's own part of ``split_regions`` come first (the
-    coordinated ``greedy_split``).
+    coordinated ``greedy_split``); ``plan``: called once at t = 0 with the knowledge, gives
+    int32[n, H * W] visiting ranks (``PlannerState.rank``); the uncovered cells of an agent's own
+    tour come first, lowest rank first (the oracle, ``jaxgen.baselines.oracle``).
 
     (A factory of the nested pure ``init`` / ``act`` over the static env, hence longer than 60
     lines; the BFS helpers it calls are module-level functions.)"""
@@ -202,7 +210,8 @@ def make_planner(
         del key
         agent, order = assign_waypoints(knowledge.positions, knowledge.waypoints)
         region = split_regions(knowledge.positions, h, w) if split else jnp.zeros((n, 0), bool)
-        return PlannerState(knowledge.positions, knowledge.positions, agent, order, region)
+        rank = plan(knowledge) if plan is not None else jnp.zeros((n, 0), jnp.int32)
+        return PlannerState(knowledge.positions, knowledge.positions, agent, order, region, rank)
 
     def waypoint_target(i, fields: _Fields, knowledge: Knowledge, state: PlannerState):
         # Only called when there are waypoints (k > 0).
@@ -223,6 +232,9 @@ def make_planner(
         cost = jax.vmap(_frontier_cost)(fields, frontier)  # (n, H*W)
         if split:  # another agent's part only once the own part has no reachable frontier
             cost = jnp.where(state.region | (cost >= INF), cost, cost + 4 * h * w)
+        if plan is not None:  # the own tour in its order first (ranks < H W), then the nearest
+            own = (state.rank < INF) & (cost < INF)
+            cost = jnp.where(own, state.rank, jnp.where(cost < INF, cost + 4 * h * w, cost))
         if follow_waypoints and knowledge.waypoints.shape[0]:
             wp_cell, has_wp = jax.vmap(waypoint_target, in_axes=(0, 0, None, None))(
                 jnp.arange(n), fields, knowledge, state

@@ -6,7 +6,7 @@ import dataclasses
 import math
 
 from jaxgen._checks import check_int
-from jaxgen.env import canonical_observation
+from jaxgen.env import canonical_observation, observation_parts
 
 
 @dataclasses.dataclass(frozen=True)
@@ -73,6 +73,9 @@ class DQNConfig:
         gamma * Phi(s') - Phi(s) to the reward leaves the optimal policy unchanged (Ng et al.,
         1999) and gives a dense signal between new cells. 0 disables it. Reported returns and
         coverage are always the env's own.
+      planner_prior: weight k of the greedy-planner prior in the Q-network's output,
+        Q = f - k * frontier_step (``jaxgen.dqn.network.QNetwork``); needs ``hints`` in
+        ``observation``. 0 (the default) disables it.
     """
 
     num_envs: int = 256
@@ -100,6 +103,7 @@ class DQNConfig:
     observation: str = "hints"
     double: bool = True
     centre_grid: bool = True
+    planner_prior: float = 0.0
 
     def __post_init__(self) -> None:
         """Checks every field (longer than 60 lines: one flat check per field)."""
@@ -128,6 +132,10 @@ class DQNConfig:
             raise ValueError(f"max_grad_norm must be > 0, got {self.max_grad_norm!r}")
         if not (self.shaping >= 0 and math.isfinite(self.shaping)):
             raise ValueError(f"shaping must be a finite number >= 0, got {self.shaping!r}")
+        if not (self.planner_prior >= 0 and math.isfinite(self.planner_prior)):
+            raise ValueError(
+                f"planner_prior must be a finite number >= 0, got {self.planner_prior!r}"
+            )
         if self.huber_delta <= 0:
             raise ValueError(f"huber_delta must be > 0, got {self.huber_delta!r}")
         for name in ("epsilon_start", "epsilon_end"):
@@ -158,6 +166,11 @@ class DQNConfig:
                 f"hidden must be a non-empty tuple of widths >= 1, got {self.hidden!r}"
             )
         object.__setattr__(self, "observation", canonical_observation(self.observation))
+        if self.planner_prior and "hints" not in observation_parts(self.observation):
+            raise ValueError(
+                f"planner_prior={self.planner_prior} reads the hints' frontier features, but"
+                f" observation={self.observation!r} has no 'hints'"
+            )
         for name in ("double", "centre_grid"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")

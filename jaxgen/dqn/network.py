@@ -40,6 +40,15 @@ class QNetwork(nn.Module):
       observation: what the network reads (``"grid"``, ``"window"``, ``"hints"`` or a sum such
         as ``"grid+hints"``; see the module docstring).
       centre_grid: re-centre the knowledge map on the agent first (see the module docstring).
+      planner_prior: weight k of a fixed greedy-planner prior added to the output:
+        Q(s, a) = f(s, a) - k * frontier_step(a), with ``frontier_step`` the hints' first four
+        features (0 for a move on a shortest known path to the nearest cell the agent does not
+        know to be covered, 0.5 one step longer, 1 otherwise). The prior has no parameters and
+        reads the agent's own observation; TD learning trains f around it, so the Q-values it
+        converges to are the same, but wherever f has not learned to tell the moves apart (the
+        late-episode states whose nearest uncovered cell is far, where gamma**distance makes the
+        moves' true Q-values nearly equal) the policy breaks the tie towards the greedy
+        planner's move. 0 (the default) adds nothing. Needs ``hints`` in ``observation``.
     """
 
     num_actions: int
@@ -47,6 +56,7 @@ class QNetwork(nn.Module):
     conv_channels: Sequence[int] = ()
     observation: str = "hints"
     centre_grid: bool = True
+    planner_prior: float = 0.0
 
     @nn.compact
     def __call__(self, obs: Observation) -> jax.Array:
@@ -67,18 +77,23 @@ class QNetwork(nn.Module):
         x = jnp.concatenate(inputs, axis=-1) if len(inputs) > 1 else inputs[0]
         for width in self.hidden:
             x = nn.relu(nn.Dense(width)(x))
-        q = nn.Dense(self.num_actions)(x)
-        return q.reshape((*lead, self.num_actions))
+        q = nn.Dense(self.num_actions)(x).reshape((*lead, self.num_actions))
+        if self.planner_prior:
+            first = constants.FEATURES.index("frontier_up")  # then down, left, right
+            frontier_step = obs.features[..., first : first + self.num_actions]
+            q = q - self.planner_prior * frontier_step.astype(q.dtype)
+        return q
 
 
 def q_network(config: Any, num_actions: int = constants.NUM_ACTIONS) -> QNetwork:
-    """The Q-network a ``DQNConfig`` describes (widths, conv torso, observation, centring)."""
+    """The Q-network a ``DQNConfig`` describes (widths, conv torso, observation, centring, prior)."""
     return QNetwork(
         num_actions,
         tuple(config.hidden),
         tuple(config.conv_channels),
         config.observation,
         config.centre_grid,
+        config.planner_prior,
     )
 
 

@@ -30,7 +30,15 @@ import jax
 import numpy as np
 
 from jaxgen._checks import check_choice, check_float, check_int, is_int
-from jaxgen.baselines import Policy, greedy_frontier, greedy_split, random_walk, waypoint_follower
+from jaxgen.baselines import (
+    Policy,
+    greedy_frontier,
+    greedy_split,
+    oracle_env,
+    oracle_planner,
+    random_walk,
+    waypoint_follower,
+)
 from jaxgen.env import EnvParams, GridCoverage, GridMap
 from jaxgen.evaluate import DEFAULT_HELDOUT, cached_map_set, family_generator, make_map_set
 from jaxgen.evaluate.mapsets import DEFAULT_CACHE_DIR
@@ -187,6 +195,15 @@ def controllers(height: int, width: int, num_agents: int, knowledge: str) -> tup
 def split_planner(env: GridCoverage) -> Policy:
     """The coordinated ``greedy_split`` planner of ``env`` (one object per env: one compile)."""
     return greedy_split(env)
+
+
+@functools.lru_cache(maxsize=32)
+def oracle(height: int, width: int, num_agents: int) -> tuple[GridCoverage, Policy]:
+    """(oracle env, oracle planner): the centralised planner that knows the whole map at t = 0
+    (``jaxgen.baselines.oracle_planner``), in an env that differs from the others' only in what
+    the agents know."""
+    env = oracle_env(GridCoverage(height, width, num_agents))
+    return env, oracle_planner(env)
 
 
 @functools.lru_cache(maxsize=32)

@@ -14,6 +14,8 @@ metadata every result carries); the study loops (``jaxgen.experiments.baselines`
   * ``greedy``: greedy nearest-frontier with the agents' own knowledge.
   * ``greedy_split``: the coordinated greedy: each agent prefers frontier cells of its own part
     of a balanced split of the grid made at t = 0 from the start positions and the grid size.
+  * ``oracle``: the upper reference, NOT an online method: a centralised planner that knows
+    the whole map at t = 0 (``oracle_row``; labelled as using more information).
   * ``lower_bound``: the makespan lower bound LB of each map (rows explained below).
 
 The lower-bound rows. LB is not a controller, so "coverage 100% by definition" would be a
@@ -49,7 +51,7 @@ from jaxgen.evaluate import (
     evaluate_seeds,
     summarize,
 )
-from jaxgen.experiments.family import controllers, follower, split_planner, waypoints_for
+from jaxgen.experiments.family import controllers, follower, oracle, split_planner, waypoints_for
 from jaxgen.ga import init_individual
 from jaxgen.keys import eval_key
 
@@ -139,6 +141,19 @@ def uniform_waypoints(key: jax.Array, num_maps: int, num_waypoints: int, height:
 def greedy_split(ev: Evaluation) -> EvalResult:
     env, _, _ = controllers(*ev.shape, ev.num_agents, ev.knowledge)
     return ev.run(env, split_planner(env), "greedy_split")
+
+
+ORACLE_INFORMATION = (
+    "MORE INFORMATION than any online method: the whole map and every agent's position from"
+    " t = 0, one centralised plan for the team (an upper reference, not a competitor)"
+)
+
+
+def oracle_row(ev: Evaluation) -> EvalResult:
+    """The oracle: a centralised nearest-neighbour team planner that knows the whole map at t = 0
+    (``jaxgen.baselines.oracle_planner``), on the same maps, starts and collision rule."""
+    env, policy = oracle(*ev.shape, ev.num_agents)
+    return ev.run(env, policy, "oracle", information=ORACLE_INFORMATION)
 
 
 def random_waypoints(ev: Evaluation, num_waypoints: int | None = None) -> EvalResult:
@@ -277,6 +292,7 @@ def q_factory(net: QNetwork, mask_actions: bool) -> Callable:
         tuple(net.conv_channels),
         net.observation,
         net.centre_grid,
+        net.planner_prior,
         mask_actions,
     )
     if key not in _FACTORIES:

@@ -1,0 +1,169 @@
+"""The oracle (a centralised planner that knows the whole map): its plan and its runs."""
+
+import functools
+import itertools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxgen.baselines import greedy_frontier, make_rollout, oracle_env, oracle_planner, plan_tours
+from jaxgen.baselines.oracle import (
+    INF,
+    distance_matrix,
+    nearest_neighbour_path,
+    split_path,
+    two_opt,
+)
+from jaxgen.env import FixedMaps, GridCoverage, from_ascii, grid
+
+ROOM_WITH_PILLAR = """
+.......
+.......
+..###..
+..###..
+.......
+S......
+"""
+
+MAZE_LIKE = """
+.#.......
+.#.#####.
+.#.#...#.
+...#.#.#.
+####.#.#.
+S....#...
+"""
+
+
+def _path_cost(dist, path):
+    cells = [int(c) for c in path if c >= 0]
+    return sum(int(dist[a, b]) for a, b in itertools.pairwise(cells)), cells
+
+
+@functools.cache
+def _map_and_dist(text):
+    grid_map = from_ascii(text)
+    passable = ~grid_map.obstacles
+    return grid_map, passable, np.asarray(distance_matrix(passable))
+
+
+@pytest.mark.parametrize("text", [ROOM_WITH_PILLAR, MAZE_LIKE])
+def test_distance_matrix_rows_are_bfs_fields(text):
+    grid_map, passable, dist = _map_and_dist(text)
+    h, w = passable.shape
+    for cell in (0, w + 1, h * w - 1):
+        source = jnp.zeros((h * w,), bool).at[cell].set(True).reshape(h, w)
+        np.testing.assert_array_equal(
+            dist[cell], np.asarray(grid.distance_field(passable, source)).reshape(-1)
+        )
+    free = np.flatnonzero(np.asarray(passable).reshape(-1))
+    between_free = dist[np.ix_(free, free)]
+    np.testing.assert_array_equal(between_free, between_free.T)  # 4-neighbour moves: symmetric
+
+
+@pytest.mark.parametrize("text", [ROOM_WITH_PILLAR, MAZE_LIKE])
+def test_two_opt_keeps_the_cells_and_never_lengthens_the_path(text):
+    grid_map, passable, dist = _map_and_dist(text)
+    h, w = passable.shape
+    start = jnp.int32((h - 1) * w)  # the bottom-left S
+    valid = jnp.asarray(passable).reshape(-1)
+    nn = np.asarray(nearest_neighbour_path(jnp.asarray(dist), valid, start))
+    opt = np.asarray(two_opt(jnp.asarray(dist), jnp.asarray(nn)))
+    nn_cost, nn_cells = _path_cost(dist, nn)
+    opt_cost, opt_cells = _path_cost(dist, opt)
+    assert nn_cells[0] == opt_cells[0] == int(start)  # the start stays first
+    assert sorted(nn_cells) == sorted(opt_cells) == sorted(np.flatnonzero(valid).tolist())
+    assert opt_cost <= nn_cost
+
+
+def test_two_opt_undoes_a_crossing():
+    # Cells on a line 0..4 visited as 0, 3, 2, 1, 4 (cost 3 + 1 + 1 + 3 = 8): one reversal gives
+    # the straight path 0..4 (cost 4).
+    line = np.abs(np.arange(5)[:, None] - np.arange(5)[None, :]).astype(np.int32)
+    path = jnp.asarray([0, 3, 2, 1, 4, -1], jnp.int32)
+    out = np.asarray(two_opt(jnp.asarray(line), path))
+    assert out.tolist() == [0, 1, 2, 3, 4, -1]
+
+
+@pytest.mark.parametrize("num_parts", [1, 2, 3])
+def test_split_path_makes_at_most_n_consecutive_parts_minimising_the_largest(num_parts):
+    line = np.abs(np.arange(7)[:, None] - np.arange(7)[None, :]).astype(np.int32)
+    path = jnp.asarray([0, 1, 2, 3, 4, 5, 6, -1], jnp.int32)
+    part = np.asarray(split_path(jnp.asarray(line), path, num_parts))
+    assert part[0] == -1 and part[-1] == -1  # the start and the padding belong to no part
+    labels = part[1:-1]
+    assert labels[0] == 0 and np.all(np.diff(labels) >= 0) and labels.max() < num_parts
+
+    def largest(labels):  # max over parts of (start -> first cell) + length along the path
+        cost = []
+        for p in np.unique(labels):
+            cells = np.flatnonzero(labels == p) + 1
+            cost.append(int(cells[0]) + int(cells[-1] - cells[0]))
+        return max(cost)
+
+    # Brute force over every cut into <= n consecutive parts of the 6 cells.
+    best = min(
+        largest(np.searchsorted(np.asarray(cuts), np.arange(6), side="right"))
+        for k in range(num_parts)
+        for cuts in itertools.combinations(range(1, 6), k)
+    )
+    assert largest(labels) == best
+
+
+@functools.cache
+def _oracle_run(text, num_agents, steps=120):
+    grid_map = from_ascii(text)
+    grid_map = grid_map.replace(starts=jnp.zeros_like(grid_map.starts))
+    h, w = grid_map.obstacles.shape
+    base = GridCoverage(h, w, num_agents, map_generator=FixedMaps(grid_map))
+    env = oracle_env(base)
+    rollouts = {
+        "oracle": jax.jit(make_rollout(env, oracle_planner(env), steps)),
+        "greedy": jax.jit(make_rollout(base, greedy_frontier(base), steps)),
+    }
+    return env, base, grid_map, rollouts
+
+
+@pytest.mark.parametrize("num_agents", [1, 2, 3])
+@pytest.mark.parametrize("text", [ROOM_WITH_PILLAR, MAZE_LIKE])
+def test_every_coverable_cell_is_in_exactly_one_tour(text, num_agents):
+    env, _, grid_map, _ = _oracle_run(text, num_agents)
+    _, state = env.reset_to(jax.random.key(0), grid_map, env.default_params)
+    knowledge = env.agent_knowledge(state)
+    assert bool(jnp.all(knowledge.seen))  # the oracle env: the whole map from t = 0
+    rank = np.asarray(plan_tours(knowledge))  # (n, H W)
+    in_tour = rank < INF
+    free = ~np.asarray(grid_map.obstacles).reshape(-1)
+    start = int(state.positions[0, 0]) * env.width + int(state.positions[0, 1])
+    expected = free.copy()
+    expected[start] = False  # agent 0 stands on the path's first cell
+    np.testing.assert_array_equal(in_tour.sum(axis=0), expected.astype(int))
+    for r in rank:  # each tour's ranks are distinct
+        ranks = r[r < INF]
+        assert len(set(ranks.tolist())) == ranks.size
+
+
+@pytest.mark.parametrize("num_agents", [1, 2])
+@pytest.mark.parametrize("text", [ROOM_WITH_PILLAR, MAZE_LIKE])
+def test_oracle_covers_everything_and_no_slower_than_greedy_here(text, num_agents):
+    env, base, grid_map, rollouts = _oracle_run(text, num_agents)
+    for seed in range(2):
+        steps = {}
+        for name, rollout in rollouts.items():
+            e = env if name == "oracle" else base
+            _, final, trace = rollout(jax.random.key(seed), grid_map, e.default_params)
+            full = np.flatnonzero(np.asarray(trace.coverage) >= 1.0)
+            assert full.size, (name, seed)
+            steps[name] = int(full[0]) + 1
+        assert steps["oracle"] <= steps["greedy"], (text, num_agents, seed, steps)
+
+
+def test_oracle_planner_refuses_an_online_env():
+    env = GridCoverage(6, 7, 2)
+    with pytest.raises(ValueError, match="oracle_env"):
+        oracle_planner(env)
+    shared_but_blind = GridCoverage(6, 7, 2, knowledge="shared")
+    with pytest.raises(ValueError, match="view_radius"):
+        oracle_planner(shared_but_blind)
