@@ -167,3 +167,22 @@ def test_oracle_planner_refuses_an_online_env():
     shared_but_blind = GridCoverage(6, 7, 2, knowledge="shared")
     with pytest.raises(ValueError, match="view_radius"):
         oracle_planner(shared_but_blind)
+
+
+def test_oracle_bench_quick_writes_its_table(tmp_path):
+    import json
+
+    from bench import oracle as oracle_bench
+
+    out = tmp_path / "oracle.json"
+    assert oracle_bench.main(["--quick", "--agents", "2", "--maps", "4", "--out", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    assert doc["benchmark"] == "oracle" and doc["stream"] == "validation"
+    assert "MORE INFORMATION" in doc["oracle_information"]
+    (row,) = doc["rows"]
+    assert row["num_agents"] == 2 and row["of"] == 4 and 0 <= row["common_maps"] <= 4
+    assert set(row["methods"]) == {"greedy", "greedy_split", "oracle"}
+    for name, m in row["methods"].items():
+        assert 0.0 <= m["coverage_T100"] <= 100.0 and 0.0 <= m["finished_T200"] <= 1.0, name
+        if row["common_maps"]:
+            assert m["makespan_over_lb_common"] >= 1.0, name  # LB is a lower bound

@@ -28,6 +28,7 @@ BENCHES = (
     "grid_peers",
     "rejax_peer",
     "dqn_variants",
+    "oracle",
 )
 
 
