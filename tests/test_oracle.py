@@ -136,10 +136,13 @@ def test_every_coverable_cell_is_in_exactly_one_tour(text, num_agents):
     rank = np.asarray(plan_tours(knowledge))  # (n, H W)
     in_tour = rank < INF
     free = ~np.asarray(grid_map.obstacles).reshape(-1)
-    start = int(state.positions[0, 0]) * env.width + int(state.positions[0, 1])
-    expected = free.copy()
-    expected[start] = False  # agent 0 stands on the path's first cell
-    np.testing.assert_array_equal(in_tour.sum(axis=0), expected.astype(int))
+    starts = np.asarray(state.positions[:, 0] * env.width + state.positions[:, 1])
+    count = in_tour.sum(axis=0)
+    # Every free cell no agent stands on is in exactly one tour; start cells (covered at t = 0)
+    # in at most one; obstacles in none.
+    others = free.copy()
+    others[starts] = False
+    assert np.all(count[others] == 1) and np.all(count[starts] <= 1) and np.all(count[~free] == 0)
     for r in rank:  # each tour's ranks are distinct
         ranks = r[r < INF]
         assert len(set(ranks.tolist())) == ranks.size

@@ -17,7 +17,10 @@ The plan (``plan_tours``, once at t = 0, an mTSP heuristic on BFS distances):
    to the segment's first cell + the segment's length): a binary search on that makespan with a
    greedy cut (the segments are in path order; agent i takes segment i);
 4. each agent's segment re-ordered as its own nearest-neighbour + 2-opt path from the agent's
-   own start cell.
+   own start cell;
+5. a second candidate: n routes grown at once (``parallel_nearest_neighbour``: the agent whose
+   route would end earliest takes its nearest free cell), re-ordered the same way; the plan
+   whose longest route is shorter is kept.
 
 Execution (``make_planner``'s ``plan``): each agent heads for the lowest-ranked cell of its own
 segment that is not covered yet (cells covered on the way are skipped), through shortest paths
@@ -158,33 +161,74 @@ def split_path(dist: jax.Array, path: jax.Array, num_parts: int) -> jax.Array:
     return cut(low)[1]
 
 
+def parallel_nearest_neighbour(dist: jax.Array, valid: jax.Array, starts: jax.Array) -> jax.Array:
+    """int32[C]: the agent (0..n-1) each valid cell is given to, -1 for the others.
+
+    n routes grow at once from the agents' ``starts``: repeatedly the agent whose route would
+    end earliest after its nearest unassigned cell takes that cell (a min-max greedy)."""
+    c, n = dist.shape[0], starts.shape[0]
+
+    def give(_, carry):
+        taken, current, cost, owner = carry
+        d = jnp.where((taken | ~valid)[None, :], INF, dist[current])  # (n, C)
+        nearest, gap = jnp.argmin(d, axis=1), jnp.min(d, axis=1)
+        finish = jnp.where(gap < INF, cost + gap, INF)
+        a = jnp.argmin(finish)
+        ok, cell = finish[a] < INF, nearest[a]
+        return (
+            taken.at[cell].set(taken[cell] | ok),
+            current.at[a].set(jnp.where(ok, cell, current[a])),
+            cost.at[a].set(jnp.where(ok, finish[a], cost[a])),
+            owner.at[cell].set(jnp.where(ok, a, owner[cell])),
+        )
+
+    taken = jnp.zeros((c,), bool).at[starts].set(True)
+    init = (taken, starts, jnp.zeros((n,), jnp.int32), jnp.full((c,), -1, jnp.int32))
+    return jax.lax.fori_loop(0, c, give, init)[3]
+
+
+def _ranks(dist: jax.Array, own: jax.Array, starts: jax.Array, max_passes: int):
+    """(int32[n, C] ranks, int32[n] planned route lengths): each agent's cells ordered as a
+    nearest-neighbour + 2-opt path from its own start."""
+
+    def route(cells, first):
+        path = two_opt(dist, nearest_neighbour_path(dist, cells, first), max_passes)
+        real = path >= 0
+        safe = jnp.maximum(path, 0)
+        length = jnp.sum(jnp.where(real[1:], dist[safe[:-1], safe[1:]], 0))
+        order = jnp.arange(path.shape[0], dtype=jnp.int32)
+        rank = jnp.full((dist.shape[0],), INF, jnp.int32).at[safe].min(jnp.where(real, order, INF))
+        return jnp.where(cells, rank, INF), length
+
+    return jax.vmap(route)(own, starts)
+
+
 def plan_tours(knowledge: Knowledge, max_passes: int = MAX_PASSES) -> jax.Array:
     """int32[n, H W]: each cell's rank in its agent's tour (``INF`` outside it), from the team's
-    knowledge at t = 0 (in ``oracle_env`` that is the whole map)."""
+    knowledge at t = 0 (in ``oracle_env`` that is the whole map).
+
+    Two candidate plans, the one with the shorter longest route is kept: (a) one
+    nearest-neighbour + 2-opt path from agent 0's start, cut by ``split_path``; (b) the parts of
+    ``parallel_nearest_neighbour``. In both, each agent's part is then re-ordered from its own
+    start (``_ranks``)."""
     n, h, w = knowledge.seen.shape
     passable = ~knowledge.known_obstacle[0]
     dist = distance_matrix(passable)
     positions = knowledge.positions
-    start = (positions[0, 0] * w + positions[0, 1]).astype(jnp.int32)
-    valid = (dist[start] < INF) & passable.reshape(-1)
-    path = two_opt(dist, nearest_neighbour_path(dist, valid, start), max_passes)
+    starts = (positions[:, 0] * w + positions[:, 1]).astype(jnp.int32)
+    valid = (dist[starts[0]] < INF) & passable.reshape(-1)
+    path = two_opt(dist, nearest_neighbour_path(dist, valid, starts[0]), max_passes)
     part = split_path(dist, path, n)
-    cells = jnp.maximum(path, 0)
-    own = (
+    agents = jnp.arange(n)[:, None]
+    own_split = (
         jnp.zeros((n, h * w), bool)
-        .at[jnp.arange(n)[:, None], cells[None, :]]
-        .max((part[None, :] == jnp.arange(n)[:, None]) & (path >= 0)[None, :])
+        .at[agents, jnp.maximum(path, 0)[None, :]]
+        .max((part[None, :] == agents) & (path >= 0)[None, :])
     )  # (n, H W): the cells of each agent's part
-
-    def reorder(valid, position):  # the agent's own path through its part, from its start
-        first = (position[0] * w + position[1]).astype(jnp.int32)
-        own_path = two_opt(dist, nearest_neighbour_path(dist, valid, first), max_passes)
-        order = jnp.arange(own_path.shape[0], dtype=jnp.int32)
-        ranks = jnp.full((h * w,), INF, jnp.int32)
-        return ranks.at[jnp.maximum(own_path, 0)].min(jnp.where(own_path >= 0, order, INF))
-
-    rank = jax.vmap(reorder)(own, positions)
-    return jnp.where(own, rank, INF)
+    own_parallel = parallel_nearest_neighbour(dist, valid, starts)[None, :] == agents
+    rank_a, length_a = _ranks(dist, own_split, starts, max_passes)
+    rank_b, length_b = _ranks(dist, own_parallel, starts, max_passes)
+    return jnp.where(jnp.max(length_b) < jnp.max(length_a), rank_b, rank_a)
 
 
 def oracle_planner(env: GridCoverage, unstick_prob: float = 0.5) -> Policy:
