@@ -189,3 +189,20 @@ def test_oracle_bench_quick_writes_its_table(tmp_path):
         assert 0.0 <= m["coverage_T100"] <= 100.0 and 0.0 <= m["finished_T200"] <= 1.0, name
         if row["common_maps"]:
             assert m["makespan_over_lb_common"] >= 1.0, name  # LB is a lower bound
+
+
+def test_hint_followers_bench_quick(tmp_path):
+    import json
+
+    from bench import hint_followers
+
+    out = tmp_path / "hf.json"
+    assert hint_followers.main(["--quick", "--maps", "4", "--out", str(out)]) == 0
+    rows = json.loads(out.read_text())["rows"]
+    assert [r["policy"] for r in rows] == [
+        "greedy_frontier", "hint_order", "hint_reverse", "hint_random",
+    ]  # fmt: skip
+    assert rows[0]["minus_greedy"] == 0.0 and rows[0]["ci"] == [0.0, 0.0]
+    for r in rows:
+        assert 0.0 < r["coverage_T100"] <= 100.0
+        assert r["ci"][0] <= r["minus_greedy"] <= r["ci"][1]

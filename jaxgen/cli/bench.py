@@ -29,6 +29,7 @@ BENCHES = (
     "rejax_peer",
     "dqn_variants",
     "oracle",
+    "hint_followers",
 )
 
 
