@@ -197,8 +197,9 @@ def test_hint_followers_bench_quick(tmp_path):
     from bench import hint_followers
 
     out = tmp_path / "hf.json"
-    assert hint_followers.main(["--quick", "--maps", "4", "--out", str(out)]) == 0
-    rows = json.loads(out.read_text())["rows"]
+    assert hint_followers.main(["--quick", "--maps", "4", "--ddqn", "--out", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    rows = doc["rows"]
     assert [r["policy"] for r in rows] == [
         "greedy_frontier", "hint_order", "hint_reverse", "hint_random",
     ]  # fmt: skip
@@ -206,3 +207,7 @@ def test_hint_followers_bench_quick(tmp_path):
     for r in rows:
         assert 0.0 < r["coverage_T100"] <= 100.0
         assert r["ci"][0] <= r["minus_greedy"] <= r["ci"][1]
+    (ddqn,) = doc["ddqn"]
+    assert ddqn["maps_traced"] == 4 and 0.0 <= ddqn["on_path_share"] <= 1.0
+    steps = [b["steps"] for b in ddqn["by_distance"]]
+    assert sum(steps) > 0 and all(s >= 0 for s in steps)
