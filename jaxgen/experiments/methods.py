@@ -150,8 +150,8 @@ ORACLE_INFORMATION = (
 
 
 def oracle_row(ev: Evaluation) -> EvalResult:
-    """The oracle: a centralised nearest-neighbour team planner that knows the whole map at t = 0
-    (``jaxgen.baselines.oracle_planner``), on the same maps, starts and collision rule."""
+    """The oracle: a centralised team planner (mTSP tours planned at t = 0) that knows the whole
+    map (``jaxgen.baselines.oracle_planner``), on the same maps, starts and collision rule."""
     env, policy = oracle(*ev.shape, ev.num_agents)
     return ev.run(env, policy, "oracle", information=ORACLE_INFORMATION)
 
