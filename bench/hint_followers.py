@@ -42,7 +42,6 @@ from jaxgen.experiments import MapFamily, ReproduceConfig, methods
 from jaxgen.experiments.family import controllers
 from jaxgen.keys import eval_key
 
-FIRST = constants.FEATURES.index("frontier_up")
 ORDER = jnp.arange(constants.NUM_ACTIONS, dtype=jnp.float32)
 
 
@@ -55,7 +54,7 @@ def hint_follower(name: str, tiebreak: str) -> Policy:
 
     def act(key, knowledge, obs, state):
         del knowledge
-        step = obs.features[..., FIRST : FIRST + constants.NUM_ACTIONS]  # (n, 4) in {0, .5, 1}
+        step = obs.features[..., constants.FRONTIER_STEP]  # (n, 4) in {0, .5, 1}
         if tiebreak == "order":
             tie = jnp.broadcast_to(ORDER * 1e-3, step.shape)
         elif tiebreak == "reverse":
@@ -96,10 +95,10 @@ def ddqn_agreement(env, family, maps, sha, n, quick: bool) -> dict[str, Any]:
     def moves(state):
         obs = env.observe(state, family.params)
         q = jnp.where(obs.action_mask, net.apply(params, obs), -jnp.inf)
-        step = obs.features[..., FIRST : FIRST + constants.NUM_ACTIONS]
+        step = obs.features[..., constants.FRONTIER_STEP]
         chosen = jnp.take_along_axis(step, jnp.argmax(q, -1)[..., None], -1)[..., 0]
         shortest = jnp.any((step == 0) & obs.action_mask, axis=-1)
-        dist = obs.features[..., constants.FEATURES.index("frontier_distance")]
+        dist = obs.features[..., constants.FRONTIER_DISTANCE]
         return chosen == 0, shortest, jnp.round(dist * (env.height + env.width))  # (best + 1)
 
     on_path, shortest, dist = jax.jit(jax.vmap(jax.vmap(moves)))(states)

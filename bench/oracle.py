@@ -1,7 +1,7 @@
 """The oracle row: how close to the makespan lower bound can a team get that knows the whole map?
 
-The oracle (``jaxgen.baselines.oracle_planner``) is a centralised nearest-neighbour team planner
-that knows the whole map and every agent's position from t = 0: it uses MORE INFORMATION than
+The oracle (``jaxgen.baselines.oracle_planner``) is a centralised team planner (mTSP tours
+planned at t = 0) that knows the whole map and every agent's position from t = 0: it uses MORE INFORMATION than
 any online method, and is an upper reference, not a competitor. It runs on the same maps, start
 cells, per-map keys and collision rule as the online planners beside it (``greedy``: each agent
 on its own knowledge; ``greedy_split``: the coordinated split). Per n:
@@ -30,7 +30,6 @@ from jaxgen.evaluate import EvalResult
 from jaxgen.experiments import MapFamily, methods
 
 BUDGETS = ("T100", "tight", "T200")
-ROWS = ("greedy", "greedy_split", "oracle")
 
 
 def evaluate_at(ev: methods.Evaluation) -> dict[str, EvalResult]:
@@ -69,10 +68,9 @@ def main(argv: list[str] | None = None) -> int:
     family = MapFamily()
     stream = family.validation if args.stream == "validation" else family.heldout
     maps, meta, sha = stream(num_maps)
-    params = family.params
     rows = []
     for n in run.track(agents, lambda n: f"n={n}: greedy, greedy_split, oracle"):
-        ev = methods.Evaluation(maps, sha, params, n, "private", 0, BUDGETS,
+        ev = methods.Evaluation(maps, sha, family.params, n, "private", 0, BUDGETS,
                                 {"study": "oracle", "stream": args.stream})  # fmt: skip
         rows.append(summarize_n(n, evaluate_at(ev)))
 

@@ -8,6 +8,25 @@ jax.config.update("jax_numpy_rank_promotion", "raise")
 
 from jaxgen.env import FixedMaps, GridCoverage, from_ascii  # noqa: E402
 
+# Hand-built maps shared by the planner tests (test_baselines, test_oracle).
+ROOM_WITH_PILLAR = """
+.......
+.......
+..###..
+..###..
+.......
+S......
+"""
+
+MAZE_LIKE = """
+.#.......
+.#.#####.
+.#.#...#.
+...#.#.#.
+####.#.#.
+S....#...
+"""
+
 
 def ascii_env(text: str, num_agents: int, **kwargs):
     """(env, map) for a hand-built ASCII map."""

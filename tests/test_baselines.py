@@ -6,6 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import MAZE_LIKE, ROOM_WITH_PILLAR
 
 from jaxgen.baselines import (
     assign_waypoints,
@@ -21,30 +22,12 @@ CORRIDOR = """
 S........
 """
 
-ROOM_WITH_PILLAR = """
-.......
-.......
-..###..
-..###..
-.......
-S......
-"""
-
 # Two rooms joined at the bottom-left: agents must split to finish quickly.
 SPLIT = """
 .....#.....
 .....#.....
 .....#.....
 SS.........
-"""
-
-MAZE_LIKE = """
-.#.......
-.#.#####.
-.#.#...#.
-...#.#.#.
-####.#.#.
-S....#...
 """
 
 

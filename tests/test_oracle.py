@@ -7,6 +7,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import MAZE_LIKE, ROOM_WITH_PILLAR
 
 from jaxgen.baselines import greedy_frontier, make_rollout, oracle_env, oracle_planner, plan_tours
 from jaxgen.baselines.oracle import (
@@ -17,24 +18,6 @@ from jaxgen.baselines.oracle import (
     two_opt,
 )
 from jaxgen.env import FixedMaps, GridCoverage, from_ascii, grid
-
-ROOM_WITH_PILLAR = """
-.......
-.......
-..###..
-..###..
-.......
-S......
-"""
-
-MAZE_LIKE = """
-.#.......
-.#.#####.
-.#.#...#.
-...#.#.#.
-####.#.#.
-S....#...
-"""
 
 
 def _path_cost(dist, path):

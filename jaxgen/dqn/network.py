@@ -79,8 +79,7 @@ class QNetwork(nn.Module):
             x = nn.relu(nn.Dense(width)(x))
         q = nn.Dense(self.num_actions)(x).reshape((*lead, self.num_actions))
         if self.planner_prior:
-            first = constants.FEATURES.index("frontier_up")  # then down, left, right
-            frontier_step = obs.features[..., first : first + self.num_actions]
+            frontier_step = obs.features[..., constants.FRONTIER_STEP]
             q = q - self.planner_prior * frontier_step.astype(q.dtype)
         return q
 

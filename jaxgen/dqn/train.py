@@ -35,8 +35,6 @@ from jaxgen.env import (
 )
 from jaxgen.policy import masked_uniform
 
-FRONTIER_DISTANCE = constants.FEATURES.index("frontier_distance")
-
 
 @struct.dataclass
 class Transition:
@@ -182,12 +180,12 @@ def make_train(
         if config.shaping > 0:  # potential-based: gamma * Phi(s') - Phi(s), Phi = -c * distance
             phi = (
                 -config.shaping
-                * runner.obs.features[..., FRONTIER_DISTANCE]
+                * runner.obs.features[..., constants.FRONTIER_DISTANCE]
                 * (env.height + env.width)
             )
             phi_next = (
                 -config.shaping
-                * final_obs.features[..., FRONTIER_DISTANCE]
+                * final_obs.features[..., constants.FRONTIER_DISTANCE]
                 * (env.height + env.width)
             )
             shaped = reward + discount[:, None] * phi_next - phi

@@ -60,6 +60,9 @@ FEATURES = (
     "known_covered_fraction",  # cells known covered / cells not known to be obstacles
 )
 NUM_FEATURES = len(FEATURES)
+# The per-move frontier features (up, down, left, right) and the nearest-frontier distance.
+FRONTIER_STEP = slice(FEATURES.index("frontier_up"), FEATURES.index("frontier_right") + 1)
+FRONTIER_DISTANCE = FEATURES.index("frontier_distance")
 
 KNOWLEDGE_MODES = ("private", "shared")
 START_MODES = ("corner", "random")
