@@ -10,7 +10,11 @@ what that choice costs, with no learning involved:
   greedy          ``jaxgen.baselines.greedy_frontier`` (the classical row of Table 1);
   hint_order      the first move (up, down, left, right) with frontier_step 0;
   hint_reverse    the last such move (the opposite fixed order);
-  hint_random     a uniformly random such move (each step independently).
+  hint_random     a uniformly random such move (each step independently);
+  target_order    the first move with ``Observation.target`` 0 (the observation part ``target``:
+                  a shortest-path move towards greedy's own target cell, other agents ignored).
+                  At n = 1 this is greedy's move (``tests/test_env_knowledge.py``), so its row
+                  checks that the target features carry the commitment the hints lack.
 
 All are masked to allowed moves and evaluated on the same validation maps with the same keys
 (coverage at T = 100, mean over maps, and paired against greedy per map: bootstrap over maps).
@@ -45,8 +49,9 @@ from jaxgen.keys import eval_key
 ORDER = jnp.arange(constants.NUM_ACTIONS, dtype=jnp.float32)
 
 
-def hint_follower(name: str, tiebreak: str) -> Policy:
-    """Takes a masked move with the smallest frontier_step; ties by ``tiebreak``."""
+def hint_follower(name: str, tiebreak: str, target: bool = False) -> Policy:
+    """Takes a masked move with the smallest frontier_step (``target``: the smallest
+    ``Observation.target``); ties by ``tiebreak``."""
 
     def init(key, knowledge):
         del key, knowledge
@@ -54,7 +59,7 @@ def hint_follower(name: str, tiebreak: str) -> Policy:
 
     def act(key, knowledge, obs, state):
         del knowledge
-        step = obs.features[..., constants.FRONTIER_STEP]  # (n, 4) in {0, .5, 1}
+        step = obs.target if target else obs.features[..., constants.FRONTIER_STEP]  # {0, .5, 1}
         if tiebreak == "order":
             tie = jnp.broadcast_to(ORDER * 1e-3, step.shape)
         elif tiebreak == "reverse":
@@ -134,7 +139,8 @@ def main(argv: list[str] | None = None) -> int:
         env, _, _ = controllers(family.height, family.width, n, "private")
         policies = [greedy_frontier(env), hint_follower("hint_order", "order"),
                     hint_follower("hint_reverse", "reverse"),
-                    hint_follower("hint_random", "random")]  # fmt: skip
+                    hint_follower("hint_random", "random"),
+                    hint_follower("target_order", "order", target=True)]  # fmt: skip
         per_map = {}
         for policy in policies:
             result = evaluate_policy(env, policy, maps, family.params, eval_key(0, n),

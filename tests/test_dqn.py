@@ -192,9 +192,10 @@ def test_polyak_target_is_the_exact_moving_average():
 def test_q_policy_passes_check_policy():
     # int32[n] in [0, 4), jit/vmap, same key same actions, blind to unsensed cells, one trace;
     # epsilon > 0 exercises both the greedy and the exploring branch. The net reads every input
-    # (the knowledge map, the window and the hints), so unsensed cells must leave all of them.
+    # (the knowledge map, the window, the hints, the target moves), so unsensed cells must leave
+    # all of them.
     env, grid_map = tiny_env()
-    network = QNetwork(env.num_actions, (16,), (), "grid+window+hints")
+    network = QNetwork(env.num_actions, (16,), (), "grid+window+hints+target")
     obs, _ = env.reset_to(jax.random.key(0), grid_map, env.default_params)
     params = network.init(jax.random.key(1), jax.tree.map(lambda x: x[:1], obs))
     check_policy(env, q_policy(network, params, epsilon=0.2), grid_map)
@@ -214,20 +215,61 @@ def test_planner_prior_subtracts_k_times_the_frontier_step_and_nothing_else():
         np.asarray(prior.apply(params, obs)) - np.asarray(base.apply(params, obs)),
         -0.5 * frontier_step, atol=1e-6,
     )  # fmt: skip
+    # With the target features in the observation, the prior reads those instead.
+    base_t = QNetwork(env.num_actions, (16,), (), "hints+target")
+    prior_t = QNetwork(env.num_actions, (16,), (), "hints+target", planner_prior=2.0)
+    params_t = base_t.init(jax.random.key(1), obs)
+    target_step = np.asarray(obs.target)
+    assert target_step.min() == 0.0 and not np.array_equal(target_step, frontier_step)
+    np.testing.assert_allclose(
+        np.asarray(prior_t.apply(params_t, obs)) - np.asarray(base_t.apply(params_t, obs)),
+        -2.0 * target_step, atol=1e-6,
+    )  # fmt: skip
+
+
+def test_planner_bias_changes_the_choice_not_the_q_values():
+    from jaxgen.dqn import action_scores, q_policy
+
+    env, grid_map = tiny_env()
+    obs, _ = env.reset_to(jax.random.key(0), grid_map, env.default_params)
+    plain = QNetwork(env.num_actions, (16,), (), "hints+target")
+    biased = QNetwork(env.num_actions, (16,), (), "hints+target", planner_bias=3.0)
+    params = plain.init(jax.random.key(1), obs)
+    q = plain.apply(params, obs)
+    # The network's output (what TD learning regresses) is unchanged by the bias ...
+    np.testing.assert_array_equal(np.asarray(biased.apply(params, obs)), np.asarray(q))
+    # ... only the scores the action is chosen by carry it.
+    np.testing.assert_allclose(
+        np.asarray(action_scores(biased, q, obs)) - np.asarray(q),
+        -3.0 * np.asarray(obs.target), atol=1e-6,
+    )  # fmt: skip
+    assert action_scores(plain, q, obs) is q
+    # A bias far above the Q-values' spread makes the policy follow the target features.
+    huge = QNetwork(env.num_actions, (16,), (), "hints+target", planner_bias=1e6)
+    actions, _ = q_policy(huge, params).act(jax.random.key(2), None, obs, None)
+    allowed = np.where(np.asarray(obs.action_mask), np.asarray(obs.target), 9.0)
+    assert np.asarray(actions).tolist() == np.argmin(allowed, axis=-1).tolist()
 
 
 def test_planner_prior_config_checks_and_separate_policy_factories():
     assert DQNConfig().planner_prior == 0.0  # off by default
     with pytest.raises(ValueError, match="planner_prior must be a finite number >= 0"):
         DQNConfig(planner_prior=-1.0)
-    with pytest.raises(ValueError, match="has no 'hints'"):
+    with pytest.raises(ValueError, match="has neither"):
         DQNConfig(planner_prior=1.0, observation="grid")
+    assert DQNConfig(planner_prior=1.0, observation="target").observation == "target"
+    with pytest.raises(ValueError, match="planner_bias must be a finite number >= 0"):
+        DQNConfig(planner_bias=float("nan"))
+    with pytest.raises(ValueError, match="planner_bias=1.0 reads"):
+        DQNConfig(planner_bias=1.0, observation="window")
     from jaxgen.experiments import methods
 
     # Regression: the factory cache once ignored the prior and evaluated a prior net without it.
     net = QNetwork(4, (16,), (), "hints")
     with_prior = QNetwork(4, (16,), (), "hints", planner_prior=2.0)
     assert methods.q_factory(net, True) is not methods.q_factory(with_prior, True)
+    with_bias = QNetwork(4, (16,), (), "hints", planner_bias=2.0)
+    assert methods.q_factory(with_bias, True) is not methods.q_factory(with_prior, True)
 
 
 def test_vmap_over_seeds_equals_separate_runs_and_seeds_differ():

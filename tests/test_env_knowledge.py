@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from conftest import act, ascii_env, start
 
-from jaxgen.env import AutoReset, constants
+from jaxgen.env import AutoReset, GridCoverage, constants
 
 U, D, L, R = constants.UP, constants.DOWN, constants.LEFT, constants.RIGHT
 C = constants
@@ -89,6 +89,47 @@ def test_frontier_features_point_to_nearest_unknown():
     assert float(obs.features[0, C.FEATURES.index("frontier_distance")]) == pytest.approx(
         1 / (3 + 7)
     )
+
+
+def test_target_features_point_to_the_greedy_planners_cell_only():
+    # Unknown cells at both ends, equally near: the frontier features mark both moves, the
+    # target features only the move towards the first of them in row-major order (the left one).
+    env, params, obs, state = start("#####\n..S..\n#####", 1)
+    assert np.asarray(obs.features[0, C.FRONTIER_STEP]).tolist() == [1.0, 1.0, 0.0, 0.0]
+    assert np.asarray(obs.target[0]).tolist() == [1.0, 1.0, 0.0, 1.0]
+    # Nothing left to cover: no target, every move reads 1.
+    env, params, obs, state = start("###\n#S#\n###", 1)
+    assert np.asarray(obs.target[0]).tolist() == [1.0, 1.0, 1.0, 1.0]
+
+
+def test_target_features_give_the_greedy_planners_move_when_alone():
+    """Following ``Observation.target`` (ties by action order) is exactly greedy's move at
+    n = 1, at every step of greedy episodes on paper-family maps."""
+    from jaxgen.baselines import greedy_frontier
+
+    env = GridCoverage(10, 10, 1, view_radius=1)
+    params = env.default_params
+    policy = greedy_frontier(env, unstick_prob=0.0)
+
+    def episode(key):
+        obs, state = env.reset(key, params)
+        pstate = policy.init(key, env.agent_knowledge(state))
+
+        def step(carry, k):
+            obs, state, pstate = carry
+            actions, pstate = policy.act(k, env.agent_knowledge(state), obs, pstate)
+            trace = (actions, obs.target)
+            obs, state, *_ = env.step(k, state, actions, params)
+            return (obs, state, pstate), trace
+
+        _, trace = jax.lax.scan(step, (obs, state, pstate), jax.random.split(key, 60))
+        return trace
+
+    actions, target = jax.jit(jax.vmap(episode))(jax.random.split(jax.random.key(3), 8))
+    actions, target = np.asarray(actions[..., 0]), np.asarray(target[..., 0, :])
+    has_target = target.min(axis=-1) == 0.0
+    assert has_target.mean() > 0.5  # most steps still have a cell to go to
+    assert (np.argmin(target, axis=-1)[has_target] == actions[has_target]).all()
 
 
 def test_waypoint_features_and_channel():

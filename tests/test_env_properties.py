@@ -329,6 +329,24 @@ def test_packed_bfs_equals_the_boolean_reference(seed, height, width, density):
         _distances_at(jnp.asarray(passable), jnp.asarray(sources), cells, valid, None)
     )
     assert (fast == exact).all()
+    # The greedy planner's target: the first row-major cell among the nearest reachable targets.
+    targets = (rng.random((height, width)) < 0.2) & passable
+    cost = np.where(targets & (expected < grid.UNREACHED), expected, grid.UNREACHED).reshape(-1)
+    first = np.zeros(height * width, bool)
+    if cost.min() < grid.UNREACHED:
+        first[np.argmin(cost)] = True
+    got = np.asarray(_first_nearest(jnp.asarray(passable), jnp.asarray(sources), targets))
+    assert (got == first.reshape(height, width)).all()
+
+
+@jax.jit
+def _first_nearest(passable, sources, targets):
+    from jaxgen.env import grid
+
+    one_hot = grid.first_nearest_packed(
+        grid.pack_bits(passable), grid.pack_bits(sources), grid.pack_bits(targets)
+    )
+    return grid.unpack_bits(one_hot, passable.shape[1])
 
 
 @jax.jit

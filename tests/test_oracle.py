@@ -184,9 +184,11 @@ def test_hint_followers_bench_quick(tmp_path):
     doc = json.loads(out.read_text())
     rows = doc["rows"]
     assert [r["policy"] for r in rows] == [
-        "greedy_frontier", "hint_order", "hint_reverse", "hint_random",
+        "greedy_frontier", "hint_order", "hint_reverse", "hint_random", "target_order",
     ]  # fmt: skip
     assert rows[0]["minus_greedy"] == 0.0 and rows[0]["ci"] == [0.0, 0.0]
+    # At n = 1 following the target features is greedy's move, so the same coverage per map.
+    assert rows[-1]["minus_greedy"] == 0.0 and rows[-1]["ci"] == [0.0, 0.0]
     for r in rows:
         assert 0.0 < r["coverage_T100"] <= 100.0
         assert r["ci"][0] <= r["minus_greedy"] <= r["ci"][1]

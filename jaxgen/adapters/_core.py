@@ -84,15 +84,16 @@ def flat_size(env: GridCoverage, observation: str) -> int:
         "grid": env.height * env.width * len(constants.MAP_CHANNELS),
         "window": env.obs_side * env.obs_side * len(constants.CHANNELS),
         "hints": constants.NUM_FEATURES,
+        "target": constants.NUM_TARGET_FEATURES,
     }
     return sum(sizes[part] for part in observation_parts(observation))
 
 
 def flatten_observation(obs, observation: str):
     """float32[..., n, d]: each agent's ``observation`` parts (``observation_parts`` order:
-    the knowledge map, the window, the hints), each flattened, concatenated. The action mask is
+    the knowledge map, the window, the hints, the target moves), each flattened, concatenated. The action mask is
     not part of it (the adapters hand it out as the available actions)."""
-    fields = {"grid": obs.map, "window": obs.grid, "hints": obs.features}
+    fields = {"grid": obs.map, "window": obs.grid, "hints": obs.features, "target": obs.target}
     lead = obs.action_mask.shape[:-1]  # (..., n)
     parts = [
         jnp.reshape(fields[part], (*lead, -1)).astype(jnp.float32)

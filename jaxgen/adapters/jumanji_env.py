@@ -98,6 +98,9 @@ class JumanjiCoverage(Environment):
                 True,
                 "map",
             ),  # fmt: skip
+            target=specs.BoundedArray(
+                (n, constants.NUM_TARGET_FEATURES), jnp.float32, 0.0, 1.0, "target"
+            ),
         )
 
     @cached_property

@@ -3,7 +3,7 @@
 from jaxgen._signals import StopRequest, TrainingInterrupted
 from jaxgen.dqn.config import DQNConfig
 from jaxgen.dqn.losses import double_q_loss, double_q_target, masked_q
-from jaxgen.dqn.network import QNetwork, apply_q, centre_on_agent, q_network
+from jaxgen.dqn.network import QNetwork, action_scores, apply_q, centre_on_agent, q_network
 from jaxgen.dqn.policy import load_policy, q_policy, save_policy
 from jaxgen.dqn.runner import TrainingDiverged, TrainResult, latest_checkpoint, run_training
 from jaxgen.dqn.train import (
@@ -28,6 +28,7 @@ __all__ = [
     "TrainingDiverged",
     "TrainingInterrupted",
     "Transition",
+    "action_scores",
     "apply_q",
     "double_q_loss",
     "double_q_target",

@@ -74,8 +74,14 @@ class DQNConfig:
         1999) and gives a dense signal between new cells. 0 disables it. Reported returns and
         coverage are always the env's own.
       planner_prior: weight k of the greedy-planner prior in the Q-network's output,
-        Q = f - k * frontier_step (``jaxgen.dqn.network.QNetwork``); needs ``hints`` in
-        ``observation``. 0 (the default) disables it.
+        Q = f - k * step (``jaxgen.dqn.network.QNetwork``), where step is the ``target``
+        features when ``observation`` has them, otherwise the hints' per-move frontier
+        features; needs ``target`` or ``hints`` in ``observation``. 0 (the default) disables it.
+      planner_bias: weight k of the same planner cost in the action *choice* only: actions are
+        argmax_a Q - k * step when acting, evaluating and selecting the double-Q target's
+        action, while Q itself is trained on the plain TD target of that biased policy
+        (``jaxgen.dqn.network.action_scores``). Needs ``target`` or ``hints``; 0 (the default)
+        disables it.
     """
 
     num_envs: int = 256
@@ -104,6 +110,7 @@ class DQNConfig:
     double: bool = True
     centre_grid: bool = True
     planner_prior: float = 0.0
+    planner_bias: float = 0.0
 
     def __post_init__(self) -> None:
         """Checks every field (longer than 60 lines: one flat check per field)."""
@@ -132,10 +139,10 @@ class DQNConfig:
             raise ValueError(f"max_grad_norm must be > 0, got {self.max_grad_norm!r}")
         if not (self.shaping >= 0 and math.isfinite(self.shaping)):
             raise ValueError(f"shaping must be a finite number >= 0, got {self.shaping!r}")
-        if not (self.planner_prior >= 0 and math.isfinite(self.planner_prior)):
-            raise ValueError(
-                f"planner_prior must be a finite number >= 0, got {self.planner_prior!r}"
-            )
+        for name in ("planner_prior", "planner_bias"):
+            value = getattr(self, name)
+            if not (value >= 0 and math.isfinite(value)):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
         if self.huber_delta <= 0:
             raise ValueError(f"huber_delta must be > 0, got {self.huber_delta!r}")
         for name in ("epsilon_start", "epsilon_end"):
@@ -166,11 +173,13 @@ class DQNConfig:
                 f"hidden must be a non-empty tuple of widths >= 1, got {self.hidden!r}"
             )
         object.__setattr__(self, "observation", canonical_observation(self.observation))
-        if self.planner_prior and "hints" not in observation_parts(self.observation):
-            raise ValueError(
-                f"planner_prior={self.planner_prior} reads the hints' frontier features, but"
-                f" observation={self.observation!r} has no 'hints'"
-            )
+        parts = observation_parts(self.observation)
+        for name in ("planner_prior", "planner_bias"):
+            if getattr(self, name) and "hints" not in parts and "target" not in parts:
+                raise ValueError(
+                    f"{name}={getattr(self, name)} reads the 'target' or the hints' frontier"
+                    f" features, but observation={self.observation!r} has neither"
+                )
         for name in ("double", "centre_grid"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")

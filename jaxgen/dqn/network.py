@@ -6,6 +6,8 @@ Inputs (``jaxgen.env.constants.OBSERVATION_PARTS``), in this order when summed:
     (H x W x 7, allocentric): flattened into the MLP, or through the conv torso first.
   * ``window``: the egocentric S x S window ``Observation.grid`` (S x S x 5), the same way.
   * ``hints``: the 13 shortest-path hint features ``Observation.features``.
+  * ``target``: 4 per-move features towards the greedy frontier planner's target
+    ``Observation.target`` (``constants.TARGET_FEATURES``).
 
 The spatial parts are flattened and concatenated with the hints, then an MLP head gives Q(s, .).
 ``centre_grid`` (the default): before that, the network re-centres the knowledge map on the
@@ -57,6 +59,7 @@ class QNetwork(nn.Module):
     observation: str = "hints"
     centre_grid: bool = True
     planner_prior: float = 0.0
+    planner_bias: float = 0.0
 
     @nn.compact
     def __call__(self, obs: Observation) -> jax.Array:
@@ -64,7 +67,7 @@ class QNetwork(nn.Module):
         inputs = []
         for part in observation_parts(self.observation):
             value = getattr(obs, constants.OBSERVATION_PARTS[part])
-            if part == "hints":
+            if part in ("hints", "target"):
                 inputs.append(value.reshape((-1, value.shape[-1])).astype(jnp.float32))
                 continue
             g = value.reshape((-1, *value.shape[-3:]))  # (M, H', W', C)
@@ -79,13 +82,35 @@ class QNetwork(nn.Module):
             x = nn.relu(nn.Dense(width)(x))
         q = nn.Dense(self.num_actions)(x).reshape((*lead, self.num_actions))
         if self.planner_prior:
-            frontier_step = obs.features[..., constants.FRONTIER_STEP]
-            q = q - self.planner_prior * frontier_step.astype(q.dtype)
+            q = q - self.planner_prior * planner_step(self.observation, obs).astype(q.dtype)
         return q
 
 
+def planner_step(observation: str, obs: Observation) -> jax.Array:
+    """float[..., A]: the per-move planner cost the prior and the bias read: the ``target``
+    features when ``observation`` has them, else the hints' frontier features (0 on a shortest
+    path, 0.5 one step longer, 1 otherwise)."""
+    if "target" in observation_parts(observation):
+        return obs.target
+    return obs.features[..., constants.FRONTIER_STEP]
+
+
+def action_scores(network: QNetwork, q: jax.Array, obs: Observation) -> jax.Array:
+    """What actions are chosen by (acting, evaluation and the double-Q target's argmax):
+    Q - planner_bias * planner_step, or Q itself when the bias is 0.
+
+    Unlike ``planner_prior`` (part of the network's output, so TD learning regresses it and
+    learns to cancel it), the bias only changes which action the policy picks; Q is trained to
+    evaluate that biased policy (the double-Q target evaluates the biased choice with the target
+    network's plain Q)."""
+    if not network.planner_bias:
+        return q
+    return q - network.planner_bias * planner_step(network.observation, obs).astype(q.dtype)
+
+
 def q_network(config: Any, num_actions: int = constants.NUM_ACTIONS) -> QNetwork:
-    """The Q-network a ``DQNConfig`` describes (widths, conv torso, observation, centring, prior)."""
+    """The Q-network a ``DQNConfig`` describes (widths, conv torso, observation, centring, prior,
+    bias)."""
     return QNetwork(
         num_actions,
         tuple(config.hidden),
@@ -93,6 +118,7 @@ def q_network(config: Any, num_actions: int = constants.NUM_ACTIONS) -> QNetwork
         config.observation,
         config.centre_grid,
         config.planner_prior,
+        config.planner_bias,
     )
 
 

@@ -16,7 +16,7 @@ from jaxgen._io import atomic_write_bytes
 from jaxgen._version import __version__ as jaxgen_version
 from jaxgen.dqn.config import DQNConfig
 from jaxgen.dqn.losses import masked_q
-from jaxgen.dqn.network import QNetwork, apply_q, q_network
+from jaxgen.dqn.network import QNetwork, action_scores, apply_q, q_network
 from jaxgen.env import GridCoverage, Knowledge, Observation
 from jaxgen.policy import Policy, masked_uniform
 
@@ -30,7 +30,7 @@ def q_policy(
     epsilon: float = 0.0,
     name: str = "ddqn",
 ) -> Policy:
-    """argmax_a Q(obs, a) (masked), epsilon-greedy with ``epsilon``, with the baselines' signature.
+    """argmax_a Q(obs, a) (masked; minus the network's ``planner_bias`` term), epsilon-greedy with ``epsilon``, with the baselines' signature.
 
     A deterministic policy in a deterministic env repeats any loop it enters forever; a small
     ``epsilon`` (the usual DQN evaluation practice) breaks such loops. Results say which is used.
@@ -44,7 +44,7 @@ def q_policy(
 
     def act(key: jax.Array, knowledge: Knowledge, obs: Observation, state: None):
         del knowledge
-        q = apply_q(network, params, obs)  # (n, A)
+        q = action_scores(network, apply_q(network, params, obs), obs)  # (n, A)
         if mask_actions:
             q = masked_q(q, obs.action_mask)
         greedy = jnp.argmax(q, axis=-1).astype(jnp.int32)

@@ -22,7 +22,7 @@ from flax import struct
 from jaxgen.dqn import buffer
 from jaxgen.dqn.config import DQNConfig
 from jaxgen.dqn.losses import double_q_loss, masked_q
-from jaxgen.dqn.network import QNetwork, apply_q, q_network
+from jaxgen.dqn.network import QNetwork, action_scores, apply_q, q_network
 from jaxgen.env import (
     AutoReset,
     EnvParams,
@@ -160,7 +160,7 @@ def make_train(
 
     def act(key, params, obs: Observation, env_steps):
         key_explore, key_random = jax.random.split(key)
-        q = apply_q(network, params, obs)  # (B, n, A)
+        q = action_scores(network, apply_q(network, params, obs), obs)  # (B, n, A)
         if config.mask_actions:
             q = masked_q(q, obs.action_mask)
         greedy = jnp.argmax(q, axis=-1).astype(jnp.int32)
@@ -239,6 +239,7 @@ def make_train(
         q_t_target = apply_q(network, target_params, batch.next_obs)
         # Plain DQN (``double=False``): the target network also picks the action, i.e. max_a.
         q_t_select = q_t_online if config.double else q_t_target
+        q_t_select = action_scores(network, q_t_select, batch.next_obs)  # the policy's choice
         mask_t = batch.next_obs.action_mask if config.mask_actions else None
         losses, _ = jax.vmap(
             double_q_loss, in_axes=(0, 0, 0, 0, 0, 0, 0 if mask_t is not None else None, None)

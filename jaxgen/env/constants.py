@@ -37,8 +37,9 @@ MAP_CHANNELS = (
 #   grid   -> Observation.map      the paper's state: the whole knowledge map, allocentric
 #   window -> Observation.grid     an egocentric S x S window (a jaxgen variant)
 #   hints  -> Observation.features the 13 shortest-path hint features (a jaxgen variant)
-# Sums such as "grid+hints" feed both (in this order: grid, window, hints).
-OBSERVATION_PARTS = {"grid": "map", "window": "grid", "hints": "features"}
+#   target -> Observation.target   per move, towards the greedy planner's target (a jaxgen variant)
+# Sums such as "grid+hints" feed both (in this order: grid, window, hints, target).
+OBSERVATION_PARTS = {"grid": "map", "window": "grid", "hints": "features", "target": "target"}
 
 # Observation feature vector layout.
 FEATURES = (
@@ -63,6 +64,15 @@ NUM_FEATURES = len(FEATURES)
 # The per-move frontier features (up, down, left, right) and the nearest-frontier distance.
 FRONTIER_STEP = slice(FEATURES.index("frontier_up"), FEATURES.index("frontier_right") + 1)
 FRONTIER_DISTANCE = FEATURES.index("frontier_distance")
+
+# ``Observation.target`` (the observation part ``target``), per move up, down, left, right: 0 if
+# the neighbour lies on a shortest known path to the greedy frontier planner's target, 0.5 if one
+# step longer, 1 if two or more, blocked or no target. The target is the first cell in row-major
+# order among the nearest cells (BFS through cells not known to be obstacles, other agents
+# ignored, as for the hints) that the agent does not know to be covered: the cell
+# ``baselines.greedy_frontier`` heads for when no other agent is in view.
+TARGET_FEATURES = ("target_up", "target_down", "target_left", "target_right")
+NUM_TARGET_FEATURES = len(TARGET_FEATURES)
 
 KNOWLEDGE_MODES = ("private", "shared")
 START_MODES = ("corner", "random")

@@ -495,7 +495,10 @@ class GridCoverage:
             distance = jnp.where(best >= grid.UNREACHED, 1.0, (best + 1.0) / (h + w))
             return step, jnp.minimum(distance, 1.0)
 
-        frontier_step, frontier_dist = towards(~known_cov_bits & open_bits)
+        frontier_bits = ~known_cov_bits & open_bits
+        frontier_step, frontier_dist = towards(frontier_bits)
+        me_bits = grid.cell_bits(position[:1], position[1:], h, w)[0]
+        target_step, _ = towards(grid.first_nearest_packed(open_bits, me_bits, frontier_bits))
         if self.num_waypoints > 0:
             wp_step, wp_dist = towards(grid.pack_bits(wp_map) & open_bits)
         else:
@@ -533,7 +536,11 @@ class GridCoverage:
             axis=-1,
         )  # (H, W, 7), constants.MAP_CHANNELS
         return Observation(
-            grid=window, features=features, action_mask=action_mask, map=knowledge_map
+            grid=window,
+            features=features,
+            action_mask=action_mask,
+            map=knowledge_map,
+            target=target_step.astype(jnp.float32),
         )
 
     # ------------------------------------------------------------------ validation

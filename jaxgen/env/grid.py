@@ -255,3 +255,34 @@ def distances_at_packed(
     init = (source_bits, dist0, jnp.array(True), jnp.int32(0))
     _, dist, _, _ = jax.lax.while_loop(cond, body, init)
     return jnp.where(cells_valid, dist, UNREACHED)
+
+
+def first_nearest_packed(
+    open_bits: jax.Array, source_bits: jax.Array, target_bits: jax.Array
+) -> jax.Array:
+    """The first cell in row-major order among the ``target_bits`` cells nearest to
+    ``source_bits`` (BFS through ``open_bits``): a packed one-hot uint32[H, words], all zeros
+    when no target is reachable.
+
+    This is the greedy frontier planner's target choice (``argmin`` of the BFS distance over the
+    row-major flattened grid). Row-major order over (row, word, bit) is row-major order over
+    (row, column), so the first set bit of the first non-zero word of the nearest layer is it.
+    The loop stops at the first layer that holds a target.
+    """
+
+    def cond(carry):
+        _, hit, changed = carry
+        return changed & ~jnp.any(hit != 0)
+
+    def body(carry):
+        reached, _, _ = carry
+        grown, changed = _bfs_layer(reached, open_bits)
+        return reached | grown, grown & target_bits, changed
+
+    init = (source_bits, source_bits & target_bits, jnp.array(True))
+    _, hit, _ = jax.lax.while_loop(cond, body, init)
+    flat = hit.reshape(-1)
+    first = jnp.argmax(flat != 0)
+    word = flat[first]
+    lowest = word & (~word + jnp.uint32(1))  # the lowest set bit (0 when the word is 0)
+    return jnp.zeros_like(flat).at[first].set(lowest).reshape(hit.shape)

@@ -156,6 +156,8 @@ class Observation:
         observation ``"grid"``), channels in ``constants.MAP_CHANNELS`` order: unknown, known
         free not covered, known covered, known obstacle (one of these four per cell), own
         position, other agent in view now, known unreached waypoint.
+      target: float32[n, 4], per move towards the greedy frontier planner's target (observation
+        ``"target"``), see ``constants.TARGET_FEATURES``.
 
     A consumer pays only for the fields it reads: inside ``jit``, XLA drops the computation of a
     field nobody uses (e.g. the BFS behind ``features`` for a network that reads ``map`` only).
@@ -165,6 +167,7 @@ class Observation:
     features: jax.Array  # (n, F) float32
     action_mask: jax.Array  # (n, 4) bool
     map: jax.Array  # (n, H, W, 7) bool
+    target: jax.Array  # (n, 4) float32
 
     def select(self, observation: str) -> Observation:
         """This observation with only the fields that ``observation`` (e.g. ``"grid+hints"``)
@@ -178,7 +181,7 @@ class Observation:
             **{
                 field: jnp.zeros((*value.shape[:-1], 0), value.dtype)
                 for field, value in (("grid", self.grid), ("features", self.features),
-                                     ("map", self.map))
+                                     ("map", self.map), ("target", self.target))
                 if field not in keep
             }
         )  # fmt: skip
@@ -188,7 +191,8 @@ def observation_parts(observation: str) -> tuple[str, ...]:
     """The parts of an observation name, in canonical order: ``"hints+grid"`` -> ("grid", "hints").
 
     Names: ``grid`` (the paper's state, ``Observation.map``), ``window`` (the egocentric window,
-    ``Observation.grid``), ``hints`` (``Observation.features``), or a sum of distinct parts joined
+    ``Observation.grid``), ``hints`` (``Observation.features``), ``target``
+    (``Observation.target``), or a sum of distinct parts joined
     by ``+``.
 
     Raises:

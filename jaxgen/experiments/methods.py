@@ -293,6 +293,7 @@ def q_factory(net: QNetwork, mask_actions: bool) -> Callable:
         net.observation,
         net.centre_grid,
         net.planner_prior,
+        net.planner_bias,
         mask_actions,
     )
     if key not in _FACTORIES:

@@ -185,6 +185,9 @@ OBSERVATION_DOC = {
     "hints": "13 features: per move whether it lies on a BFS shortest known path to the nearest "
     "cell not known covered / the nearest unreached waypoint, those distances, own row and "
     "column, share known covered; Observation.features",
+    "target": "4 features: per move whether it lies on a BFS shortest known path to the greedy "
+    "frontier planner's target (the first cell in row-major order among the nearest cells not "
+    "known covered); Observation.target",
 }
 
 
