@@ -36,6 +36,7 @@ def _rows(out):
     return json.loads((out / "results.json").read_text())["rows"]
 
 
+@pytest.mark.slow  # shares the tiny reproduce run (~3 min)
 def test_reproduce_writes_every_output(reproduced):
     for name in (
         "table1.md", "table1.csv", "results.json", "fig3_random_waypoints.png",
@@ -93,6 +94,7 @@ def test_reproduce_writes_every_output(reproduced):
     assert "Paired differences" in text and "common maps" in text and "Student-t" in text
 
 
+@pytest.mark.slow  # shares the tiny reproduce run (~3 min)
 def test_existing_folder_is_not_overwritten_without_force(reproduced, capsys):
     before = (reproduced / "results.json").read_bytes()
     assert main(["reproduce", *TINY, "--out", str(reproduced)]) == 2
@@ -101,6 +103,7 @@ def test_existing_folder_is_not_overwritten_without_force(reproduced, capsys):
     assert (reproduced / "results.json").read_bytes() == before
 
 
+@pytest.mark.slow  # shares the tiny reproduce run (~3 min)
 def test_resume_reuses_finished_pieces_and_retrains_lost_ones(reproduced, capsys):
     rows = _rows(reproduced)
     # As if killed after Stage 1: the trained hybrid and its evaluation are gone.
@@ -112,6 +115,7 @@ def test_resume_reuses_finished_pieces_and_retrains_lost_ones(reproduced, capsys
     assert _rows(reproduced) == rows  # same seeds, same numbers
 
 
+@pytest.mark.slow  # shares the tiny reproduce run (~3 min)
 def test_resumable_pieces_are_npz_never_pickle(reproduced):
     from jaxgen._io import load_tree
     from jaxgen.experiments.reproduce import PART_CLASSES
@@ -127,6 +131,7 @@ def test_resumable_pieces_are_npz_never_pickle(reproduced):
     assert load_tree(parts / "ga-n1.npz", PART_CLASSES).method == "ga"
 
 
+@pytest.mark.slow  # shares the tiny reproduce run (~3 min)
 def test_reproduce_policy_files_evaluate_to_their_rows(reproduced, tmp_path):
     doc = json.loads((reproduced / "results.json").read_text())
     listed = {(p["method"], p["seed"]): p for p in doc["policies"]}
@@ -151,6 +156,7 @@ def test_reproduce_policy_files_evaluate_to_their_rows(reproduced, tmp_path):
     assert summary["policy"] == policy and summary["config"]["agents"] == 1
 
 
+@pytest.mark.slow  # shares the tiny reproduce run (~3 min)
 def test_resume_with_other_options_is_refused(reproduced, capsys):
     args = [*TINY, "--out", str(reproduced), "--resume"]
     args[args.index("--maps") + 1] = "9"
@@ -158,6 +164,7 @@ def test_resume_with_other_options_is_refused(reproduced, capsys):
     assert "another config" in capsys.readouterr().err
 
 
+@pytest.mark.slow  # shares the tiny reproduce run (~3 min)
 def test_force_reruns_from_scratch_with_the_same_numbers(reproduced, tmp_path):
     rows = _rows(reproduced)
     out = tmp_path / "again"

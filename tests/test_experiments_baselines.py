@@ -46,6 +46,7 @@ def study(cache_dir):
     return _run(cache_dir)
 
 
+@pytest.mark.slow  # shares the baseline study fixture (~1.5 min)
 def test_every_method_for_every_n(study):
     assert [(r.method, r.num_agents) for r in study.results] == [
         (m, n) for m in BASELINE_METHODS for n in AGENTS
@@ -65,6 +66,7 @@ def test_every_method_for_every_n(study):
     assert set(study.ga_stages) == set(AGENTS)
 
 
+@pytest.mark.slow  # shares the baseline study fixture (~1.5 min)
 def test_greedy_beats_random_walk(study):
     for n in AGENTS:
         greedy = study.result("greedy", n).summary["T100"].coverage_mean
@@ -72,6 +74,7 @@ def test_greedy_beats_random_walk(study):
         assert greedy >= walk, n
 
 
+@pytest.mark.slow  # shares the baseline study fixture (~1.5 min)
 def test_lower_bound_below_greedy_makespan_on_every_covered_map(study):
     for n in AGENTS:
         greedy = study.result("greedy", n)
@@ -90,6 +93,7 @@ def test_lower_bound_below_greedy_makespan_on_every_covered_map(study):
         assert lb.meta["lb_mean"] == pytest.approx(float(np.mean(lb.lower_bound)))
 
 
+@pytest.mark.slow  # shares the baseline study fixture (~1.5 min)
 def test_rows_are_evaluate_policy_with_the_documented_maps_and_key(study):
     # Recomputed without the study's code: the first N held-out maps of seed 0 (build_map_set),
     # the shared key fold_in(fold_in(key(0), crc32("eval")), n), the follower on the reported

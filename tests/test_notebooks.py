@@ -50,6 +50,7 @@ def test_committed_notebook_has_outputs_and_no_errors(name):
         assert any(line in t for t in _texts(nb["cells"])), line
 
 
+@pytest.mark.slow  # a fresh kernel per notebook (~3.5 min for the three)
 @pytest.mark.parametrize("name", NAMES)
 def test_notebook_runs_from_a_fresh_kernel(name, monkeypatch):
     nbformat = pytest.importorskip("nbformat")
