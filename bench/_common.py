@@ -121,6 +121,8 @@ class BenchRun:
         self.console = Console() if console is None else console
         self._start = time.perf_counter()
         self._load_start = os.getloadavg()  # the machine may be shared: context for the numbers
+        # The checkout the run started from: edits made while it runs are not in its numbers.
+        self._git_start = git_provenance()
 
     def elapsed(self) -> float:
         """Seconds since the run started."""
@@ -145,7 +147,7 @@ class BenchRun:
                 "start": list(self._load_start),
                 "end": list(os.getloadavg()),
             },
-            "metadata": machine_metadata(packages),
+            "metadata": machine_metadata(packages, git=self._git_start),
             **fields,
         }
 
@@ -355,9 +357,15 @@ def package_version(name: str) -> str | None:
         return None
 
 
-def machine_metadata(packages: Iterable[str] = ()) -> dict[str, Any]:
-    """Where and with what a benchmark ran: versions, CPU count, platform, devices, date (UTC)."""
+def machine_metadata(
+    packages: Iterable[str] = (), git: dict[str, Any] | None = None
+) -> dict[str, Any]:
+    """Where and with what a benchmark ran: versions, CPU count, platform, devices, date (UTC).
+    ``git``: the commit and dirty flag when the run started (``BenchRun`` passes it); when the
+    checkout changed while it ran, the end state is recorded beside it as ``git_at_end``."""
     devices = jax.devices()
+    now = git_provenance()
+    start = now if git is None else git
     return {
         "date_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         "command": [Path(sys.argv[0]).name, *sys.argv[1:]],
@@ -370,7 +378,8 @@ def machine_metadata(packages: Iterable[str] = ()) -> dict[str, Any]:
         "jax": jax.__version__,
         "jaxlib": package_version("jaxlib"),
         "jaxgen": jaxgen.__version__,
-        **git_provenance(),  # the commit (and dirty flag) of the checkout that ran it
+        **start,  # the commit (and dirty flag) of the checkout that ran it
+        **({} if now == start else {"git_at_end": now}),
         "backend": jax.default_backend(),
         "devices": [f"{d.platform}:{d.device_kind}" for d in devices],
         "packages": {name: package_version(name) for name in packages},

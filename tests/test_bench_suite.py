@@ -41,3 +41,22 @@ def test_suite_quick_end_to_end(tmp_path):
     assert numpy_checks and all(c["ratio"] > 0 for c in numpy_checks)
     assert doc_path.with_suffix(".md").read_text().startswith("# jaxgen benchmark suite")
     assert doc_path.with_suffix(".png").stat().st_size > 0
+
+
+def test_bench_documents_record_the_commit_they_started_from(monkeypatch):
+    from bench import _common
+
+    states = iter([{"git_commit": "a" * 40, "git_dirty": False}])
+    monkeypatch.setattr(_common, "git_provenance", lambda: next(states))
+    run = _common.BenchRun("probe", quick=True)
+    # The checkout changes while the run goes on (an edit, a commit): the start state is the
+    # run's provenance, the end state is recorded beside it.
+    end = {"git_commit": "b" * 40, "git_dirty": True}
+    monkeypatch.setattr(_common, "git_provenance", lambda: end)
+    meta = run.document({})["metadata"]
+    assert meta["git_commit"] == "a" * 40 and meta["git_dirty"] is False
+    assert meta["git_at_end"] == end
+    # Unchanged: no extra field.
+    monkeypatch.setattr(_common, "git_provenance", lambda: {"git_commit": "a" * 40,
+                                                            "git_dirty": False})  # fmt: skip
+    assert "git_at_end" not in run.document({})["metadata"]

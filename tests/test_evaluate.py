@@ -377,6 +377,18 @@ def test_evaluate_random_walk_ranges(result):
     assert result.meta["knowledge"] == "private" and result.meta["seed"] == 7
 
 
+def test_per_map_coverage_is_the_exact_ratio_of_the_counts(result):
+    # Recomputed on the host from integer counts (float64, then float32), so the same outcome
+    # gives the same bits in any compiled program: here it equals the coverage curve's entry.
+    rows = np.arange(result.num_maps)
+    for name in BUDGETS:
+        m = result.per_map[name]
+        assert m.coverage.dtype == np.float32
+        np.testing.assert_array_equal(m.coverage, result.coverage_curve[rows, m.budget])
+    full = result.coverage_curve[:, -1] >= 100.0
+    assert np.all(result.coverage_curve[full, -1] == np.float32(100.0))  # never 100.00001
+
+
 def test_harness_lower_bound_matches_per_map(env, small_set, result):
     maps, _ = small_set
     lower_bound = jax.jit(lower_bound_from_state)

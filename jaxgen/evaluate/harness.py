@@ -375,6 +375,20 @@ def _base_meta(env, policy_name, method, waypoint_mode, num_maps, num_steps, bud
     }
 
 
+def _exact_coverage(metrics: EpisodeMetrics, out: _ChunkOutput) -> EpisodeMetrics:
+    """``metrics`` with its coverage recomputed on the host from the integer counts
+    (100 * covered[T] / F in float64, then float32).
+
+    The device's float32 ``100 * c / F`` can come out one ulp apart between two compiled
+    programs (XLA fuses and rewrites it differently, e.g. a planner's rollout and a Q-network's),
+    and two policies with the same per-map outcomes must then compare as exactly equal: a paired
+    difference of 0, not a spurious interval of +-1e-6 that excludes 0."""
+    budget = np.asarray(metrics.budget)
+    covered = np.asarray(out.covered)[np.arange(budget.shape[0]), budget].astype(np.float64)
+    f = np.maximum(np.asarray(out.num_coverable), 1).astype(np.float64)
+    return metrics.replace(coverage=(100.0 * covered / f).astype(np.float32))
+
+
 def _make_result(
     env: GridCoverage,
     out: _ChunkOutput,
@@ -384,7 +398,7 @@ def _make_result(
     meta: dict[str, Any],
 ) -> EvalResult:
     """Host-side summaries of one evaluation's per-map outputs."""
-    per_map = {name: out.metrics[name] for name in budgets}
+    per_map = {name: _exact_coverage(out.metrics[name], out) for name in budgets}
     # The bootstrap key of a budget depends on its name only, not on the other budgets requested.
     summary = {
         name: summarize(
