@@ -30,6 +30,7 @@ BENCHES = (
     "dqn_variants",
     "oracle",
     "hint_followers",
+    "generalisation",
 )
 
 
