@@ -190,6 +190,8 @@ def test_force_reruns_from_scratch_with_the_same_numbers(reproduced, tmp_path):
         (["reproduce", "--variant-observation", "pixels"], "observation"),
         (["reproduce", "--map-stream", "test"], "--map-stream"),
         (["train", "--observation", "grid+grid"], "observation"),
+        (["train", "--planner-bias", "-1"], "planner_bias must be a finite number >= 0"),
+        (["train", "--observation", "grid", "--planner-bias", "1"], "has neither"),
         (["evaluate", "--method", "oracle"], "--method"),
         (["evaluate", "--agents", "0"], "--agents"),
         (["evaluate", "--policy", "/nonexistent/p.msgpack"], "--policy"),

@@ -60,8 +60,16 @@ def add_commands(commands: Any) -> None:
         default=None,
         metavar="OBS",
         help="what the Q-network reads: grid (the paper's state, the whole knowledge map),"
-        " window, hints, or a sum such as grid+hints (default: hints, the best on validation"
-        " maps)",
+        " window, hints, target (per move towards greedy's target cell), or a sum such as"
+        " grid+hints (default: hints, the best on validation maps)",
+    )
+    train.add_argument(
+        "--planner-bias",
+        type=float,
+        default=0.0,
+        metavar="K",
+        help="weight of the planner cost in the action choice (DQNConfig.planner_bias; needs"
+        " target or hints in --observation; default 0: off)",
     )
     train.add_argument("--resume", action="store_true", help="resume from --out's checkpoints")
     train.add_argument(
@@ -100,10 +108,11 @@ def run_train(args: argparse.Namespace) -> int:
             num_envs=args.num_envs,
             pool_size=max(args.num_envs, 8),
             observation=args.observation or DQNConfig.observation,
+            planner_bias=args.planner_bias,
         )
         dqn = dqn.with_env_steps(args.train_steps)
     except ValueError as err:
-        raise UsageError(f"--num-envs/--train-steps: {err}") from None
+        raise UsageError(f"--num-envs/--train-steps/--observation/--planner-bias: {err}") from None
     if hosts and args.devices is None:  # several hosts: split the seeds over all devices
         args.devices = jax.device_count()
         if len(args.seeds) % args.devices:

@@ -58,7 +58,8 @@ class DQNConfig:
       conv_channels: channels of the conv torso over each spatial input (empty: MLP only).
       observation: what the Q-network reads (``jaxgen.dqn.network``): ``"grid"`` (the paper's
         state: the agent's whole knowledge map), ``"window"`` (egocentric window), ``"hints"``
-        (the 13 shortest-path hint features) or a sum such as ``"grid+hints"``. The replay
+        (the 13 shortest-path hint features), ``"target"`` (per move towards greedy's target
+        cell) or a sum such as ``"grid+hints"``. The replay
         buffer stores only what it names.
       centre_grid: the network re-centres the knowledge map (observation ``grid``) on the
         agent's own cell before its MLP (``jaxgen.dqn.network``); False feeds the raw

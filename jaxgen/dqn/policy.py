@@ -30,7 +30,8 @@ def q_policy(
     epsilon: float = 0.0,
     name: str = "ddqn",
 ) -> Policy:
-    """argmax_a Q(obs, a) (masked; minus the network's ``planner_bias`` term), epsilon-greedy with ``epsilon``, with the baselines' signature.
+    """argmax_a Q(obs, a) (masked; minus the network's ``planner_bias`` term), epsilon-greedy
+    with ``epsilon``, with the baselines' signature.
 
     A deterministic policy in a deterministic env repeats any loop it enters forever; a small
     ``epsilon`` (the usual DQN evaluation practice) breaks such loops. Results say which is used.
