@@ -201,37 +201,40 @@ def test_q_policy_passes_check_policy():
     check_policy(env, q_policy(network, params, epsilon=0.2), grid_map)
 
 
-def test_planner_prior_subtracts_k_times_the_frontier_step_and_nothing_else():
+def tiny_obs():
+    """(env, observation at t = 0) on the tiny map."""
     env, grid_map = tiny_env()
     obs, _ = env.reset_to(jax.random.key(0), grid_map, env.default_params)
-    base = QNetwork(env.num_actions, (16,), (), "hints")
-    prior = QNetwork(env.num_actions, (16,), (), "hints", planner_prior=0.5)
+    return env, obs
+
+
+def prior_difference(obs, observation: str, k: float) -> np.ndarray:
+    """Q with ``planner_prior`` k minus Q without it, for the same parameters."""
+    base = QNetwork(4, (16,), (), observation)
+    prior = QNetwork(4, (16,), (), observation, planner_prior=k)
     params = base.init(jax.random.key(1), obs)
     # No parameters of its own: the same params serve both networks.
     chex.assert_trees_all_equal_shapes(params, prior.init(jax.random.key(1), obs))
+    return np.asarray(prior.apply(params, obs)) - np.asarray(base.apply(params, obs))
+
+
+def test_planner_prior_subtracts_k_times_the_frontier_step_and_nothing_else():
+    _, obs = tiny_obs()
     frontier_step = np.asarray(obs.features[..., :4])
     assert set(np.unique(frontier_step)) <= {0.0, 0.5, 1.0} and frontier_step.min() == 0.0
-    np.testing.assert_allclose(
-        np.asarray(prior.apply(params, obs)) - np.asarray(base.apply(params, obs)),
-        -0.5 * frontier_step, atol=1e-6,
-    )  # fmt: skip
+    np.testing.assert_allclose(prior_difference(obs, "hints", 0.5), -0.5 * frontier_step, atol=1e-6)
     # With the target features in the observation, the prior reads those instead.
-    base_t = QNetwork(env.num_actions, (16,), (), "hints+target")
-    prior_t = QNetwork(env.num_actions, (16,), (), "hints+target", planner_prior=2.0)
-    params_t = base_t.init(jax.random.key(1), obs)
     target_step = np.asarray(obs.target)
     assert target_step.min() == 0.0 and not np.array_equal(target_step, frontier_step)
     np.testing.assert_allclose(
-        np.asarray(prior_t.apply(params_t, obs)) - np.asarray(base_t.apply(params_t, obs)),
-        -2.0 * target_step, atol=1e-6,
-    )  # fmt: skip
+        prior_difference(obs, "hints+target", 2.0), -2.0 * target_step, atol=1e-6
+    )
 
 
 def test_planner_bias_changes_the_choice_not_the_q_values():
     from jaxgen.dqn import action_scores, q_policy
 
-    env, grid_map = tiny_env()
-    obs, _ = env.reset_to(jax.random.key(0), grid_map, env.default_params)
+    env, obs = tiny_obs()
     plain = QNetwork(env.num_actions, (16,), (), "hints+target")
     biased = QNetwork(env.num_actions, (16,), (), "hints+target", planner_bias=3.0)
     params = plain.init(jax.random.key(1), obs)

@@ -91,14 +91,11 @@ def flat_size(env: GridCoverage, observation: str) -> int:
 
 def flatten_observation(obs, observation: str):
     """float32[..., n, d]: each agent's ``observation`` parts (``observation_parts`` order:
-    the knowledge map, the window, the hints, the target moves), each flattened, concatenated. The action mask is
-    not part of it (the adapters hand it out as the available actions)."""
-    fields = {"grid": obs.map, "window": obs.grid, "hints": obs.features, "target": obs.target}
+    the knowledge map, the window, the hints, the target moves), each flattened, concatenated.
+    The action mask is not part of it (the adapters hand it out as the available actions)."""
     lead = obs.action_mask.shape[:-1]  # (..., n)
-    parts = [
-        jnp.reshape(fields[part], (*lead, -1)).astype(jnp.float32)
-        for part in observation_parts(observation)
-    ]
+    fields = [getattr(obs, constants.OBSERVATION_PARTS[p]) for p in observation_parts(observation)]
+    parts = [jnp.reshape(value, (*lead, -1)).astype(jnp.float32) for value in fields]
     return jnp.concatenate(parts, axis=-1)
 
 

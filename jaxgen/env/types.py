@@ -177,14 +177,13 @@ class Observation:
         fields the network does not read, and XLA drops their computation.
         """
         keep = {OBSERVATION_PARTS[part] for part in observation_parts(observation)}
+        dropped = (field for field in OBSERVATION_PARTS.values() if field not in keep)
         return self.replace(
             **{
                 field: jnp.zeros((*value.shape[:-1], 0), value.dtype)
-                for field, value in (("grid", self.grid), ("features", self.features),
-                                     ("map", self.map), ("target", self.target))
-                if field not in keep
+                for field, value in ((f, getattr(self, f)) for f in dropped)
             }
-        )  # fmt: skip
+        )
 
 
 def observation_parts(observation: str) -> tuple[str, ...]:
