@@ -24,7 +24,13 @@ The peer, in the same run and before the jaxgen rows: ``bench.sb3_peer`` (SB3's
 NumPy env, ``--sb3-env``). Ratios are jaxgen / SB3 env-steps/s; the target is jaxgen >= 100x SB3.
 The two defaults do not do the same learning work per env step (jaxgen: 256 samples per 2
 iterations of B envs; SB3: 32 samples every 4 steps), which the JSON records as
-``samples_per_env_step``. Where a chunk's time goes: ``bench.train_profile``.
+``samples_per_env_step``. So the run also measures, at n = 1, the rows of ``equal_batches``: B
+envs with the minibatch scaled to SB3's samples per env step (``batch_size = s * train_every * B``,
+s = 8 from SB3's defaults, or the measured peer's value), the comparison "at equal samples per env
+step" that the speed issue's target names. Those rows make as many sampled transitions per env
+step as SB3, in fewer, larger minibatches (one update per ``train_every`` steps of B envs, SB3 one
+of 32 every 4 steps): equal learning work per env step in samples, not in gradient steps, and
+this bench does not compare what the runs learn. Where a chunk's time goes: ``bench.train_profile``.
 
 Usage (from the repository root): ``python -m bench.train_throughput [--quick] [--out FILE.json]``.
 """
@@ -33,6 +39,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import math
 import statistics
 import time
 from collections.abc import Callable
@@ -64,6 +71,7 @@ class Settings:
     agents: tuple[int, ...]  # n
     repeats: int  # timed chunks per config (after the compiling call)
     num_seeds: int  # S for the vmapped-seeds row at DEFAULT_CONFIG (0: not measured)
+    equal_batches: tuple[int, ...]  # B of the n = 1 rows at SB3's samples per env step
     chunk_iterations: int | None  # None: DQNConfig's default (development runs only)
     sb3: sb3_peer.Settings
 
@@ -73,12 +81,22 @@ FULL = Settings(
     agents=(1, 3, 5),
     repeats=3,
     num_seeds=5,
+    equal_batches=(64, 256),
     chunk_iterations=None,
     sb3=sb3_peer.FULL,
 )
 QUICK = dataclasses.replace(
-    FULL, batches=(16,), agents=(1,), repeats=1, num_seeds=0, sb3=sb3_peer.QUICK
+    FULL,
+    batches=(16,),
+    agents=(1,),
+    repeats=1,
+    num_seeds=0,
+    equal_batches=(64,),
+    sb3=sb3_peer.QUICK,
 )
+# SB3 DQN's defaults: a minibatch of 32 every 4 env steps (gradient_steps 1); used when the peer
+# is not measured (--no-sb3), otherwise the measured peer's own value.
+SB3_SAMPLES_PER_ENV_STEP = 32 / 4
 
 
 # ---------------------------------------------------------------------- timing helpers
@@ -123,10 +141,27 @@ def _nanmean(x: Any) -> float | None:
     return float(np.mean(x[np.isfinite(x)])) if np.isfinite(x).any() else None
 
 
-def bench_config(num_envs: int, repeats: int, chunk_iterations: int | None) -> DQNConfig:
+def bench_config(
+    num_envs: int,
+    repeats: int,
+    chunk_iterations: int | None,
+    samples_per_env_step: float | None = None,
+) -> DQNConfig:
     """The default DQNConfig with ``num_envs`` and a total just long enough for ``repeats`` + 1
-    chunks (``chunk_iterations``: DQNConfig's default if None)."""
-    changes = {} if chunk_iterations is None else {"chunk_iterations": chunk_iterations}
+    chunks (``chunk_iterations``: DQNConfig's default if None); with ``samples_per_env_step``,
+    the minibatch is scaled to that many sampled transitions per env step."""
+    changes: dict[str, Any] = (
+        {} if chunk_iterations is None else {"chunk_iterations": chunk_iterations}
+    )
+    if samples_per_env_step is not None:
+        default = DQNConfig()
+        batch = samples_per_env_step * default.train_every * num_envs / default.updates_per_train
+        if batch != int(batch):
+            raise ValueError(
+                f"{samples_per_env_step:g} samples per env step at B={num_envs} needs a "
+                f"minibatch of {batch:g}: not a whole number"
+            )
+        changes["batch_size"] = int(batch)
     probe = DQNConfig(num_envs=num_envs, **changes)
     total = probe.warmup_env_steps + (repeats + 1) * probe.chunk_env_steps
     return dataclasses.replace(probe, total_env_steps=total)
@@ -194,8 +229,10 @@ def time_calls(
     return calls, runner, chunk
 
 
-def make_row(config: DQNConfig, num_agents: int, num_seeds: int, calls: ChunkCalls) -> dict:
-    """One result row from the calls' times."""
+def make_row(
+    config: DQNConfig, num_agents: int, num_seeds: int, calls: ChunkCalls, family: str
+) -> dict:
+    """One result row from the calls' times (``family``: "batch sweep" or "equal samples")."""
     median_s = statistics.median(calls.times)
     seeds = max(num_seeds, 1)
     env_steps = seeds * config.chunk_env_steps / median_s
@@ -203,7 +240,9 @@ def make_row(config: DQNConfig, num_agents: int, num_seeds: int, calls: ChunkCal
     recompiled = calls.new_seed_compiles > 0 or any(s not in (1, None) for s in sizes)
     return {
         "grid": f"{SIDE}x{SIDE}",
+        "family": family,
         "num_envs": config.num_envs,
+        "batch_size": config.batch_size,
         "num_agents": num_agents,
         "seeds": seeds,
         "vmapped_seeds": bool(num_seeds),
@@ -245,31 +284,48 @@ def make_row(config: DQNConfig, num_agents: int, num_seeds: int, calls: ChunkCal
 
 
 def measure_jaxgen(
-    watch: XlaCompileWatch, num_agents: int, config: DQNConfig, num_seeds: int, repeats: int
+    watch: XlaCompileWatch,
+    num_agents: int,
+    config: DQNConfig,
+    num_seeds: int,
+    repeats: int,
+    family: str = "batch sweep",
 ) -> tuple[dict[str, Any], Any, Callable]:
     """One row (see the module docstring for the protocol), the last runner state and the jitted
     (donating) chunk function."""
     trainer = make_train(GridCoverage(SIDE, SIDE, num_agents), config)
     calls, runner, chunk = time_calls(watch, trainer, num_seeds, repeats)
-    return make_row(config, num_agents, num_seeds, calls), runner, chunk
+    return make_row(config, num_agents, num_seeds, calls, family), runner, chunk
 
 
-def run_jaxgen(settings: Settings, run: BenchRun) -> list[dict[str, Any]]:
-    """The rows of every (B, n), then S seeds vmapped at DEFAULT_CONFIG (if ``num_seeds``)."""
-    configs = [(b, n, 0) for n in settings.agents for b in settings.batches]
+def run_jaxgen(
+    settings: Settings, run: BenchRun, sb3_samples: float = SB3_SAMPLES_PER_ENV_STEP
+) -> list[dict[str, Any]]:
+    """The rows of every (B, n) at the default minibatch, S seeds vmapped at DEFAULT_CONFIG (if
+    ``num_seeds``), then n = 1 at each B of ``equal_batches`` with ``sb3_samples`` sampled
+    transitions per env step."""
+    configs: list[tuple[int, int, int, float | None]] = [
+        (b, n, 0, None) for n in settings.agents for b in settings.batches
+    ]
     if settings.num_seeds:
         configs.append(
-            (DEFAULT_CONFIG["num_envs"], DEFAULT_CONFIG["num_agents"], settings.num_seeds)
+            (DEFAULT_CONFIG["num_envs"], DEFAULT_CONFIG["num_agents"], settings.num_seeds, None)
         )
+    configs += [(b, 1, 0, sb3_samples) for b in settings.equal_batches]
 
-    def describe(c: tuple[int, int, int]) -> str:
-        return f"B={c[0]} n={c[1]}" + (f" x{c[2]} seeds vmapped" if c[2] else "")
+    def describe(c: tuple[int, int, int, float | None]) -> str:
+        return (
+            f"B={c[0]} n={c[1]}"
+            + (f" x{c[2]} seeds vmapped" if c[2] else "")
+            + ("" if c[3] is None else f", {c[3]:g} samples/env step")
+        )
 
     rows = []
     with contextlib.closing(XlaCompileWatch()) as watch:
-        for b, n, seeds in run.track(configs, describe):
-            config = bench_config(b, settings.repeats, settings.chunk_iterations)
-            row, runner, chunk = measure_jaxgen(watch, n, config, seeds, settings.repeats)
+        for b, n, seeds, samples in run.track(configs, describe):
+            config = bench_config(b, settings.repeats, settings.chunk_iterations, samples)
+            family = "batch sweep" if samples is None else "equal samples"
+            row, runner, chunk = measure_jaxgen(watch, n, config, seeds, settings.repeats, family)
             rows.append(row)
             del runner, chunk
     return rows
@@ -284,6 +340,7 @@ def compute_ratios(rows: list[dict[str, Any]], sb3: dict[str, Any] | None) -> li
     return [
         {
             "num_envs": r["num_envs"],
+            "batch_size": r["batch_size"],
             "num_agents": r["num_agents"],
             "seeds": r["seeds"],
             "env_steps_ratio": r["env_steps_per_s"] / sb3["env_steps_per_s"],
@@ -298,12 +355,19 @@ def _is_default(row: dict[str, Any]) -> bool:
 
 
 def check_targets(rows: list[dict[str, Any]], sb3: dict[str, Any] | None) -> list[dict[str, Any]]:
-    """jaxgen env-steps/s >= TARGET_RATIO x SB3's: default config, best single seed, S seeds."""
+    """jaxgen env-steps/s >= TARGET_RATIO x SB3's: default config, best single seed, best single
+    seed at SB3's samples per env step (the issue's "equal samples"), S seeds."""
     single = [r for r in rows if not r["vmapped_seeds"]]
     default = [r for r in single if _is_default(r)]
+    samples = SB3_SAMPLES_PER_ENV_STEP if sb3 is None else sb3["samples_per_env_step"]
+    equal = [r for r in single if math.isclose(r["samples_per_env_step"], samples)]
     picks = [
         (f"default B={DEFAULT_CONFIG['num_envs']}, n=1", default[0] if default else None),
         ("best single-seed", max(single, key=lambda r: r["env_steps_per_s"], default=None)),
+        (
+            f"best at SB3's {samples:g} samples/env step",
+            max(equal, key=lambda r: r["env_steps_per_s"], default=None),
+        ),
     ]
     seeded = [r for r in rows if r["vmapped_seeds"]]
     if seeded:
@@ -320,6 +384,7 @@ def check_targets(rows: list[dict[str, Any]], sb3: dict[str, Any] | None) -> lis
             {
                 "which": name,
                 "num_envs": None if row is None else row["num_envs"],
+                "batch_size": None if row is None else row["batch_size"],
                 "num_agents": None if row is None else row["num_agents"],
                 "seeds": None if row is None else row["seeds"],
                 "jaxgen_env_steps_per_s": None if row is None else row["env_steps_per_s"],
@@ -337,13 +402,20 @@ def check_targets(rows: list[dict[str, Any]], sb3: dict[str, Any] | None) -> lis
 
 def print_rows(console: Console, rows: list[dict[str, Any]], ratios: list[dict[str, Any]]) -> None:
     """The throughput table (with the ratios to SB3) and the compile-time table."""
-    ratio_of = {(r["num_envs"], r["num_agents"], r["seeds"]): r for r in ratios}
+
+    def identity(r: dict[str, Any]) -> tuple:
+        return r["num_envs"], r["batch_size"], r["num_agents"], r["seeds"]
+
+    ratio_of = {identity(r): r for r in ratios}
 
     def ratio(r: dict[str, Any], field: str) -> str:
-        found = ratio_of.get((r["num_envs"], r["num_agents"], r["seeds"]))
+        found = ratio_of.get(identity(r))
         return "-" if found is None else f"{found[field]:.1f}x"
 
-    columns = ("B", "n", "S", "env-steps/s", "agent-steps/s", "upd/s", "/SB3 env", "/SB3 agent")
+    columns = (
+        "B", "batch", "samples/step", "n", "S", "env-steps/s", "agent-steps/s", "upd/s",
+        "/SB3 env", "/SB3 agent",
+    )  # fmt: skip
     print_table(
         console,
         "DDQN training, 10x10 (S seeds; /SB3: jaxgen over SB3 env-steps/s)",
@@ -351,6 +423,8 @@ def print_rows(console: Console, rows: list[dict[str, Any]], ratios: list[dict[s
         (
             (
                 r["num_envs"],
+                r["batch_size"],
+                f"{r['samples_per_env_step']:g}",
                 r["num_agents"],
                 r["seeds"],
                 si(r["env_steps_per_s"]),
@@ -421,7 +495,7 @@ def print_targets(
         where = (
             "config not in this run"
             if c["num_envs"] is None
-            else f"B={c['num_envs']}, n={c['num_agents']}, S={c['seeds']}"
+            else f"B={c['num_envs']}, batch {c['batch_size']}, n={c['num_agents']}, S={c['seeds']}"
         )
         if c["value"] is None:
             console.print(f"  {c['which']} ({where}): [{colour}]{c['status']}[/{colour}]")
@@ -458,7 +532,8 @@ def main(argv: list[str] | None = None) -> int:
     sb3, skipped = sb3_peer.measure_or_skip(
         run, settings.sb3, "not measured: --no-sb3 given" if args.no_sb3 else None
     )
-    rows = run_jaxgen(settings, run)
+    samples = SB3_SAMPLES_PER_ENV_STEP if sb3 is None else sb3["samples_per_env_step"]
+    rows = run_jaxgen(settings, run, samples)
     ratios = compute_ratios(rows, sb3)
     checks = check_targets(rows, sb3)
     wall = run.elapsed()

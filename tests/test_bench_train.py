@@ -48,7 +48,15 @@ def test_quick_benchmark_writes_json(tmp_path: Path) -> None:
     assert result["mode"] == "quick"
     assert result["metadata"]["jax"]
     rows = result["rows"]
-    assert [(r["num_envs"], r["num_agents"], r["seeds"]) for r in rows] == [(16, 1, 1)]
+    # The batch sweep at B=16, then B=64 with the minibatch scaled to SB3's samples per env step.
+    assert [(r["num_envs"], r["num_agents"], r["seeds"], r["family"]) for r in rows] == [
+        (16, 1, 1, "batch sweep"),
+        (64, 1, 1, "equal samples"),
+    ]
+    sb3_samples = result["sb3"]["samples_per_env_step"] if result["sb3"] else 8.0
+    assert rows[1]["samples_per_env_step"] == sb3_samples
+    assert rows[1]["batch_size"] == sb3_samples * DQNConfig().train_every * 64
+    assert rows[0]["batch_size"] == DQNConfig().batch_size
     for r in rows:
         for field in ("env_steps_per_s", "agent_steps_per_s", "updates_per_s"):
             assert _positive_finite(r[field]), (field, r[field])
@@ -75,8 +83,12 @@ def test_quick_benchmark_writes_json(tmp_path: Path) -> None:
     assert result["sb3_included"]
     assert _positive_finite(result["sb3"]["env_steps_per_s"])
     assert result["sb3"]["timed_steps"] == 1_000
-    assert [_positive_finite(r["env_steps_ratio"]) for r in result["ratios"]] == [True]
+    assert [_positive_finite(r["env_steps_ratio"]) for r in result["ratios"]] == [True, True]
     statuses = {t["which"]: t["status"] for t in result["targets"]}
+    # The best row at SB3's samples per env step is the faster of the two (both make 8 per step).
+    equal = next(t for t in result["targets"] if t["which"].startswith("best at SB3's"))
+    assert equal["jaxgen_env_steps_per_s"] == max(r["env_steps_per_s"] for r in rows)
+    assert equal["status"] == ("MET" if equal["value"] >= 100 else "NOT MET")
     default = f"default B={DQNConfig().num_envs}, n=1"
     assert statuses[default] == "NOT MEASURED"  # not part of --quick
     assert statuses["best single-seed"] in ("MET", "NOT MET")
