@@ -34,6 +34,31 @@ def test_gymnasium_env_same_seed_same_episode_and_bad_action():
     assert 0.0 < info["coverage"] <= 1.0
 
 
+def test_gymnasium_env_step_and_info_are_the_core_env_s():
+    """The adapter's one jitted call per step gives the core env's own step, reward and info
+    (coverage from the boolean views, collisions summed over agents)."""
+    import jax
+
+    env = CoverageEnv(6, 7, num_agents=2, max_steps=12)
+    env.reset(seed=5)
+    state, key = env._state, env._key
+    for t in range(12):
+        actions = np.array([t % 4, (t * 3 + 1) % 4], np.int32)
+        _, reward, terminated, truncated, info = env.step(actions)
+        key, key_step = jax.random.split(key)
+        _, state, r, term, trunc, _ = env.core.step(key_step, state, actions, env.params)
+        covered = int(np.sum(np.asarray(state.covered & ~state.obstacles)))
+        assert info == {
+            "coverage": covered / int(state.num_coverable),
+            "collisions": int(np.sum(np.asarray(state.collisions))),
+        }
+        assert reward == float(np.sum(np.asarray(r), dtype=np.float32))
+        assert (terminated, truncated) == (bool(term), bool(trunc))
+    np.testing.assert_array_equal(
+        np.asarray(env._state.covered_bits), np.asarray(state.covered_bits)
+    )
+
+
 def test_vector_env_autoresets_in_the_same_step():
     env = CoverageVectorEnv(num_envs=4, height=6, width=7, num_agents=2, max_steps=5, pool_size=8)
     obs, _ = env.reset(seed=0)
