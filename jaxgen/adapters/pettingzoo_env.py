@@ -9,7 +9,6 @@ import functools
 from typing import Any
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
@@ -113,7 +112,10 @@ class CoverageParallelEnv(ParallelEnv):
             raise ValueError(f"actions must be moves in 0..3, got {acts.tolist()}")
         self._key, key = jax.random.split(self._key)
         obs, self._state, reward, terminated, truncated, info = self._step(
-            key, self._state, jnp.asarray(acts), self.params
+            key,
+            self._state,
+            acts,
+            self.params,  # numpy as it is: no eager device op
         )
         reward = np.asarray(reward, np.float64)
         term, trunc = bool(terminated), bool(truncated)
