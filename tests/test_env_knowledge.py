@@ -257,3 +257,54 @@ def test_observation_ignores_unseen_cells(knowledge, view_radius):
     )
     obs_sensed, _ = view(flipped(row, col))
     assert not np.array_equal(np.asarray(obs_sensed.grid[0]), np.asarray(expected[0].grid[0]))
+
+
+def _window_reference(env, state, sees):
+    """numpy: every agent's egocentric window and action mask from the state's boolean views."""
+    r, h, w = env.obs_radius, env.height, env.width
+    pos, wps = np.asarray(state.positions), np.asarray(state.waypoints)
+    obstacles, seen = np.asarray(state.obstacles), np.asarray(state.seen)
+    known_cov, reached = np.asarray(state.known_covered), np.asarray(state.known_reached)
+    side = 2 * r + 1
+    windows = np.zeros((env.num_agents, side, side, len(C.CHANNELS)), bool)
+    for i in range(env.num_agents):
+        for a in range(side):
+            for b in range(side):
+                rr, cc = pos[i, 0] - r + a, pos[i, 1] - r + b
+                if not (0 <= rr < h and 0 <= cc < w):
+                    windows[i, a, b, C.CH_OBSTACLE] = True
+                    continue
+                known_obstacle = seen[i, rr, cc] and obstacles[rr, cc]
+                windows[i, a, b] = [
+                    known_obstacle,
+                    known_cov[i, rr, cc] and seen[i, rr, cc],
+                    not seen[i, rr, cc],
+                    any(sees[i, j] and tuple(pos[j]) == (rr, cc) for j in range(env.num_agents)),
+                    not known_obstacle
+                    and any(
+                        not reached[i, k] and tuple(wps[k]) == (rr, cc) for k in range(len(wps))
+                    ),
+                ]
+    nbr = windows[:, r + C.MOVES[:, 0], r + C.MOVES[:, 1]]  # (n, 4, C)
+    return windows, ~nbr[..., C.CH_OBSTACLE] & ~nbr[..., C.CH_AGENT]
+
+
+@pytest.mark.parametrize(
+    ("height", "width", "agents", "radius"),
+    [(5, 7, 3, 2), (6, 33, 2, 4), (3, 5, 2, 16)],
+)
+def test_window_and_action_mask_match_a_numpy_reference(height, width, agents, radius):
+    """Every channel of every cell of the egocentric window, and the action mask, are what the
+    state's boolean views say: off-grid cells, a grid wider than one packed word (33 columns),
+    a window much wider than the grid (side 33 on 3 x 5), 3 agents and 3 waypoints."""
+    env = GridCoverage(height, width, agents, num_waypoints=3, obs_radius=radius, view_radius=2)
+    params = env.default_params
+    obs, state = env.reset(jax.random.key(height * width + radius), params)
+    rng = np.random.default_rng(radius)
+    for t in range(8):
+        sees = np.asarray(env._sees_agent(state.positions))
+        windows, mask = _window_reference(env, state, sees)
+        assert (np.asarray(obs.grid) == windows).all(), t
+        assert (np.asarray(obs.action_mask) == mask).all(), t
+        actions = rng.integers(0, 4, agents).astype(np.int32)
+        obs, state, *_ = env.step(jax.random.key(t), state, actions, params)
