@@ -95,8 +95,13 @@ QUICK = dataclasses.replace(
     sb3=sb3_peer.QUICK,
 )
 # SB3 DQN's defaults: a minibatch of 32 every 4 env steps (gradient_steps 1); used when the peer
-# is not measured (--no-sb3), otherwise the measured peer's own value.
+# is not measured (--no-sb3), otherwise the measured peer's own value (``sb3_samples``).
 SB3_SAMPLES_PER_ENV_STEP = 32 / 4
+
+
+def sb3_samples(sb3: dict[str, Any] | None) -> float:
+    """SB3's sampled transitions per env step: the measured peer's, else its defaults'."""
+    return SB3_SAMPLES_PER_ENV_STEP if sb3 is None else sb3["samples_per_env_step"]
 
 
 # ---------------------------------------------------------------------- timing helpers
@@ -299,10 +304,10 @@ def measure_jaxgen(
 
 
 def run_jaxgen(
-    settings: Settings, run: BenchRun, sb3_samples: float = SB3_SAMPLES_PER_ENV_STEP
+    settings: Settings, run: BenchRun, samples: float = SB3_SAMPLES_PER_ENV_STEP
 ) -> list[dict[str, Any]]:
     """The rows of every (B, n) at the default minibatch, S seeds vmapped at DEFAULT_CONFIG (if
-    ``num_seeds``), then n = 1 at each B of ``equal_batches`` with ``sb3_samples`` sampled
+    ``num_seeds``), then n = 1 at each B of ``equal_batches`` with ``samples`` sampled
     transitions per env step."""
     configs: list[tuple[int, int, int, float | None]] = [
         (b, n, 0, None) for n in settings.agents for b in settings.batches
@@ -311,7 +316,7 @@ def run_jaxgen(
         configs.append(
             (DEFAULT_CONFIG["num_envs"], DEFAULT_CONFIG["num_agents"], settings.num_seeds, None)
         )
-    configs += [(b, 1, 0, sb3_samples) for b in settings.equal_batches]
+    configs += [(b, 1, 0, samples) for b in settings.equal_batches]
 
     def describe(c: tuple[int, int, int, float | None]) -> str:
         return (
@@ -322,9 +327,9 @@ def run_jaxgen(
 
     rows = []
     with contextlib.closing(XlaCompileWatch()) as watch:
-        for b, n, seeds, samples in run.track(configs, describe):
-            config = bench_config(b, settings.repeats, settings.chunk_iterations, samples)
-            family = "batch sweep" if samples is None else "equal samples"
+        for b, n, seeds, per_step in run.track(configs, describe):
+            config = bench_config(b, settings.repeats, settings.chunk_iterations, per_step)
+            family = "batch sweep" if per_step is None else "equal samples"
             row, runner, chunk = measure_jaxgen(watch, n, config, seeds, settings.repeats, family)
             rows.append(row)
             del runner, chunk
@@ -359,7 +364,7 @@ def check_targets(rows: list[dict[str, Any]], sb3: dict[str, Any] | None) -> lis
     seed at SB3's samples per env step (the issue's "equal samples"), S seeds."""
     single = [r for r in rows if not r["vmapped_seeds"]]
     default = [r for r in single if _is_default(r)]
-    samples = SB3_SAMPLES_PER_ENV_STEP if sb3 is None else sb3["samples_per_env_step"]
+    samples = sb3_samples(sb3)
     equal = [r for r in single if math.isclose(r["samples_per_env_step"], samples)]
     picks = [
         (f"default B={DEFAULT_CONFIG['num_envs']}, n=1", default[0] if default else None),
@@ -532,8 +537,7 @@ def main(argv: list[str] | None = None) -> int:
     sb3, skipped = sb3_peer.measure_or_skip(
         run, settings.sb3, "not measured: --no-sb3 given" if args.no_sb3 else None
     )
-    samples = SB3_SAMPLES_PER_ENV_STEP if sb3 is None else sb3["samples_per_env_step"]
-    rows = run_jaxgen(settings, run, samples)
+    rows = run_jaxgen(settings, run, sb3_samples(sb3))
     ratios = compute_ratios(rows, sb3)
     checks = check_targets(rows, sb3)
     wall = run.elapsed()

@@ -14,8 +14,7 @@ import numpy as np
 from gymnasium import spaces
 
 from jaxgen.adapters._core import check_render_mode, make_core, render_rgb, resolve_env
-from jaxgen.env import AutoReset, GridCoverage, constants
-from jaxgen.env.grid import count_bits
+from jaxgen.env import AutoReset, GridCoverage, constants, covered_cells
 from jaxgen.env.types import Observation
 
 
@@ -64,8 +63,8 @@ def _seed_key(rng: np.random.Generator) -> jax.Array:
 
 def _counts(state: Any) -> jax.Array:
     """int32[3]: covered coverable cells, coverable cells, collisions (summed over agents)."""
-    covered = count_bits(state.covered_bits & ~state.obstacle_bits)
-    return jnp.stack([covered, state.num_coverable, jnp.sum(state.collisions)]).astype(jnp.int32)
+    counts = [covered_cells(state), state.num_coverable, jnp.sum(state.collisions)]
+    return jnp.stack(counts).astype(jnp.int32)
 
 
 def _info(counts: jax.Array) -> dict[str, Any]:

@@ -111,11 +111,9 @@ class CoverageParallelEnv(ParallelEnv):
         if (acts < 0).any() or (acts > 3).any():
             raise ValueError(f"actions must be moves in 0..3, got {acts.tolist()}")
         self._key, key = jax.random.split(self._key)
+        # ``acts`` goes in as numpy: jit takes it as it is (no eager device op).
         obs, self._state, reward, terminated, truncated, info = self._step(
-            key,
-            self._state,
-            acts,
-            self.params,  # numpy as it is: no eager device op
+            key, self._state, acts, self.params
         )
         reward = np.asarray(reward, np.float64)
         term, trunc = bool(terminated), bool(truncated)

@@ -20,6 +20,7 @@ from jaxgen.env.types import (
     Observation,
     canonical_observation,
     coverage,
+    covered_cells,
     observation_parts,
 )
 from jaxgen.env.wrappers import AutoReset, ResetPool
@@ -42,6 +43,7 @@ __all__ = [
     "Rooms",
     "constants",
     "coverage",
+    "covered_cells",
     "from_ascii",
     "make",
     "make_generator",

@@ -238,7 +238,11 @@ class Knowledge:
     time: jax.Array  # () int32
 
 
+def covered_cells(state: EnvState) -> jax.Array:
+    """int32[...]: coverable cells covered so far. Works on batched states too."""
+    return grid.count_bits(state.covered_bits & ~state.obstacle_bits)
+
+
 def coverage(state: EnvState) -> jax.Array:
     """Share of coverable cells covered, in [0, 1]. Works on batched states too."""
-    covered = grid.count_bits(state.covered_bits & ~state.obstacle_bits)
-    return covered / jnp.maximum(state.num_coverable, 1)
+    return covered_cells(state) / jnp.maximum(state.num_coverable, 1)
