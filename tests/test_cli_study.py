@@ -175,6 +175,28 @@ def test_force_reruns_from_scratch_with_the_same_numbers(reproduced, tmp_path):
     assert (out / "user-notes.txt").read_text() == "keep me"
 
 
+@pytest.mark.slow  # shares the tiny reproduce run (~3 min)
+def test_only_some_rows_gives_the_full_run_s_numbers_for_them(reproduced, tmp_path):
+    out = tmp_path / "some"
+    assert main(["reproduce", *TINY, "--out", str(out), "--only", "ga_ddqn+", "greedy"]) == 0
+    doc = json.loads((out / "results.json").read_text())
+    assert {r["method"] for r in doc["rows"]} == {"ga_ddqn+", "greedy", "lower_bound"}
+    full = json.loads((reproduced / "results.json").read_text())
+    kept = [r for r in full["rows"] if r["method"] in ("ga_ddqn+", "greedy", "lower_bound")]
+    assert doc["rows"] == kept
+    pairs = {(c["a"], c["b"]) for c in doc["comparisons"]}
+    assert pairs == {("ga_ddqn+", "greedy")}
+    assert [c for c in full["comparisons"] if (c["a"], c["b"]) in pairs] == doc["comparisons"]
+    assert doc["meta"]["config"]["only"] == ["ga_ddqn+", "greedy"]
+    # No GA-only or paper-state row here: fig4 and fig5 are drawn (the + row has W*), the
+    # paper hybrid's GIF is not.
+    assert (out / "fig4_ga_waypoints.png").is_file() and (out / "fig5_ga_fitness.png").is_file()
+    assert not (out / "hybrid_episode.gif").exists()
+    assert main(["reproduce", *TINY, "--out", str(tmp_path / "g"), "--only", "greedy",
+                 "--no-figures"]) == 0  # fmt: skip
+    assert {r["method"] for r in _rows(tmp_path / "g")} == {"greedy", "lower_bound"}
+
+
 @pytest.mark.parametrize(
     "args, name",
     [
@@ -189,6 +211,10 @@ def test_force_reruns_from_scratch_with_the_same_numbers(reproduced, tmp_path):
         (["reproduce", "--knowledge", "psychic"], "--knowledge"),
         (["reproduce", "--variant-observation", "pixels"], "observation"),
         (["reproduce", "--map-stream", "test"], "--map-stream"),
+        (["reproduce", "--variant-dqn", "planner_bias"], "--variant-dqn takes FIELD=VALUE"),
+        (["reproduce", "--variant-dqn", "bias=1"], "'bias' is not a DQNConfig field"),
+        (["reproduce", "--variant-dqn", "train_every=0"], "train_every"),
+        (["reproduce", "--only", "pixels"], "only must name rows among"),
         (["train", "--observation", "grid+grid"], "observation"),
         (["train", "--planner-bias", "-1"], "planner_bias must be a finite number >= 0"),
         (["train", "--observation", "grid", "--planner-bias", "1"], "has neither"),

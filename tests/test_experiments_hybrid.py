@@ -139,6 +139,13 @@ def test_evaluate_seeds_matches_one_seed_at_a_time_and_combines_over_seeds(setup
         ({"observation": "pixels"}, "observation must be one of"),
         ({"variant_observation": "grid+grid"}, "distinct"),
         ({"stream": "test"}, "stream must be one of"),
+        ({"variant_dqn": {"lrr": 1e-3}}, "'lrr' is not a DQNConfig field"),
+        ({"variant_dqn": {"observation": "grid"}}, "'observation' is not a DQNConfig field"),
+        ({"variant_dqn": {"train_every": 0}}, "train_every"),
+        ({"variant_dqn": 3}, "variant_dqn must be a mapping"),
+        ({"only": ("ga", "pixels")}, "only must name rows among"),
+        ({"only": ("dqn",)}, "ablation rows need ablations=True"),
+        ({"only": ()}, "only must name rows"),
     ],
 )
 def test_reproduce_config_rejects_bad_values(kwargs, match):
@@ -160,3 +167,25 @@ def test_reproduce_config_scales_training_with_agents():
     assert (
         "dqn" not in config.methods and "dqn" in dataclasses.replace(config, ablations=True).methods
     )
+
+
+def test_variant_dqn_sets_our_rows_only_and_only_picks_rows():
+    config = ReproduceConfig(variant_dqn={"planner_bias": 1, "train_every": 1},
+                             variant_observation="hints+target")  # fmt: skip
+    assert config.variant_dqn == (("planner_bias", 1.0), ("train_every", 1))
+    assert config.to_dict()["variant_dqn"] == {"planner_bias": 1.0, "train_every": 1}
+    for method in ("ga_ddqn+", "ddqn+"):
+        ours = config.dqn_config(3, method)
+        assert (ours.planner_bias, ours.train_every, ours.observation) == (1.0, 1, "hints+target")
+    for method in ("ddqn", "ga_ddqn"):  # the paper's rows keep the study's DQNConfig
+        paper = config.dqn_config(3, method)
+        assert (paper.planner_bias, paper.train_every) == (0.0, config.dqn.train_every)
+        assert paper == ReproduceConfig().dqn_config(3, method)
+    # Same env-step budget per seed (whole chunks of the row's own chunk size).
+    ours, paper = config.dqn_config(3, "ga_ddqn+"), config.dqn_config(3, "ga_ddqn")
+    assert abs(ours.env_steps - paper.env_steps) <= paper.chunk_env_steps
+    only = ReproduceConfig(only=("greedy", "ga_ddqn+"))
+    assert only.methods == ("ga_ddqn+", "greedy", "lower_bound") and only.needs_ga
+    assert only.q_methods == ("ga_ddqn+",)
+    assert not ReproduceConfig(only=("greedy",)).needs_ga
+    assert ReproduceConfig(only=("ga",)).needs_ga

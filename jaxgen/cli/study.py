@@ -95,6 +95,23 @@ def add_commands(commands: Any) -> None:
         help="what the ddqn+ / ga_ddqn+ rows' network reads: grid, window, hints or a sum such"
         " as grid+hints (default: hints, chosen on validation maps)",
     )
+    rep.add_argument(
+        "--variant-dqn",
+        nargs="+",
+        default=None,
+        metavar="FIELD=VALUE",
+        help="DQNConfig fields that the ddqn+ / ga_ddqn+ rows set on top of the study's (e.g."
+        " planner_bias=1 train_every=1; default: the ones chosen on validation maps; 'none' for"
+        " none)",
+    )
+    rep.add_argument(
+        "--only",
+        nargs="+",
+        default=None,
+        metavar="METHOD",
+        help="run only these rows (and lower_bound), e.g. --only ga_ddqn+ greedy greedy_split;"
+        " comparisons are made among them",
+    )
     rep.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
     rep.add_argument(
         "--keep-checkpoints",
@@ -257,10 +274,37 @@ def _reproduce_config(args: argparse.Namespace) -> Any:
             ablations=args.ablations,
             stream=args.map_stream,
             variant_observation=args.variant_observation or base.variant_observation,
+            variant_dqn=_variant_dqn(args.variant_dqn, base.variant_dqn),
+            only=tuple(args.only) if args.only else None,
         )
     except ValueError as err:
         raise UsageError(str(err)) from None
     return config
+
+
+def _variant_dqn(items: list[str] | None, default: Any) -> Any:
+    """``--variant-dqn FIELD=VALUE ...`` -> {field: value} (numbers as int or float, true /
+    false as bools); ``none`` -> {}; not given -> ``default``. The fields are checked by
+    ``ReproduceConfig``."""
+    if items is None:
+        return default
+    if items == ["none"]:
+        return {}
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        if not sep or not key or not text:
+            raise ValueError(f"--variant-dqn takes FIELD=VALUE items, got {item!r}")
+        if text in ("true", "false"):
+            out[key] = text == "true"
+            continue
+        try:
+            number = float(text)
+        except ValueError:
+            out[key] = text
+            continue
+        out[key] = int(number) if number.is_integer() and "." not in text else number
+    return out
 
 
 def _clear_reproduce(out: Path) -> None:

@@ -24,6 +24,7 @@ from jaxgen.experiments.family import follower, waypoints_for
 from jaxgen.experiments.hybrid import WAYPOINT_PROTOCOL
 from jaxgen.experiments.methods import network
 from jaxgen.experiments.reproduce import (
+    CLASSICAL,
     COMPARE_BUDGETS,
     LEARNED,
     OBSERVATION_DOC,
@@ -144,11 +145,18 @@ def _md_header(result: ReproduceResult) -> list[str]:
         f"Methods (code name in the CSV and JSON): {key}. The Q-network's input is in square"
         f" brackets: {obs}. The paper's rows (`ddqn`, `ga_ddqn`) use the paper's state (`grid`,"
         " through a network that first re-centres the map on the agent);"
-        f" ours (`ga_ddqn+`) uses `{config.variant_observation}`, chosen on validation"
-        " maps (`bench/observation_choice.py`). `greedy_split`: each agent first takes frontier cells of its own part of a"
+        f" ours (`ga_ddqn+`) uses `{config.variant_observation}`{_variant_text(config)},"
+        " chosen on validation maps (`bench/observation_choice.py`, `bench/dqn_variants.py`). `greedy_split`: each agent first takes frontier cells of its own part of a"
         " balanced split of the grid made at t = 0 from the start positions and the grid size"
         " only (what the follower gets). Random waypoints: uniform over all grid cells.",
     ]
+
+
+def _variant_text(config: ReproduceConfig) -> str:
+    """' with planner_bias = 1, train_every = 1' for our rows' ``variant_dqn`` ('' if none)."""
+    if not config.variant_dqn:
+        return ""
+    return " with " + ", ".join(f"{k} = {v}" for k, v in config.variant_dqn)
 
 
 def _md_paper_protocol(result: ReproduceResult, rows: dict) -> list[str]:
@@ -262,9 +270,10 @@ def _md_comparisons(result: ReproduceResult) -> list[str]:
             cells = [_fmt_diff(table[a, b, n]) if (a, b, n) in table else "—"
                      for n in config.num_agents]  # fmt: skip
             lines.append(f"| `{a}` − `{b}` | " + " | ".join(cells) + " |")
-        strong = [stronger_classical(result.results, n, budget) for n in config.num_agents]
-        lines += ["", "Stronger classical baseline per n: " + ", ".join(
-            f"n={n} `{m}`" for n, m in zip(config.num_agents, strong, strict=True)) + "."]  # fmt: skip
+        if all(m in config.methods for m in CLASSICAL):
+            strong = [stronger_classical(result.results, n, budget) for n in config.num_agents]
+            lines += ["", "Stronger classical baseline per n: " + ", ".join(
+                f"n={n} `{m}`" for n, m in zip(config.num_agents, strong, strict=True)) + "."]  # fmt: skip
     return lines
 
 
@@ -362,10 +371,12 @@ def _figures(result: ReproduceResult, out: Path) -> list[Path]:
     n_fig = config.num_agents[len(config.num_agents) // 2]
     episode = _Episode(config, n_fig)
     paths = _fig_waypoints(result, episode, out)
-    paths.append(_fig_ga_fitness(result, out / "fig5_ga_fitness.png"))
+    if config.needs_ga:  # a run of some rows only (``only``) may have no GA stage
+        paths.append(_fig_ga_fitness(result, out / "fig5_ga_fitness.png"))
     paths.append(_fig_coverage_vs_agents(result, out / "fig6_coverage_vs_agents.png"))
     paths.append(_fig_coverage_vs_steps(result, out / "coverage_vs_steps.png"))
-    paths.append(_gif(result, episode, out / "hybrid_episode.gif"))
+    if "ga_ddqn" in config.methods:
+        paths.append(_gif(result, episode, out / "hybrid_episode.gif"))
     return paths
 
 
@@ -393,11 +404,11 @@ def _colours(methods) -> dict[str, str]:
 def _fig_waypoints(result: ReproduceResult, episode: _Episode, out: Path) -> list[Path]:
     """fig3 (random waypoints) and fig4 (GA W*): the follower's final state, with a legend."""
     config, paths = result.config, []
-    for name, label, wp in (
-        ("fig3_random_waypoints.png", f"{episode.k} random waypoints + follower", None),
-        ("fig4_ga_waypoints.png", f"GA W* (seed {config.seeds[0]}) + follower",
-         result.ga_stages[episode.n].best[0]),
-    ):  # fmt: skip
+    figures = [("fig3_random_waypoints.png", f"{episode.k} random waypoints + follower", None)]
+    if episode.n in result.ga_stages:
+        figures.append(("fig4_ga_waypoints.png", f"GA W* (seed {config.seeds[0]}) + follower",
+                        result.ga_stages[episode.n].best[0]))  # fmt: skip
+    for name, label, wp in figures:
         _, final, _ = episode(episode.follower, wp)
         cov = 100.0 * float(jaxgen.coverage(final))
         title = f"{label}\nheld-out map 0, n={episode.n}: coverage {cov:.1f}% at T=100"

@@ -213,6 +213,14 @@ class ReproduceConfig:
         map). Kept as an option for experiments; Table 1 uses the default.
       variant_observation: the observation of our row ``ga_ddqn+`` (and the ablation
         ``ddqn+``), chosen on validation maps (``bench/observation_choice.py``).
+      variant_dqn: ``DQNConfig`` fields that our rows (``ga_ddqn+``, ``ddqn+``) set on top of
+        ``dqn`` (a mapping, kept as sorted (field, value) pairs), chosen on validation maps
+        (``bench/dqn_variants.py``); the paper's rows keep ``dqn`` as it is. Not
+        ``total_env_steps``, ``observation`` or ``double``, which every row sets itself.
+      only: run only these rows (a subset of ``methods``; None: all), and ``lower_bound``
+        (the tight budget's reference). The baselines piece is always computed (it is cheap
+        and gives the planners' rows), the GA search only when a row needs W*. Comparisons are
+        made among the rows that are there.
       ablations: also run ``ABLATIONS`` (plain DQN, the window observation).
       stream: ``"heldout"`` (final numbers) or ``"validation"`` (every choice is made there).
       train_env_steps: env steps per seed at n = 1; n agents get
@@ -237,6 +245,8 @@ class ReproduceConfig:
     eval_seed: int = 0
     observation: str = "grid"
     variant_observation: str = "hints"
+    variant_dqn: Any = ()
+    only: tuple[str, ...] | None = None
     ablations: bool = False
     stream: str = "heldout"
 
@@ -283,8 +293,20 @@ class ReproduceConfig:
         object.__setattr__(self, "num_agents", tuple(int(n) for n in agents))
         object.__setattr__(self, "seeds", tuple(int(s) for s in seeds))
         object.__setattr__(self, "budgets", tuple(self.budgets))
+        object.__setattr__(self, "variant_dqn", _variant_pairs(self.variant_dqn))
+        if self.only is not None:
+            every = self._all_methods
+            only = tuple(self.only)
+            bad = [m for m in only if m not in every]
+            if not only or bad:
+                raise ValueError(
+                    f"only must name rows among {', '.join(every)}, got {list(only)!r}"
+                    + (" (ablation rows need ablations=True)" if set(bad) & set(ABLATIONS) else "")
+                )
+            object.__setattr__(self, "only", only)
         for n in self.num_agents:
-            self.dqn_config(n)  # a budget too small for one chunk fails here, not after the GA
+            for method in self.q_methods:  # a budget too small for one chunk fails here
+                self.dqn_config(n, method)
 
     @property
     def map_family(self) -> MapFamily:
@@ -292,12 +314,24 @@ class ReproduceConfig:
         return MapFamily(self.family, self.height, self.width, self.density)
 
     @property
-    def methods(self) -> tuple[str, ...]:
-        """The rows of this run: ``METHODS``, with ``ABLATIONS`` before the planners."""
+    def _all_methods(self) -> tuple[str, ...]:
         if not self.ablations:
             return METHODS
         cut = METHODS.index("greedy")
         return METHODS[:cut] + ABLATIONS + METHODS[cut:]
+
+    @property
+    def methods(self) -> tuple[str, ...]:
+        """The rows of this run: ``METHODS``, with ``ABLATIONS`` before the planners, or the
+        ones of ``only`` in that order."""
+        if self.only is None:
+            return self._all_methods
+        return tuple(m for m in self._all_methods if m in self.only or m == "lower_bound")
+
+    @property
+    def needs_ga(self) -> bool:
+        """Whether a row of this run needs the GA's W* (GA-only or a row with waypoints)."""
+        return "ga" in self.methods or any(Q_METHODS[m].waypoints for m in self.q_methods)
 
     @property
     def q_methods(self) -> tuple[str, ...]:
@@ -315,10 +349,11 @@ class ReproduceConfig:
 
     def dqn_config(self, num_agents: int, method: str = "ddqn") -> DQNConfig:
         """Stage 2 config of a Q-learning row for n agents (``total_env_steps`` scaled, whole
-        chunks; its observation and target)."""
-        config = self.dqn.with_env_steps(
-            self.train_env_steps / num_agents**TRAIN_ENV_STEPS_EXPONENT
-        )
+        chunks; its observation and target; our rows also ``variant_dqn``)."""
+        config = self.dqn
+        if Q_METHODS[method].observation == "variant" and self.variant_dqn:
+            config = dataclasses.replace(config, **dict(self.variant_dqn))
+        config = config.with_env_steps(self.train_env_steps / num_agents**TRAIN_ENV_STEPS_EXPONENT)
         return dataclasses.replace(
             config, observation=self.observation_of(method), double=Q_METHODS[method].double
         )
@@ -338,7 +373,37 @@ class ReproduceConfig:
         out["num_agents"] = list(self.num_agents)
         out["seeds"] = list(self.seeds)
         out["budgets"] = list(self.budgets)
+        out["variant_dqn"] = dict(self.variant_dqn)
+        out["only"] = None if self.only is None else list(self.only)
         return out
+
+
+# Set by each row itself (its budget, observation and target), so not by ``variant_dqn``.
+_ROW_FIELDS = ("total_env_steps", "observation", "double")
+
+
+def _variant_pairs(value: Any) -> tuple[tuple[str, Any], ...]:
+    """``variant_dqn`` as sorted (field, value) pairs (hashable, one order in results.json);
+    raises ValueError naming a field that is not a ``DQNConfig`` field or is set per row."""
+    items = value.items() if isinstance(value, dict) else value
+    try:
+        pairs = dict(items)
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"variant_dqn must be a mapping of DQNConfig fields, got {value!r}"
+        ) from None
+    fields = {f.name for f in dataclasses.fields(DQNConfig)} - set(_ROW_FIELDS)
+    bad = sorted(k for k in pairs if k not in fields)
+    if bad:
+        raise ValueError(
+            f"variant_dqn: {', '.join(map(repr, bad))} is not a DQNConfig field that a row may"
+            f" set (not {', '.join(_ROW_FIELDS)})"
+        )
+    defaults = {f.name: f.default for f in dataclasses.fields(DQNConfig)}
+    for key, v in pairs.items():  # 1 for a float field is 1.0 (one spelling in results.json)
+        if isinstance(defaults[key], float) and isinstance(v, int) and not isinstance(v, bool):
+            pairs[key] = float(v)
+    return tuple(sorted(pairs.items()))
 
 
 def quick_config(**overrides: Any) -> ReproduceConfig:
@@ -444,8 +509,10 @@ def compare_methods(results: list[EvalResult], config: ReproduceConfig) -> list[
         key = eval_key(config.eval_seed, n)
         for budget in budgets:
             pairs = list(_pairs(config))
-            strong = stronger_classical(results, n, budget)
-            pairs += [(m, strong) for m in ("ga_ddqn+", "ga_ddqn") if (m, strong) not in pairs]
+            if all(m in config.methods for m in CLASSICAL):  # (``only`` may leave one out)
+                strong = stronger_classical(results, n, budget)
+                pairs += [(m, strong) for m in ("ga_ddqn+", "ga_ddqn")
+                          if m in config.methods and (m, strong) not in pairs]  # fmt: skip
             for a, b in dict.fromkeys(pairs):
                 salt = zlib.crc32(f"{a}-{b}-{budget}".encode())
                 found.append(paired_comparison(
@@ -533,7 +600,7 @@ def run_reproduce(
         log("maps: the validation stream (for choices; final numbers use the held-out set)")
     maps, map_meta, sha256 = config.map_family.maps(config.stream, config.num_maps, cache_dir)
     run = _Run(config, out, maps, sha256, resume, progress, log, mesh, should_stop)
-    pieces = 3 + 2 * len(config.q_methods)
+    pieces = 1 + config.needs_ga + ("ga" in config.methods) + 2 * len(config.q_methods)
     with PieceProgress(progress, float(len(config.num_agents) * pieces)) as run.bar:
         for n in config.num_agents:
             run.agent_count(n, keep_checkpoints)
@@ -621,13 +688,16 @@ class _Run:
                              config.knowledge)  # fmt: skip
         # Each seed's GA scores its plans on that seed's own training maps.
         fitness_fn = rollout_fitness(env_wp, ga_config, config.seeds[0], family)
-        seed_maps = family.seed_training_maps(config.seeds, ga_config.num_maps)
-        stage = self.piece("ga_search", n, lambda: run_ga_stage(
-            fitness_fn, ga_config, config.seeds, n, seed_maps=seed_maps))  # fmt: skip
-        self.ga_stages[n] = stage
-        self.results["ga", n] = self.piece(
-            "ga", n, lambda: methods.ga(ev, stage.best, config.seeds)
-        )
+        stage = None
+        if config.needs_ga:
+            seed_maps = family.seed_training_maps(config.seeds, ga_config.num_maps)
+            stage = self.piece("ga_search", n, lambda: run_ga_stage(
+                fitness_fn, ga_config, config.seeds, n, seed_maps=seed_maps))  # fmt: skip
+            self.ga_stages[n] = stage
+        if "ga" in config.methods:
+            self.results["ga", n] = self.piece(
+                "ga", n, lambda: methods.ga(ev, stage.best, config.seeds)
+            )
         env, _, _ = controllers(config.height, config.width, n, config.knowledge)
         for method in config.q_methods:
             spec = Q_METHODS[method]
