@@ -16,9 +16,10 @@ Budgets: the family's T (100 on 10x10; one step per cell, H x W, on the larger m
 registered env names use) and the tight budget ceil(1.3 LB). Learned − greedy is the study's
 paired difference (per training seed the mean over maps, Student t over seeds).
 
-The learned configs (``DQNConfig`` fields over the study's DDQN-only config for n):
+The learned configs (``DQNConfig`` fields over the study's DDQN-only config for n, that of
+the paper's rows, ``ReproduceConfig().dqn_config(n, "ddqn")``, with the observation replaced):
 
-  ddqn+          the ``+`` rows' observation (``hints``), as in Table 1;
+  ddqn+          ``hints``, the ``+`` rows of the committed Table 1 run;
   ddqn+target    ``hints+target`` with ``planner_bias`` 5, the best config on validation maps
                  (``bench/results/dqn_variants_target.json``, ``dqn_variants_bias.json``).
 
@@ -79,7 +80,7 @@ def main(argv: list[str] | None = None) -> int:
     for n in agents:
         train_env, _, _ = controllers(paper.height, paper.width, n, "private")
         for name, changes in CONFIGS.items():
-            base = ReproduceConfig().dqn_config(n, "ddqn+")
+            base = ReproduceConfig().dqn_config(n, "ddqn")  # not the + rows' variant_dqn
             config = dataclasses.replace(base, **changes)
             config = config.with_env_steps(int(config.env_steps * scale))
             result = run_training(train_env, config, seeds, env_params=paper.params, progress=True)

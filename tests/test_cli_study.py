@@ -218,6 +218,7 @@ def test_only_some_rows_gives_the_full_run_s_numbers_for_them(reproduced, tmp_pa
         (["train", "--observation", "grid+grid"], "observation"),
         (["train", "--planner-bias", "-1"], "planner_bias must be a finite number >= 0"),
         (["train", "--observation", "grid", "--planner-bias", "1"], "has neither"),
+        (["train", "--train-every", "0"], "train_every"),
         (["evaluate", "--method", "oracle"], "--method"),
         (["evaluate", "--agents", "0"], "--agents"),
         (["evaluate", "--policy", "/nonexistent/p.msgpack"], "--policy"),
@@ -396,3 +397,23 @@ def test_the_console_script_turns_on_the_compile_cache_unless_told_off(tmp_path,
         assert jax.config.jax_compilation_cache_dir == str(folder)
     finally:
         jax.config.update("jax_compilation_cache_dir", before)
+
+
+def test_train_defaults_to_the_plus_rows_configuration():
+    import argparse
+
+    from jaxgen.cli.train import _ours
+    from jaxgen.experiments import ReproduceConfig
+
+    def fields(**given):
+        args = dict(observation=None, planner_bias=None, train_every=None) | given
+        return _ours(argparse.Namespace(**args))
+
+    plus = ReproduceConfig().dqn_config(1, "ga_ddqn+")
+    for name, value in fields().items():
+        assert getattr(plus, name) == value, name
+    assert fields()["observation"] == plus.observation
+    # Another observation drops the + rows' planner bias (it reads their features) unless given.
+    assert fields(observation="grid").get("planner_bias", 0.0) == 0.0
+    assert fields(observation="grid", planner_bias=2.0)["planner_bias"] == 2.0
+    assert fields(train_every=4)["train_every"] == 4

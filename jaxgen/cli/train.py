@@ -61,15 +61,24 @@ def add_commands(commands: Any) -> None:
         metavar="OBS",
         help="what the Q-network reads: grid (the paper's state, the whole knowledge map),"
         " window, hints, target (per move towards greedy's target cell), or a sum such as"
-        " grid+hints (default: hints, the best on validation maps)",
+        " grid+hints (default: that of Table 1's + rows, chosen on validation maps)",
     )
     train.add_argument(
         "--planner-bias",
         type=float,
-        default=0.0,
+        default=None,
         metavar="K",
         help="weight of the planner cost in the action choice (DQNConfig.planner_bias; needs"
-        " target or hints in --observation; default 0: off)",
+        " target or hints in --observation; default: that of the + rows with their"
+        " observation, else 0: off)",
+    )
+    train.add_argument(
+        "--train-every",
+        type=int,
+        default=None,
+        metavar="N",
+        help="env steps of all envs between minibatch updates (DQNConfig.train_every;"
+        " default: that of the + rows)",
     )
     train.add_argument("--resume", action="store_true", help="resume from --out's checkpoints")
     train.add_argument(
@@ -105,14 +114,12 @@ def run_train(args: argparse.Namespace) -> int:
 
     try:
         dqn = DQNConfig(
-            num_envs=args.num_envs,
-            pool_size=max(args.num_envs, 8),
-            observation=args.observation or DQNConfig.observation,
-            planner_bias=args.planner_bias,
-        )
-        dqn = dqn.with_env_steps(args.train_steps)
+            num_envs=args.num_envs, pool_size=max(args.num_envs, 8), **_ours(args)
+        ).with_env_steps(args.train_steps)
     except ValueError as err:
-        raise UsageError(f"--num-envs/--train-steps/--observation/--planner-bias: {err}") from None
+        raise UsageError(
+            f"--num-envs/--train-steps/--observation/--planner-bias/--train-every: {err}"
+        ) from None
     if hosts and args.devices is None:  # several hosts: split the seeds over all devices
         args.devices = jax.device_count()
         if len(args.seeds) % args.devices:
@@ -158,6 +165,25 @@ def run_train(args: argparse.Namespace) -> int:
         soft_wrap=True,
     )
     return 0
+
+
+def _ours(args: argparse.Namespace) -> dict[str, Any]:
+    """The DQNConfig fields of the run: Table 1's + rows' observation and ``variant_dqn`` (the
+    configuration chosen on validation maps), with what the command line gives instead. A
+    planner bias is kept only with the + rows' observation (it reads that observation's
+    features), unless ``--planner-bias`` is given."""
+    from jaxgen.env import canonical_observation
+    from jaxgen.experiments import ReproduceConfig
+
+    ours = ReproduceConfig()
+    fields = {"observation": ours.variant_observation, **dict(ours.variant_dqn)}
+    if args.observation and canonical_observation(args.observation) != ours.variant_observation:
+        fields["observation"] = canonical_observation(args.observation)
+        fields.pop("planner_bias", None)
+    for name in ("planner_bias", "train_every"):
+        if getattr(args, name) is not None:
+            fields[name] = getattr(args, name)
+    return fields
 
 
 def _check_train_args(args: argparse.Namespace) -> tuple[int, ...]:
