@@ -15,7 +15,7 @@ from jaxgen.cli import main
 from jaxgen.env import EnvParams, GridCoverage
 from jaxgen.evaluate import BUDGETS as REPRODUCE_BUDGETS
 from jaxgen.evaluate import build_map_set, evaluate_policy
-from jaxgen.experiments import LEARNED, METHODS
+from jaxgen.experiments import LEARNED, METHODS, ReproduceConfig
 
 # One agent count, 8 held-out maps, a 4 x 1 GA on 2 maps, B = 8 envs, ~18k env steps per seed.
 TINY = [
@@ -70,7 +70,7 @@ def test_reproduce_writes_every_output(reproduced):
         paper_state = row["method"] in ("ddqn", "ga_ddqn")
         assert (row["observation"] == "grid") == paper_state
         if row["method"] in ("ddqn+", "ga_ddqn+"):
-            assert row["observation"] == "hints"
+            assert row["observation"] == ReproduceConfig().variant_observation
     meta = doc["meta"]
     assert len(meta["git_commit"]) == 40 and isinstance(meta["git_dirty"], bool)
     assert meta["map_stream"] == "heldout" and set(meta["observation_doc"]) >= {"grid", "hints"}

@@ -92,8 +92,9 @@ def add_commands(commands: Any) -> None:
         "--variant-observation",
         default=None,
         metavar="OBS",
-        help="what the ddqn+ / ga_ddqn+ rows' network reads: grid, window, hints or a sum such"
-        " as grid+hints (default: hints, chosen on validation maps)",
+        help="what the ddqn+ / ga_ddqn+ rows' network reads: grid, window, hints, target or a"
+        " sum such as grid+hints (default: hints+target, chosen on validation maps; another"
+        " observation drops the default planner bias unless --variant-dqn gives one)",
     )
     rep.add_argument(
         "--variant-dqn",
@@ -274,12 +275,26 @@ def _reproduce_config(args: argparse.Namespace) -> Any:
             ablations=args.ablations,
             stream=args.map_stream,
             variant_observation=args.variant_observation or base.variant_observation,
-            variant_dqn=_variant_dqn(args.variant_dqn, base.variant_dqn),
+            variant_dqn=_variant_dqn(args.variant_dqn, _default_variant(args, base)),
             only=tuple(args.only) if args.only else None,
         )
     except ValueError as err:
         raise UsageError(str(err)) from None
     return config
+
+
+def _default_variant(args: argparse.Namespace, base: Any) -> dict[str, Any]:
+    """The + rows' default ``variant_dqn``, without its planner bias when
+    ``--variant-observation`` names another observation (the bias reads the default's
+    features), as ``jaxgen train`` does."""
+    from jaxgen.env import canonical_observation
+
+    default = dict(base.variant_dqn)
+    if args.variant_observation and (
+        canonical_observation(args.variant_observation) != base.variant_observation
+    ):
+        default.pop("planner_bias", None)
+    return default
 
 
 def _variant_dqn(items: list[str] | None, default: Any) -> Any:

@@ -217,6 +217,13 @@ class ReproduceConfig:
         ``dqn`` (a mapping, kept as sorted (field, value) pairs), chosen on validation maps
         (``bench/dqn_variants.py``); the paper's rows keep ``dqn`` as it is. Not
         ``total_env_steps``, ``observation`` or ``double``, which every row sets itself.
+        Default, with ``variant_observation`` ``hints+target``: ``planner_bias`` 1 (the
+        action choice is Q - 1 x the per-move cost towards greedy's target cell;
+        ``jaxgen.dqn.network.action_scores``). On validation maps (DDQN-only, 3 seeds,
+        paired; ``bench/results/dqn_variants_plus.json``, ``ablation_plus.md``) it is above
+        ``hints`` alone by +5.17 / +1.93 / +1.31 points at n = 1 / 2 / 3 (intervals above 0)
+        and +0.80 / +0.24 (n.s.) at n = 4 / 5; twice the updates per env step on top of it
+        (``train_every`` 1) changed nothing (-0.23 to +0.02, n.s.), so it is not kept.
       only: run only these rows (a subset of ``methods``; None: all), and ``lower_bound``
         (the tight budget's reference). The baselines piece is always computed (it is cheap
         and gives the planners' rows), the GA search only when a row needs W*. Comparisons are
@@ -244,8 +251,8 @@ class ReproduceConfig:
     train_env_steps: int = 3_000_000
     eval_seed: int = 0
     observation: str = "grid"
-    variant_observation: str = "hints"
-    variant_dqn: Any = ()
+    variant_observation: str = "hints+target"
+    variant_dqn: Any = (("planner_bias", 1.0),)
     only: tuple[str, ...] | None = None
     ablations: bool = False
     stream: str = "heldout"
