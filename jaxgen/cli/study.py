@@ -94,7 +94,7 @@ def add_commands(commands: Any) -> None:
         metavar="OBS",
         help="what the ddqn+ / ga_ddqn+ rows' network reads: grid, window, hints, target or a"
         " sum such as grid+hints (default: hints+target, chosen on validation maps; another"
-        " observation drops the default planner bias unless --variant-dqn gives one)",
+        " observation drops the + rows' planner bias unless --variant-dqn gives one)",
     )
     rep.add_argument(
         "--variant-dqn",
