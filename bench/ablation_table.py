@@ -24,9 +24,9 @@ from typing import Any
 
 import numpy as np
 
+from bench import dqn_variants
 from bench._common import BenchRun, md_table, print_table
 from jaxgen._io import atomic_write_text
-from jaxgen.evaluate import student_t_ci
 
 
 def load_variants(paths: list[Path]) -> tuple[dict[tuple[int, str], dict[str, Any]], dict]:
@@ -56,9 +56,11 @@ def load_variants(paths: list[Path]) -> tuple[dict[tuple[int, str], dict[str, An
 
 
 def paired(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
-    """a - b, per seed the difference of the means over the same maps; Student t over seeds."""
-    mean, low, high = student_t_ci(np.asarray(a["per_seed"]) - np.asarray(b["per_seed"]))
-    return {"mean": mean, "ci": [low, high], "excludes_zero": bool(low > 0 or high < 0)}
+    """a - b, ``bench.dqn_variants.paired`` on the rows' per-seed means: the mean over maps of
+    a - b is the difference of the seeds' means over the same maps."""
+    return dqn_variants.paired(
+        np.asarray(a["per_seed"])[:, None], np.asarray(b["per_seed"])[:, None]
+    )
 
 
 def chain_table(rows: dict, chain: list[str], agents: list[int]) -> list[dict[str, Any]]:

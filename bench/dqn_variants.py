@@ -49,15 +49,10 @@ def parse_variant(text: str) -> tuple[str, dict[str, Any]]:
                 f"variant {name!r}: {item!r} is not FIELD:VALUE with FIELD a DQNConfig field"
                 " or steps_x"
             )
-        if key == "observation":
-            changes[key] = value
-        elif key == "hidden" or key == "conv_channels":
-            changes[key] = tuple(int(v) for v in value.split("-") if v)
-        elif value in ("true", "false"):
-            changes[key] = value == "true"
-        else:
-            number = float(value)
-            changes[key] = int(number) if number.is_integer() and key != "steps_x" else number
+        try:
+            changes[key] = float(value) if key == "steps_x" else DQNConfig.parse_field(key, value)
+        except ValueError as err:
+            raise argparse.ArgumentTypeError(f"variant {name!r}: {err}") from None
     return name, changes
 
 

@@ -488,3 +488,22 @@ def test_config_rejects_bad_values(field, value, match):
     kw = dict(epsilon_start=0.5) if field == "epsilon_end" else {}
     with pytest.raises(ValueError, match=match):
         tiny_config(**{field: value, **kw})
+
+
+def test_dqn_config_parses_a_field_from_text_by_its_type():
+    from jaxgen.dqn import DQNConfig
+
+    assert DQNConfig.parse_field("planner_bias", "1") == 1.0
+    assert isinstance(DQNConfig.parse_field("planner_bias", "1"), float)
+    assert DQNConfig.parse_field("train_every", "2") == 2
+    assert DQNConfig.parse_field("hidden", "256-128") == (256, 128)
+    assert DQNConfig.parse_field("double", "false") is False
+    assert DQNConfig.parse_field("observation", "hints+target") == "hints+target"
+    for name, text, match in (
+        ("train_every", "1.5", "train_every takes an integer"),
+        ("double", "yes", "double takes true or false"),
+        ("lr", "fast", "lr takes a number"),
+        ("bias", "1", "'bias' is not a DQNConfig field"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            DQNConfig.parse_field(name, text)

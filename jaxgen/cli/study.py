@@ -257,6 +257,8 @@ def _reproduce_config(args: argparse.Namespace) -> Any:
             ga = ga.replace(generations=args.ga_generations)
         if args.ga_maps is not None:
             ga = ga.replace(num_maps=args.ga_maps)
+        default_variant = base.variant_fields(args.variant_observation)
+        del default_variant["observation"]  # --variant-observation sets it
         dqn = base.dqn
         if args.num_envs is not None:
             dqn = dataclasses.replace(dqn, num_envs=args.num_envs, pool_size=max(args.num_envs, 8))
@@ -275,7 +277,7 @@ def _reproduce_config(args: argparse.Namespace) -> Any:
             ablations=args.ablations,
             stream=args.map_stream,
             variant_observation=args.variant_observation or base.variant_observation,
-            variant_dqn=_variant_dqn(args.variant_dqn, _default_variant(args, base)),
+            variant_dqn=_variant_dqn(args.variant_dqn, default_variant),
             only=tuple(args.only) if args.only else None,
         )
     except ValueError as err:
@@ -283,24 +285,12 @@ def _reproduce_config(args: argparse.Namespace) -> Any:
     return config
 
 
-def _default_variant(args: argparse.Namespace, base: Any) -> dict[str, Any]:
-    """The + rows' default ``variant_dqn``, without its planner bias when
-    ``--variant-observation`` names another observation (the bias reads the default's
-    features), as ``jaxgen train`` does."""
-    from jaxgen.env import canonical_observation
-
-    default = dict(base.variant_dqn)
-    if args.variant_observation and (
-        canonical_observation(args.variant_observation) != base.variant_observation
-    ):
-        default.pop("planner_bias", None)
-    return default
-
-
 def _variant_dqn(items: list[str] | None, default: Any) -> Any:
-    """``--variant-dqn FIELD=VALUE ...`` -> {field: value} (numbers as int or float, true /
-    false as bools); ``none`` -> {}; not given -> ``default``. The fields are checked by
+    """``--variant-dqn FIELD=VALUE ...`` -> {field: value} (``DQNConfig.parse_field``);
+    ``none`` -> {}; not given -> ``default``. Which fields a row may set is checked by
     ``ReproduceConfig``."""
+    from jaxgen.dqn import DQNConfig
+
     if items is None:
         return default
     if items == ["none"]:
@@ -310,15 +300,10 @@ def _variant_dqn(items: list[str] | None, default: Any) -> Any:
         key, sep, text = item.partition("=")
         if not sep or not key or not text:
             raise ValueError(f"--variant-dqn takes FIELD=VALUE items, got {item!r}")
-        if text in ("true", "false"):
-            out[key] = text == "true"
-            continue
         try:
-            number = float(text)
-        except ValueError:
-            out[key] = text
-            continue
-        out[key] = int(number) if number.is_integer() and "." not in text else number
+            out[key] = DQNConfig.parse_field(key, text)
+        except ValueError as err:
+            raise ValueError(f"--variant-dqn: {err}") from None
     return out
 
 

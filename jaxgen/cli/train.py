@@ -172,14 +172,9 @@ def _ours(args: argparse.Namespace) -> dict[str, Any]:
     configuration chosen on validation maps), with what the command line gives instead. A
     planner bias is kept only with the + rows' observation (it reads that observation's
     features), unless ``--planner-bias`` is given."""
-    from jaxgen.env import canonical_observation
     from jaxgen.experiments import ReproduceConfig
 
-    ours = ReproduceConfig()
-    fields = {"observation": ours.variant_observation, **dict(ours.variant_dqn)}
-    if args.observation and canonical_observation(args.observation) != ours.variant_observation:
-        fields["observation"] = canonical_observation(args.observation)
-        fields.pop("planner_bias", None)
+    fields = ReproduceConfig().variant_fields(args.observation)
     for name in ("planner_bias", "train_every"):
         if getattr(args, name) is not None:
             fields[name] = getattr(args, name)

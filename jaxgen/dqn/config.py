@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Any
 
 from jaxgen._checks import check_int
 from jaxgen.env import canonical_observation, observation_parts
@@ -220,6 +221,35 @@ class DQNConfig:
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
+
+    @classmethod
+    def parse_field(cls, name: str, text: str) -> Any:
+        """One field's value from command-line text, by the field's type: ``true`` / ``false``
+        for a bool, ``256-128`` for a tuple of widths, a number for an int or a float field,
+        the text itself for a str. Raises ValueError naming the field and what it takes."""
+        fields = {f.name: f for f in dataclasses.fields(cls)}
+        if name not in fields:
+            raise ValueError(f"{name!r} is not a DQNConfig field")
+        default = fields[name].default
+        try:
+            if isinstance(default, bool):
+                if text not in ("true", "false"):
+                    raise ValueError
+                return text == "true"
+            if isinstance(default, tuple):
+                return tuple(int(v) for v in text.split("-") if v)
+            if isinstance(default, int):
+                number = float(text)
+                if not number.is_integer():
+                    raise ValueError
+                return int(number)
+            if isinstance(default, float):
+                return float(text)
+        except ValueError:
+            kind = {bool: "true or false", tuple: "widths such as 256-128", int: "an integer",
+                    float: "a number"}[type(default)]  # fmt: skip
+            raise ValueError(f"DQNConfig.{name} takes {kind}, got {text!r}") from None
+        return text
 
     @classmethod
     def from_dict(cls, data: dict) -> DQNConfig:

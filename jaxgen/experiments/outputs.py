@@ -24,7 +24,6 @@ from jaxgen.experiments.family import follower, waypoints_for
 from jaxgen.experiments.hybrid import WAYPOINT_PROTOCOL
 from jaxgen.experiments.methods import network
 from jaxgen.experiments.reproduce import (
-    CLASSICAL,
     COMPARE_BUDGETS,
     LEARNED,
     OBSERVATION_DOC,
@@ -270,7 +269,7 @@ def _md_comparisons(result: ReproduceResult) -> list[str]:
             cells = [_fmt_diff(table[a, b, n]) if (a, b, n) in table else "—"
                      for n in config.num_agents]  # fmt: skip
             lines.append(f"| `{a}` − `{b}` | " + " | ".join(cells) + " |")
-        if all(m in config.methods for m in CLASSICAL):
+        if config.has_classical:
             strong = [stronger_classical(result.results, n, budget) for n in config.num_agents]
             lines += ["", "Stronger classical baseline per n: " + ", ".join(
                 f"n={n} `{m}`" for n, m in zip(config.num_agents, strong, strict=True)) + "."]  # fmt: skip

@@ -336,6 +336,12 @@ class ReproduceConfig:
         return tuple(m for m in self._all_methods if m in self.only or m == "lower_bound")
 
     @property
+    def has_classical(self) -> bool:
+        """Whether both classical planners are rows (``only`` may leave one out): the
+        comparisons against the stronger of them need both."""
+        return all(m in self.methods for m in CLASSICAL)
+
+    @property
     def needs_ga(self) -> bool:
         """Whether a row of this run needs the GA's W* (GA-only or a row with waypoints)."""
         return "ga" in self.methods or any(Q_METHODS[m].waypoints for m in self.q_methods)
@@ -353,6 +359,17 @@ class ReproduceConfig:
         if spec == "paper":
             return self.observation
         return self.variant_observation if spec == "variant" else spec
+
+    def variant_fields(self, observation: str | None = None) -> dict[str, Any]:
+        """Our rows' ``DQNConfig`` fields, ``observation`` and ``variant_dqn``, for a run that
+        may name another observation: with one other than ``variant_observation`` the planner
+        bias is dropped (it reads the variant observation's features). What ``jaxgen train``
+        defaults to, and ``jaxgen reproduce --variant-observation`` starts from."""
+        fields = {"observation": self.variant_observation, **dict(self.variant_dqn)}
+        if observation is not None and canonical_observation(observation) != fields["observation"]:
+            fields["observation"] = canonical_observation(observation)
+            fields.pop("planner_bias", None)
+        return fields
 
     def dqn_config(self, num_agents: int, method: str = "ddqn") -> DQNConfig:
         """Stage 2 config of a Q-learning row for n agents (``total_env_steps`` scaled, whole
@@ -516,7 +533,7 @@ def compare_methods(results: list[EvalResult], config: ReproduceConfig) -> list[
         key = eval_key(config.eval_seed, n)
         for budget in budgets:
             pairs = list(_pairs(config))
-            if all(m in config.methods for m in CLASSICAL):  # (``only`` may leave one out)
+            if config.has_classical:
                 strong = stronger_classical(results, n, budget)
                 pairs += [(m, strong) for m in ("ga_ddqn+", "ga_ddqn")
                           if m in config.methods and (m, strong) not in pairs]  # fmt: skip
@@ -693,10 +710,10 @@ class _Run:
         ga_config = config.ga_config(n)
         env_wp, _ = follower(config.height, config.width, n, ga_config.num_waypoints,
                              config.knowledge)  # fmt: skip
-        # Each seed's GA scores its plans on that seed's own training maps.
-        fitness_fn = rollout_fitness(env_wp, ga_config, config.seeds[0], family)
-        stage = None
+        fitness_fn, stage = None, None
         if config.needs_ga:
+            # Each seed's GA scores its plans on that seed's own training maps.
+            fitness_fn = rollout_fitness(env_wp, ga_config, config.seeds[0], family)
             seed_maps = family.seed_training_maps(config.seeds, ga_config.num_maps)
             stage = self.piece("ga_search", n, lambda: run_ga_stage(
                 fitness_fn, ga_config, config.seeds, n, seed_maps=seed_maps))  # fmt: skip
