@@ -56,6 +56,11 @@ def parse_variant(text: str) -> tuple[str, dict[str, Any]]:
     return name, changes
 
 
+# Trained runs by (n, training config, seeds): variants that differ only in how the trained
+# policy acts (``unstick_prob``, read by evaluation only) share one run, the same bits as two.
+_TRAINED: dict[tuple, Any] = {}
+
+
 def train_and_evaluate(n, name, changes, seeds, maps, sha, family, run) -> dict[str, Any]:
     changes = dict(changes)
     scale = float(changes.pop("steps_x", 1.0))
@@ -63,8 +68,16 @@ def train_and_evaluate(n, name, changes, seeds, maps, sha, family, run) -> dict[
     config = dataclasses.replace(base, **changes)
     config = config.with_env_steps(int(config.env_steps * scale))
     env, _, _ = controllers(10, 10, n, "private")
-    result = run_training(env, config, seeds, env_params=family.params, progress=True)
-    factory = methods.q_factory(methods.network(env, config), config.mask_actions)
+    trained = (n, dataclasses.replace(config, unstick_prob=0.0), seeds)
+    reused = trained in _TRAINED
+    if not reused:
+        _TRAINED[trained] = run_training(
+            env, config, seeds, env_params=family.params, progress=True
+        )
+    result = _TRAINED[trained]
+    factory = methods.q_factory(
+        methods.network(env, config), config.mask_actions, config.unstick_prob
+    )
     per_seed = evaluate_seeds(
         env, factory, result.params, maps, family.params, eval_key(0, n), budgets=("T100",),
         method=f"ddqn[{name}]", seeds=seeds, map_set_sha256=sha,
@@ -77,7 +90,7 @@ def train_and_evaluate(n, name, changes, seeds, maps, sha, family, run) -> dict[
         "num_agents": n, "variant": name, "changes": {k: list(v) if isinstance(v, tuple) else v
                                                       for k, v in changes.items()},
         "steps_x": scale, "env_steps_per_seed": int(result.env_steps),
-        "train_s": float(result.run_s), "coverage_T100": mean, "ci": [low, high],
+        "train_s": float(result.run_s), "training_reused": reused, "coverage_T100": mean, "ci": [low, high],
         "per_seed": per_map.mean(axis=1).tolist(), "_per_map": per_map,
     }  # fmt: skip
 

@@ -44,6 +44,42 @@ def masked_uniform(key: jax.Array, action_mask: jax.Array) -> jax.Array:
 
 
 @struct.dataclass
+class MoveHistory:
+    """Where each agent was one and two moves ago: its own history, all an unstick rule reads."""
+
+    previous_positions: jax.Array  # (n, 2) int32
+    older_positions: jax.Array  # (n, 2) int32
+
+    @classmethod
+    def start(cls, knowledge: Knowledge) -> MoveHistory:
+        return cls(knowledge.positions, knowledge.positions)
+
+    def advance(self, knowledge: Knowledge) -> MoveHistory:
+        """The history after this step's move (``knowledge`` is the state the move is made in)."""
+        return MoveHistory(knowledge.positions, self.previous_positions)
+
+
+def stuck_or_oscillating(knowledge: Knowledge, history: MoveHistory) -> jax.Array:
+    """bool[n]: the agent did not move on its last step (blocked), or it is back where it was two
+    steps ago (A-B-A) while it senses another agent.
+
+    The deadlock test of the planners' unstick rule (``jaxgen.baselines.planning``), also used by
+    ``jaxgen.dqn.q_policy``: two agents meeting head on in a corridor, or shuttling in step
+    around each other, repeat the same moves forever under deterministic policies; a random
+    allowed move with some probability breaks the symmetry. Alone, A-B-A is a legitimate return
+    from a dead end, hence the second test needs another agent in view.
+    """
+    positions = knowledge.positions
+    stuck = jnp.all(positions == history.previous_positions, axis=1) & (knowledge.time > 0)
+    oscillating = (
+        jnp.all(positions == history.older_positions, axis=1)
+        & (knowledge.time > 1)
+        & jnp.any(knowledge.sees_agent, axis=1)
+    )
+    return stuck | oscillating
+
+
+@struct.dataclass
 class RolloutCarry:
     key: jax.Array
     obs: Observation

@@ -254,6 +254,62 @@ def test_planner_bias_changes_the_choice_not_the_q_values():
     assert np.asarray(actions).tolist() == np.argmin(allowed, axis=-1).tolist()
 
 
+def test_unstick_rule_detects_blocked_and_shuttling_agents():
+    from types import SimpleNamespace
+
+    from jaxgen.policy import MoveHistory, stuck_or_oscillating
+
+    here = jnp.array([[1, 1], [2, 2], [3, 3]], jnp.int32)
+    before = jnp.array([[1, 1], [2, 1], [3, 2]], jnp.int32)  # agent 0 did not move
+    older = jnp.array([[1, 1], [2, 2], [3, 3]], jnp.int32)  # agents 1, 2 are back (A-B-A)
+    sees = jnp.array([[0, 0, 0], [0, 0, 0], [1, 0, 0]], bool)  # only agent 2 sees another
+
+    def knowledge(time):
+        return SimpleNamespace(positions=here, time=jnp.int32(time), sees_agent=sees)
+
+    history = MoveHistory(before, older)
+    # Agent 1 is alone: A-B-A is a return from a dead end, not a deadlock.
+    assert stuck_or_oscillating(knowledge(5), history).tolist() == [True, False, True]
+    assert stuck_or_oscillating(knowledge(0), history).tolist() == [False, False, False]
+    assert stuck_or_oscillating(knowledge(1), history).tolist() == [True, False, False]
+    moved = history.advance(knowledge(5))
+    assert moved.previous_positions.tolist() == here.tolist()
+    assert moved.older_positions.tolist() == before.tolist()
+
+
+def test_q_policy_unstick_rule_takes_a_random_allowed_move_only_when_stuck():
+    env, grid_map = tiny_env()
+    network = QNetwork(env.num_actions, (16,), (), "hints+target", planner_bias=1e6)
+    obs, state = env.reset_to(jax.random.key(0), grid_map, env.default_params)
+    knowledge = env.agent_knowledge(state)
+    params = network.init(jax.random.key(1), obs)
+    greedy, none = q_policy(network, params).act(jax.random.key(2), knowledge, obs, None)
+    assert none is None
+    always = q_policy(network, params, unstick_prob=1.0)
+    history = always.init(jax.random.key(0), knowledge)
+    # t = 0: nothing to be stuck on, so the move is the greedy one; the history advances.
+    actions, history = always.act(jax.random.key(2), knowledge, obs, history)
+    assert actions.tolist() == greedy.tolist()
+    # The same state one step later, the agent not having moved: random allowed moves, which
+    # differ from greedy's for some key and are always allowed.
+    knowledge = knowledge.replace(time=jnp.int32(1))
+    moves = [always.act(jax.random.key(k), knowledge, obs, history)[0][0] for k in range(16)]
+    allowed = set(np.flatnonzero(np.asarray(obs.action_mask[0])).tolist())
+    assert {int(m) for m in moves} <= allowed and len({int(m) for m in moves}) > 1
+    never = q_policy(network, params, unstick_prob=0.0)
+    assert never.act(jax.random.key(3), knowledge, obs, None)[0].tolist() == greedy.tolist()
+    with pytest.raises(ValueError, match=r"unstick_prob must be in \[0, 1\], got 2"):
+        q_policy(network, params, unstick_prob=2)
+
+
+def test_q_policy_with_the_unstick_rule_passes_check_policy():
+    env = GridCoverage(5, 6, 2, max_steps=20)
+    network = QNetwork(env.num_actions, (16,), (), "hints+target", planner_bias=1.0)
+    obs, _ = env.reset(jax.random.key(0), env.default_params)
+    params = network.init(jax.random.key(1), jax.tree.map(lambda x: x[:1], obs))
+    check_policy(env, q_policy(network, params, unstick_prob=0.5))
+
+
 def test_planner_prior_config_checks_and_separate_policy_factories():
     assert DQNConfig().planner_prior == 0.0  # off by default
     with pytest.raises(ValueError, match="planner_prior must be a finite number >= 0"):
@@ -467,6 +523,11 @@ def test_policy_round_trip(tmp_path):
     expected, _ = q_policy(network, runner.params).act(jax.random.key(1), knowledge, obs, None)
     got, _ = policy.act(jax.random.key(1), knowledge, obs, None)
     assert np.array_equal(np.asarray(expected), np.asarray(got))
+    # The acting rule travels with the config.
+    path = save_policy(tmp_path / "u.msgpack", runner.params, tiny_config(unstick_prob=0.5), env, 0)
+    unsticking, _, meta = load_policy(path)
+    assert meta["config"]["unstick_prob"] == 0.5
+    assert unsticking.init(jax.random.key(0), knowledge) is not None  # it keeps a history
     (tmp_path / "bad.msgpack").write_bytes(b"\x00\x01not a policy")
     with pytest.raises(ValueError, match="not a readable jaxgen policy"):
         load_policy(tmp_path / "bad.msgpack")
@@ -482,6 +543,7 @@ def test_policy_round_trip(tmp_path):
         ("num_envs", 0, "num_envs must be an integer >= 1"),
         ("total_env_steps", 10, "total_env_steps=10 must be >= learning_starts=400"),
         ("tau", 0.0, r"tau must be in \(0, 1\]"),
+        ("unstick_prob", 1.5, r"unstick_prob must be in \[0, 1\], got 1.5"),
     ],
 )
 def test_config_rejects_bad_values(field, value, match):

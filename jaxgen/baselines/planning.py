@@ -32,7 +32,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from jaxgen.env import GridCoverage, Knowledge, Observation, constants, grid
-from jaxgen.policy import Policy, masked_uniform
+from jaxgen.policy import MoveHistory, Policy, masked_uniform, stuck_or_oscillating
 
 INF = grid.UNREACHED
 
@@ -255,14 +255,10 @@ def make_planner(
         planned, found = jax.vmap(_first_move)(positions, target, passable)
         key_random, key_unstick = jax.random.split(key)
         random_moves = masked_uniform(key_random, obs.action_mask)
-        stuck = jnp.all(positions == state.previous_positions, axis=1) & (knowledge.time > 0)
-        # Only next to another agent: alone, A-B-A is a legitimate return from a dead end.
-        oscillating = (
-            jnp.all(positions == state.older_positions, axis=1)
-            & (knowledge.time > 1)
-            & jnp.any(knowledge.sees_agent, axis=1)
+        history = MoveHistory(state.previous_positions, state.older_positions)
+        unstick = stuck_or_oscillating(knowledge, history) & jax.random.bernoulli(
+            key_unstick, unstick_prob, (n,)
         )
-        unstick = (stuck | oscillating) & jax.random.bernoulli(key_unstick, unstick_prob, (n,))
         use_plan = has_target & found & ~unstick
         actions = jnp.where(use_plan, planned, random_moves)
         return actions, state.replace(

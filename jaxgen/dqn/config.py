@@ -84,6 +84,13 @@ class DQNConfig:
         action, while Q itself is trained on the plain TD target of that biased policy
         (``jaxgen.dqn.network.action_scores``). Needs ``target`` or ``hints``; 0 (the default)
         disables it.
+      unstick_prob: the evaluated policy's unstick rule, the greedy planners' own
+        (``jaxgen.dqn.q_policy``): an agent whose last move was blocked, or that is back where
+        it was two steps ago while it senses another agent, takes a uniformly random allowed
+        move with this probability (agents meeting head on, or shuttling in step around each
+        other, otherwise repeat the same greedy moves forever). It reads the agent's own
+        position history (the policy state); training's epsilon-greedy acting does not use it.
+        0 (the default) disables it.
     """
 
     num_envs: int = 256
@@ -113,6 +120,7 @@ class DQNConfig:
     centre_grid: bool = True
     planner_prior: float = 0.0
     planner_bias: float = 0.0
+    unstick_prob: float = 0.0
 
     def __post_init__(self) -> None:
         """Checks every field (longer than 60 lines: one flat check per field)."""
@@ -145,6 +153,8 @@ class DQNConfig:
             value = getattr(self, name)
             if not (value >= 0 and math.isfinite(value)):
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        if not 0.0 <= self.unstick_prob <= 1.0:
+            raise ValueError(f"unstick_prob must be in [0, 1], got {self.unstick_prob!r}")
         if self.huber_delta <= 0:
             raise ValueError(f"huber_delta must be > 0, got {self.huber_delta!r}")
         for name in ("epsilon_start", "epsilon_end"):

@@ -18,7 +18,7 @@ from jaxgen.dqn.config import DQNConfig
 from jaxgen.dqn.losses import masked_q
 from jaxgen.dqn.network import QNetwork, action_scores, apply_q, q_network
 from jaxgen.env import GridCoverage, Knowledge, Observation
-from jaxgen.policy import Policy, masked_uniform
+from jaxgen.policy import MoveHistory, Policy, masked_uniform, stuck_or_oscillating
 
 FORMAT = "jaxgen-qpolicy-v1"
 
@@ -29,26 +29,41 @@ def q_policy(
     mask_actions: bool = True,
     epsilon: float = 0.0,
     name: str = "ddqn",
+    unstick_prob: float = 0.0,
 ) -> Policy:
     """argmax_a Q(obs, a) (masked; minus the network's ``planner_bias`` term), epsilon-greedy
     with ``epsilon``, with the baselines' signature.
 
     A deterministic policy in a deterministic env repeats any loop it enters forever; a small
     ``epsilon`` (the usual DQN evaluation practice) breaks such loops. Results say which is used.
-    ``params`` may be traced (e.g. one seed's slice inside a ``vmap`` over seeds).
+    ``unstick_prob`` > 0 adds the planners' unstick rule instead (``DQNConfig.unstick_prob``): an
+    agent whose last move was blocked, or that is back where it was two steps ago while it senses
+    another agent (``jaxgen.policy.stuck_or_oscillating``, its own position history, kept as the
+    policy state), takes a uniformly random allowed move with that probability; elsewhere the
+    policy is the greedy argmax. ``params`` may be traced (e.g. one seed's slice inside a
+    ``vmap`` over seeds).
     """
     if not 0.0 <= epsilon <= 1.0:
         raise ValueError(f"epsilon must be in [0, 1], got {epsilon!r}")
+    if not 0.0 <= unstick_prob <= 1.0:
+        raise ValueError(f"unstick_prob must be in [0, 1], got {unstick_prob!r}")
 
-    def init(key: jax.Array, knowledge: Knowledge) -> None:
-        del key, knowledge
+    def init(key: jax.Array, knowledge: Knowledge) -> MoveHistory | None:
+        del key
+        return MoveHistory.start(knowledge) if unstick_prob else None
 
-    def act(key: jax.Array, knowledge: Knowledge, obs: Observation, state: None):
-        del knowledge
+    def act(key: jax.Array, knowledge: Knowledge, obs: Observation, state: MoveHistory | None):
         q = action_scores(network, apply_q(network, params, obs), obs)  # (n, A)
         if mask_actions:
             q = masked_q(q, obs.action_mask)
         greedy = jnp.argmax(q, axis=-1).astype(jnp.int32)
+        if unstick_prob:
+            key, key_random, key_unstick = jax.random.split(key, 3)
+            unstick = stuck_or_oscillating(knowledge, state) & jax.random.bernoulli(
+                key_unstick, unstick_prob, greedy.shape
+            )
+            greedy = jnp.where(unstick, masked_uniform(key_random, obs.action_mask), greedy)
+            state = state.advance(knowledge)
         if epsilon == 0.0:
             return greedy, state
         key_explore, key_random = jax.random.split(key)
@@ -124,4 +139,8 @@ def load_policy(path: str | os.PathLike) -> tuple[Policy, GridCoverage, dict[str
                 raise ValueError(f"parameter shape {np.shape(p)} != expected {t.shape}")
     except (ValueError, KeyError, TypeError) as err:
         raise ValueError(f"{path} holds parameters that do not fit its config: {err}") from None
-    return q_policy(network, params, config.mask_actions), env, meta
+    return (
+        q_policy(network, params, config.mask_actions, unstick_prob=config.unstick_prob),
+        env,
+        meta,
+    )

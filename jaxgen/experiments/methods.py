@@ -197,11 +197,12 @@ def learned(
 ) -> EvalResult:
     """``ddqn`` / ``ga_ddqn``: the greedy Q-policy of each seed (``params`` with a seed axis),
     with each seed's W* (``waypoints``: int32[S, k, 2]) for ``ga_ddqn``; seeds combined."""
-    factory = q_factory(network(env, dqn_config), dqn_config.mask_actions)
+    factory = q_factory(network(env, dqn_config), dqn_config.mask_actions, dqn_config.unstick_prob)
     per_seed = evaluate_seeds(
         env, factory, params, ev.maps, ev.params, ev.key, waypoints, method=method,
         seeds=seeds, map_set_sha256=ev.map_set_sha256, budgets=ev.budgets,
-        extra_meta={**ev.extra_meta, "num_waypoints": env.num_waypoints, "epsilon": 0.0, **meta},
+        extra_meta={**ev.extra_meta, "num_waypoints": env.num_waypoints, "epsilon": 0.0,
+                    "unstick_prob": dqn_config.unstick_prob, **meta},
     )  # fmt: skip
     return combine_seeds(per_seed, ev.key)
 
@@ -284,8 +285,9 @@ def stalled_share(result: EvalResult, window: int = STALL_WINDOW, budget: int = 
 _FACTORIES: dict[tuple, Callable] = {}
 
 
-def q_factory(net: QNetwork, mask_actions: bool) -> Callable:
-    """One policy factory object per network shape, so evaluations share compilations."""
+def q_factory(net: QNetwork, mask_actions: bool, unstick_prob: float = 0.0) -> Callable:
+    """One policy factory object per network shape (and acting rule), so evaluations share
+    compilations."""
     key = (
         net.num_actions,
         tuple(net.hidden),
@@ -295,9 +297,10 @@ def q_factory(net: QNetwork, mask_actions: bool) -> Callable:
         net.planner_prior,
         net.planner_bias,
         mask_actions,
+        unstick_prob,
     )
     if key not in _FACTORIES:
-        _FACTORIES[key] = lambda p: q_policy(net, p, mask_actions)
+        _FACTORIES[key] = lambda p: q_policy(net, p, mask_actions, unstick_prob=unstick_prob)
     return _FACTORIES[key]
 
 

@@ -547,7 +547,9 @@ def _gif(result: ReproduceResult, episode: _Episode, path: Path) -> Path:
     config = result.config
     params_q = jax.tree.map(lambda x: x[0], result.params["ga_ddqn", episode.n])
     dqn = config.dqn_config(episode.n, "ga_ddqn")
-    policy = q_policy(network(episode.env, dqn), params_q, dqn.mask_actions)
+    policy = q_policy(
+        network(episode.env, dqn), params_q, dqn.mask_actions, unstick_prob=dqn.unstick_prob
+    )
     initial, _, trace = episode(policy, result.ga_stages[episode.n].best[0], record=True)
     frames = jax.tree.map(
         lambda a, b: np.concatenate([np.asarray(a)[None], np.asarray(b)]), initial, trace.states
