@@ -219,6 +219,7 @@ def test_only_some_rows_gives_the_full_run_s_numbers_for_them(reproduced, tmp_pa
         (["train", "--planner-bias", "-1"], "planner_bias must be a finite number >= 0"),
         (["train", "--observation", "grid", "--planner-bias", "1"], "has neither"),
         (["train", "--train-every", "0"], "train_every"),
+        (["train", "--unstick-prob", "2"], "unstick_prob must be in [0, 1], got 2.0"),
         (["evaluate", "--method", "oracle"], "--method"),
         (["evaluate", "--agents", "0"], "--agents"),
         (["evaluate", "--policy", "/nonexistent/p.msgpack"], "--policy"),
@@ -406,7 +407,8 @@ def test_train_defaults_to_the_plus_rows_configuration():
     from jaxgen.experiments import ReproduceConfig
 
     def fields(**given):
-        args = dict(observation=None, planner_bias=None, train_every=None) | given
+        args = dict(observation=None, planner_bias=None, train_every=None, unstick_prob=None)
+        args |= given
         return _ours(argparse.Namespace(**args))
 
     plus = ReproduceConfig().dqn_config(1, "ga_ddqn+")
@@ -417,3 +419,5 @@ def test_train_defaults_to_the_plus_rows_configuration():
     assert fields(observation="grid").get("planner_bias", 0.0) == 0.0
     assert fields(observation="grid", planner_bias=2.0)["planner_bias"] == 2.0
     assert fields(train_every=4)["train_every"] == 4
+    assert fields()["unstick_prob"] == 1.0 and fields(unstick_prob=0.0)["unstick_prob"] == 0.0
+    assert fields(observation="grid")["unstick_prob"] == 1.0  # not tied to the observation

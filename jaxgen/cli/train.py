@@ -80,6 +80,15 @@ def add_commands(commands: Any) -> None:
         help="env steps of all envs between minibatch updates (DQNConfig.train_every;"
         " default: that of the + rows)",
     )
+    train.add_argument(
+        "--unstick-prob",
+        type=float,
+        default=None,
+        metavar="P",
+        help="the saved policy's unstick rule: a random allowed move with probability P when the"
+        " agent is blocked or shuttling next to another agent (DQNConfig.unstick_prob;"
+        " evaluation only; default: that of the + rows)",
+    )
     train.add_argument("--resume", action="store_true", help="resume from --out's checkpoints")
     train.add_argument(
         "--checkpoint-every",
@@ -118,7 +127,8 @@ def run_train(args: argparse.Namespace) -> int:
         ).with_env_steps(args.train_steps)
     except ValueError as err:
         raise UsageError(
-            f"--num-envs/--train-steps/--observation/--planner-bias/--train-every: {err}"
+            f"--num-envs/--train-steps/--observation/--planner-bias/--train-every/--unstick-prob:"
+            f" {err}"
         ) from None
     if hosts and args.devices is None:  # several hosts: split the seeds over all devices
         args.devices = jax.device_count()
@@ -175,7 +185,7 @@ def _ours(args: argparse.Namespace) -> dict[str, Any]:
     from jaxgen.experiments import ReproduceConfig
 
     fields = ReproduceConfig().variant_fields(args.observation)
-    for name in ("planner_bias", "train_every"):
+    for name in ("planner_bias", "train_every", "unstick_prob"):
         if getattr(args, name) is not None:
             fields[name] = getattr(args, name)
     return fields

@@ -224,6 +224,12 @@ class ReproduceConfig:
         ``hints`` alone by +5.17 / +1.93 / +1.31 points at n = 1 / 2 / 3 (intervals above 0)
         and +0.80 / +0.24 (n.s.) at n = 4 / 5; twice the updates per env step on top of it
         (``train_every`` 1) changed nothing (-0.23 to +0.02, n.s.), so it is not kept.
+        ``unstick_prob`` 1 (the evaluated policy takes a random allowed move whenever it is
+        blocked or shuttling next to another agent; ``jaxgen.dqn.q_policy``), same protocol,
+        the same trained parameters evaluated both ways (``bench/results/
+        dqn_variants_unstick.json``, ``ablation_unstick.md``): +1.02 / +0.87 / +0.47 (n.s.) /
+        +0.22 at n = 2..5, nothing at n = 1 (one agent is never blocked by a known cell);
+        0.5, the greedy planners' value, gave +0.98 / +0.76 / +0.35 / +0.18.
       only: run only these rows (a subset of ``methods``; None: all), and ``lower_bound``
         (the tight budget's reference). The baselines piece is always computed (it is cheap
         and gives the planners' rows), the GA search only when a row needs W*. Comparisons are
@@ -252,7 +258,7 @@ class ReproduceConfig:
     eval_seed: int = 0
     observation: str = "grid"
     variant_observation: str = "hints+target"
-    variant_dqn: Any = (("planner_bias", 1.0),)
+    variant_dqn: Any = (("planner_bias", 1.0), ("unstick_prob", 1.0))
     only: tuple[str, ...] | None = None
     ablations: bool = False
     stream: str = "heldout"
