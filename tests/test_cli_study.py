@@ -217,7 +217,7 @@ def test_only_some_rows_gives_the_full_run_s_numbers_for_them(reproduced, tmp_pa
         (["reproduce", "--only", "pixels"], "only must name rows among"),
         (["train", "--observation", "grid+grid"], "observation"),
         (["train", "--planner-bias", "-1"], "planner_bias must be a finite number >= 0"),
-        (["train", "--observation", "grid", "--planner-bias", "1"], "has neither"),
+        (["train", "--observation", "grid", "--planner-bias", "1"], "has none of them"),
         (["train", "--train-every", "0"], "train_every"),
         (["train", "--unstick-prob", "2"], "unstick_prob must be in [0, 1], got 2.0"),
         (["evaluate", "--method", "oracle"], "--method"),

@@ -195,7 +195,7 @@ def test_q_policy_passes_check_policy():
     # (the knowledge map, the window, the hints, the target moves), so unsensed cells must leave
     # all of them.
     env, grid_map = tiny_env()
-    network = QNetwork(env.num_actions, (16,), (), "grid+window+hints+target")
+    network = QNetwork(env.num_actions, (16,), (), "grid+window+hints+target+split")
     obs, _ = env.reset_to(jax.random.key(0), grid_map, env.default_params)
     params = network.init(jax.random.key(1), jax.tree.map(lambda x: x[:1], obs))
     check_policy(env, q_policy(network, params, epsilon=0.2), grid_map)
@@ -314,7 +314,7 @@ def test_planner_prior_config_checks_and_separate_policy_factories():
     assert DQNConfig().planner_prior == 0.0  # off by default
     with pytest.raises(ValueError, match="planner_prior must be a finite number >= 0"):
         DQNConfig(planner_prior=-1.0)
-    with pytest.raises(ValueError, match="has neither"):
+    with pytest.raises(ValueError, match="has none of them"):
         DQNConfig(planner_prior=1.0, observation="grid")
     assert DQNConfig(planner_prior=1.0, observation="target").observation == "target"
     with pytest.raises(ValueError, match="planner_bias must be a finite number >= 0"):

@@ -132,6 +132,42 @@ def test_target_features_give_the_greedy_planners_move_when_alone():
     assert (np.argmin(target, axis=-1)[has_target] == actions[has_target]).all()
 
 
+def test_split_features_give_greedy_splits_move_when_no_other_agent_is_in_view():
+    """Following ``Observation.split`` (ties by action order) is exactly ``greedy_split``'s move
+    for every agent at every step where it senses no other agent (then greedy_split plans as if
+    alone), in greedy_split episodes of 3 agents on paper-family maps."""
+    from jaxgen.baselines import greedy_split
+
+    env = GridCoverage(10, 10, 3, view_radius=1)
+    params = env.default_params
+    policy = greedy_split(env, unstick_prob=0.0)
+
+    def episode(key):
+        obs, state = env.reset(key, params)
+        pstate = policy.init(key, env.agent_knowledge(state))
+
+        def step(carry, k):
+            obs, state, pstate = carry
+            knowledge = env.agent_knowledge(state)
+            actions, pstate = policy.act(k, knowledge, obs, pstate)
+            trace = (actions, obs.split, jnp.any(knowledge.sees_agent, axis=1))
+            obs, state, *_ = env.step(k, state, actions, params)
+            return (obs, state, pstate), trace
+
+        _, trace = jax.lax.scan(step, (obs, state, pstate), jax.random.split(key, 60))
+        return trace
+
+    actions, split, sees = map(
+        np.asarray, jax.jit(jax.vmap(episode))(jax.random.split(jax.random.key(4), 8))
+    )
+    alone = (split.min(axis=-1) == 0.0) & ~sees  # a target and no other agent in view
+    assert alone.mean() > 0.3
+    assert (np.argmin(split, axis=-1)[alone] == actions[alone]).all()
+    # The split target is not the plain nearest one for every agent: it carries the split.
+    obs, _ = env.reset(jax.random.key(0), params)
+    assert not np.array_equal(np.asarray(obs.split), np.asarray(obs.target))
+
+
 def test_waypoint_features_and_channel():
     env, grid_map = ascii_env("S....\n.....\n.....", 1, num_waypoints=1)
     params = env.default_params

@@ -85,6 +85,7 @@ def flat_size(env: GridCoverage, observation: str) -> int:
         "window": env.obs_side * env.obs_side * len(constants.CHANNELS),
         "hints": constants.NUM_FEATURES,
         "target": constants.NUM_TARGET_FEATURES,
+        "split": constants.NUM_SPLIT_FEATURES,
     }
     return sum(sizes[part] for part in observation_parts(observation))
 

@@ -101,6 +101,9 @@ class JumanjiCoverage(Environment):
             target=specs.BoundedArray(
                 (n, constants.NUM_TARGET_FEATURES), jnp.float32, 0.0, 1.0, "target"
             ),
+            split=specs.BoundedArray(
+                (n, constants.NUM_SPLIT_FEATURES), jnp.float32, 0.0, 1.0, "split"
+            ),
         )
 
     @cached_property

@@ -32,6 +32,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from jaxgen.env import GridCoverage, Knowledge, Observation, constants, grid
+from jaxgen.env.grid import split_regions
 from jaxgen.policy import MoveHistory, Policy, masked_uniform, stuck_or_oscillating
 
 INF = grid.UNREACHED
@@ -59,30 +60,6 @@ class PlannerState:
     waypoint_order: jax.Array  # (k,) int32
     region: jax.Array  # (n, H * W) bool, or (n, 0)
     rank: jax.Array  # (n, H * W) int32, or (n, 0)
-
-
-def split_regions(positions: jax.Array, height: int, width: int) -> jax.Array:
-    """bool[n, H * W]: a balanced split of the grid into n fan-shaped parts, one per agent.
-
-    Uses only what the team knows at t = 0 (its start positions and the grid size, no map):
-    every cell gets its angle around the mean start position; cells sorted by angle are cut
-    into n runs of (almost) equal size, and the run of rank j goes to the agent whose own angle
-    has rank j. From the protocol's corner starts the parts are n wedges spreading out of the
-    corner, so each agent sweeps its own wedge.
-    """
-    n = positions.shape[0]
-    cells = jnp.stack(jnp.meshgrid(jnp.arange(height), jnp.arange(width), indexing="ij"), -1)
-    cells = cells.reshape(-1, 2).astype(jnp.float32)  # (H*W, 2)
-    centre = jnp.mean(positions.astype(jnp.float32), axis=0)
-
-    def angle(p):  # angle around the centre; rows grow downwards, so -row is "up"
-        return jnp.arctan2(-(p[..., 0] - centre[0]), p[..., 1] - centre[1])
-
-    rank_of_cell = jnp.argsort(jnp.argsort(angle(cells), stable=True), stable=True)
-    part = (rank_of_cell * n) // (height * width)  # (H*W,) in 0..n-1, balanced
-    agent_rank = jnp.argsort(jnp.argsort(angle(positions.astype(jnp.float32)), stable=True),
-                             stable=True)  # fmt: skip
-    return part[None, :] == agent_rank[:, None]
 
 
 def assign_waypoints(positions: jax.Array, waypoints: jax.Array) -> tuple[jax.Array, jax.Array]:

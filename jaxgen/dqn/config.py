@@ -187,10 +187,10 @@ class DQNConfig:
         object.__setattr__(self, "observation", canonical_observation(self.observation))
         parts = observation_parts(self.observation)
         for name in ("planner_prior", "planner_bias"):
-            if getattr(self, name) and "hints" not in parts and "target" not in parts:
+            if getattr(self, name) and not {"hints", "target", "split"} & set(parts):
                 raise ValueError(
-                    f"{name}={getattr(self, name)} reads the 'target' or the hints' frontier"
-                    f" features, but observation={self.observation!r} has neither"
+                    f"{name}={getattr(self, name)} reads the 'split', the 'target' or the hints'"
+                    f" frontier features, but observation={self.observation!r} has none of them"
                 )
         for name in ("double", "centre_grid"):
             if not isinstance(getattr(self, name), bool):

@@ -8,6 +8,8 @@ Inputs (``jaxgen.env.constants.OBSERVATION_PARTS``), in this order when summed:
   * ``hints``: the 13 shortest-path hint features ``Observation.features``.
   * ``target``: 4 per-move features towards the greedy frontier planner's target
     ``Observation.target`` (``constants.TARGET_FEATURES``).
+  * ``split``: the same towards ``greedy_split``'s target ``Observation.split``
+    (``constants.SPLIT_FEATURES``).
 
 The spatial parts are flattened and concatenated with the hints, then an MLP head gives Q(s, .).
 ``centre_grid`` (the default): before that, the network re-centres the knowledge map on the
@@ -67,7 +69,7 @@ class QNetwork(nn.Module):
         inputs = []
         for part in observation_parts(self.observation):
             value = getattr(obs, constants.OBSERVATION_PARTS[part])
-            if part in ("hints", "target"):
+            if part in ("hints", "target", "split"):
                 inputs.append(value.reshape((-1, value.shape[-1])).astype(jnp.float32))
                 continue
             g = value.reshape((-1, *value.shape[-3:]))  # (M, H', W', C)
@@ -87,10 +89,13 @@ class QNetwork(nn.Module):
 
 
 def planner_step(observation: str, obs: Observation) -> jax.Array:
-    """float[..., A]: the per-move planner cost the prior and the bias read: the ``target``
-    features when ``observation`` has them, else the hints' frontier features (0 on a shortest
-    path, 0.5 one step longer, 1 otherwise)."""
-    if "target" in observation_parts(observation):
+    """float[..., A]: the per-move planner cost the prior and the bias read: the ``split``
+    features when ``observation`` has them, else the ``target`` features, else the hints'
+    frontier features (0 on a shortest path, 0.5 one step longer, 1 otherwise)."""
+    parts = observation_parts(observation)
+    if "split" in parts:
+        return obs.split
+    if "target" in parts:
         return obs.target
     return obs.features[..., constants.FRONTIER_STEP]
 

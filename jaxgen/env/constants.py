@@ -38,8 +38,15 @@ MAP_CHANNELS = (
 #   window -> Observation.grid     an egocentric S x S window (a jaxgen variant)
 #   hints  -> Observation.features the 13 shortest-path hint features (a jaxgen variant)
 #   target -> Observation.target   per move, towards the greedy planner's target (a jaxgen variant)
-# Sums such as "grid+hints" feed both (in this order: grid, window, hints, target).
-OBSERVATION_PARTS = {"grid": "map", "window": "grid", "hints": "features", "target": "target"}
+#   split  -> Observation.split    per move, towards greedy_split's target (a jaxgen variant)
+# Sums such as "grid+hints" feed both (in this order: grid, window, hints, target, split).
+OBSERVATION_PARTS = {
+    "grid": "map",
+    "window": "grid",
+    "hints": "features",
+    "target": "target",
+    "split": "split",
+}
 
 # Observation feature vector layout.
 FEATURES = (
@@ -73,6 +80,14 @@ FRONTIER_DISTANCE = FEATURES.index("frontier_distance")
 # ``baselines.greedy_frontier`` heads for when no other agent is in view.
 TARGET_FEATURES = ("target_up", "target_down", "target_left", "target_right")
 NUM_TARGET_FEATURES = len(TARGET_FEATURES)
+
+# ``Observation.split`` (the observation part ``split``): the same per-move values towards the
+# target of ``baselines.greedy_split``: the first cell in row-major order among the nearest cells
+# not known covered in the agent's own part of ``grid.split_regions`` (a balanced split of the
+# grid built from the team's start positions and the grid size only, what greedy_split uses),
+# else among all cells not known covered (other agents ignored, as for ``target``).
+SPLIT_FEATURES = ("split_up", "split_down", "split_left", "split_right")
+NUM_SPLIT_FEATURES = len(SPLIT_FEATURES)
 
 KNOWLEDGE_MODES = ("private", "shared")
 START_MODES = ("corner", "random")

@@ -311,7 +311,10 @@ class GridCoverage:
 
     def _observe(self, state: EnvState, params: EnvParams) -> Observation:
         sees_agent = self._sees_agent(state.positions)  # (n, n)
-        return jax.vmap(self._observe_agent, in_axes=(None, None, 0, 0, 0, 0, 0))(
+        # greedy_split's parts, from the team's start positions and the grid size only.
+        h, w = self.height, self.width
+        regions = grid.split_regions(state.start_positions, h, w).reshape(-1, h, w)
+        return jax.vmap(self._observe_agent, in_axes=(None, None, 0, 0, 0, 0, 0, 0))(
             state,
             params,
             state.positions,
@@ -319,6 +322,7 @@ class GridCoverage:
             state.known_covered_bits,
             state.known_reached,
             sees_agent,
+            grid.pack_bits(regions),
         )
 
     # ------------------------------------------------------------------ dynamics
@@ -448,6 +452,7 @@ class GridCoverage:
         known_covered_bits: jax.Array,  # (H, words) packed
         known_reached: jax.Array,  # (k,)
         sees_agent: jax.Array,  # (n,)
+        region_bits: jax.Array,  # (H, words) packed, the agent's part of the split
     ) -> Observation:
         """One agent's observation from its own knowledge (vmapped over agents by ``observe``).
 
@@ -498,7 +503,11 @@ class GridCoverage:
         frontier_bits = ~known_cov_bits & open_bits
         frontier_step, frontier_dist = towards(frontier_bits)
         me_bits = grid.cell_bits(position[:1], position[1:], h, w)[0]
-        target_step, _ = towards(grid.first_nearest_packed(open_bits, me_bits, frontier_bits))
+        nearest = grid.first_nearest_packed(open_bits, me_bits, frontier_bits)
+        target_step, _ = towards(nearest)
+        # greedy_split's target: the nearest such cell in the agent's own part, else ``nearest``.
+        own = grid.first_nearest_packed(open_bits, me_bits, frontier_bits & region_bits)
+        split_step, _ = towards(jnp.where(jnp.any(own != 0), own, nearest))
         if self.num_waypoints > 0:
             wp_step, wp_dist = towards(grid.pack_bits(wp_map) & open_bits)
         else:
@@ -541,6 +550,7 @@ class GridCoverage:
             action_mask=action_mask,
             map=knowledge_map,
             target=target_step.astype(jnp.float32),
+            split=split_step.astype(jnp.float32),
         )
 
     # ------------------------------------------------------------------ validation

@@ -286,3 +286,27 @@ def first_nearest_packed(
     word = flat[first]
     lowest = word & (~word + jnp.uint32(1))  # the lowest set bit (0 when the word is 0)
     return jnp.zeros_like(flat).at[first].set(lowest).reshape(hit.shape)
+
+
+def split_regions(positions: jax.Array, height: int, width: int) -> jax.Array:
+    """bool[n, H * W]: a balanced split of the grid into n fan-shaped parts, one per agent.
+
+    Uses only what the team knows at t = 0 (its start positions and the grid size, no map):
+    every cell gets its angle around the mean start position; cells sorted by angle are cut
+    into n runs of (almost) equal size, and the run of rank j goes to the agent whose own angle
+    has rank j. From the protocol's corner starts the parts are n wedges spreading out of the
+    corner, so each agent sweeps its own wedge.
+    """
+    n = positions.shape[0]
+    cells = jnp.stack(jnp.meshgrid(jnp.arange(height), jnp.arange(width), indexing="ij"), -1)
+    cells = cells.reshape(-1, 2).astype(jnp.float32)  # (H*W, 2)
+    centre = jnp.mean(positions.astype(jnp.float32), axis=0)
+
+    def angle(p):  # angle around the centre; rows grow downwards, so -row is "up"
+        return jnp.arctan2(-(p[..., 0] - centre[0]), p[..., 1] - centre[1])
+
+    rank_of_cell = jnp.argsort(jnp.argsort(angle(cells), stable=True), stable=True)
+    part = (rank_of_cell * n) // (height * width)  # (H*W,) in 0..n-1, balanced
+    agent_rank = jnp.argsort(jnp.argsort(angle(positions.astype(jnp.float32)), stable=True),
+                             stable=True)  # fmt: skip
+    return part[None, :] == agent_rank[:, None]

@@ -158,6 +158,8 @@ class Observation:
         position, other agent in view now, known unreached waypoint.
       target: float32[n, 4], per move towards the greedy frontier planner's target (observation
         ``"target"``), see ``constants.TARGET_FEATURES``.
+      split: float32[n, 4], the same towards ``greedy_split``'s target (observation
+        ``"split"``), see ``constants.SPLIT_FEATURES``.
 
     A consumer pays only for the fields it reads: inside ``jit``, XLA drops the computation of a
     field nobody uses (e.g. the BFS behind ``features`` for a network that reads ``map`` only).
@@ -168,6 +170,7 @@ class Observation:
     action_mask: jax.Array  # (n, 4) bool
     map: jax.Array  # (n, H, W, 7) bool
     target: jax.Array  # (n, 4) float32
+    split: jax.Array  # (n, 4) float32
 
     def select(self, observation: str) -> Observation:
         """This observation with only the fields that ``observation`` (e.g. ``"grid+hints"``)
@@ -191,8 +194,8 @@ def observation_parts(observation: str) -> tuple[str, ...]:
 
     Names: ``grid`` (the paper's state, ``Observation.map``), ``window`` (the egocentric window,
     ``Observation.grid``), ``hints`` (``Observation.features``), ``target``
-    (``Observation.target``), or a sum of distinct parts joined
-    by ``+``.
+    (``Observation.target``), ``split`` (``Observation.split``), or a sum of distinct parts
+    joined by ``+``.
 
     Raises:
       ValueError: naming the value and the allowed parts.

@@ -188,6 +188,9 @@ OBSERVATION_DOC = {
     "target": "4 features: per move whether it lies on a BFS shortest known path to the greedy "
     "frontier planner's target (the first cell in row-major order among the nearest cells not "
     "known covered); Observation.target",
+    "split": "4 features: the same towards greedy_split's target (the nearest cell not known "
+    "covered in the agent's own part of the start-position split, else anywhere); "
+    "Observation.split",
 }
 
 
