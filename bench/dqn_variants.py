@@ -26,13 +26,16 @@ from typing import Any
 import numpy as np
 
 from bench._common import BenchRun, at_least, bench_parser, print_table
-from jaxgen.baselines import greedy_frontier
+from jaxgen.baselines import greedy_frontier, greedy_split
 from jaxgen.dqn import DQNConfig, run_training
 from jaxgen.evaluate import evaluate_policy, evaluate_seeds, student_t_ci
 from jaxgen.experiments import MapFamily, ReproduceConfig, controllers, methods
 from jaxgen.keys import eval_key
 
 DEFAULT_VARIANTS = ("base=",)
+# Coverage at the paper's T = 100 (where every choice is made) and at the tight budget
+# ceil(1.3 LB) per map (reported beside it; the learned-hybrid issue has a target there too).
+BUDGETS = ("T100", "tight")
 
 
 def parse_variant(text: str) -> tuple[str, dict[str, Any]]:
@@ -79,10 +82,11 @@ def train_and_evaluate(n, name, changes, seeds, maps, sha, family, run) -> dict[
         methods.network(env, config), config.mask_actions, config.unstick_prob
     )
     per_seed = evaluate_seeds(
-        env, factory, result.params, maps, family.params, eval_key(0, n), budgets=("T100",),
+        env, factory, result.params, maps, family.params, eval_key(0, n), budgets=BUDGETS,
         method=f"ddqn[{name}]", seeds=seeds, map_set_sha256=sha,
     )  # fmt: skip
     per_map = np.stack([np.asarray(r.per_map["T100"].coverage, np.float64) for r in per_seed])
+    tight = np.stack([np.asarray(r.per_map["tight"].coverage, np.float64) for r in per_seed])
     mean, low, high = student_t_ci(per_map.mean(axis=1))
     run.console.print(f"n={n} {name}: {result.env_steps:,} env steps/seed, {mean:.2f}%"
                       f" [{low:.2f}, {high:.2f}] ({result.run_s:.0f} s training)")  # fmt: skip
@@ -92,6 +96,8 @@ def train_and_evaluate(n, name, changes, seeds, maps, sha, family, run) -> dict[
         "steps_x": scale, "env_steps_per_seed": int(result.env_steps),
         "train_s": float(result.run_s), "training_reused": reused, "coverage_T100": mean, "ci": [low, high],
         "per_seed": per_map.mean(axis=1).tolist(), "_per_map": per_map,
+        "coverage_tight": float(tight.mean()), "per_seed_tight": tight.mean(axis=1).tolist(),
+        "_per_map_tight": tight,
     }  # fmt: skip
 
 
@@ -120,12 +126,16 @@ def main(argv: list[str] | None = None) -> None:
     run = BenchRun("dqn_variants", args.quick)
     family = MapFamily()
     maps, meta, sha = family.validation(num_maps)
-    rows, greedy = [], {}
+    rows, greedy, greedy_tight, split_tight = [], {}, {}, {}
     for n in agents:
         env, _, _ = controllers(10, 10, n, "private")
         g = evaluate_policy(env, greedy_frontier(env), maps, family.params, eval_key(0, n),
-                            budgets=("T100",), map_set_sha256=sha)  # fmt: skip
+                            budgets=BUDGETS, map_set_sha256=sha)  # fmt: skip
         greedy[n] = np.asarray(g.per_map["T100"].coverage, np.float64)
+        greedy_tight[n] = np.asarray(g.per_map["tight"].coverage, np.float64)
+        gs = evaluate_policy(env, greedy_split(env), maps, family.params, eval_key(0, n),
+                             budgets=BUDGETS, map_set_sha256=sha)  # fmt: skip
+        split_tight[n] = np.asarray(gs.per_map["tight"].coverage, np.float64)
         for name, changes in variants:
             rows.append(train_and_evaluate(n, name, changes, seeds, maps, sha, family, run))
     for r in rows:
@@ -133,6 +143,11 @@ def main(argv: list[str] | None = None) -> None:
         base = next(b for b in rows if b["num_agents"] == n)
         r["vs_base"] = None if r is base else paired(r["_per_map"], base["_per_map"])
         r["vs_greedy"] = paired(r["_per_map"], greedy[n])
+        r["vs_base_tight"] = (
+            None if r is base else paired(r["_per_map_tight"], base["_per_map_tight"])
+        )
+        r["vs_greedy_tight"] = paired(r["_per_map_tight"], greedy_tight[n])
+        r["vs_greedy_split_tight"] = paired(r["_per_map_tight"], split_tight[n])
 
     def show(p):
         return "-" if p is None else f"{p['mean']:+.2f} [{p['ci'][0]:+.2f}, {p['ci'][1]:+.2f}]"
@@ -145,10 +160,22 @@ def main(argv: list[str] | None = None) -> None:
           f"{r['coverage_T100']:.2f} [{r['ci'][0]:.2f}, {r['ci'][1]:.2f}]", show(r["vs_base"]),
           show(r["vs_greedy"])] for r in rows],
     )  # fmt: skip
+    print_table(
+        run.console, "The same policies at the tight budget ceil(1.3 LB) per map (greedy: "
+        + ", ".join(f"n={n} {v.mean():.2f}%" for n, v in greedy_tight.items()) + "; greedy_split: "
+        + ", ".join(f"n={n} {v.mean():.2f}%" for n, v in split_tight.items()) + ")",
+        ["n", "variant", "coverage", "- baseline", "- greedy", "- greedy_split"],
+        [[r["num_agents"], r["variant"], f"{r['coverage_tight']:.2f}", show(r["vs_base_tight"]),
+          show(r["vs_greedy_tight"]), show(r["vs_greedy_split_tight"])] for r in rows],
+    )  # fmt: skip
     for r in rows:
         r.pop("_per_map")
+        r.pop("_per_map_tight")
     run.finish(args.out, {"rows": rows, "greedy_T100": {str(n): float(v.mean())
                                                         for n, v in greedy.items()},
+                          "greedy_tight": {str(n): float(v.mean()) for n, v in greedy_tight.items()},
+                          "greedy_split_tight": {str(n): float(v.mean())
+                                                 for n, v in split_tight.items()},
                           "seeds": list(seeds), "validation_set": meta,
                           "validation_sha256": sha})  # fmt: skip
 
