@@ -92,8 +92,8 @@ def add_commands(commands: Any) -> None:
         "--variant-observation",
         default=None,
         metavar="OBS",
-        help="what the ddqn+ / ga_ddqn+ rows' network reads: grid, window, hints, target or a"
-        " sum such as grid+hints (default: hints+target, chosen on validation maps; another"
+        help="what the ddqn+ / ga_ddqn+ rows' network reads: grid, window, hints, target, split"
+        " or a sum such as grid+hints (default: hints+target, chosen on validation maps; another"
         " observation drops the + rows' planner bias unless --variant-dqn gives one)",
     )
     rep.add_argument(

@@ -60,7 +60,8 @@ def add_commands(commands: Any) -> None:
         default=None,
         metavar="OBS",
         help="what the Q-network reads: grid (the paper's state, the whole knowledge map),"
-        " window, hints, target (per move towards greedy's target cell), or a sum such as"
+        " window, hints, target (per move towards greedy's target cell), split (towards"
+        " greedy_split's), or a sum such as"
         " grid+hints (default: that of Table 1's + rows, chosen on validation maps)",
     )
     train.add_argument(
