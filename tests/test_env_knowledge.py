@@ -102,14 +102,10 @@ def test_target_features_point_to_the_greedy_planners_cell_only():
     assert np.asarray(obs.target[0]).tolist() == [1.0, 1.0, 1.0, 1.0]
 
 
-def test_target_features_give_the_greedy_planners_move_when_alone():
-    """Following ``Observation.target`` (ties by action order) is exactly greedy's move at
-    n = 1, at every step of greedy episodes on paper-family maps."""
-    from jaxgen.baselines import greedy_frontier
-
-    env = GridCoverage(10, 10, 1, view_radius=1)
+def planner_episodes(env, policy, seed, steps=60, episodes=8):
+    """(actions, obs.target, obs.split, whether each agent senses another) at every step of
+    ``episodes`` episodes of ``policy``, as numpy arrays with leading (episode, step) axes."""
     params = env.default_params
-    policy = greedy_frontier(env, unstick_prob=0.0)
 
     def episode(key):
         obs, state = env.reset(key, params)
@@ -117,16 +113,27 @@ def test_target_features_give_the_greedy_planners_move_when_alone():
 
         def step(carry, k):
             obs, state, pstate = carry
-            actions, pstate = policy.act(k, env.agent_knowledge(state), obs, pstate)
-            trace = (actions, obs.target)
+            knowledge = env.agent_knowledge(state)
+            actions, pstate = policy.act(k, knowledge, obs, pstate)
+            trace = (actions, obs.target, obs.split, jnp.any(knowledge.sees_agent, axis=1))
             obs, state, *_ = env.step(k, state, actions, params)
             return (obs, state, pstate), trace
 
-        _, trace = jax.lax.scan(step, (obs, state, pstate), jax.random.split(key, 60))
+        _, trace = jax.lax.scan(step, (obs, state, pstate), jax.random.split(key, steps))
         return trace
 
-    actions, target = jax.jit(jax.vmap(episode))(jax.random.split(jax.random.key(3), 8))
-    actions, target = np.asarray(actions[..., 0]), np.asarray(target[..., 0, :])
+    keys = jax.random.split(jax.random.key(seed), episodes)
+    return tuple(map(np.asarray, jax.jit(jax.vmap(episode))(keys)))
+
+
+def test_target_features_give_the_greedy_planners_move_when_alone():
+    """Following ``Observation.target`` (ties by action order) is exactly greedy's move at
+    n = 1, at every step of greedy episodes on paper-family maps."""
+    from jaxgen.baselines import greedy_frontier
+
+    env = GridCoverage(10, 10, 1, view_radius=1)
+    actions, target, _, _ = planner_episodes(env, greedy_frontier(env, unstick_prob=0.0), 3)
+    actions, target = actions[..., 0], target[..., 0, :]
     has_target = target.min(axis=-1) == 0.0
     assert has_target.mean() > 0.5  # most steps still have a cell to go to
     assert (np.argmin(target, axis=-1)[has_target] == actions[has_target]).all()
@@ -140,26 +147,7 @@ def test_split_features_give_greedy_splits_move_when_no_other_agent_is_in_view()
 
     env = GridCoverage(10, 10, 3, view_radius=1)
     params = env.default_params
-    policy = greedy_split(env, unstick_prob=0.0)
-
-    def episode(key):
-        obs, state = env.reset(key, params)
-        pstate = policy.init(key, env.agent_knowledge(state))
-
-        def step(carry, k):
-            obs, state, pstate = carry
-            knowledge = env.agent_knowledge(state)
-            actions, pstate = policy.act(k, knowledge, obs, pstate)
-            trace = (actions, obs.split, jnp.any(knowledge.sees_agent, axis=1))
-            obs, state, *_ = env.step(k, state, actions, params)
-            return (obs, state, pstate), trace
-
-        _, trace = jax.lax.scan(step, (obs, state, pstate), jax.random.split(key, 60))
-        return trace
-
-    actions, split, sees = map(
-        np.asarray, jax.jit(jax.vmap(episode))(jax.random.split(jax.random.key(4), 8))
-    )
+    actions, _, split, sees = planner_episodes(env, greedy_split(env, unstick_prob=0.0), 4)
     alone = (split.min(axis=-1) == 0.0) & ~sees  # a target and no other agent in view
     assert alone.mean() > 0.3
     assert (np.argmin(split, axis=-1)[alone] == actions[alone]).all()

@@ -43,8 +43,8 @@ class PlannerState:
     """Policy state of the planners.
 
     Attributes:
-      previous_positions: where each agent was before its last move (to detect blocked moves).
-      older_positions: where each agent was two moves ago (to detect A-B-A oscillation).
+      history: where each agent was one and two moves ago (the unstick rule's blocked and
+        A-B-A tests, ``jaxgen.policy.stuck_or_oscillating``).
       waypoint_agent: which agent each waypoint is assigned to (-1 when there are no agents).
       waypoint_order: the waypoint's place in its agent's visiting order.
       region: the split planner's part of the grid per agent (``split_regions``); shape
@@ -54,8 +54,7 @@ class PlannerState:
         shape (n, 0) for the planners without a plan.
     """
 
-    previous_positions: jax.Array  # (n, 2) int32
-    older_positions: jax.Array  # (n, 2) int32
+    history: MoveHistory
     waypoint_agent: jax.Array  # (k,) int32
     waypoint_order: jax.Array  # (k,) int32
     region: jax.Array  # (n, H * W) bool, or (n, 0)
@@ -188,7 +187,7 @@ def make_planner(
         agent, order = assign_waypoints(knowledge.positions, knowledge.waypoints)
         region = split_regions(knowledge.positions, h, w) if split else jnp.zeros((n, 0), bool)
         rank = plan(knowledge) if plan is not None else jnp.zeros((n, 0), jnp.int32)
-        return PlannerState(knowledge.positions, knowledge.positions, agent, order, region, rank)
+        return PlannerState(MoveHistory.start(knowledge), agent, order, region, rank)
 
     def waypoint_target(i, fields: _Fields, knowledge: Knowledge, state: PlannerState):
         # Only called when there are waypoints (k > 0).
@@ -232,15 +231,12 @@ def make_planner(
         planned, found = jax.vmap(_first_move)(positions, target, passable)
         key_random, key_unstick = jax.random.split(key)
         random_moves = masked_uniform(key_random, obs.action_mask)
-        history = MoveHistory(state.previous_positions, state.older_positions)
-        unstick = stuck_or_oscillating(knowledge, history) & jax.random.bernoulli(
+        unstick = stuck_or_oscillating(knowledge, state.history) & jax.random.bernoulli(
             key_unstick, unstick_prob, (n,)
         )
         use_plan = has_target & found & ~unstick
         actions = jnp.where(use_plan, planned, random_moves)
-        return actions, state.replace(
-            previous_positions=positions, older_positions=state.previous_positions
-        )
+        return actions, state.replace(history=state.history.advance(knowledge))
 
     default = "waypoint_follower" if follow_waypoints else "greedy_frontier"
     return Policy(name or default, init, act)
