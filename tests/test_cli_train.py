@@ -9,6 +9,7 @@ import shlex
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -63,25 +64,53 @@ TRAIN = ["train", "--num-envs", "16", "--train-steps", "106000", "--no-progress"
 CHUNKS = 6
 
 
-def _jaxgen(args: list[str]) -> subprocess.Popen:
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    return subprocess.Popen(
-        [sys.executable, "-m", "jaxgen", *args],
-        cwd=ROOT,
-        env=env,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+class _Run:
+    """``python -m jaxgen ARGS`` in the background; its stdout lines are collected as they come
+    (``lines``), its stderr goes to a file (read once it ended)."""
+
+    def __init__(self, args: list[str], stderr: Path) -> None:
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        self._stderr_path = stderr
+        self._stderr = stderr.open("w")
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "jaxgen", *args],
+            cwd=ROOT,
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=self._stderr,
+            text=True,
+        )
+        self.lines: list[str] = []
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self.lines.append(line)
+
+    def said(self, text: str) -> bool:
+        return any(text in line for line in self.lines)
+
+    def wait_for(self, predicate, timeout: float = 240.0) -> None:
+        """Polls ``predicate`` until it holds; fails if the run ends first."""
+        deadline = time.monotonic() + timeout
+        while not predicate():
+            assert self.proc.poll() is None, "the run ended before the moment to interrupt it"
+            assert time.monotonic() < deadline, "timed out waiting for the moment to interrupt"
+            time.sleep(0.05)
+
+    def finish(self, timeout: float = 600.0) -> tuple[int, str, str]:
+        """(exit code, stdout, stderr) once the run ended."""
+        code = self.proc.wait(timeout=timeout)
+        self._reader.join(timeout=60)
+        self._stderr.close()
+        return code, "".join(self.lines), self._stderr_path.read_text()
 
 
-def _wait_for(predicate, proc: subprocess.Popen, timeout: float = 240.0) -> None:
-    """Polls ``predicate`` until it holds; fails if the run ends first."""
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        assert proc.poll() is None, "the run ended before the moment to interrupt it"
-        assert time.monotonic() < deadline, "timed out waiting for the moment to interrupt"
-        time.sleep(0.05)
+# Printed by `jaxgen train` once its SIGINT/SIGTERM handlers are installed (after the imports):
+# a signal before then meets the interpreter's default handlers, whatever jaxgen does.
+STARTED = "(Ctrl-C: save at the next chunk boundary and stop)"
 
 
 def _resume_command(stderr: str) -> list[str]:
@@ -92,9 +121,8 @@ def _resume_command(stderr: str) -> list[str]:
 @pytest.mark.slow
 def test_interrupted_train_resumes_to_the_same_policy_bytes(tmp_path: Path) -> None:
     reference = tmp_path / "reference"
-    proc = _jaxgen([*TRAIN, "--out", str(reference)])
-    _, err = proc.communicate(timeout=600)
-    assert proc.returncode == 0, err
+    code, _, err = _Run([*TRAIN, "--out", str(reference)], tmp_path / "reference.err").finish()
+    assert code == 0, err
 
     out = tmp_path / "run"
     ckpt = out / "checkpoints"
@@ -103,35 +131,47 @@ def test_interrupted_train_resumes_to_the_same_policy_bytes(tmp_path: Path) -> N
         return max((int(p.name) for p in ckpt.iterdir() if p.name.isdigit()), default=-1)
 
     # Each moment: (what to wait for, the signal); each resumed run is interrupted again.
-    # 1. 3 s in: start-up / compilation, before any chunk (this used to segfault, exit -11);
-    #    the run saves where it is (chunk 0 = after the warm-up, or the chunk it was in) and exits 130.
+    # 1. 2 s after the run said it started: preparing the folder / compiling, before any chunk
+    #    (this used to segfault, exit -11); the run saves where it is (chunk 0 = after the
+    #    warm-up, or the chunk it was in) and exits 130.
     # 2. once the resumed run has written a new checkpoint: it is in its next chunk, which it ends
     #    and saves before it stops.
-    # 3. SIGTERM 3 s into the next resume: restoring / compiling (or its first chunk).
+    # 3. SIGTERM as soon as the next resume said it started: restoring / compiling.
+    # (Waiting for STARTED, not for a fixed time since launch: on a loaded CI machine the imports
+    # alone once took over 3 s, and SIGTERM then met the default handler, exit -15.)
+    def after_start(run: _Run, seconds: float):
+        seen: list[float] = []
+
+        def moment() -> bool:
+            if not seen and run.said(STARTED):
+                seen.append(time.monotonic())
+            return bool(seen) and time.monotonic() - seen[0] >= seconds
+
+        return moment
+
     moments = [
-        (lambda t0, last: time.monotonic() - t0 > 3.0, signal.SIGINT),
-        (lambda t0, last: saved() > last, signal.SIGINT),
-        (lambda t0, last: time.monotonic() - t0 > 3.0, signal.SIGTERM),
+        (lambda run, last: after_start(run, 2.0), signal.SIGINT),
+        (lambda run, last: lambda: saved() > last, signal.SIGINT),
+        (lambda run, last: after_start(run, 0.0), signal.SIGTERM),
     ]
     args = [*TRAIN, "--checkpoint-every", "0.001", "--out", str(out)]
     last = -1
-    for when, signum in moments:
-        started = time.monotonic()
-        proc = _jaxgen(args)
-        _wait_for(lambda when=when, started=started, last=last: when(started, last), proc)
-        proc.send_signal(signum)
-        _, err = proc.communicate(timeout=600)
-        assert proc.returncode == 130, (proc.returncode, err)
+    for i, (when, signum) in enumerate(moments):
+        run = _Run(args, tmp_path / f"moment{i}.err")
+        run.wait_for(when(run, last))
+        run.proc.send_signal(signum)
+        code, _, err = run.finish()
+        assert code == 130, (code, err)
         assert "interrupted at" in err and "Traceback" not in err, err
         args = _resume_command(err)
         assert args[-1] == "--resume" and "--out" in args
         assert saved() >= max(last, 0)  # a checkpoint exists and progress never goes back
         last = saved()
-    proc = _jaxgen(args)
-    shown, err = proc.communicate(timeout=600)
-    assert proc.returncode == 0, err
+    code, shown, err = _Run(args, tmp_path / "last.err").finish()
+    assert code == 0, err
     steps = 10_000 + last * 16_000
     assert f"resuming from {steps:,} env steps per seed (chunk {last} of {CHUNKS})" in shown
+    assert STARTED in shown
 
     assert (out / "policy-seed0.msgpack").read_bytes() == (
         reference / "policy-seed0.msgpack"

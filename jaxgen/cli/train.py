@@ -120,7 +120,6 @@ def run_train(args: argparse.Namespace) -> int:
 
     from jaxgen.distributed import is_main_process
     from jaxgen.dqn import DQNConfig, StopRequest, TrainingInterrupted
-    from jaxgen.env import EnvParams
 
     try:
         dqn = DQNConfig(
@@ -141,32 +140,21 @@ def run_train(args: argparse.Namespace) -> int:
     mesh = mesh_of(args, len(args.seeds))
     main = is_main_process()  # process 0 prepares the folder and writes the results
     out = out_folder(args, "train", f"n{n}-seed{args.seeds[0]}")
-    resumed = _prepare_folder(args, out, main, hosts)
     console = make_console()
-    if main:
-        _say_budget(console, args.train_steps, dqn)
-        if resumed is not None:
-            steps = dqn.warmup_env_steps + resumed * dqn.chunk_env_steps
-            console.print(
-                f"resuming from {steps:,} env steps per seed (chunk {resumed} of {dqn.num_chunks})"
-            )
-    params = EnvParams(obstacle_density=float(args.density), max_steps=100)
-    started = time.perf_counter()
-    extra: dict[str, Any] = {}
-    # Ctrl-C / SIGTERM set a flag that the loop reads at chunk boundaries (see jaxgen._signals).
+    # Ctrl-C / SIGTERM set a flag that the loop reads at chunk boundaries (see jaxgen._signals),
+    # from here on: a signal while the folder is prepared, the checkpoint restored or the step
+    # compiled stops the run at its first chunk boundary. Before this line (the interpreter's
+    # start and the imports, ~2-5 s) the default handlers apply and nothing has been written.
     # Several hosts would each see their own signal and disagree on when to stop, so a multi-host
     # run keeps the default handlers.
     stop = StopRequest("saving at the next chunk boundary")
-    training_options = dict(
-        checkpoint_dir=out / "checkpoints", resume=args.resume, progress=not args.no_progress and main,
-        mesh=mesh, checkpoint_interval_s=args.checkpoint_every, should_stop=None if hosts else stop,
-    )  # fmt: skip
     try:
         with contextlib.nullcontext() if hosts else stop:
-            trained = _train(args, n, dqn, tuple(args.seeds), params, extra, training_options)
+            trained = _start_and_train(args, n, dqn, out, main, hosts, mesh, stop, console)
     except TrainingInterrupted as err:
         say_interrupted(err, args, out)
         return 130
+    started, extra, trained = trained
     if not main:
         return 0  # every process holds the same result; process 0 writes it
     summary = _write(args, out, dqn, n, *trained, extra, started)
@@ -176,6 +164,35 @@ def run_train(args: argparse.Namespace) -> int:
         soft_wrap=True,
     )
     return 0
+
+
+def _start_and_train(
+    args: argparse.Namespace, n: int, dqn: Any, out: Path, main: bool, hosts: bool, mesh: Any,
+    stop: Any, console: Any,
+) -> tuple[float, dict[str, Any], Any]:  # fmt: skip
+    """Prepares (or resumes) ``out``, says what runs, trains: (start time, extra metadata, the
+    trained seeds). Runs inside the ``StopRequest`` of ``run_train``."""
+    from jaxgen.env import EnvParams
+
+    resumed = _prepare_folder(args, out, main, hosts)
+    if main:
+        _say_budget(console, args.train_steps, dqn)
+        if resumed is not None:
+            steps = dqn.warmup_env_steps + resumed * dqn.chunk_env_steps
+            console.print(
+                f"resuming from {steps:,} env steps per seed (chunk {resumed} of {dqn.num_chunks})"
+            )
+        if not hosts:
+            console.print(f"training -> {out} (Ctrl-C: save at the next chunk boundary and stop)")
+    params = EnvParams(obstacle_density=float(args.density), max_steps=100)
+    started = time.perf_counter()
+    extra: dict[str, Any] = {}
+    training_options = dict(
+        checkpoint_dir=out / "checkpoints", resume=args.resume, progress=not args.no_progress and main,
+        mesh=mesh, checkpoint_interval_s=args.checkpoint_every, should_stop=None if hosts else stop,
+    )  # fmt: skip
+    trained = _train(args, n, dqn, tuple(args.seeds), params, extra, training_options)
+    return started, extra, trained
 
 
 def _ours(args: argparse.Namespace) -> dict[str, Any]:
