@@ -229,6 +229,13 @@ def test_planner_prior_subtracts_k_times_the_frontier_step_and_nothing_else():
     np.testing.assert_allclose(
         prior_difference(obs, "hints+target", 2.0), -2.0 * target_step, atol=1e-6
     )
+    # ... and greedy_split's target before both (constants.PLANNER_PARTS, in that order).
+    split_step = np.asarray(obs.split)
+    assert split_step.min() == 0.0 and obs.split.shape == obs.target.shape
+    for observation in ("hints+target+split", "split", "grid+split"):
+        np.testing.assert_allclose(
+            prior_difference(obs, observation, 1.5), -1.5 * split_step, atol=1e-6
+        )
 
 
 def test_planner_bias_changes_the_choice_not_the_q_values():

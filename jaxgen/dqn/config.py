@@ -7,7 +7,7 @@ import math
 from typing import Any
 
 from jaxgen._checks import check_int
-from jaxgen.env import canonical_observation, observation_parts
+from jaxgen.env import canonical_observation, constants, observation_parts
 
 
 @dataclasses.dataclass(frozen=True)
@@ -187,7 +187,7 @@ class DQNConfig:
         object.__setattr__(self, "observation", canonical_observation(self.observation))
         parts = observation_parts(self.observation)
         for name in ("planner_prior", "planner_bias"):
-            if getattr(self, name) and not {"hints", "target", "split"} & set(parts):
+            if getattr(self, name) and not set(constants.PLANNER_PARTS) & set(parts):
                 raise ValueError(
                     f"{name}={getattr(self, name)} reads the 'split', the 'target' or the hints'"
                     f" frontier features, but observation={self.observation!r} has none of them"

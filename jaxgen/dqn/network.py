@@ -69,7 +69,7 @@ class QNetwork(nn.Module):
         inputs = []
         for part in observation_parts(self.observation):
             value = getattr(obs, constants.OBSERVATION_PARTS[part])
-            if part in ("hints", "target", "split"):
+            if part in constants.VECTOR_PARTS:
                 inputs.append(value.reshape((-1, value.shape[-1])).astype(jnp.float32))
                 continue
             g = value.reshape((-1, *value.shape[-3:]))  # (M, H', W', C)
@@ -93,11 +93,10 @@ def planner_step(observation: str, obs: Observation) -> jax.Array:
     features when ``observation`` has them, else the ``target`` features, else the hints'
     frontier features (0 on a shortest path, 0.5 one step longer, 1 otherwise)."""
     parts = observation_parts(observation)
-    if "split" in parts:
-        return obs.split
-    if "target" in parts:
-        return obs.target
-    return obs.features[..., constants.FRONTIER_STEP]
+    part = next(p for p in constants.PLANNER_PARTS if p in parts)  # DQNConfig checks there is one
+    if part == "hints":
+        return obs.features[..., constants.FRONTIER_STEP]
+    return getattr(obs, constants.OBSERVATION_PARTS[part])
 
 
 def action_scores(network: QNetwork, q: jax.Array, obs: Observation) -> jax.Array:

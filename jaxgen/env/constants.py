@@ -47,6 +47,12 @@ OBSERVATION_PARTS = {
     "target": "target",
     "split": "split",
 }
+# The parts that are per-agent feature vectors (the others are maps: grid, window).
+VECTOR_PARTS = ("hints", "target", "split")
+# The parts with a per-move planner cost (0 on a shortest path to a planner's target), in the
+# order the planner prior / bias prefers them (dqn.network.planner_step): greedy_split's target,
+# greedy's target, then the hints' nearest not-known-covered cell.
+PLANNER_PARTS = ("split", "target", "hints")
 
 # Observation feature vector layout.
 FEATURES = (
