@@ -120,6 +120,7 @@ def run_train(args: argparse.Namespace) -> int:
 
     from jaxgen.distributed import is_main_process
     from jaxgen.dqn import DQNConfig, StopRequest, TrainingInterrupted
+    from jaxgen.env import EnvParams
 
     try:
         dqn = DQNConfig(
@@ -150,11 +151,31 @@ def run_train(args: argparse.Namespace) -> int:
     stop = StopRequest("saving at the next chunk boundary")
     try:
         with contextlib.nullcontext() if hosts else stop:
-            trained = _start_and_train(args, n, dqn, out, main, hosts, mesh, stop, console)
+            resumed = _prepare_folder(args, out, main, hosts)
+            if main:
+                _say_budget(console, args.train_steps, dqn)
+                if resumed is not None:
+                    steps = dqn.warmup_env_steps + resumed * dqn.chunk_env_steps
+                    console.print(
+                        f"resuming from {steps:,} env steps per seed"
+                        f" (chunk {resumed} of {dqn.num_chunks})"
+                    )
+                if not hosts:
+                    console.print(
+                        f"training -> {out} (Ctrl-C: save at the next chunk boundary and stop)"
+                    )
+            params = EnvParams(obstacle_density=float(args.density), max_steps=100)
+            started = time.perf_counter()
+            extra: dict[str, Any] = {}
+            training_options = dict(
+                checkpoint_dir=out / "checkpoints", resume=args.resume,
+                progress=not args.no_progress and main, mesh=mesh,
+                checkpoint_interval_s=args.checkpoint_every, should_stop=None if hosts else stop,
+            )  # fmt: skip
+            trained = _train(args, n, dqn, tuple(args.seeds), params, extra, training_options)
     except TrainingInterrupted as err:
         say_interrupted(err, args, out)
         return 130
-    started, extra, trained = trained
     if not main:
         return 0  # every process holds the same result; process 0 writes it
     summary = _write(args, out, dqn, n, *trained, extra, started)
@@ -164,35 +185,6 @@ def run_train(args: argparse.Namespace) -> int:
         soft_wrap=True,
     )
     return 0
-
-
-def _start_and_train(
-    args: argparse.Namespace, n: int, dqn: Any, out: Path, main: bool, hosts: bool, mesh: Any,
-    stop: Any, console: Any,
-) -> tuple[float, dict[str, Any], Any]:  # fmt: skip
-    """Prepares (or resumes) ``out``, says what runs, trains: (start time, extra metadata, the
-    trained seeds). Runs inside the ``StopRequest`` of ``run_train``."""
-    from jaxgen.env import EnvParams
-
-    resumed = _prepare_folder(args, out, main, hosts)
-    if main:
-        _say_budget(console, args.train_steps, dqn)
-        if resumed is not None:
-            steps = dqn.warmup_env_steps + resumed * dqn.chunk_env_steps
-            console.print(
-                f"resuming from {steps:,} env steps per seed (chunk {resumed} of {dqn.num_chunks})"
-            )
-        if not hosts:
-            console.print(f"training -> {out} (Ctrl-C: save at the next chunk boundary and stop)")
-    params = EnvParams(obstacle_density=float(args.density), max_steps=100)
-    started = time.perf_counter()
-    extra: dict[str, Any] = {}
-    training_options = dict(
-        checkpoint_dir=out / "checkpoints", resume=args.resume, progress=not args.no_progress and main,
-        mesh=mesh, checkpoint_interval_s=args.checkpoint_every, should_stop=None if hosts else stop,
-    )  # fmt: skip
-    trained = _train(args, n, dqn, tuple(args.seeds), params, extra, training_options)
-    return started, extra, trained
 
 
 def _ours(args: argparse.Namespace) -> dict[str, Any]:
