@@ -108,6 +108,116 @@ def test_invariants_over_random_episodes(index, seed, density, data):
         assert np.isfinite(o.features).all()
 
 
+def _np_distance_field(passable: np.ndarray, sources: np.ndarray) -> np.ndarray:
+    """Multi-source BFS on booleans in NumPy (4-neighbour moves), UNREACHED where no path."""
+    from jaxgen.env import grid
+
+    dist = np.where(sources, 0, grid.UNREACHED).astype(np.int64)
+    reached, layer = sources.copy(), 0
+    while True:
+        grown = reached.copy()
+        grown[1:] |= reached[:-1]
+        grown[:-1] |= reached[1:]
+        grown[:, 1:] |= reached[:, :-1]
+        grown[:, :-1] |= reached[:, 1:]
+        grown &= passable & ~reached
+        if not grown.any():
+            return dist
+        layer += 1
+        dist[grown] = layer
+        reached |= grown
+
+
+def _reference_move_hints(env, state) -> dict[str, np.ndarray]:
+    """The observation's BFS hints as they were first written: per agent, a BFS from each
+    target set to the cells the moves enter (``towards``), and the planners' targets as the
+    first row-major cell among the nearest targets of a BFS from the agent (NumPy, booleans)."""
+    from jaxgen.env import constants, grid
+
+    h, w, n = env.height, env.width, env.num_agents
+    regions = np.asarray(grid.split_regions(jnp.asarray(state.start_positions), h, w))
+    regions = regions.reshape(n, h, w)
+    out = {k: np.zeros((n, 4), np.float32) for k in ("frontier", "wp", "target", "split")}
+    out["frontier_dist"], out["wp_dist"] = np.zeros(n, np.float32), np.zeros(n, np.float32)
+    obstacles, all_seen = np.asarray(state.obstacles), np.asarray(state.seen)
+    known_covered, positions = np.asarray(state.known_covered), np.asarray(state.positions)
+    for i in range(n):
+        seen, pos = all_seen[i], positions[i]
+        open_ = ~(seen & obstacles)
+        frontier = ~(known_covered[i] & seen) & open_
+        wp_map = np.zeros((h, w), bool)
+        for (r, c), reached in zip(
+            np.asarray(state.waypoints), np.asarray(state.known_reached[i]), strict=True
+        ):
+            wp_map[r, c] |= not reached
+        nbr = pos[None] + np.asarray(constants.MOVES)
+        valid = (nbr[:, 0] >= 0) & (nbr[:, 0] < h) & (nbr[:, 1] >= 0) & (nbr[:, 1] < w)
+        safe = np.clip(nbr, 0, [h - 1, w - 1])
+        valid &= open_[safe[:, 0], safe[:, 1]]
+
+        def towards(targets, valid=valid, safe=safe, open_=open_):
+            d = _np_distance_field(open_, targets)[safe[:, 0], safe[:, 1]]
+            d = np.where(valid, d, grid.UNREACHED)
+            best = d.min()
+            step = np.where(d >= grid.UNREACHED, 1.0, np.clip(d - best, 0, 2) / 2.0)
+            far = best >= grid.UNREACHED
+            dist = 1.0 if far else min(np.float32(best + 1.0) / np.float32(h + w), 1.0)
+            return step.astype(np.float32), np.float32(dist)
+
+        def nearest(targets, pos=pos, open_=open_):
+            me = np.zeros((h, w), bool)
+            me[pos[0], pos[1]] = True
+            cost = np.where(targets, _np_distance_field(open_, me), grid.UNREACHED).reshape(-1)
+            first = np.zeros(h * w, bool)
+            if cost.min() < grid.UNREACHED:
+                first[np.argmin(cost)] = True
+            return first.reshape(h, w)
+
+        out["frontier"][i], out["frontier_dist"][i] = towards(frontier)
+        if env.num_waypoints > 0:
+            out["wp"][i], out["wp_dist"][i] = towards(wp_map & open_)
+        else:
+            out["wp"][i], out["wp_dist"][i] = 1.0, 1.0
+        target = nearest(frontier)
+        out["target"][i] = towards(target)[0]
+        own = nearest(frontier & regions[i])
+        out["split"][i] = towards(own if own.any() else target)[0]
+    return out
+
+
+# The move hints (frontier, waypoints, greedy's and greedy_split's targets) against an
+# independent NumPy formulation of their definitions, on random episodes.
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    index=st.integers(0, len(CONFIGS) - 1),
+    seed=st.integers(0, 2**31 - 1),
+    density=st.floats(0.0, 0.45),
+    data=st.data(),
+)
+def test_move_hints_equal_a_bfs_from_each_target(index, seed, density, data):
+    env, rollout = rollout_fn(index)
+    n = env.num_agents
+    actions = np.array(
+        data.draw(st.lists(st.integers(0, 3), min_size=HORIZON * n, max_size=HORIZON * n)),
+        np.int32,
+    ).reshape(HORIZON, n)
+    init, obs0, states, obs_seq, _, _ = jax.device_get(
+        rollout(jax.random.key(seed), jnp.float32(density), actions)
+    )
+    steps = [(init, obs0)] + [
+        jax.tree.map(lambda x, t=t: x[t], (states, obs_seq)) for t in range(HORIZON)
+    ]
+    for s, o in steps:
+        ref = _reference_move_hints(env, s)
+        np.testing.assert_array_equal(o.features[:, 0:4], ref["frontier"])
+        np.testing.assert_array_equal(o.features[:, 4:8], ref["wp"])
+        # (d + 1) / (H + W) from an integer d: equal up to float32 rounding of the division.
+        np.testing.assert_allclose(o.features[:, 8], ref["frontier_dist"], rtol=1e-6)
+        np.testing.assert_allclose(o.features[:, 9], ref["wp_dist"], rtol=1e-6)
+        np.testing.assert_array_equal(o.target, ref["target"])
+        np.testing.assert_array_equal(o.split, ref["split"])
+
+
 def tree_equal(a, b):
     leaves_a, leaves_b = jax.tree.leaves(a), jax.tree.leaves(b)
     return len(leaves_a) == len(leaves_b) and all(
