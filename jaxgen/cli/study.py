@@ -93,7 +93,7 @@ def add_commands(commands: Any) -> None:
         default=None,
         metavar="OBS",
         help="what the ddqn+ / ga_ddqn+ rows' network reads: grid, window, hints, target, split"
-        " or a sum such as grid+hints (default: hints+target, chosen on validation maps; another"
+        " or a sum such as grid+hints (default: hints+split, chosen on validation maps; another"
         " observation drops the + rows' planner bias unless --variant-dqn gives one)",
     )
     rep.add_argument(

@@ -233,6 +233,15 @@ class ReproduceConfig:
         dqn_variants_unstick.json``, ``ablation_unstick.md``): +1.02 / +0.87 / +0.47 (n.s.) /
         +0.22 at n = 2..5, nothing at n = 1 (one agent is never blocked by a known cell);
         0.5, the greedy planners' value, gave +0.98 / +0.76 / +0.35 / +0.18.
+        ``variant_observation`` ``hints+split`` (before: ``hints+target``, the configuration of
+        ``bench/results/reproduce_plus/``): the
+        same bias 1 and unstick rule, towards greedy_split's target instead of greedy's (each
+        agent first finishes its own part of the split). On validation maps (3 seeds, paired;
+        ``bench/results/dqn_variants_split.json``): at T = 100 -0.03 / -0.25 / -0.28 / -0.03
+        at n = 2..5, all n.s.; on the tight budget +5.40 / +12.96 / +12.14 / +12.91, every
+        interval above 0 (n = 1: the split is the whole grid, the same target). The rule it
+        was kept by: not worse at T = 100 (no interval below 0) and better on the tight
+        budget (every interval above 0). Its observation costs one more BFS per agent and step.
       only: run only these rows (a subset of ``methods``; None: all), and ``lower_bound``
         (the tight budget's reference). The baselines piece is always computed (it is cheap
         and gives the planners' rows), the GA search only when a row needs W*. Comparisons are
@@ -260,7 +269,7 @@ class ReproduceConfig:
     train_env_steps: int = 3_000_000
     eval_seed: int = 0
     observation: str = "grid"
-    variant_observation: str = "hints+target"
+    variant_observation: str = "hints+split"
     variant_dqn: Any = (("planner_bias", 1.0), ("unstick_prob", 1.0))
     only: tuple[str, ...] | None = None
     ablations: bool = False
