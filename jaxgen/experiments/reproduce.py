@@ -220,7 +220,7 @@ class ReproduceConfig:
         ``dqn`` (a mapping, kept as sorted (field, value) pairs), chosen on validation maps
         (``bench/dqn_variants.py``); the paper's rows keep ``dqn`` as it is. Not
         ``total_env_steps``, ``observation`` or ``double``, which every row sets itself.
-        Default, with ``variant_observation`` ``hints+target``: ``planner_bias`` 1 (the
+        Chosen with ``variant_observation`` ``hints+target`` first: ``planner_bias`` 1 (the
         action choice is Q - 1 x the per-move cost towards greedy's target cell;
         ``jaxgen.dqn.network.action_scores``). On validation maps (DDQN-only, 3 seeds,
         paired; ``bench/results/dqn_variants_plus.json``, ``ablation_plus.md``) it is above
