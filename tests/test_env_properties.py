@@ -42,6 +42,18 @@ def rollout_fn(index):
     return env, jax.jit(rollout)
 
 
+def random_episode(index, seed, density, data):
+    """(env, init, obs0, states, obs_seq, terminated, rewards) of one HORIZON-step episode of
+    CONFIGS[index] with hypothesis-drawn actions, on the host."""
+    env, rollout = rollout_fn(index)
+    n = env.num_agents
+    actions = np.array(
+        data.draw(st.lists(st.integers(0, 3), min_size=HORIZON * n, max_size=HORIZON * n)),
+        np.int32,
+    ).reshape(HORIZON, n)
+    return env, *jax.device_get(rollout(jax.random.key(seed), jnp.float32(density), actions))
+
+
 def view_mask(env, positions):
     """bool[n, H, W] cells within view of each agent (numpy reference)."""
     rows = np.arange(env.height)[None, :, None]
@@ -60,15 +72,8 @@ def view_mask(env, positions):
     data=st.data(),
 )
 def test_invariants_over_random_episodes(index, seed, density, data):
-    env, rollout = rollout_fn(index)
+    env, init, obs0, states, obs_seq, terminated, _ = random_episode(index, seed, density, data)
     n = env.num_agents
-    actions = np.array(
-        data.draw(st.lists(st.integers(0, 3), min_size=HORIZON * n, max_size=HORIZON * n)),
-        np.int32,
-    ).reshape(HORIZON, n)
-    init, obs0, states, obs_seq, terminated, _ = jax.device_get(
-        rollout(jax.random.key(seed), jnp.float32(density), actions)
-    )
     obstacles = init.obstacles
     assert int(init.num_coverable) == int((~obstacles).sum()) >= n
     seen_ref = view_mask(env, init.positions)
@@ -195,15 +200,7 @@ def _reference_move_hints(env, state) -> dict[str, np.ndarray]:
     data=st.data(),
 )
 def test_move_hints_equal_a_bfs_from_each_target(index, seed, density, data):
-    env, rollout = rollout_fn(index)
-    n = env.num_agents
-    actions = np.array(
-        data.draw(st.lists(st.integers(0, 3), min_size=HORIZON * n, max_size=HORIZON * n)),
-        np.int32,
-    ).reshape(HORIZON, n)
-    init, obs0, states, obs_seq, _, _ = jax.device_get(
-        rollout(jax.random.key(seed), jnp.float32(density), actions)
-    )
+    env, init, obs0, states, obs_seq, _, _ = random_episode(index, seed, density, data)
     steps = [(init, obs0)] + [
         jax.tree.map(lambda x, t=t: x[t], (states, obs_seq)) for t in range(HORIZON)
     ]
