@@ -523,3 +523,31 @@ def test_env_state_views_are_the_packed_masks_and_replace_packs_them():
         jax.random.split(jax.random.key(1), 3), env.default_params
     )
     assert batch.seen.shape == (3, 2, 4, 40) and coverage(batch).shape == (3,)
+
+
+def test_region_bits_are_the_split_of_the_start_positions_for_the_whole_episode():
+    """``EnvState.region_bits`` (what the ``split`` observation reads) is computed once at reset:
+    it equals ``grid.split_regions`` of the start positions at every step, and ``replace`` with
+    new start positions gives their split."""
+    from jaxgen.env import grid
+
+    env = GridCoverage(6, 35, 3)  # two words per row
+    params = env.default_params
+    _, state = env.reset(jax.random.key(3), params)
+
+    def expected(starts):
+        return np.asarray(grid.split_regions(jnp.asarray(starts), 6, 35)).reshape(3, 6, 35)
+
+    def regions(s):
+        return np.asarray(grid.unpack_bits(s.region_bits, 35))
+
+    assert state.region_bits.shape == (3, 6, 2) and state.region_bits.dtype == jnp.uint32
+    start = np.asarray(state.start_positions)
+    for key in jax.random.split(jax.random.key(4), 5):
+        actions = jax.random.randint(key, (3,), 0, 4)
+        _, state, *_ = env.step(key, state, actions, params)
+        assert (regions(state) == expected(start)).all()
+    moved = np.array([[5, 34], [0, 17], [3, 0]], np.int32)
+    other = state.replace(start_positions=moved)
+    assert (regions(other) == expected(moved)).all()
+    assert not (regions(other) == regions(state)).all()

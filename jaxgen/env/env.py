@@ -11,7 +11,15 @@ import numpy as np
 from jaxgen._checks import is_concrete
 from jaxgen.env import constants, grid
 from jaxgen.env.maps import MapGenerator, RandomObstacles, corner_mask, start_candidates
-from jaxgen.env.types import EnvParams, EnvState, GridMap, Knowledge, Observation, coverage
+from jaxgen.env.types import (
+    EnvParams,
+    EnvState,
+    GridMap,
+    Knowledge,
+    Observation,
+    coverage,
+    split_bits,
+)
 
 
 def _int_at_least(name: str, value: Any, low: int, high: int | None = None) -> int:
@@ -311,9 +319,6 @@ class GridCoverage:
 
     def _observe(self, state: EnvState, params: EnvParams) -> Observation:
         sees_agent = self._sees_agent(state.positions)  # (n, n)
-        # greedy_split's parts, from the team's start positions and the grid size only.
-        h, w = self.height, self.width
-        regions = grid.split_regions(state.start_positions, h, w).reshape(-1, h, w)
         return jax.vmap(self._observe_agent, in_axes=(None, None, 0, 0, 0, 0, 0, 0))(
             state,
             params,
@@ -322,7 +327,7 @@ class GridCoverage:
             state.known_covered_bits,
             state.known_reached,
             sees_agent,
-            grid.pack_bits(regions),
+            state.region_bits,
         )
 
     # ------------------------------------------------------------------ dynamics
@@ -429,6 +434,8 @@ class GridCoverage:
             covered_by=covered_by,
             positions=positions,
             start_positions=positions,
+            # greedy_split's parts, from the team's start positions and the grid size only.
+            region_bits=split_bits(positions, h, w),
             seen_bits=no_cells,
             known_covered_bits=no_cells,
             waypoints=waypoints,

@@ -68,6 +68,10 @@ class EnvState:
         Its shape (H, W) also gives the grid's width to the boolean views.
       positions: row, column of each agent.
       start_positions: where each agent started.
+      region_bits: packed per-agent part of ``greedy_split``'s split of the grid
+        (``grid.split_regions`` of ``start_positions``): a per-episode constant, computed at
+        reset (and by ``replace`` when ``start_positions`` changes) because the split's two
+        sorts cost ~50x a step's other work at B = 256 when the ``split`` observation read it.
       seen_bits: packed per-agent knowledge, cells the agent has sensed (pooled over agents in
         "shared").
       known_covered_bits: packed per-agent knowledge, cells the agent believes covered (as last
@@ -86,6 +90,7 @@ class EnvState:
     covered_by: jax.Array  # (H, W) int16
     positions: jax.Array  # (n, 2) int32
     start_positions: jax.Array  # (n, 2) int32
+    region_bits: jax.Array  # (n, H, words) uint32
     seen_bits: jax.Array  # (n, H, words) uint32
     known_covered_bits: jax.Array  # (n, H, words) uint32
     waypoints: jax.Array  # (k, 2) int32
@@ -130,11 +135,22 @@ _PACKED_VIEWS = {
 
 
 def _replace_state(self: EnvState, **updates) -> EnvState:
-    """``dataclasses.replace``, where a boolean view (``obstacles=...``) is packed into its field."""
+    """``dataclasses.replace``, where a boolean view (``obstacles=...``) is packed into its field
+    and new ``start_positions`` (without ``region_bits``) give the split of the new starts."""
     for view, field in _PACKED_VIEWS.items():
         if view in updates:
             updates[field] = grid.pack_bits(jnp.asarray(updates.pop(view), bool))
+    if "start_positions" in updates and "region_bits" not in updates:
+        h, w = self.covered_by.shape[-2:]
+        updates["region_bits"] = split_bits(jnp.asarray(updates["start_positions"]), h, w)
     return dataclasses.replace(self, **updates)
+
+
+def split_bits(start_positions: jax.Array, height: int, width: int) -> jax.Array:
+    """uint32[n, H, words]: ``grid.split_regions`` of the start positions, one packed part per
+    agent (``EnvState.region_bits``)."""
+    regions = grid.split_regions(start_positions, height, width)
+    return grid.pack_bits(regions.reshape(-1, height, width))
 
 
 # flax.struct.dataclass installs its own ``replace``; this one also takes the boolean views.
