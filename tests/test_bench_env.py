@@ -128,3 +128,23 @@ def test_rejax_peer_quick_trains_both_learners_at_equal_work(tmp_path):
     assert rows["jaxgen DDQN"]["env_steps"] == rows["rejax DQN"]["env_steps"] == 8192
     assert all(r["env_steps_per_s"] > 0 for r in rows.values())
     assert doc["target"]["ratio"] > 0 and doc["target"]["target"] == 1.5
+
+
+@pytest.mark.slow
+def test_observation_cost_quick_times_every_observation_against_the_window(tmp_path):
+    from bench import observation_cost
+
+    out = tmp_path / "observation_cost.json"
+    argv = ["--quick", "--agents", "2", "--batch", "8", "--out", str(out)]
+    assert observation_cost.main(argv) == 0
+    doc = json.loads(out.read_text())
+    rows = doc["rows"]
+    assert [r["observation"] for r in rows] == list(observation_cost.OBSERVATIONS)
+    assert all(r["num_agents"] == 2 and r["env_steps_per_s"] > 0 for r in rows), rows
+    assert doc["checksums_finite"] and all(r["checksum"] != 0 for r in rows)
+    window = rows[0]
+    assert window["time_vs_window"] == 1.0
+    for r in rows[1:]:
+        assert r["time_vs_window"] == pytest.approx(
+            window["env_steps_per_s"] / r["env_steps_per_s"]
+        )

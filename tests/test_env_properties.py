@@ -1,6 +1,7 @@
 """Invariants over random maps, sizes, agent counts and action sequences; jit/vmap/seed invariance."""
 
 import functools
+import re
 
 import chex
 import jax
@@ -551,3 +552,17 @@ def test_region_bits_are_the_split_of_the_start_positions_for_the_whole_episode(
     other = state.replace(start_positions=moved)
     assert (regions(other) == expected(moved)).all()
     assert not (regions(other) == regions(state)).all()
+
+
+def test_the_step_and_its_observation_sort_nothing():
+    """Nothing in a step (observation included) sorts: XLA's CPU sort cost ~47x the rest of a
+    ``hints+split`` step at B = 256 when the split was rebuilt per step (``bench.observation_cost``).
+    The reset may sort (corner starts, the split of ``EnvState.region_bits``)."""
+    env = GridCoverage(10, 10, 3, num_waypoints=4)
+    params = env.default_params
+    _, state = env.reset(jax.random.key(0), params)
+    step = jax.make_jaxpr(lambda s, a: env.step(jax.random.key(1), s, a, params))
+    text = str(step(state, jnp.zeros((3,), jnp.int32)))
+    assert re.search(r"\bsort\[", text) is None
+    reset = str(jax.make_jaxpr(lambda k: env.reset(k, params))(jax.random.key(0)))
+    assert re.search(r"\bsort\[", reset) is not None  # the check can see a sort where one is
