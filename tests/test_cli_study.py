@@ -10,6 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import jaxgen
 from jaxgen.baselines import greedy_frontier
 from jaxgen.cli import main
 from jaxgen.env import EnvParams, GridCoverage
@@ -261,6 +262,9 @@ def test_ga_train_evaluate_render_commands(tmp_path, capsys):
     assert main(["train", *train, "--out", str(train_out)]) == 0
     summary = json.loads((train_out / "training.json").read_text())
     assert summary["method"] == "ddqn" and summary["policies"] == ["policy-seed0.msgpack"]
+    assert summary["jaxgen_version"] == jaxgen.__version__ and summary["seeds"] == [0]
+    commit = summary["git_commit"]  # None only outside a git checkout
+    assert commit is None or (len(commit) == 40 and int(commit, 16) >= 0)
     # 18000 = warm-up 10000 + one chunk of 500 x 2 x 8 = 8000: exact, so no rounding notice
     assert summary["env_steps_per_seed"] == summary["requested_env_steps_per_seed"] == 18000
     assert "rounded" not in capsys.readouterr().out

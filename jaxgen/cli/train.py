@@ -12,6 +12,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from jaxgen._io import git_provenance
+from jaxgen._version import __version__
 from jaxgen.cli._common import (
     HelpFormatter,
     UsageError,
@@ -271,6 +273,9 @@ def _write(args, out, dqn, n, result, waypoints, env, extra, started) -> dict[st
         files.append(save_policy(out / f"policy-seed{seed}.msgpack", one, dqn, env, seed, meta))
     summary = {
         "command": "train",
+        # which code made it (the seeds are below): the version and, from a checkout, the commit
+        "jaxgen_version": __version__,
+        **git_provenance(),
         "method": method,
         "num_agents": n,
         "seeds": list(seeds),
