@@ -79,9 +79,10 @@ QUICK = dataclasses.replace(FULL, batch=64, repeats=2, min_time=0.05, pool_size=
 # ---------------------------------------------------------------------- jaxgen
 
 
-def jaxgen_case(key: jax.Array, settings: Settings, observation: str):
-    """(loop, carry, constants) for jaxgen's auto-reset step, reading ``observation`` only."""
-    env, params = make(ENV_NAME, num_agents=1)
+def jaxgen_case(key: jax.Array, settings: Any, observation: str, num_agents: int = 1):
+    """(loop, carry, constants) for jaxgen's auto-reset step of n agents (B = ``settings.batch``,
+    a pool of ``settings.pool_size``), reading ``observation`` only (also ``bench.observation_cost``)."""
+    env, params = make(ENV_NAME, num_agents=num_agents)
     auto = AutoReset(env)
     pool = jax.block_until_ready(
         jax.jit(auto.make_pool, static_argnums=2)(key, params, settings.pool_size)
@@ -90,14 +91,12 @@ def jaxgen_case(key: jax.Array, settings: Settings, observation: str):
 
     def batch_step(key, state, params, pool):
         key_actions, key_env = jax.random.split(key)
-        actions = random_actions(key_actions, (batch, 1), 4)
+        actions = random_actions(key_actions, (batch, num_agents), 4)
         keys = jax.random.split(key_env, batch)
         step = jax.vmap(auto.step, in_axes=(0, 0, 0, None, None))
         obs, state, reward, terminated, truncated, _ = step(keys, state, actions, params, pool)
-        obs = obs.select(observation)  # what this consumer reads
-        checksum = total(reward, terminated, truncated, obs.grid, obs.features, obs.map,
-                          obs.action_mask)  # fmt: skip
-        return state, checksum
+        obs = obs.select(observation)  # what this consumer reads (the rest: empty arrays)
+        return state, total(reward, terminated, truncated, *jax.tree.leaves(obs))
 
     index = jax.random.randint(jax.random.fold_in(key, 1), (batch,), 0, settings.pool_size)
     state = jax.tree.map(lambda x: x[index], pool.states)

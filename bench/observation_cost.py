@@ -6,7 +6,7 @@ BFS per agent), ``hints+target`` / ``hints+split`` (the ``+`` rows' observations
 more), ``grid`` (the paper's knowledge map, no BFS). Every path steps B environments of the
 paper family (``make("Coverage-Paper-v0", num_agents=n)``, unknown map, private knowledge)
 with uniformly random actions (``bench._common.random_actions``) and auto-resets from one
-``ResetPool``, in one jitted loop timed as in ``bench.env_throughput`` (same ``make_loop`` /
+``ResetPool``, in one jitted loop (``bench.grid_peers.jaxgen_case``) timed as in ``bench.env_throughput`` (same ``make_loop`` /
 ``measure``: calibrated step count, median of the repeats, every field of the selected
 observation folded into a checksum carried from step to step, so nothing read is dead code).
 B defaults to the trainer's ``DQNConfig().num_envs`` (256): what a training run pays per env
@@ -31,24 +31,21 @@ from dataclasses import dataclass
 from typing import Any
 
 import jax
-import jax.numpy as jnp
 
 from bench._common import (
     BenchRun,
     at_least,
     bench_parser,
     print_table,
-    random_actions,
     settings_from,
     si,
 )
-from bench.env_throughput import ScanCarry, make_loop, measure, total
+from bench.env_throughput import measure
+from bench.grid_peers import jaxgen_case
 from jaxgen.dqn import DQNConfig
-from jaxgen.env import AutoReset, make
 
 PACKAGES = ("jaxlib", "flax")
 OBSERVATIONS = ("window", "hints", "hints+target", "hints+split", "grid")
-ENV_NAME = "Coverage-Paper-v0"
 
 
 @dataclass(frozen=True)
@@ -67,35 +64,11 @@ FULL = Settings(agents=(1, 3, 5), batch=DQNConfig().num_envs, observations=OBSER
 QUICK = dataclasses.replace(FULL, agents=(1, 3), batch=16, repeats=1, min_time=0.05, pool_size=32)
 
 
-def case(key: jax.Array, settings: Settings, num_agents: int, observation: str):
-    """(loop, carry, constants): B auto-reset steps of n agents, reading ``observation`` only."""
-    env, params = make(ENV_NAME, num_agents=num_agents)
-    auto = AutoReset(env)
-    pool = jax.block_until_ready(
-        jax.jit(auto.make_pool, static_argnums=2)(key, params, settings.pool_size)
-    )
-    batch = settings.batch
-
-    def batch_step(key, state, params, pool):
-        key_actions, key_env = jax.random.split(key)
-        actions = random_actions(key_actions, (batch, num_agents), 4)
-        keys = jax.random.split(key_env, batch)
-        step = jax.vmap(auto.step, in_axes=(0, 0, 0, None, None))
-        obs, state, reward, terminated, truncated, _ = step(keys, state, actions, params, pool)
-        obs = obs.select(observation)  # what this consumer reads (the rest: empty arrays)
-        return state, total(reward, terminated, truncated, *jax.tree.leaves(obs))
-
-    index = jax.random.randint(jax.random.fold_in(key, 1), (batch,), 0, settings.pool_size)
-    state = jax.tree.map(lambda x: x[index], pool.states)
-    carry = ScanCarry(key=jax.random.fold_in(key, 2), state=state, checksum=jnp.float32(0))
-    return make_loop(batch_step), carry, (params, pool)
-
-
 def run_all(settings: Settings, run: BenchRun) -> list[dict[str, Any]]:
     configs = [(n, obs) for n in settings.agents for obs in settings.observations]
     rows = []
     for n, observation in run.track(configs, lambda c: f"n={c[0]} {c[1]}, B={settings.batch}"):
-        loop, carry, constants_ = case(jax.random.key(0), settings, n, observation)
+        loop, carry, constants_ = jaxgen_case(jax.random.key(0), settings, observation, n)
         row = {"num_agents": n, "observation": observation, "batch": settings.batch}
         row.update(measure(loop, carry, constants_, settings=settings, batch=settings.batch,
                            num_agents=n))  # fmt: skip
