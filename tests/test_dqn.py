@@ -218,6 +218,52 @@ def prior_difference(obs, observation: str, k: float) -> np.ndarray:
     return np.asarray(prior.apply(params, obs)) - np.asarray(base.apply(params, obs))
 
 
+def _centre_reference(knowledge_map: np.ndarray) -> np.ndarray:
+    """The centring by its definition, one cell at a time: frame cell (i, j) of the
+    (2H - 1) x (2W - 1) frame is grid cell (i - (H - 1) + r, j - (W - 1) + c) for the agent at
+    (r, c); a cell off the grid reads as a known obstacle and nothing else."""
+    from jaxgen.env import constants
+
+    h, w, c = knowledge_map.shape
+    r, col = np.argwhere(knowledge_map[..., constants.MAP_SELF])[0]
+    out = np.zeros((2 * h - 1, 2 * w - 1, c), bool)
+    for i in range(2 * h - 1):
+        for j in range(2 * w - 1):
+            gi, gj = i - (h - 1) + r, j - (w - 1) + col
+            if 0 <= gi < h and 0 <= gj < w:
+                out[i, j] = knowledge_map[gi, gj]
+            else:
+                out[i, j, constants.MAP_OBSTACLE] = True
+    return out
+
+
+def test_centre_on_agent_is_the_shift_of_the_map_with_off_grid_obstacles():
+    from jaxgen.dqn.network import centre_on_agent
+    from jaxgen.env import constants
+
+    rng = np.random.default_rng(0)
+    for h, w in ((10, 10), (5, 7), (1, 3)):
+        maps = rng.random((12, h, w, len(constants.MAP_CHANNELS))) < 0.4
+        maps[..., constants.MAP_SELF] = False
+        cells = rng.integers(0, h * w, size=len(maps))
+        maps[np.arange(len(maps)), cells // w, cells % w, constants.MAP_SELF] = True
+        maps[0, 0, 0, :] = False  # the agent's corner
+        maps[1] = True  # every channel of every cell; the agent in the far corner
+        maps[1, ..., constants.MAP_SELF] = False
+        maps[1, h - 1, w - 1, constants.MAP_SELF] = True
+        got = np.asarray(jax.jit(jax.vmap(centre_on_agent))(jnp.asarray(maps)))
+        assert got.dtype == bool and got.shape == (len(maps), 2 * h - 1, 2 * w - 1, maps.shape[-1])
+        for m, g in zip(maps, got, strict=True):
+            np.testing.assert_array_equal(g, _centre_reference(m))
+
+
+def test_centre_on_agent_rejects_more_channels_than_its_code_holds():
+    from jaxgen.dqn.network import centre_on_agent
+
+    with pytest.raises(ValueError, match="9 channels"):
+        centre_on_agent(jnp.zeros((3, 3, 9), bool))
+
+
 def test_planner_prior_subtracts_k_times_the_frontier_step_and_nothing_else():
     _, obs = tiny_obs()
     frontier_step = np.asarray(obs.features[..., :4])

@@ -128,15 +128,26 @@ def q_network(config: Any, num_actions: int = constants.NUM_ACTIONS) -> QNetwork
 
 def centre_on_agent(knowledge_map: jax.Array) -> jax.Array:
     """bool[H, W, 7] -> bool[2H - 1, 2W - 1, 7]: the map shifted so that the agent's own cell
-    (channel ``self``) is the centre; cells beyond the grid read as known obstacles."""
+    (channel ``self``) is the centre; cells beyond the grid read as known obstacles.
+
+    The shift runs on one uint8 code per cell (the 7 channels as bits) and is unpacked after
+    it: under ``vmap`` the per-agent ``dynamic_slice`` is a gather, which XLA's CPU backend
+    emits element by element, so gathering 1 code instead of 7 bools per cell made the
+    centring ~3.6x faster (B = 512; the same bools, compared in the tests), and the centring
+    was about half of the paper-state rows' training time."""
     h, w, c = knowledge_map.shape
+    if c > 8:
+        raise ValueError(
+            f"centre_on_agent packs the channels into uint8: got {c} channels, at most 8"
+        )
     flat = jnp.argmax(knowledge_map[..., constants.MAP_SELF].reshape(-1))
     row, col = flat // w, flat % w
-    off_grid = jnp.zeros((c,), knowledge_map.dtype).at[constants.MAP_OBSTACLE].set(True)
-    padded = jnp.pad(knowledge_map, ((h - 1, h - 1), (w - 1, w - 1), (0, 0)))
-    inside = jnp.pad(jnp.ones((h, w), bool), ((h - 1, h - 1), (w - 1, w - 1)))
-    padded = jnp.where(inside[..., None], padded, off_grid)
-    return jax.lax.dynamic_slice(padded, (row, col, 0), (2 * h - 1, 2 * w - 1, c))
+    bits = jnp.left_shift(jnp.uint8(1), jnp.arange(c, dtype=jnp.uint8)).reshape((1, 1, c))
+    code = jnp.sum(jnp.where(knowledge_map, bits, jnp.uint8(0)), axis=-1, dtype=jnp.uint8)
+    off_grid = jnp.uint8(1 << constants.MAP_OBSTACLE)
+    padded = jnp.pad(code, ((h - 1, h - 1), (w - 1, w - 1)), constant_values=off_grid)
+    window = jax.lax.dynamic_slice(padded, (row, col), (2 * h - 1, 2 * w - 1))
+    return (window[..., None] & bits) != 0  # (2H - 1, 2W - 1, C)
 
 
 def apply_q(network: QNetwork, params, obs: Observation) -> jax.Array:
