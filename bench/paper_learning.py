@@ -1,0 +1,201 @@
+"""Sample efficiency of the paper-state DDQN-only row: validation coverage vs env steps.
+
+Trains Table 1's ``ddqn`` row exactly as the full study does (``ReproduceConfig().dqn_config``:
+the paper's ``grid`` state, ``train_env_steps / n ** 0.35`` env steps per seed, the study's map
+family and knowledge), keeping a copy of the parameters at evenly spaced chunks, and evaluates
+every copy's greedy policy on VALIDATION maps (a tuning benchmark never reads the held-out set)
+on the study's budgets (T = 100 and the tight budget). The question it answers: where is the
+learning curve flat, i.e. could the study train this row for fewer env steps at equal quality
+(the speed issue's "training sample efficiency" item)? Each snapshot is compared with the last
+one of the same seed on the same maps (per-map paired differences; per seed and over all
+seed-map pairs).
+
+    python -m bench.paper_learning                  # n = 1, 3, 5; seeds 0, 1; 300 maps
+    python -m bench.paper_learning --quick          # n = 1, 1 seed, 150k env steps, 50 maps
+
+(from the repository root; ``--out DIR``: ``results.json`` and ``curve.png`` in that folder).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import numpy as np
+
+from bench._common import RESULTS_DIR, BenchRun, at_least, bench_parser, print_table
+from jaxgen._io import atomic_path
+from jaxgen.dqn import q_network, q_policy, run_training
+from jaxgen.evaluate import evaluate_policy
+from jaxgen.experiments import ReproduceConfig, controllers
+
+BUDGETS = ("T100", "tight")
+
+
+def _paired(diff: np.ndarray) -> dict:
+    """Mean and a normal 95% interval of paired per-map differences (n >= 2)."""
+    diff = np.asarray(diff, np.float64)
+    half = 1.96 * diff.std(ddof=1) / np.sqrt(diff.size) if diff.size > 1 else float("nan")
+    return {
+        "mean": float(diff.mean()),
+        "ci95": [float(diff.mean() - half), float(diff.mean() + half)],
+    }
+
+
+def run_one(study: ReproduceConfig, num_agents: int, seeds, snapshots: int, maps, sha, console):
+    config = study.dqn_config(num_agents, "ddqn")
+    env, _, _ = controllers(study.height, study.width, num_agents, study.knowledge)
+    env_params = study.map_family.params
+    console.print(
+        f"[bold]n = {num_agents}[/]: {config.env_steps:,} env steps per seed, seeds {list(seeds)}, "
+        f"observation {config.observation}"
+    )
+    result = run_training(
+        env, config, seeds=tuple(seeds), env_params=env_params,
+        snapshot_every=max(1, config.num_chunks // snapshots), progress=True,
+    )  # fmt: skip
+    network = q_network(config, env.num_actions)
+    snaps = list(result.snapshots)
+    if not snaps or snaps[-1][0] != result.chunks_done:  # the trained parameters are the last point
+        snaps.append((result.chunks_done, result.env_steps, result.run_s, result.params))
+    points = []
+    for chunks, env_steps, trained_s, snap_params in snaps:
+        per_seed = {}
+        for i, seed in enumerate(seeds):
+            one = jax.tree.map(lambda x, i=i: x[i], snap_params)
+            res = evaluate_policy(
+                env, q_policy(network, one, config.mask_actions), maps, env_params,
+                jax.random.key(study.eval_seed), budgets=BUDGETS, method="ddqn",
+                map_set_sha256=sha, seed=seed,
+            )  # fmt: skip
+            per_seed[seed] = {b: np.asarray(res.per_map[b].coverage, np.float64) for b in BUDGETS}
+        points.append((int(chunks), int(env_steps), float(trained_s), per_seed))
+    final = points[-1][3]
+    curve = []
+    for chunks, env_steps, trained_s, per_seed in points:
+        entry = {"chunks": chunks, "env_steps": env_steps, "train_seconds": round(trained_s, 2)}
+        for b in BUDGETS:
+            entry[f"coverage_{b}_per_seed"] = {
+                str(s): float(v[b].mean()) for s, v in per_seed.items()
+            }
+            entry[f"coverage_{b}"] = float(np.mean([v[b].mean() for v in per_seed.values()]))
+            diffs = [per_seed[s][b] - final[s][b] for s in seeds]
+            entry[f"minus_final_{b}_per_seed"] = {
+                str(s): _paired(d) for s, d in zip(seeds, diffs, strict=True)
+            }
+            entry[f"minus_final_{b}"] = _paired(np.concatenate(diffs))
+        curve.append(entry)
+        console.print(
+            f"  {env_steps:>10,} env steps ({trained_s:6.1f} s): "
+            + ", ".join(
+                f"{b} {entry[f'coverage_{b}']:.1f}% (last {entry[f'minus_final_{b}']['mean']:+.2f})"
+                for b in BUDGETS
+            )
+        )
+    return {
+        "num_agents": num_agents,
+        "seeds": list(seeds),
+        "config": config.to_dict(),
+        "compile_seconds": round(result.compile_s, 2),
+        "train_seconds": round(result.run_s, 2),
+        "env_steps_per_seed": int(result.env_steps),
+        "env_steps_per_second_per_seed": result.env_steps / max(result.run_s, 1e-9),
+        "curve": curve,
+    }
+
+
+def plot(rows, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(BUDGETS), figsize=(5 * len(BUDGETS), 4))
+    for ax, b in zip(axes, BUDGETS, strict=True):
+        for row in rows:
+            xs = [c["env_steps"] for c in row["curve"]]
+            ax.plot(xs, [c[f"coverage_{b}"] for c in row["curve"]], marker="o",
+                    label=f"n = {row['num_agents']}")  # fmt: skip
+        ax.set_xlabel("env steps per seed")
+        ax.set_ylabel(f"validation coverage@{b} (%, mean over seeds)")
+        ax.grid(alpha=0.3)
+        ax.legend()
+    fig.suptitle("Table 1's ddqn row (paper grid state), the full study's config")
+    fig.tight_layout()
+    with atomic_path(path, ".png") as tmp:
+        fig.savefig(tmp, dpi=110)
+
+
+def print_rows(run: BenchRun, rows: list[dict]) -> None:
+    table = []
+    for r in rows:
+        for c in r["curve"]:
+            table.append([
+                r["num_agents"], f"{c['env_steps']:,}", f"{c['train_seconds']:.0f}",
+                *(f"{c[f'coverage_{b}']:.1f}%" for b in BUDGETS),
+                *(
+                    "{:+.1f} [{:+.1f},{:+.1f}]".format(
+                        c[f"minus_final_{b}"]["mean"], *c[f"minus_final_{b}"]["ci95"]
+                    )
+                    for b in BUDGETS
+                ),
+            ])  # fmt: skip
+    print_table(
+        run.console,
+        "ddqn (paper state), validation coverage (mean over seeds) and minus the last "
+        "snapshot (95%, paired over maps x seeds)",
+        ["n", "env steps", "train s", *BUDGETS, *(f"{b} - last" for b in BUDGETS)],
+        table,
+        numeric=["env steps", "train s"],
+    )  # fmt: skip
+
+
+def main(argv=None) -> int:
+    parser = bench_parser(
+        __doc__, "paper_learning", quick="n = 1, 1 seed, 150k env steps, 50 maps",
+        out=RESULTS_DIR / "paper_learning", out_help="output folder (results.json, curve.png)",
+    )  # fmt: skip
+    parser.add_argument("--agents", type=at_least(1), nargs="+", default=None)
+    parser.add_argument("--seeds", type=int, nargs="+", default=None)
+    parser.add_argument("--maps", type=at_least(2), default=None, help="validation maps")
+    parser.add_argument("--snapshots", type=at_least(2), default=None, help="copies per run")
+    args = parser.parse_args(argv)
+    agents = args.agents or ([1] if args.quick else [1, 3, 5])
+    seeds = args.seeds or ([0] if args.quick else [0, 1])
+    num_maps = args.maps or (50 if args.quick else 300)
+    study = ReproduceConfig()
+    if args.quick:
+        study = dataclasses.replace(study, train_env_steps=150_000)
+        study = dataclasses.replace(
+            study,
+            dqn=dataclasses.replace(
+                study.dqn, learning_starts=2_000, buffer_size=20_000, chunk_iterations=50
+            ),
+        )
+    run = BenchRun("paper_learning", args.quick)
+    maps, _, sha = study.map_family.maps("validation", num_maps)
+    run.console.print(f"validation set: {num_maps} maps, sha256 {sha}")
+    rows = [
+        run_one(study, n, seeds, args.snapshots or (3 if args.quick else 6), maps, sha, run.console)
+        for n in agents
+    ]
+    args.out.mkdir(parents=True, exist_ok=True)
+    fields = {
+        "question": "where is the paper-state ddqn row's learning curve flat (validation maps)",
+        "map_stream": "validation",
+        "map_set_sha256": sha,
+        "num_maps": num_maps,
+        "knowledge": study.knowledge,
+        "study_train_env_steps": study.train_env_steps,
+        "interval": "per-map paired differences to the same seed's last snapshot, normal 95%",
+        "rows": rows,
+    }
+    run.finish(args.out / "results.json", fields, packages=["flax", "optax"])
+    plot(rows, args.out / "curve.png")
+    print_rows(run, rows)
+    run.console.print(f"curve in {args.out / 'curve.png'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
