@@ -22,6 +22,9 @@ CONFIGS = [
     dict(height=6, width=6, num_agents=4, knowledge="private", start="random", num_waypoints=3),
     # Wider than one 32-cell word of the packed state, with a view box that straddles words.
     dict(height=3, width=40, num_agents=3, knowledge="private", view_radius=2, num_waypoints=2),
+    # Tall enough that the private sensing updates only the rows around each agent
+    # (``GridCoverage._sense_bands``), with agents at the top and bottom rows.
+    dict(height=20, width=4, num_agents=3, knowledge="private", view_radius=2, start="random"),
 ]
 
 
@@ -80,6 +83,7 @@ def test_invariants_over_random_episodes(index, seed, density, data):
     seen_ref = view_mask(env, init.positions)
     if env.knowledge == "shared":
         seen_ref = np.broadcast_to(seen_ref.any(0, keepdims=True), seen_ref.shape)
+    known_ref = np.where(seen_ref, init.covered[None], False)
     prev_cov = float(init.covered.sum())
     for t in range(HORIZON):
         s = jax.tree.map(lambda x, t=t: x[t], states)
@@ -99,6 +103,9 @@ def test_invariants_over_random_episodes(index, seed, density, data):
             view = np.broadcast_to(view.any(0, keepdims=True), view.shape)
         seen_ref = seen_ref | view
         assert (s.seen == seen_ref).all()  # knowledge holds exactly what was in view
+        # Known covered: the truth where in view now, the last belief elsewhere.
+        known_ref = np.where(view, s.covered[None], known_ref)
+        assert (s.known_covered == known_ref).all()
         assert not (s.known_covered & ~s.seen).any()
         assert not (s.known_covered & ~s.covered[None]).any()  # beliefs of coverage are true
         o = jax.tree.map(lambda x, t=t: x[t], obs_seq)
@@ -112,6 +119,35 @@ def test_invariants_over_random_episodes(index, seed, density, data):
                     if o.action_mask[i, ((-1, 0), (1, 0), (0, -1), (0, 1)).index((dr, dc))]:
                         assert not obstacles[rr, cc] or not s.seen[i, rr, cc]
         assert np.isfinite(o.features).all()
+
+
+def test_band_sensing_equals_the_view_reference_on_a_tall_grid():
+    """The last config senses by row bands (``_sense_bands``); its seen and known-covered maps
+    equal the NumPy view reference over a long episode whose agents reach the top and bottom
+    rows (fixed actions: everyone walks up, then down)."""
+    from jaxgen.env import env as env_module
+
+    index = len(CONFIGS) - 1
+    env, rollout = rollout_fn(index)
+    assert env.height >= env_module._BAND_MIN_ROWS * (2 * env.view_radius + 1)
+    n = env.num_agents
+    steps = 2 * env.height
+    up_down = np.array([0] * env.height + [1] * env.height, np.int32)  # MOVES: 0 up, 1 down
+    actions = np.broadcast_to(up_down[:, None], (steps, n)).copy()
+    actions[::3, 0] = 3  # agent 0 also drifts right
+    init, _, states, _, _, _ = jax.device_get(rollout(jax.random.key(3), jnp.float32(0.0), actions))
+    seen_ref = view_mask(env, init.positions)
+    known_ref = np.where(seen_ref, init.covered[None], False)
+    rows_visited = set()
+    for t in range(steps):
+        s = jax.tree.map(lambda x, t=t: x[t], states)
+        view = view_mask(env, s.positions)
+        seen_ref = seen_ref | view
+        known_ref = np.where(view, s.covered[None], known_ref)
+        np.testing.assert_array_equal(s.seen, seen_ref)
+        np.testing.assert_array_equal(s.known_covered, known_ref)
+        rows_visited |= set(s.positions[:, 0].tolist())
+    assert {0, env.height - 1} <= rows_visited
 
 
 def _np_distance_field(passable: np.ndarray, sources: np.ndarray) -> np.ndarray:
