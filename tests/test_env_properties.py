@@ -22,8 +22,8 @@ CONFIGS = [
     dict(height=6, width=6, num_agents=4, knowledge="private", start="random", num_waypoints=3),
     # Wider than one 32-cell word of the packed state, with a view box that straddles words.
     dict(height=3, width=40, num_agents=3, knowledge="private", view_radius=2, num_waypoints=2),
-    # Tall enough that the private sensing updates only the rows around each agent
-    # (``GridCoverage._sense_bands``), with agents at the top and bottom rows.
+    # Tall and narrow, random starts (``test_sensing_equals_the_view_reference_on_a_tall_grid``
+    # walks its agents to the top and bottom rows).
     dict(height=20, width=4, num_agents=3, knowledge="private", view_radius=2, start="random"),
 ]
 
@@ -121,15 +121,12 @@ def test_invariants_over_random_episodes(index, seed, density, data):
         assert np.isfinite(o.features).all()
 
 
-def test_band_sensing_equals_the_view_reference_on_a_tall_grid():
-    """The last config senses by row bands (``_sense_bands``); its seen and known-covered maps
-    equal the NumPy view reference over a long episode whose agents reach the top and bottom
-    rows (fixed actions: everyone walks up, then down)."""
-    from jaxgen.env import env as env_module
-
+def test_sensing_equals_the_view_reference_on_a_tall_grid():
+    """Seen and known-covered maps equal the NumPy view reference over a long episode on a tall
+    grid whose agents reach the top and bottom rows (fixed actions: everyone walks up, then
+    down), where a view box is clipped by the grid's edge."""
     index = len(CONFIGS) - 1
     env, rollout = rollout_fn(index)
-    assert env.height >= env_module._BAND_MIN_ROWS * (2 * env.view_radius + 1)
     n = env.num_agents
     steps = 2 * env.height
     up_down = np.array([0] * env.height + [1] * env.height, np.int32)  # MOVES: 0 up, 1 down

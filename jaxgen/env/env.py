@@ -21,12 +21,6 @@ from jaxgen.env.types import (
     split_bits,
 )
 
-# ``_sense`` updates only the rows around each agent when the grid has at least this many view
-# boxes' worth of rows. Below it the whole-plane update stays: at 10 x 10 (R = 1) the two were
-# within this machine's run-to-run noise (``bench/env_throughput.py``, n = 3, B = 4096), and
-# keeping the paper's grid on the old path keeps its compiled programs as they were.
-_BAND_MIN_ROWS = 4
-
 
 def _int_at_least(name: str, value: Any, low: int, high: int | None = None) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
@@ -386,16 +380,7 @@ class GridCoverage:
         return in_view
 
     def _sense(self, state: EnvState) -> EnvState:
-        if self.knowledge == "private" and self.height >= _BAND_MIN_ROWS * (
-            2 * self.view_radius + 1
-        ):
-            seen_bits, known_covered_bits = self._sense_bands(state)
-        else:
-            in_view = self._in_view_bits(state.positions)
-            seen_bits = state.seen_bits | in_view
-            known_covered_bits = (in_view & state.covered_bits[None]) | (
-                ~in_view & state.known_covered_bits
-            )
+        in_view = self._in_view_bits(state.positions)
         wp_rows, wp_cols = state.waypoints[:, 0], state.waypoints[:, 1]
         # Waypoint i is in agent a's view iff it lies in a's box (the same cells as ``in_view``,
         # read from k x n position differences instead of the packed masks).
@@ -405,34 +390,11 @@ class GridCoverage:
             wp_in_view = jnp.broadcast_to(jnp.any(wp_in_view, axis=0), wp_in_view.shape)
         wp_done = state.waypoint_reached | grid.read_bits(state.obstacle_bits, wp_rows, wp_cols)
         return state.replace(
-            seen_bits=seen_bits,
-            known_covered_bits=known_covered_bits,
+            seen_bits=state.seen_bits | in_view,
+            known_covered_bits=(in_view & state.covered_bits[None])
+            | (~in_view & state.known_covered_bits),
             known_reached=jnp.where(wp_in_view, wp_done[None], state.known_reached),
         )
-
-    def _sense_bands(self, state: EnvState) -> tuple[jax.Array, jax.Array]:
-        """``_sense``'s seen / known-covered update (private knowledge) on the 2R + 1 rows
-        around each agent only: outside its view box an agent's planes do not change, and on a
-        tall grid rewriting all H rows of 2n planes every step made the step memory-bound (the
-        B = 4096 cliff of ``bench/env_throughput.py`` at 64 x 64, n = 16). The same bits as the
-        whole-plane update (tested)."""
-        band = 2 * self.view_radius + 1
-        rows, cols = state.positions[:, 0], state.positions[:, 1]
-        start = jnp.clip(rows - self.view_radius, 0, self.height - band)  # (n,)
-
-        def one(seen, known, row, col, first):  # one agent's planes (H, words)
-            in_view = grid.box_bits(row[None] - first, col[None], self.view_radius, band,
-                                    self.width)[0]  # fmt: skip
-            covered = jax.lax.dynamic_slice_in_dim(state.covered_bits, first, band, 0)
-            seen_band = jax.lax.dynamic_slice_in_dim(seen, first, band, 0) | in_view
-            known_band = jax.lax.dynamic_slice_in_dim(known, first, band, 0)
-            known_band = (in_view & covered) | (~in_view & known_band)
-            return (
-                jax.lax.dynamic_update_slice_in_dim(seen, seen_band, first, 0),
-                jax.lax.dynamic_update_slice_in_dim(known, known_band, first, 0),
-            )
-
-        return jax.vmap(one)(state.seen_bits, state.known_covered_bits, rows, cols, start)
 
     def _initial_state(
         self, key: jax.Array, grid_map: GridMap, waypoints: jax.Array | None
