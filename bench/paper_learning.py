@@ -25,21 +25,17 @@ import numpy as np
 
 from bench._common import RESULTS_DIR, BenchRun, at_least, bench_parser, print_table
 from jaxgen._io import atomic_path
-from jaxgen.dqn import q_network, q_policy, run_training
-from jaxgen.evaluate import evaluate_policy
-from jaxgen.experiments import ReproduceConfig, controllers
+from jaxgen.dqn import run_training
+from jaxgen.evaluate import evaluate_seeds, paired_difference
+from jaxgen.experiments import ReproduceConfig, controllers, eval_key, methods
 
 BUDGETS = ("T100", "tight")
 
 
-def _paired(diff: np.ndarray) -> dict:
-    """Mean and a normal 95% interval of paired per-map differences (n >= 2)."""
-    diff = np.asarray(diff, np.float64)
-    half = 1.96 * diff.std(ddof=1) / np.sqrt(diff.size) if diff.size > 1 else float("nan")
-    return {
-        "mean": float(diff.mean()),
-        "ci95": [float(diff.mean() - half), float(diff.mean() + half)],
-    }
+def _paired(snapshot: np.ndarray, last: np.ndarray, key: jax.Array) -> dict:
+    """``paired_difference`` (snapshot - last, 95% bootstrap over the pairs) as JSON."""
+    d = paired_difference(snapshot, last, key)
+    return {"mean": d.mean, "ci95": list(d.ci)}
 
 
 def run_one(study: ReproduceConfig, num_agents: int, seeds, snapshots: int, maps, sha, console):
@@ -54,21 +50,22 @@ def run_one(study: ReproduceConfig, num_agents: int, seeds, snapshots: int, maps
         env, config, seeds=tuple(seeds), env_params=env_params,
         snapshot_every=max(1, config.num_chunks // snapshots), progress=True,
     )  # fmt: skip
-    network = q_network(config, env.num_actions)
+    # The study's evaluation of a learned row: its policy factory (one compile for every
+    # snapshot) and its key, all seeds in one vmapped call.
+    factory = methods.q_factory(methods.network(env, config), config.mask_actions,
+                                config.unstick_prob)  # fmt: skip
+    key = eval_key(study.eval_seed, num_agents)
     snaps = list(result.snapshots)
     if not snaps or snaps[-1][0] != result.chunks_done:  # the trained parameters are the last point
         snaps.append((result.chunks_done, result.env_steps, result.run_s, result.params))
     points = []
     for chunks, env_steps, trained_s, snap_params in snaps:
-        per_seed = {}
-        for i, seed in enumerate(seeds):
-            one = jax.tree.map(lambda x, i=i: x[i], snap_params)
-            res = evaluate_policy(
-                env, q_policy(network, one, config.mask_actions), maps, env_params,
-                jax.random.key(study.eval_seed), budgets=BUDGETS, method="ddqn",
-                map_set_sha256=sha, seed=seed,
-            )  # fmt: skip
-            per_seed[seed] = {b: np.asarray(res.per_map[b].coverage, np.float64) for b in BUDGETS}
+        results = evaluate_seeds(env, factory, snap_params, maps, env_params, key, budgets=BUDGETS,
+                                 method="ddqn", seeds=seeds, map_set_sha256=sha)  # fmt: skip
+        per_seed = {
+            seed: {b: np.asarray(res.per_map[b].coverage, np.float64) for b in BUDGETS}
+            for seed, res in zip(seeds, results, strict=True)
+        }
         points.append((int(chunks), int(env_steps), float(trained_s), per_seed))
     final = points[-1][3]
     curve = []
@@ -79,11 +76,14 @@ def run_one(study: ReproduceConfig, num_agents: int, seeds, snapshots: int, maps
                 str(s): float(v[b].mean()) for s, v in per_seed.items()
             }
             entry[f"coverage_{b}"] = float(np.mean([v[b].mean() for v in per_seed.values()]))
-            diffs = [per_seed[s][b] - final[s][b] for s in seeds]
             entry[f"minus_final_{b}_per_seed"] = {
-                str(s): _paired(d) for s, d in zip(seeds, diffs, strict=True)
+                str(s): _paired(per_seed[s][b], final[s][b], key) for s in seeds
             }
-            entry[f"minus_final_{b}"] = _paired(np.concatenate(diffs))
+            entry[f"minus_final_{b}"] = _paired(
+                np.concatenate([per_seed[s][b] for s in seeds]),
+                np.concatenate([final[s][b] for s in seeds]),
+                key,
+            )
         curve.append(entry)
         console.print(
             f"  {env_steps:>10,} env steps ({trained_s:6.1f} s): "
@@ -143,7 +143,7 @@ def print_rows(run: BenchRun, rows: list[dict]) -> None:
     print_table(
         run.console,
         "ddqn (paper state), validation coverage (mean over seeds) and minus the last "
-        "snapshot (95%, paired over maps x seeds)",
+        "snapshot (95% bootstrap, paired over maps x seeds)",
         ["n", "env steps", "train s", *BUDGETS, *(f"{b} - last" for b in BUDGETS)],
         table,
         numeric=["env steps", "train s"],
@@ -187,7 +187,8 @@ def main(argv=None) -> int:
         "num_maps": num_maps,
         "knowledge": study.knowledge,
         "study_train_env_steps": study.train_env_steps,
-        "interval": "per-map paired differences to the same seed's last snapshot, normal 95%",
+        "interval": "paired differences to the same seed's last snapshot on the same maps, 95% "
+        "bootstrap (jaxgen.evaluate.paired_difference), per seed and over all seed-map pairs",
         "rows": rows,
     }
     run.finish(args.out / "results.json", fields, packages=["flax", "optax"])
