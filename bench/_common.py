@@ -233,6 +233,28 @@ def time_steps(
     ``repeats`` times, to bound the cost of very slow configurations. Returns the timing and the
     last carry (consume it, e.g. its checksum, so nothing the loop computed is dead).
     """
+    calibrated, carry = _calibrate(run, carry, args, repeats, min_time, max_steps, long_call_s)
+    times = []
+    for _ in range(calibrated.repeats):
+        carry, elapsed = _timed_call(run, carry, calibrated.steps, args)
+        times.append(elapsed)
+    return calibrated.timing(times), carry
+
+
+@dataclass(frozen=True)
+class _Calibrated:
+    steps: int  # per timed call
+    repeats: int  # timed calls (1 where a call is longer than long_call_s)
+    calls: int  # calibration calls made
+    calibration_s: float
+
+    def timing(self, times: list[float]) -> Timing:
+        return Timing(times=tuple(times), steps_per_call=self.steps,
+                      calibration_calls=self.calls, calibration_s=self.calibration_s)  # fmt: skip
+
+
+def _calibrate(run, carry, args, repeats, min_time, max_steps, long_call_s):
+    """``time_steps``' calibration: (steps per timed call and repeats, the carry after it)."""
     if repeats < 1:
         raise ValueError(f"repeats must be >= 1, got {repeats}")
     if min_time <= 0:
@@ -248,17 +270,46 @@ def time_steps(
     steps = int(min(max_steps, max(1, math.ceil(min_time / per_step))))
     if per_step * steps > long_call_s:
         repeats = 1
-    times = []
-    for _ in range(repeats):
-        carry, elapsed = _timed_call(run, carry, steps, args)
-        times.append(elapsed)
-    timing = Timing(
-        times=tuple(times),
-        steps_per_call=steps,
-        calibration_calls=calls,
-        calibration_s=calibration_s,
-    )
-    return timing, carry
+    return _Calibrated(steps, repeats, calls, calibration_s), carry
+
+
+def time_interleaved(
+    cases: list[tuple[Callable[..., Any], Any, tuple[Any, ...]]],
+    *,
+    repeats: int,
+    min_time: float,
+    max_steps: int = 1_000_000,
+    long_call_s: float = 2.0,
+) -> list[tuple[Timing, Any]]:
+    """``time_steps`` for several ``(run, carry, args)`` cases, their repeats taken in rounds.
+
+    Each case is calibrated first (as ``time_steps`` does); then round r times repeat r of every
+    case, one after the other. On a machine whose speed drifts (this 2-core VM's varies by up to
+    ~1.7x between minutes and processes), the cases of one round see the same conditions, so
+    ratios between them (``round_ratios``) are steadier than ratios of medians taken minutes
+    apart. Every case gets the largest repeat count any case was calibrated to (a case slower
+    than ``long_call_s`` per call is timed once per round all the same).
+    """
+    calibrated, carries = [], []
+    for run, carry, args in cases:
+        cal, carry = _calibrate(run, carry, args, repeats, min_time, max_steps, long_call_s)
+        calibrated.append(cal)
+        carries.append(carry)
+    rounds = max(cal.repeats for cal in calibrated)
+    times: list[list[float]] = [[] for _ in cases]
+    for _ in range(rounds):
+        for i, ((run, _, args), cal) in enumerate(zip(cases, calibrated, strict=True)):
+            carries[i], elapsed = _timed_call(run, carries[i], cal.steps, args)
+            times[i].append(elapsed)
+    return [(cal.timing(t), c) for cal, t, c in zip(calibrated, times, carries, strict=True)]
+
+
+def round_ratios(top: Timing, bottom: Timing, work_top: float, work_bottom: float) -> list[float]:
+    """Per round of ``time_interleaved``, top's rate over bottom's (work per step given)."""
+    return [
+        (work_top * top.steps_per_call / t) / (work_bottom * bottom.steps_per_call / b)
+        for t, b in zip(top.times, bottom.times, strict=True)
+    ]
 
 
 # ---------------------------------------------------------------------- random actions

@@ -36,6 +36,7 @@ from rich.markup import escape
 
 from bench._common import (
     BenchRun,
+    Timing,
     at_least,
     bench_parser,
     compile_timed,
@@ -251,6 +252,13 @@ def measure(
         min_time=settings.min_time,
         long_call_s=settings.long_call_s,
     )
+    return timing_fields(timing, carry, compile_s, batch=batch, num_agents=num_agents)
+
+
+def timing_fields(
+    timing: Timing, carry: ScanCarry, compile_s: float, *, batch: int, num_agents: int
+) -> dict[str, Any]:
+    """The throughput fields of a result row, from a ``Timing`` and the loop's last carry."""
     env_steps = timing.rate(batch)
     checksum = float(carry.checksum)
     return {

@@ -2,9 +2,11 @@
 
 Every path steps a batch of B environments with uniformly random actions
 (``bench._common.random_actions``) and auto-resets finished episodes, inside one jitted loop timed
-as in ``bench.env_throughput`` (same ``make_loop`` / ``measure``: calibrated step count, median of
-the repeats, a checksum of everything a consumer reads folded into the carry so nothing is dead
-code):
+as in ``bench.env_throughput`` (same ``make_loop``: calibrated step count, median of the repeats,
+a checksum of everything a consumer reads folded into the carry so nothing is dead code). The
+repeats are taken in rounds, every path once per round (``bench._common.time_interleaved``), and
+each target is also reported round by round, so a drift of the machine's speed between paths
+does not move a ratio:
 
   jaxgen-window     ``AutoReset(GridCoverage).step`` on the paper's 10 x 10 map family (p = 0.2,
                     unknown map), n = 1; the consumer reads the egocentric window and the action
@@ -31,6 +33,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import statistics
 import sys
 from dataclasses import dataclass
 from typing import Any
@@ -42,14 +45,17 @@ from bench._common import (
     BenchRun,
     at_least,
     bench_parser,
+    compile_timed,
     peer_unavailable,
     print_table,
     random_actions,
     rank_promotion_for,
+    round_ratios,
     settings_from,
     si,
+    time_interleaved,
 )
-from bench.env_throughput import ScanCarry, make_loop, measure, total
+from bench.env_throughput import ScanCarry, make_loop, timing_fields, total
 from jaxgen.env import AutoReset, make
 
 PACKAGES = ("jaxlib", "xminigrid", "navix", "flax")
@@ -149,14 +155,17 @@ def navix_case(key: jax.Array, settings: Settings):
 
 
 def run_all(settings: Settings, run: BenchRun) -> list[dict[str, Any]]:
+    """Builds and compiles every path, then times them in interleaved rounds
+    (``bench._common.time_interleaved``): each round times every path once, so the paths of a
+    round share the machine's conditions and ``check_targets`` can pair them round by round."""
     cases: list[tuple[str, Any]] = [
         (path, lambda key, obs=obs: jaxgen_case(key, settings, obs))
         for path, obs in JAXGEN_PATHS.items()
     ]
     cases += [("xminigrid", lambda key: xminigrid_case(key, settings)),
               ("navix", lambda key: navix_case(key, settings))]  # fmt: skip
-    rows = []
-    for path, build in run.track(cases, lambda case: f"{case[0]}, B={settings.batch}"):
+    rows, timed = [], []
+    for path, build in run.track(cases, lambda case: f"compile {case[0]}, B={settings.batch}"):
         missing = peer_unavailable(path) if path in PEERS else None
         row: dict[str, Any] = {"path": path, "batch": settings.batch}
         if path in JAXGEN_PATHS:
@@ -164,26 +173,42 @@ def run_all(settings: Settings, run: BenchRun) -> list[dict[str, Any]]:
             row["observation"] = JAXGEN_PATHS[path]
         else:
             row["env"] = "MiniGrid-Empty-8x8" if path == "xminigrid" else "Navix-Empty-8x8-v0"
+        rows.append(row)
         if missing is not None:
-            rows.append({**row, "skipped": missing})
+            row["skipped"] = missing
             continue
         with rank_promotion_for(peer=path in PEERS):
             loop, carry, constants_ = build(jax.random.key(0))
-            row.update(measure(loop, carry, constants_, settings=settings, batch=settings.batch,
-                               num_agents=1))  # fmt: skip
-        rows.append(row)
+            compiled, compile_s = compile_timed(loop, carry, jnp.int32(1), *constants_)
+        timed.append((row, compile_s, (compiled, carry, constants_)))
+    run.console.print(f"timing {len(timed)} paths in {settings.repeats} interleaved rounds")
+    results = time_interleaved([case for *_, case in timed], repeats=settings.repeats,
+                               min_time=settings.min_time, long_call_s=settings.long_call_s)  # fmt: skip
+    for (row, compile_s, _), (timing, carry) in zip(timed, results, strict=True):
+        row.update(timing_fields(timing, carry, compile_s, batch=settings.batch, num_agents=1))
+        row["_timing"] = timing
     return rows
 
 
 def check_targets(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    rate = {r["path"]: r.get("env_steps_per_s") for r in rows}
+    """Each target's ratio of median rates, and its ratios round by round (min, median, max)."""
+    by_path = {r["path"]: r for r in rows if "env_steps_per_s" in r}
     checks = []
     for name, top, bottom, minimum in TARGETS:
-        ratio = None
-        if rate.get(top) and rate.get(bottom):
-            ratio = rate[top] / rate[bottom]
-        checks.append({"comparison": name, "ratio": ratio, "target": minimum,
-                       "met": None if ratio is None else ratio >= minimum})  # fmt: skip
+        check: dict[str, Any] = {"comparison": name, "ratio": None, "target": minimum, "met": None}
+        if top in by_path and bottom in by_path:
+            a, b = by_path[top], by_path[bottom]
+            check["ratio"] = a["env_steps_per_s"] / b["env_steps_per_s"]
+            check["met"] = check["ratio"] >= minimum
+            if "_timing" in a and "_timing" in b:
+                per_round = round_ratios(a["_timing"], b["_timing"], 1.0, 1.0)
+                check["round_ratios"] = per_round
+                check["round_ratio_min_median_max"] = [
+                    min(per_round),
+                    statistics.median(per_round),
+                    max(per_round),
+                ]
+        checks.append(check)
     return checks
 
 
@@ -196,6 +221,8 @@ def main(argv: list[str] | None = None) -> int:
     run = BenchRun("grid_peers", args.quick)
     rows = run_all(settings, run)
     checks = check_targets(rows)
+    for row in rows:
+        row.pop("_timing", None)
     print_table(
         run.console,
         f"Full step with auto-reset and observation, B = {settings.batch} (env-steps/s)",
@@ -207,8 +234,9 @@ def main(argv: list[str] | None = None) -> int:
     print_table(
         run.console,
         "Targets (speed issue)",
-        ["comparison", "ratio", "target", "met"],
+        ["comparison", "ratio", "per round min / median / max", "target", "met"],
         [[c["comparison"], "-" if c["ratio"] is None else f"{c['ratio']:.2f}x",
+          " / ".join(f"{x:.2f}x" for x in c.get("round_ratio_min_median_max", ())) or "-",
           f">= {c['target']:g}x", {None: "not measured", True: "yes", False: "NO"}[c["met"]]]
          for c in checks],
     )  # fmt: skip

@@ -104,16 +104,29 @@ def test_grid_peers_quick_measures_every_path_and_checks_both_targets(tmp_path):
     from bench import grid_peers
 
     out = tmp_path / "grid_peers.json"
-    assert grid_peers.main(["--quick", "--batch", "8", "--repeats", "1", "--out", str(out)]) == 0
+    assert grid_peers.main(["--quick", "--batch", "8", "--repeats", "2", "--out", str(out)]) == 0
     doc = json.loads(out.read_text())
     paths = [r["path"] for r in doc["rows"]]
     assert paths == ["jaxgen-window", "jaxgen-hints", "jaxgen-grid", "xminigrid", "navix"]
     assert all(r["env_steps_per_s"] > 0 for r in doc["rows"]), doc["rows"]
+    assert all(len(r["repeat_s"]) == 2 for r in doc["rows"])  # every path timed in both rounds
     assert [t["comparison"] for t in doc["targets"]] == [
         "jaxgen-window / navix",
         "jaxgen-hints / xminigrid",
     ]
     assert all(t["ratio"] > 0 and t["met"] in (True, False) for t in doc["targets"])
+    rows = {r["path"]: r for r in doc["rows"]}
+    pairs = [("jaxgen-window", "navix"), ("jaxgen-hints", "xminigrid")]
+    for t, (top, bottom) in zip(doc["targets"], pairs, strict=True):
+        # Round r's ratio is the two paths' rates in that round: (steps / s) over (steps / s).
+        a, b = rows[top], rows[bottom]
+        want = [
+            (a["steps_per_call"] / ta) / (b["steps_per_call"] / tb)
+            for ta, tb in zip(a["repeat_s"], b["repeat_s"], strict=True)
+        ]
+        assert t["round_ratios"] == pytest.approx(want)
+        low, mid, high = t["round_ratio_min_median_max"]
+        assert low <= mid <= high and low == pytest.approx(min(want))
 
 
 def test_rejax_peer_quick_trains_both_learners_at_equal_work(tmp_path):

@@ -541,6 +541,22 @@ def test_packed_state_primitives_equal_their_boolean_definitions(seed, height, w
         np.abs(c_grid - cols[:, None, None]) <= radius
     )
     assert (box == expected).all()
+    # marked_bits is zeros.at[rows, cols].max(mark): repeated cells (5 draws on small grids) OR.
+    mark = rng.random(5) < 0.5
+    marked = np.zeros((height, width), bool)
+    np.logical_or.at(marked, (rows, cols), mark)
+    got = grid.unpack_bits(grid.marked_bits(rows, cols, jnp.asarray(mark), height, width), width)
+    assert (np.asarray(got) == marked).all()
+    # window_bits is padding the unpacked grids with each channel's fill value, then slicing
+    # (radius + 1: a window at least as wide as three cells, up to wider than the grid).
+    size, fill = 2 * (radius + 1) + 1, np.array([True, False, True])
+    padded = np.pad(masks[0], ((0, 0), (radius + 1,) * 2, (radius + 1,) * 2))
+    border = np.pad(np.zeros((height, width), bool), radius + 1, constant_values=True)
+    padded = np.where(border[None], fill[:, None, None], padded)  # (C, H + 2R, W + 2R)
+    for row, col in zip(rows[:2], cols[:2], strict=True):
+        got = grid.window_bits(packed[0], row, col, radius + 1, width, jnp.asarray(fill))
+        want = padded[:, row : row + size, col : col + size].transpose(1, 2, 0)
+        assert (np.asarray(got) == want).all()
 
 
 def test_env_state_views_are_the_packed_masks_and_replace_packs_them():

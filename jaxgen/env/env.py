@@ -474,31 +474,39 @@ class GridCoverage:
         # The BFS hints run on the packed masks directly (no unpack / re-pack per agent).
         open_bits = ~(seen_bits & state.obstacle_bits) & self._full_bits
         known_cov_bits = known_covered_bits & seen_bits
+        # Agents in view and unreached waypoints as packed grids (ORs of one-cell grids) for the
+        # window, the action mask and the waypoint hints, which read words; as booleans
+        # (scatters) for the knowledge map, which XLA builds faster from those (the map path ran
+        # 1.7x slower from unpacked words in an A/B at B = 256).
+        rows, cols = state.positions[:, 0], state.positions[:, 1]
+        others_bits = grid.marked_bits(rows, cols, sees_agent, h, w)
+        wp_open = ~known_reached
+        wp_bits = grid.marked_bits(state.waypoints[:, 0], state.waypoints[:, 1], wp_open, h, w)
         others = (
             jnp.zeros((h, w), bool).at[state.positions[:, 0], state.positions[:, 1]].max(sees_agent)
         )
-        wp_open = ~known_reached
         wp_map = (
             jnp.zeros((h, w), bool).at[state.waypoints[:, 0], state.waypoints[:, 1]].max(wp_open)
         )
-        channels = jnp.stack(
-            [known_obstacle, known_covered & seen, ~seen, others, wp_map & ~known_obstacle], axis=-1
-        )  # (H, W, C)
+        obstacle_bits = seen_bits & state.obstacle_bits
+        channel_bits = jnp.stack(
+            [
+                obstacle_bits,
+                known_cov_bits,
+                ~seen_bits,
+                others_bits,
+                wp_bits & ~obstacle_bits,
+            ]
+        )  # (C, H, words), constants.CHANNELS
         # Off-grid cells read as known obstacles, nothing else.
         pad_value = jnp.zeros((len(constants.CHANNELS),), bool).at[constants.CH_OBSTACLE].set(True)
-        padded = jnp.pad(channels, ((r, r), (r, r), (0, 0)))
-        border = jnp.pad(jnp.zeros((h, w), bool), r, constant_values=True)
-        padded = jnp.where(border[..., None], pad_value[None, None, :], padded)
-        window = jax.lax.dynamic_slice(
-            padded, (position[0], position[1], 0), (2 * r + 1, 2 * r + 1, padded.shape[-1])
-        )
+        window = grid.window_bits(channel_bits, position[0], position[1], r, w, pad_value)
 
         nbr = position[None, :] + jnp.asarray(constants.MOVES)  # (4, 2)
         inside = (nbr[:, 0] >= 0) & (nbr[:, 0] < h) & (nbr[:, 1] >= 0) & (nbr[:, 1] < w)
         safe = jnp.clip(nbr, 0, jnp.array([[h - 1, w - 1]]))
-        passable = ~known_obstacle
-        nbr_open = inside & passable[safe[:, 0], safe[:, 1]]
-        action_mask = nbr_open & ~others[safe[:, 0], safe[:, 1]]
+        nbr_open = inside & ~grid.read_bits(obstacle_bits, safe[:, 0], safe[:, 1])
+        action_mask = nbr_open & ~grid.read_bits(others_bits, safe[:, 0], safe[:, 1])
 
         def towards(targets):  # per move: 0 on a shortest path, 0.5 one longer, 1 otherwise
             d = grid.distances_at_packed(open_bits, targets, safe, nbr_open, slack=2)  # clip is 2
@@ -516,7 +524,7 @@ class GridCoverage:
         own = grid.first_nearest_packed(open_bits, me_bits, frontier_bits & region_bits)
         split_step, _ = towards(jnp.where(jnp.any(own != 0), own, nearest))
         if self.num_waypoints > 0:
-            wp_step, wp_dist = towards(grid.pack_bits(wp_map) & open_bits)
+            wp_step, wp_dist = towards(wp_bits & open_bits)
         else:
             wp_step, wp_dist = jnp.ones((4,)), jnp.float32(1.0)
         known_cov_fraction = grid.count_bits(known_cov_bits) / jnp.maximum(

@@ -110,6 +110,40 @@ def box_bits(rows: jax.Array, cols: jax.Array, radius: int, height: int, width: 
     return jnp.where(near[:, :, None], row_mask[:, None, :], jnp.zeros((1, 1, 1), jnp.uint32))
 
 
+def window_bits(
+    packed: jax.Array, row: jax.Array, col: jax.Array, radius: int, width: int, fill: jax.Array
+) -> jax.Array:
+    """bool[S, S, C], S = 2 radius + 1: the cells within Chebyshev distance ``radius`` of (row, col)
+    of C packed grids uint32[C, H, words], read from the words; off-grid cells read ``fill``
+    (bool[C]). The same values as padding the unpacked grids and slicing, without building the
+    padded H x W x C booleans (under ``vmap`` that slice is a gather over S x S x C elements; here
+    it is one over S x C words)."""
+    size = 2 * radius + 1
+    channels, height, words = packed.shape
+    offsets = jnp.arange(size, dtype=jnp.int32) - radius
+    rows, cols = row + offsets, col + offsets  # (S,) each
+    row_ok = (rows >= 0) & (rows < height)
+    col_ok = (cols >= 0) & (cols < width)
+    picked = jnp.moveaxis(packed[:, jnp.clip(rows, 0, height - 1)], 0, 1)  # (S, C, words)
+    safe_cols = jnp.clip(cols, 0, width - 1)
+    if words == 1:
+        word = picked[:, None, :, 0]  # (S, 1, C), broadcast over the S columns
+    else:  # the word holding each column: a select over the few words of a row
+        which = safe_cols[:, None] // WORD == jnp.arange(words, dtype=jnp.int32)[None, :]
+        word = any_bits(jnp.where(which[None, :, None], picked[:, None], jnp.uint32(0)), 3)
+    shift = (safe_cols % WORD).astype(jnp.uint32)[None, :, None]
+    bits = ((word >> shift) & 1).astype(bool)  # (S, S, C): built in the output's layout
+    on_grid = row_ok[:, None] & col_ok[None, :]
+    return jnp.where(on_grid[..., None], bits, fill[None, None, :])
+
+
+def marked_bits(rows: jax.Array, cols: jax.Array, mark: jax.Array, height: int, width: int):
+    """uint32[H, words]: the packed grid with cell (rows[i], cols[i]) set where ``mark[i]``
+    (``zeros.at[rows, cols].max(mark)``, packed, without a scatter)."""
+    cells = cell_bits(rows, cols, height, width)  # (m, H, words)
+    return any_bits(jnp.where(mark[:, None, None], cells, jnp.uint32(0)))
+
+
 def any_bits(packed: jax.Array, axis: int = 0) -> jax.Array:
     """Bitwise OR over one axis of packed grids."""
     return jax.lax.reduce(packed, jnp.uint32(0), jax.lax.bitwise_or, (axis % packed.ndim,))
