@@ -10,7 +10,9 @@ every (H, W) mask bit-packed into one uint32 per row (W <= 32) and the batch as 
 Before timing, the sketch is checked against ``GridCoverage.step_core``: both start from the same
 states (jaxgen's reset pool, packed) and take the same 20 random steps; positions, coverage,
 ``seen`` and ``known_covered`` must agree in every env. All three are then timed in one run with the same action source (``bench._common.random_actions``),
-batch, grid and agent count, through the same timing loop as ``env_throughput.py``:
+batch, grid and agent count, through the same timing loop as ``env_throughput.py``, their repeats
+in interleaved rounds (``bench._common.time_interleaved``; each row also gives its rate over
+Cleaner's round by round):
 
   jaxgen-core    vmapped ``GridCoverage.step_core``
   cleaner-raw    vmapped ``Cleaner.step``
@@ -35,17 +37,16 @@ from bench._common import (
     compile_timed,
     print_table,
     random_actions,
+    round_ratios,
     si,
-    time_steps,
+    time_interleaved,
 )
 from bench.env_throughput import (
     CleanerCase,
     JaxgenCase,
-    Settings,
     cleaner_batch_step,
     jaxgen_batch_step,
     make_loop,
-    measure,
 )
 from jaxgen.env import grid
 
@@ -147,40 +148,43 @@ def check_against_jaxgen(env, states, num_steps: int = 20) -> int:
     return int(batch - jnp.sum(same))
 
 
-def time_sketch(states, min_time: float, repeats: int) -> float:
-    """Env-steps/s of the sketch, calibrated and timed like every loop here (``time_steps``)."""
-    batch = states.positions.shape[0]
-    loop = sketch_loop(states.positions.shape[1], batch)
+def sketch_case(states):
+    """(compiled loop, carry, args) of the sketch, for ``time_interleaved``."""
+    loop = sketch_loop(states.positions.shape[1], states.positions.shape[0])
     state, key = sketch_state(states), jax.random.key(1)
     compiled, _ = compile_timed(loop, state, jnp.int32(1), key)
-    timing, _ = time_steps(compiled, state, key, repeats=repeats, min_time=min_time)
-    return timing.rate(batch)
+    return compiled, state, (key,)
 
 
-def measure_rates(n: int, batch: int, min_time: float, repeats: int) -> tuple[dict, int]:
-    """({step: env-steps/s} for jaxgen's core, Cleaner and the sketch, sketch mismatches);
-    the sketch is timed only if it agrees with jaxgen (no mismatching env)."""
-    settings = Settings(grids=(SIDE,), agents=(n,), batches=(batch,), repeats=repeats,
-                        min_time=min_time, long_call_s=10.0, pool_size=256)  # fmt: skip
+def measure_rates(n: int, batch: int, min_time: float, repeats: int) -> tuple[dict, int, dict]:
+    """({step: env-steps/s} for jaxgen's core, Cleaner and the sketch, sketch mismatches,
+    {step: per-round rate over Cleaner's}); the three are timed in interleaved rounds
+    (``bench._common.time_interleaved``), the sketch only if it agrees with jaxgen."""
     key = jax.random.key(0)
-    jaxgen_case = JaxgenCase(key, SIDE, n, settings.pool_size)
-    rates = {
-        "jaxgen-core": measure(
-            make_loop(jaxgen_batch_step("core", jaxgen_case.env, batch)),
-            jaxgen_case.initial_carry(key, batch), jaxgen_case.constants(),
-            settings=settings, batch=batch, num_agents=n,
-        )["env_steps_per_s"],
+    jaxgen_case = JaxgenCase(key, SIDE, n, 256)
+    cleaner = CleanerCase(key, SIDE, n, 256)
+    carry = jaxgen_case.initial_carry(key, batch)
+    jaxgen_loop = make_loop(jaxgen_batch_step("core", jaxgen_case.env, batch))
+    cleaner_loop = make_loop(cleaner_batch_step(cleaner.raw, batch, n))
+    cleaner_carry = cleaner.initial_carry(key, batch)
+    cases = {
+        "jaxgen-core": (compile_timed(jaxgen_loop, carry, jnp.int32(1), *jaxgen_case.constants())[0],
+                        carry, jaxgen_case.constants()),
+        "cleaner-raw": (compile_timed(cleaner_loop, cleaner_carry, jnp.int32(1))[0],
+                        cleaner_carry, ()),
     }  # fmt: skip
-    cleaner = CleanerCase(key, SIDE, n, settings.pool_size)
-    rates["cleaner-raw"] = measure(
-        make_loop(cleaner_batch_step(cleaner.raw, batch, n)), cleaner.initial_carry(key, batch),
-        (), settings=settings, batch=batch, num_agents=n,
-    )["env_steps_per_s"]  # fmt: skip
-    start_states = jaxgen_case.initial_carry(key, batch).state
-    mismatches = check_against_jaxgen(jaxgen_case.env, start_states)
+    mismatches = check_against_jaxgen(jaxgen_case.env, carry.state)
     if not mismatches:
-        rates["packed-sketch"] = time_sketch(start_states, min_time, repeats)
-    return rates, mismatches
+        cases["packed-sketch"] = sketch_case(carry.state)
+    timed = time_interleaved(list(cases.values()), repeats=repeats, min_time=min_time,
+                             long_call_s=10.0)  # fmt: skip
+    timings = {name: timing for name, (timing, _) in zip(cases, timed, strict=True)}
+    rates = {name: timing.rate(batch) for name, timing in timings.items()}
+    per_round = {
+        name: round_ratios(timing, timings["cleaner-raw"], batch, batch)
+        for name, timing in timings.items()
+    }
+    return rates, mismatches, per_round
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -194,22 +198,29 @@ def main(argv: list[str] | None = None) -> int:
         args.batch, args.min_time, args.repeats = 256, 0.05, 1
     n, batch = args.agents, args.batch
     run = BenchRun("core_ceiling", args.quick)
-    rates, mismatches = measure_rates(n, batch, args.min_time, args.repeats)
+    rates, mismatches, per_round = measure_rates(n, batch, args.min_time, args.repeats)
     if mismatches:
         print(f"error: the sketch disagrees with jaxgen's core step on {mismatches} envs",
               file=sys.stderr)  # fmt: skip
         return 1
     rows = [
-        {"step": name, "env_steps_per_s": rate, "vs_cleaner": rate / rates["cleaner-raw"]}
+        {
+            "step": name,
+            "env_steps_per_s": rate,
+            "vs_cleaner": rate / rates["cleaner-raw"],
+            "vs_cleaner_per_round": per_round[name],
+        }
         for name, rate in rates.items()
     ]
     print_table(
         run.console,
-        f"Core step at {SIDE}x{SIDE}, n={n}, B={batch} (same actions, same loop)",
-        ["step", "env-steps/s", "x Cleaner"],
-        [[r["step"], si(r["env_steps_per_s"]), f"{r['vs_cleaner']:.2f}x"] for r in rows],
+        f"Core step at {SIDE}x{SIDE}, n={n}, B={batch} (same actions, same loop, interleaved)",
+        ["step", "env-steps/s", "x Cleaner", "x Cleaner per round (min-max)"],
+        [[r["step"], si(r["env_steps_per_s"]), f"{r['vs_cleaner']:.2f}x",
+          f"{min(r['vs_cleaner_per_round']):.2f}-{max(r['vs_cleaner_per_round']):.2f}x"]
+         for r in rows],
         numeric=("env-steps/s", "x Cleaner"),
-    )
+    )  # fmt: skip
     need = 10 * rates["cleaner-raw"]
     run.console.print(f"10x Cleaner would be {si(need)} env-steps/s; the packed sketch reaches"
                       f" {rates['packed-sketch'] / need:.0%} of that.")  # fmt: skip

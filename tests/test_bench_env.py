@@ -98,6 +98,11 @@ def test_core_ceiling_sketch_agrees_with_jaxgen_and_reports_three_rates(tmp_path
     assert set(rates) == {"jaxgen-core", "cleaner-raw", "packed-sketch"}
     assert all(math.isfinite(v) and v > 0 for v in rates.values())
     assert result["ten_x_cleaner_env_steps_per_s"] == pytest.approx(10 * rates["cleaner-raw"])
+    # Timed in interleaved rounds: one ratio to Cleaner per round, Cleaner's own is 1.
+    rounds = {r["step"]: r["vs_cleaner_per_round"] for r in result["rows"]}
+    assert len({len(v) for v in rounds.values()}) == 1 and rounds["cleaner-raw"] == [1.0] * len(
+        rounds["cleaner-raw"]
+    )
 
 
 def test_grid_peers_quick_measures_every_path_and_checks_both_targets(tmp_path):
