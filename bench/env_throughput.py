@@ -13,7 +13,10 @@ jaxgen paths and two Cleaner paths:
 
 Each measurement compiles one jitted loop of S batch steps, S a traced argument (compile time is
 recorded separately), calibrates S so that one call lasts at least ``--min-time`` seconds, times
-``--repeats`` calls and reports the median. The loop folds rewards, done flags and every
+``--repeats`` calls and reports the median. The configs of one (grid, agents) are timed together,
+their repeats in interleaved rounds (``bench._common.time_interleaved``): the jaxgen / Cleaner
+ratios and the per-env ratios between batch sizes (``batch_scaling``, the memory-cliff check)
+are also given round by round, from timings taken side by side. The loop folds rewards, done flags and every
 observation field into a checksum carried from step to step, and returns its whole carry (states
 included), so XLA cannot drop the work being measured as dead code.
 
@@ -45,6 +48,7 @@ from bench._common import (
     random_actions,
     settings_from,
     si,
+    time_interleaved,
     time_steps,
 )
 from jaxgen.env import AutoReset, EnvParams, GridCoverage, constants
@@ -281,6 +285,10 @@ def _describe(config: tuple[int, int, int, str]) -> str:
 
 
 def run_matrix(settings: Settings, with_cleaner: bool, run: BenchRun) -> list[dict[str, Any]]:
+    """One row per (grid, agents, batch, path). The configs of one (grid, agents) are compiled
+    first, then timed together in interleaved rounds (``bench._common.time_interleaved``), so
+    the ratios between paths and between batch sizes (``compute_ratios``, ``batch_scaling``)
+    compare timings taken side by side, round by round."""
     paths = JAXGEN_PATHS + (CLEANER_PATHS if with_cleaner else ())
     configs = [
         (side, n, batch, path)
@@ -292,11 +300,23 @@ def run_matrix(settings: Settings, with_cleaner: bool, run: BenchRun) -> list[di
     key = jax.random.key(0)
     rows: list[dict[str, Any]] = []
     cases: dict[tuple[str, int, int], Any] = {}
+    pending: list[tuple[dict[str, Any], float, tuple[Any, Any, tuple[Any, ...]]]] = []
+
+    def time_pending() -> None:
+        results = time_interleaved([case for *_, case in pending], repeats=settings.repeats,
+                                   min_time=settings.min_time, long_call_s=settings.long_call_s)  # fmt: skip
+        for (row, compile_s, _), (timing, carry) in zip(pending, results, strict=True):
+            row.update(timing_fields(timing, carry, compile_s, batch=row["batch"],
+                                     num_agents=row["num_agents"]))  # fmt: skip
+        pending.clear()
+
     for side, n, batch, path in run.track(configs, _describe):
         env_name = "jaxgen" if path in JAXGEN_PATHS else "cleaner"
         key, key_case, key_carry = jax.random.split(key, 3)
         case_key = (env_name, side, n)
         if case_key not in cases:
+            if pending and (pending[-1][0]["height"], pending[-1][0]["num_agents"]) != (side, n):
+                time_pending()  # the previous (grid, agents) is compiled: time it
             # Keep the jaxgen and Cleaner cases of the current (grid, agents) only: their
             # pools are built (and compiled) once, then reused for every batch size.
             cases = {k: v for k, v in cases.items() if k[1:] == (side, n)}
@@ -310,21 +330,46 @@ def run_matrix(settings: Settings, with_cleaner: bool, run: BenchRun) -> list[di
             batch_step = cleaner_batch_step(case.env(path), batch, n)
             constants_ = ()
         carry = case.initial_carry(key_carry, batch)
-        loop = make_loop(batch_step)
-        result = measure(loop, carry, constants_, settings=settings, batch=batch, num_agents=n)
-        rows.append(
-            {
-                "grid": f"{side}x{side}",
-                "height": side,
-                "width": side,
-                "num_agents": n,
-                "batch": batch,
-                "path": path,
-                "env": env_name,
-                **result,
-            }
-        )
+        compiled, compile_s = compile_timed(make_loop(batch_step), carry, jnp.int32(1), *constants_)
+        row = {
+            "grid": f"{side}x{side}",
+            "height": side,
+            "width": side,
+            "num_agents": n,
+            "batch": batch,
+            "path": path,
+            "env": env_name,
+        }
+        rows.append(row)
+        pending.append((row, compile_s, (compiled, carry, constants_)))
+    if pending:
+        time_pending()
     return rows
+
+
+def batch_scaling(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per (grid, agents, path), each batch's env-steps/s per env over the smallest batch's
+    (1.0: no loss per env from a larger batch; below 1: a cliff), as the ratio of the median
+    rates and round by round (the batches of one (grid, agents) are timed interleaved)."""
+    groups: dict[tuple[str, int, str], list[dict[str, Any]]] = {}
+    for r in rows:
+        groups.setdefault((r["grid"], r["num_agents"], r["path"]), []).append(r)
+    out = []
+    for (grid, n, path), group in groups.items():
+        group = sorted(group, key=lambda r: r["batch"])
+        base = group[0]
+        for r in group[1:]:
+            per_round = [
+                (r["steps_per_call"] / t) / (base["steps_per_call"] / t0)
+                for t, t0 in zip(r["repeat_s"], base["repeat_s"], strict=True)
+            ]
+            out.append({
+                "grid": grid, "num_agents": n, "path": path, "batch": r["batch"],
+                "vs_batch": base["batch"],
+                "per_env_ratio": r["env_steps_per_s"] / base["env_steps_per_s"],
+                "per_env_ratio_per_round": per_round,
+            })  # fmt: skip
+    return out
 
 
 def compute_ratios(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -348,6 +393,11 @@ def compute_ratios(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
                     "jaxgen_path": ours,
                     "cleaner_path": theirs,
                     "value": a["agent_steps_per_s"] / b["agent_steps_per_s"],
+                    # Same agents and batch, both timed in the same rounds (``run_matrix``).
+                    "value_per_round": [
+                        (a["steps_per_call"] / ta) / (b["steps_per_call"] / tb)
+                        for ta, tb in zip(a["repeat_s"], b["repeat_s"], strict=True)
+                    ],
                 }
             )
     return ratios
@@ -470,14 +520,27 @@ def main(argv: list[str] | None = None) -> int:
     rows = run_matrix(settings, with_cleaner, run)
     ratios = compute_ratios(rows)
     checks = check_targets(ratios)
+    scaling = batch_scaling(rows)
     wall = run.elapsed()
     print_results(console, rows, ratios, checks)
+    if scaling:
+        print_table(
+            console,
+            "Per env vs the smallest batch (env-steps/s ratio; below 1x: a larger batch costs)",
+            ("grid", "n", "path", "B", "vs B", "ratio", "per round min-max"),
+            [(s["grid"], s["num_agents"], s["path"], s["batch"], s["vs_batch"],
+              f"{s['per_env_ratio']:.2f}x",
+              f"{min(s['per_env_ratio_per_round']):.2f}-{max(s['per_env_ratio_per_round']):.2f}x")
+             for s in scaling],
+            numeric=("n", "B", "vs B", "ratio"),
+        )  # fmt: skip
     fields = {
         "cleaner_included": with_cleaner,
         "cleaner_skipped_reason": skipped,
         "rows": rows,
         "ratios": ratios,
         "targets": checks,
+        "batch_scaling": scaling,
     }
     run.finish(args.out, fields, settings=settings, packages=PACKAGES, wall_s=wall)
     return 0

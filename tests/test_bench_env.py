@@ -51,6 +51,18 @@ def test_quick_benchmark_writes_json(tmp_path: Path) -> None:
     assert names == set(RATIOS)
     for r in result["ratios"]:
         assert math.isfinite(r["value"]) and r["value"] > 0, r
+        assert len(r["value_per_round"]) == 2 and all(v > 0 for v in r["value_per_round"])
+    # Batch scaling: B = 64 against B = 1 for every path, round by round from the same repeats.
+    scaling = {(s["grid"], s["num_agents"], s["path"]): s for s in result["batch_scaling"]}
+    assert len(scaling) == 2 * (len(JAXGEN_PATHS) + 2)  # n = 1, 3; jaxgen's paths and Cleaner's
+    by_key = {(r["grid"], r["num_agents"], r["path"], r["batch"]): r for r in rows}
+    for (grid, n, path), s in scaling.items():
+        assert (s["batch"], s["vs_batch"]) == (64, 1)
+        big, small = by_key[grid, n, path, 64], by_key[grid, n, path, 1]
+        assert s["per_env_ratio"] == pytest.approx(
+            big["env_steps_per_s"] / small["env_steps_per_s"]
+        )
+        assert len(s["per_env_ratio_per_round"]) == len(big["repeat_s"]) == len(small["repeat_s"])
     # The target config (B=4096) is not part of --quick: reported, not hidden.
     assert [t["status"] for t in result["targets"]] == ["NOT MEASURED"] * 3
 
