@@ -360,7 +360,8 @@ def batch_scaling(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
         base = group[0]
         for r in group[1:]:
             per_round = [
-                (r["steps_per_call"] / t) / (base["steps_per_call"] / t0)
+                (r["batch"] * r["steps_per_call"] / t)
+                / (base["batch"] * base["steps_per_call"] / t0)
                 for t, t0 in zip(r["repeat_s"], base["repeat_s"], strict=True)
             ]
             out.append({

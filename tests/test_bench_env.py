@@ -52,6 +52,8 @@ def test_quick_benchmark_writes_json(tmp_path: Path) -> None:
     for r in result["ratios"]:
         assert math.isfinite(r["value"]) and r["value"] > 0, r
         assert len(r["value_per_round"]) == 2 and all(v > 0 for v in r["value_per_round"])
+        low, high = min(r["value_per_round"]), max(r["value_per_round"])
+        assert low * (1 - 1e-9) <= r["value"] <= high * (1 + 1e-9), r  # the mediant, see below
     # Batch scaling: B = 64 against B = 1 for every path, round by round from the same repeats.
     scaling = {(s["grid"], s["num_agents"], s["path"]): s for s in result["batch_scaling"]}
     assert len(scaling) == 2 * (len(JAXGEN_PATHS) + 2)  # n = 1, 3; jaxgen's paths and Cleaner's
@@ -63,6 +65,10 @@ def test_quick_benchmark_writes_json(tmp_path: Path) -> None:
             big["env_steps_per_s"] / small["env_steps_per_s"]
         )
         assert len(s["per_env_ratio_per_round"]) == len(big["repeat_s"]) == len(small["repeat_s"])
+        # With 2 rounds the median rate is their mean, and a ratio of sums lies between the
+        # rounds' ratios (the mediant): a per-round ratio on another scale would fall outside.
+        low, high = min(s["per_env_ratio_per_round"]), max(s["per_env_ratio_per_round"])
+        assert low * (1 - 1e-9) <= s["per_env_ratio"] <= high * (1 + 1e-9), s
     # The target config (B=4096) is not part of --quick: reported, not hidden.
     assert [t["status"] for t in result["targets"]] == ["NOT MEASURED"] * 3
 
