@@ -6,12 +6,14 @@ BFS per agent), ``hints+target`` / ``hints+split`` (the ``+`` rows' observations
 more), ``grid`` (the paper's knowledge map, no BFS). Every path steps B environments of the
 paper family (``make("Coverage-Paper-v0", num_agents=n)``, unknown map, private knowledge)
 with uniformly random actions (``bench._common.random_actions``) and auto-resets from one
-``ResetPool``, in one jitted loop (``bench.grid_peers.jaxgen_case``) timed as in ``bench.env_throughput`` (same ``make_loop`` /
-``measure``: calibrated step count, median of the repeats, every field of the selected
-observation folded into a checksum carried from step to step, so nothing read is dead code).
+``ResetPool``, in one jitted loop (``bench.grid_peers.jaxgen_case``) timed as in
+``bench.env_throughput`` (same ``make_loop``: calibrated step count, median of the repeats, every
+field of the selected observation folded into a checksum carried from step to step, so nothing
+read is dead code); the observations of one n are timed in interleaved rounds
+(``bench._common.time_interleaved``).
 B defaults to the trainer's ``DQNConfig().num_envs`` (256): what a training run pays per env
 step before acting and learning. Each row also gives its cost relative to ``window`` at the
-same n.
+same n, as the ratio of the medians and round by round (``time_vs_window_per_round``).
 
 This bench found that ``split`` once cost ~47x ``hints`` at n = 1 (greedy_split's split of the
 grid, two argsorts, was recomputed in every step; it is now ``EnvState.region_bits``, computed
@@ -31,16 +33,19 @@ from dataclasses import dataclass
 from typing import Any
 
 import jax
+import jax.numpy as jnp
 
 from bench._common import (
     BenchRun,
     at_least,
     bench_parser,
+    compile_timed,
     print_table,
     settings_from,
     si,
+    time_interleaved,
 )
-from bench.env_throughput import measure
+from bench.env_throughput import timing_fields
 from bench.grid_peers import jaxgen_case
 from jaxgen.dqn import DQNConfig
 
@@ -65,19 +70,44 @@ QUICK = dataclasses.replace(FULL, agents=(1, 3), batch=16, repeats=1, min_time=0
 
 
 def run_all(settings: Settings, run: BenchRun) -> list[dict[str, Any]]:
+    """One row per (n, observation). The observations of one n are compiled first, then timed
+    together in interleaved rounds (``bench._common.time_interleaved``), so each one's time
+    against the window's is also given round by round (``time_vs_window_per_round``)."""
     configs = [(n, obs) for n in settings.agents for obs in settings.observations]
-    rows = []
+    rows: list[dict[str, Any]] = []
+    pending: list[tuple[dict[str, Any], float, tuple[Any, Any, tuple[Any, ...]]]] = []
+
+    def time_pending() -> None:
+        results = time_interleaved([case for *_, case in pending], repeats=settings.repeats,
+                                   min_time=settings.min_time, long_call_s=settings.long_call_s)  # fmt: skip
+        for (row, compile_s, _), (timing, carry) in zip(pending, results, strict=True):
+            row.update(timing_fields(timing, carry, compile_s, batch=settings.batch,
+                                     num_agents=row["num_agents"]))  # fmt: skip
+        pending.clear()
+
     for n, observation in run.track(configs, lambda c: f"n={c[0]} {c[1]}, B={settings.batch}"):
+        if pending and pending[-1][0]["num_agents"] != n:
+            time_pending()
         loop, carry, constants_ = jaxgen_case(jax.random.key(0), settings, observation, n)
+        compiled, compile_s = compile_timed(loop, carry, jnp.int32(1), *constants_)
         row = {"num_agents": n, "observation": observation, "batch": settings.batch}
-        row.update(measure(loop, carry, constants_, settings=settings, batch=settings.batch,
-                           num_agents=n))  # fmt: skip
         rows.append(row)
+        pending.append((row, compile_s, (compiled, carry, constants_)))
+    if pending:
+        time_pending()
     for row in rows:
         window = [r for r in rows if r["num_agents"] == row["num_agents"]
                   and r["observation"] == "window"]  # fmt: skip
         row["time_vs_window"] = (
             window[0]["env_steps_per_s"] / row["env_steps_per_s"] if window else None
+        )
+        row["time_vs_window_per_round"] = (
+            [
+                (t / row["steps_per_call"]) / (tw / window[0]["steps_per_call"])
+                for t, tw in zip(row["repeat_s"], window[0]["repeat_s"], strict=True)
+            ]
+            if window
+            else None
         )
     return rows
 

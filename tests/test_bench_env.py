@@ -171,7 +171,7 @@ def test_observation_cost_quick_times_every_observation_against_the_window(tmp_p
     from bench import observation_cost
 
     out = tmp_path / "observation_cost.json"
-    argv = ["--quick", "--agents", "2", "--batch", "8", "--out", str(out)]
+    argv = ["--quick", "--agents", "2", "--batch", "8", "--repeats", "2", "--out", str(out)]
     assert observation_cost.main(argv) == 0
     doc = json.loads(out.read_text())
     rows = doc["rows"]
@@ -184,3 +184,9 @@ def test_observation_cost_quick_times_every_observation_against_the_window(tmp_p
         assert r["time_vs_window"] == pytest.approx(
             window["env_steps_per_s"] / r["env_steps_per_s"]
         )
+        # Timed in the window's rounds: 2 ratios, and the median ratio (of 2, their mean's) lies
+        # between them (the mediant).
+        per_round = r["time_vs_window_per_round"]
+        assert len(per_round) == 2 and all(v > 0 for v in per_round)
+        assert min(per_round) * (1 - 1e-9) <= r["time_vs_window"] <= max(per_round) * (1 + 1e-9)
+    assert window["time_vs_window_per_round"] == [1.0, 1.0]
