@@ -197,6 +197,10 @@ class Timing:
     def median_s(self) -> float:
         return statistics.median(self.times)
 
+    def rates(self, work_per_step: float) -> list[float]:
+        """Units of work per second of each timed repeat (with ``time_interleaved``: per round)."""
+        return [work_per_step * self.steps_per_call / t for t in self.times]
+
     def rate(self, work_per_step: float) -> float:
         """Units of work per second (e.g. env-steps), from the median repeat."""
         return work_per_step * self.steps_per_call / self.median_s
@@ -286,7 +290,7 @@ def time_interleaved(
     Each case is calibrated first (as ``time_steps`` does); then round r times repeat r of every
     case, one after the other. On a machine whose speed drifts (this 2-core VM's varies by up to
     ~1.7x between minutes and processes), the cases of one round see the same conditions, so
-    ratios between them (``round_ratios``) are steadier than ratios of medians taken minutes
+    ratios between them (round by round, ``Timing.rates``) are steadier than ratios of medians taken minutes
     apart. Every case gets the largest repeat count any case was calibrated to (a case slower
     than ``long_call_s`` per call is timed once per round all the same).
     """
@@ -302,14 +306,6 @@ def time_interleaved(
             carries[i], elapsed = _timed_call(run, carries[i], cal.steps, args)
             times[i].append(elapsed)
     return [(cal.timing(t), c) for cal, t, c in zip(calibrated, times, carries, strict=True)]
-
-
-def round_ratios(top: Timing, bottom: Timing, work_top: float, work_bottom: float) -> list[float]:
-    """Per round of ``time_interleaved``, top's rate over bottom's (work per step given)."""
-    return [
-        (work_top * top.steps_per_call / t) / (work_bottom * bottom.steps_per_call / b)
-        for t, b in zip(top.times, bottom.times, strict=True)
-    ]
 
 
 # ---------------------------------------------------------------------- random actions

@@ -37,7 +37,6 @@ from bench._common import (
     compile_timed,
     print_table,
     random_actions,
-    round_ratios,
     si,
     time_interleaved,
 )
@@ -180,8 +179,9 @@ def measure_rates(n: int, batch: int, min_time: float, repeats: int) -> tuple[di
                              long_call_s=10.0)  # fmt: skip
     timings = {name: timing for name, (timing, _) in zip(cases, timed, strict=True)}
     rates = {name: timing.rate(batch) for name, timing in timings.items()}
+    cleaner_rates = timings["cleaner-raw"].rates(batch)
     per_round = {
-        name: round_ratios(timing, timings["cleaner-raw"], batch, batch)
+        name: [a / b for a, b in zip(timing.rates(batch), cleaner_rates, strict=True)]
         for name, timing in timings.items()
     }
     return rates, mismatches, per_round

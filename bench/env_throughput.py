@@ -259,6 +259,28 @@ def measure(
     return timing_fields(timing, carry, compile_s, batch=batch, num_agents=num_agents)
 
 
+def time_rows(entries: list[tuple[dict[str, Any], float, tuple[Any, Any, tuple[Any, ...]]]],
+              settings: Any) -> None:  # fmt: skip
+    """Times ``(row, compile_s, (compiled loop, carry, args))`` entries in interleaved rounds
+    (``bench._common.time_interleaved``, the settings' repeats, min_time and long_call_s) and
+    adds each row's throughput fields (``timing_fields``, its own "batch" and "num_agents")."""
+    results = time_interleaved([case for *_, case in entries], repeats=settings.repeats,
+                               min_time=settings.min_time, long_call_s=settings.long_call_s)  # fmt: skip
+    for (row, compile_s, _), (timing, carry) in zip(entries, results, strict=True):
+        row.update(timing_fields(timing, carry, compile_s, batch=row["batch"],
+                                 num_agents=row["num_agents"]))  # fmt: skip
+
+
+def ratio_per_round(top: dict[str, Any], bottom: dict[str, Any]) -> list[float]:
+    """Round by round, ``top``'s env-steps/s over ``bottom``'s: two result rows timed in the same
+    interleaved rounds (``time_rows``)."""
+
+    def rates(row: dict[str, Any]) -> list[float]:
+        return [row["batch"] * row["steps_per_call"] / t for t in row["repeat_s"]]
+
+    return [a / b for a, b in zip(rates(top), rates(bottom), strict=True)]
+
+
 def timing_fields(
     timing: Timing, carry: ScanCarry, compile_s: float, *, batch: int, num_agents: int
 ) -> dict[str, Any]:
@@ -301,22 +323,14 @@ def run_matrix(settings: Settings, with_cleaner: bool, run: BenchRun) -> list[di
     rows: list[dict[str, Any]] = []
     cases: dict[tuple[str, int, int], Any] = {}
     pending: list[tuple[dict[str, Any], float, tuple[Any, Any, tuple[Any, ...]]]] = []
-
-    def time_pending() -> None:
-        results = time_interleaved([case for *_, case in pending], repeats=settings.repeats,
-                                   min_time=settings.min_time, long_call_s=settings.long_call_s)  # fmt: skip
-        for (row, compile_s, _), (timing, carry) in zip(pending, results, strict=True):
-            row.update(timing_fields(timing, carry, compile_s, batch=row["batch"],
-                                     num_agents=row["num_agents"]))  # fmt: skip
-        pending.clear()
-
     for side, n, batch, path in run.track(configs, _describe):
         env_name = "jaxgen" if path in JAXGEN_PATHS else "cleaner"
         key, key_case, key_carry = jax.random.split(key, 3)
         case_key = (env_name, side, n)
         if case_key not in cases:
             if pending and (pending[-1][0]["height"], pending[-1][0]["num_agents"]) != (side, n):
-                time_pending()  # the previous (grid, agents) is compiled: time it
+                time_rows(pending, settings)  # the previous (grid, agents) is compiled: time it
+                pending = []
             # Keep the jaxgen and Cleaner cases of the current (grid, agents) only: their
             # pools are built (and compiled) once, then reused for every batch size.
             cases = {k: v for k, v in cases.items() if k[1:] == (side, n)}
@@ -343,7 +357,7 @@ def run_matrix(settings: Settings, with_cleaner: bool, run: BenchRun) -> list[di
         rows.append(row)
         pending.append((row, compile_s, (compiled, carry, constants_)))
     if pending:
-        time_pending()
+        time_rows(pending, settings)
     return rows
 
 
@@ -359,16 +373,11 @@ def batch_scaling(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
         group = sorted(group, key=lambda r: r["batch"])
         base = group[0]
         for r in group[1:]:
-            per_round = [
-                (r["batch"] * r["steps_per_call"] / t)
-                / (base["batch"] * base["steps_per_call"] / t0)
-                for t, t0 in zip(r["repeat_s"], base["repeat_s"], strict=True)
-            ]
             out.append({
                 "grid": grid, "num_agents": n, "path": path, "batch": r["batch"],
                 "vs_batch": base["batch"],
                 "per_env_ratio": r["env_steps_per_s"] / base["env_steps_per_s"],
-                "per_env_ratio_per_round": per_round,
+                "per_env_ratio_per_round": ratio_per_round(r, base),
             })  # fmt: skip
     return out
 
@@ -394,11 +403,9 @@ def compute_ratios(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
                     "jaxgen_path": ours,
                     "cleaner_path": theirs,
                     "value": a["agent_steps_per_s"] / b["agent_steps_per_s"],
-                    # Same agents and batch, both timed in the same rounds (``run_matrix``).
-                    "value_per_round": [
-                        (a["steps_per_call"] / ta) / (b["steps_per_call"] / tb)
-                        for ta, tb in zip(a["repeat_s"], b["repeat_s"], strict=True)
-                    ],
+                    # Same agents and batch (agent-steps ratio = env-steps ratio), both timed
+                    # in the same rounds (``run_matrix``).
+                    "value_per_round": ratio_per_round(a, b),
                 }
             )
     return ratios

@@ -50,12 +50,10 @@ from bench._common import (
     print_table,
     random_actions,
     rank_promotion_for,
-    round_ratios,
     settings_from,
     si,
-    time_interleaved,
 )
-from bench.env_throughput import ScanCarry, make_loop, timing_fields, total
+from bench.env_throughput import ScanCarry, make_loop, ratio_per_round, time_rows, total
 from jaxgen.env import AutoReset, make
 
 PACKAGES = ("jaxlib", "xminigrid", "navix", "flax")
@@ -167,7 +165,7 @@ def run_all(settings: Settings, run: BenchRun) -> list[dict[str, Any]]:
     rows, timed = [], []
     for path, build in run.track(cases, lambda case: f"compile {case[0]}, B={settings.batch}"):
         missing = peer_unavailable(path) if path in PEERS else None
-        row: dict[str, Any] = {"path": path, "batch": settings.batch}
+        row: dict[str, Any] = {"path": path, "batch": settings.batch, "num_agents": 1}
         if path in JAXGEN_PATHS:
             row["env"] = f"{ENV_NAME} (10x10, p=0.2, n=1)"
             row["observation"] = JAXGEN_PATHS[path]
@@ -182,11 +180,7 @@ def run_all(settings: Settings, run: BenchRun) -> list[dict[str, Any]]:
             compiled, compile_s = compile_timed(loop, carry, jnp.int32(1), *constants_)
         timed.append((row, compile_s, (compiled, carry, constants_)))
     run.console.print(f"timing {len(timed)} paths in {settings.repeats} interleaved rounds")
-    results = time_interleaved([case for *_, case in timed], repeats=settings.repeats,
-                               min_time=settings.min_time, long_call_s=settings.long_call_s)  # fmt: skip
-    for (row, compile_s, _), (timing, carry) in zip(timed, results, strict=True):
-        row.update(timing_fields(timing, carry, compile_s, batch=settings.batch, num_agents=1))
-        row["_timing"] = timing
+    time_rows(timed, settings)
     return rows
 
 
@@ -200,14 +194,13 @@ def check_targets(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
             a, b = by_path[top], by_path[bottom]
             check["ratio"] = a["env_steps_per_s"] / b["env_steps_per_s"]
             check["met"] = check["ratio"] >= minimum
-            if "_timing" in a and "_timing" in b:
-                per_round = round_ratios(a["_timing"], b["_timing"], 1.0, 1.0)
-                check["round_ratios"] = per_round
-                check["round_ratio_min_median_max"] = [
-                    min(per_round),
-                    statistics.median(per_round),
-                    max(per_round),
-                ]
+            per_round = ratio_per_round(a, b)  # both timed in the same rounds (run_all)
+            check["round_ratios"] = per_round
+            check["round_ratio_min_median_max"] = [
+                min(per_round),
+                statistics.median(per_round),
+                max(per_round),
+            ]
         checks.append(check)
     return checks
 
@@ -221,8 +214,6 @@ def main(argv: list[str] | None = None) -> int:
     run = BenchRun("grid_peers", args.quick)
     rows = run_all(settings, run)
     checks = check_targets(rows)
-    for row in rows:
-        row.pop("_timing", None)
     print_table(
         run.console,
         f"Full step with auto-reset and observation, B = {settings.batch} (env-steps/s)",

@@ -43,9 +43,8 @@ from bench._common import (
     print_table,
     settings_from,
     si,
-    time_interleaved,
 )
-from bench.env_throughput import timing_fields
+from bench.env_throughput import ratio_per_round, time_rows
 from bench.grid_peers import jaxgen_case
 from jaxgen.dqn import DQNConfig
 
@@ -77,38 +76,24 @@ def run_all(settings: Settings, run: BenchRun) -> list[dict[str, Any]]:
     rows: list[dict[str, Any]] = []
     pending: list[tuple[dict[str, Any], float, tuple[Any, Any, tuple[Any, ...]]]] = []
 
-    def time_pending() -> None:
-        results = time_interleaved([case for *_, case in pending], repeats=settings.repeats,
-                                   min_time=settings.min_time, long_call_s=settings.long_call_s)  # fmt: skip
-        for (row, compile_s, _), (timing, carry) in zip(pending, results, strict=True):
-            row.update(timing_fields(timing, carry, compile_s, batch=settings.batch,
-                                     num_agents=row["num_agents"]))  # fmt: skip
-        pending.clear()
-
     for n, observation in run.track(configs, lambda c: f"n={c[0]} {c[1]}, B={settings.batch}"):
         if pending and pending[-1][0]["num_agents"] != n:
-            time_pending()
+            time_rows(pending, settings)
+            pending = []
         loop, carry, constants_ = jaxgen_case(jax.random.key(0), settings, observation, n)
         compiled, compile_s = compile_timed(loop, carry, jnp.int32(1), *constants_)
         row = {"num_agents": n, "observation": observation, "batch": settings.batch}
         rows.append(row)
         pending.append((row, compile_s, (compiled, carry, constants_)))
     if pending:
-        time_pending()
+        time_rows(pending, settings)
     for row in rows:
         window = [r for r in rows if r["num_agents"] == row["num_agents"]
                   and r["observation"] == "window"]  # fmt: skip
         row["time_vs_window"] = (
             window[0]["env_steps_per_s"] / row["env_steps_per_s"] if window else None
         )
-        row["time_vs_window_per_round"] = (
-            [
-                (t / row["steps_per_call"]) / (tw / window[0]["steps_per_call"])
-                for t, tw in zip(row["repeat_s"], window[0]["repeat_s"], strict=True)
-            ]
-            if window
-            else None
-        )
+        row["time_vs_window_per_round"] = ratio_per_round(window[0], row) if window else None
     return rows
 
 
