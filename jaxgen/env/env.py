@@ -471,8 +471,9 @@ class GridCoverage:
         seen = grid.unpack_bits(seen_bits, w)
         known_covered = grid.unpack_bits(known_covered_bits, w)
         known_obstacle = seen & state.obstacles
-        # The BFS hints run on the packed masks directly (no unpack / re-pack per agent).
-        open_bits = ~(seen_bits & state.obstacle_bits) & self._full_bits
+        # The BFS hints and the window run on the packed masks directly (no unpack / re-pack).
+        obstacle_bits = seen_bits & state.obstacle_bits  # known obstacles
+        open_bits = ~obstacle_bits & self._full_bits
         known_cov_bits = known_covered_bits & seen_bits
         # Agents in view and unreached waypoints as packed grids (ORs of one-cell grids) for the
         # window, the action mask and the waypoint hints, which read words; as booleans
@@ -482,13 +483,10 @@ class GridCoverage:
         others_bits = grid.marked_bits(rows, cols, sees_agent, h, w)
         wp_open = ~known_reached
         wp_bits = grid.marked_bits(state.waypoints[:, 0], state.waypoints[:, 1], wp_open, h, w)
-        others = (
-            jnp.zeros((h, w), bool).at[state.positions[:, 0], state.positions[:, 1]].max(sees_agent)
-        )
+        others = jnp.zeros((h, w), bool).at[rows, cols].max(sees_agent)
         wp_map = (
             jnp.zeros((h, w), bool).at[state.waypoints[:, 0], state.waypoints[:, 1]].max(wp_open)
         )
-        obstacle_bits = seen_bits & state.obstacle_bits
         channel_bits = jnp.stack(
             [
                 obstacle_bits,

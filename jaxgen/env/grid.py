@@ -119,7 +119,7 @@ def window_bits(
     padded H x W x C booleans (under ``vmap`` that slice is a gather over S x S x C elements; here
     it is one over S x C words)."""
     size = 2 * radius + 1
-    channels, height, words = packed.shape
+    _, height, words = packed.shape  # (C, H, words)
     offsets = jnp.arange(size, dtype=jnp.int32) - radius
     rows, cols = row + offsets, col + offsets  # (S,) each
     row_ok = (rows >= 0) & (rows < height)
