@@ -238,7 +238,7 @@ def _centre_reference(knowledge_map: np.ndarray) -> np.ndarray:
 
 
 def test_centre_on_agent_is_the_shift_of_the_map_with_off_grid_obstacles():
-    from jaxgen.dqn.network import centre_on_agent
+    from jaxgen.dqn.network import centre_on_agent, centred_codes, code_floats
     from jaxgen.env import constants
 
     rng = np.random.default_rng(0)
@@ -255,6 +255,14 @@ def test_centre_on_agent_is_the_shift_of_the_map_with_off_grid_obstacles():
         assert got.dtype == bool and got.shape == (len(maps), 2 * h - 1, 2 * w - 1, maps.shape[-1])
         for m, g in zip(maps, got, strict=True):
             np.testing.assert_array_equal(g, _centre_reference(m))
+        # What the network reads: the same cells as floats, built from the codes' bits.
+        floats = np.asarray(
+            jax.jit(lambda m: code_floats(jax.vmap(centred_codes)(m), m.shape[-1]))(maps)
+        )
+        assert floats.dtype == np.float32
+        np.testing.assert_array_equal(
+            floats.view(np.uint32), got.astype(np.float32).view(np.uint32)
+        )
 
 
 def test_centre_on_agent_rejects_more_channels_than_its_code_holds():

@@ -73,9 +73,10 @@ class QNetwork(nn.Module):
                 inputs.append(value.reshape((-1, value.shape[-1])).astype(jnp.float32))
                 continue
             g = value.reshape((-1, *value.shape[-3:]))  # (M, H', W', C)
-            if part == "grid" and self.centre_grid:
-                g = jax.vmap(centre_on_agent)(g)
-            g = g.astype(jnp.float32)
+            if part == "grid" and self.centre_grid:  # centre_on_agent's floats
+                g = code_floats(jax.vmap(centred_codes)(g), g.shape[-1])
+            else:
+                g = g.astype(jnp.float32)
             for channels in self.conv_channels:
                 g = nn.relu(nn.Conv(channels, (3, 3), padding="SAME")(g))
             inputs.append(g.reshape((g.shape[0], -1)))
@@ -135,6 +136,14 @@ def centre_on_agent(knowledge_map: jax.Array) -> jax.Array:
     emits element by element, so gathering 1 code instead of 7 bools per cell made the
     centring ~3.6x faster (B = 512; the same bools, compared in the tests), and the centring
     was about half of the paper-state rows' training time."""
+    c = knowledge_map.shape[-1]
+    bits = jnp.left_shift(jnp.uint8(1), jnp.arange(c, dtype=jnp.uint8)).reshape((1, 1, c))
+    return (centred_codes(knowledge_map)[..., None] & bits) != 0  # (2H - 1, 2W - 1, C)
+
+
+def centred_codes(knowledge_map: jax.Array) -> jax.Array:
+    """uint8[2H - 1, 2W - 1]: ``centre_on_agent``'s window as one code per cell (bit c set iff
+    channel c is), before the channels are unpacked."""
     h, w, c = knowledge_map.shape
     if c > 8:
         raise ValueError(
@@ -146,8 +155,22 @@ def centre_on_agent(knowledge_map: jax.Array) -> jax.Array:
     code = jnp.sum(jnp.where(knowledge_map, bits, jnp.uint8(0)), axis=-1, dtype=jnp.uint8)
     off_grid = jnp.uint8(1 << constants.MAP_OBSTACLE)
     padded = jnp.pad(code, ((h - 1, h - 1), (w - 1, w - 1)), constant_values=off_grid)
-    window = jax.lax.dynamic_slice(padded, (row, col), (2 * h - 1, 2 * w - 1))
-    return (window[..., None] & bits) != 0  # (2H - 1, 2W - 1, C)
+    return jax.lax.dynamic_slice(padded, (row, col), (2 * h - 1, 2 * w - 1))
+
+
+def code_floats(codes: jax.Array, channels: int) -> jax.Array:
+    """float32[..., channels]: 1.0 where bit c of the uint8 code is set, else 0.0 (the same
+    values as ``(codes[..., None] & (1 << c)) != 0`` cast to float32).
+
+    Built as the floats' bit patterns (0 or 0x3F800000, the pattern of 1.0) and bitcast: XLA's
+    CPU backend emits the bool-to-float ``convert`` of the unpacked channels element by
+    element; this way the input conversion of the paper-state rows' training took ~23% less
+    time (XLA's profile of a training chunk, n = 1, 2 seeds; the same parameters after 8
+    chunks), about 3% of the chunk."""
+    shifts = jnp.arange(channels, dtype=jnp.uint8).reshape((1,) * codes.ndim + (channels,))
+    bit = (codes[..., None] >> shifts) & jnp.uint8(1)
+    pattern = bit.astype(jnp.uint32) * jnp.uint32(0x3F800000)
+    return jax.lax.bitcast_convert_type(pattern, jnp.float32)
 
 
 def apply_q(network: QNetwork, params, obs: Observation) -> jax.Array:
