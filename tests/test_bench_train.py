@@ -175,3 +175,48 @@ def test_quick_paper_learning_curve_ends_at_zero_and_pairs_every_snapshot(tmp_pa
             )
     assert curve[-1]["minus_final_T100"]["mean"] == 0.0
     assert (out / "curve.png").stat().st_size > 0
+
+
+@pytest.mark.slow
+def test_quick_study_floor_counts_at_least_the_first_layer_and_divides_by_the_best_gemm(
+    tmp_path: Path,
+) -> None:
+    from bench import study_floor
+    from jaxgen.experiments import quick_config
+
+    out = tmp_path / "floor.json"
+    assert study_floor.main(["--quick", "--out", str(out)]) == 0
+    result = json.loads(out.read_text())
+    config = quick_config()
+    assert result["study"] == "quick" and not result["whole_study"]
+    rows = result["rows"]
+    assert [(r["method"], r["num_agents"]) for r in rows] == [(m, 1) for m in config.q_methods]
+    assert result["peak_flops_per_s"] == max(g["flops_per_s"] for g in result["gemms"])
+    for r in rows:
+        k, width = r["first_layer"]
+        if r["observation"] == "grid":  # the centred knowledge map: (2H - 1) x (2W - 1) x 7
+            assert k == (2 * config.height - 1) * (2 * config.width - 1) * 7
+        # Acting alone runs the first layer once per agent and env step; an update three times
+        # (online and target Q of the batch) plus its gradient.
+        assert r["flops_per_env_step"] >= 2 * k * width * r["num_agents"]
+        assert r["flops_per_update"] >= 3 * 2 * r["batch"] * k * width
+        least = r["seeds"] * (
+            r["env_steps_per_seed"] * r["flops_per_env_step"]
+            + r["updates_per_seed"] * r["flops_per_update"]
+        )
+        assert r["flops"] == pytest.approx(least, rel=1e-9)
+        assert r["floor_s"] == pytest.approx(r["flops"] / result["peak_flops_per_s"])
+    assert result["training_floor_s"] == pytest.approx(sum(r["floor_s"] for r in rows))
+
+
+def test_study_floor_rejects_a_study_file_that_is_not_a_results_file(tmp_path: Path, capsys):
+    from bench import study_floor
+
+    bad = tmp_path / "results.json"
+    bad.write_text('{"rows": []}')
+    assert study_floor.main(["--quick", "--study", str(bad), "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not a jaxgen reproduce results.json" in err[0]
+    assert not (tmp_path / "x").exists()
+    assert study_floor.main(["--quick", "--agents", "2", "--out", str(tmp_path / "x")]) == 2
+    assert "not in the quick study's [1, 3, 5]" in capsys.readouterr().err

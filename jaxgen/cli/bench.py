@@ -31,6 +31,7 @@ BENCHES = (
     "oracle",
     "hint_followers",
     "generalisation",
+    "study_floor",
 )
 
 
