@@ -8,11 +8,11 @@ floating-point operations; the row's training FLOPs are those times its iteratio
 updates) times its seeds. XLA counts a loop body once (the env's BFS loops), so these are lower
 bounds; the network's matmuls, which dominate, are counted exactly (2 M N K each).
 
-The floor is those FLOPs at the fastest float32 rate this machine's XLA reaches on the network's
-first-layer matmul alone, a ``(M x input) @ (input x width)`` GEMM at the training batch and
-larger M, measured in the same run (best of ``--repeats`` calls of a jitted loop of GEMMs): a
-training run does at least these matmuls, and nothing it runs reaches a higher rate than the
-GEMM alone. Evaluation, the GA and the baselines are left out, so the study's floor is above this
+The floor is those FLOPs at the fastest float32 rate this machine's XLA reached on the network's
+first-layer matmul alone, a ``(M x input) @ (input x width)`` GEMM at M = 1, 2 and 4 times the
+training batch, measured in the same run (best of ``--repeats`` calls of a jitted loop of
+GEMMs): a training run does at least these FLOPs, nearly all of them in such matmuls, and its
+other operations (elementwise, reductions, gathers) run far below a GEMM's rate. Evaluation, the GA and the baselines are left out, so the study's floor is above this
 one. With ``--study RESULTS.json`` (a ``jaxgen reproduce`` results file of the same config) each
 row's measured training time (``meta.training[...].run_s``) is put beside its floor.
 
