@@ -136,9 +136,8 @@ def centre_on_agent(knowledge_map: jax.Array) -> jax.Array:
     emits element by element, so gathering 1 code instead of 7 bools per cell made the
     centring ~3.6x faster (B = 512; the same bools, compared in the tests), and the centring
     was about half of the paper-state rows' training time."""
-    c = knowledge_map.shape[-1]
-    bits = jnp.left_shift(jnp.uint8(1), jnp.arange(c, dtype=jnp.uint8)).reshape((1, 1, c))
-    return (centred_codes(knowledge_map)[..., None] & bits) != 0  # (2H - 1, 2W - 1, C)
+    codes = centred_codes(knowledge_map)
+    return code_bits(codes, knowledge_map.shape[-1]) != 0  # (2H - 1, 2W - 1, C)
 
 
 def centred_codes(knowledge_map: jax.Array) -> jax.Array:
@@ -167,10 +166,15 @@ def code_floats(codes: jax.Array, channels: int) -> jax.Array:
     element; this way the input conversion of the paper-state rows' training took ~23% less
     time (XLA's profile of a training chunk, n = 1, 2 seeds; the same parameters after 8
     chunks), about 3% of the chunk."""
-    shifts = jnp.arange(channels, dtype=jnp.uint8).reshape((1,) * codes.ndim + (channels,))
-    bit = (codes[..., None] >> shifts) & jnp.uint8(1)
-    pattern = bit.astype(jnp.uint32) * jnp.uint32(0x3F800000)
+    pattern = code_bits(codes, channels).astype(jnp.uint32) * jnp.uint32(0x3F800000)
     return jax.lax.bitcast_convert_type(pattern, jnp.float32)
+
+
+def code_bits(codes: jax.Array, channels: int) -> jax.Array:
+    """uint8[..., channels]: bit c of each uint8 code (0 or 1), the channels that
+    ``centred_codes`` packed, unpacked (``centre_on_agent`` and ``code_floats`` read them)."""
+    shifts = jnp.arange(channels, dtype=jnp.uint8).reshape((1,) * codes.ndim + (channels,))
+    return (codes[..., None] >> shifts) & jnp.uint8(1)
 
 
 def apply_q(network: QNetwork, params, obs: Observation) -> jax.Array:
