@@ -10,8 +10,8 @@ bounds; the network's matmuls, which dominate, are counted exactly (2 M N K each
 
 The floor is those FLOPs at the fastest float32 rate this machine's XLA reached on the network's
 first-layer matmul alone, a ``(M x input) @ (input x width)`` GEMM at M = 1, 2 and 4 times the
-training batch, measured in the same run (best of ``--repeats`` calls of a jitted loop of
-GEMMs): a training run does at least these FLOPs, nearly all of them in such matmuls, and its
+training batch, measured in the same run (the best of ``--repeats`` calls of a jitted loop of
+GEMMs, ``bench._common.time_steps`` calibrating each call to last ``min_time``): a training run does at least these FLOPs, nearly all of them in such matmuls, and its
 other operations (elementwise, reductions, gathers) run far below a GEMM's rate. Evaluation, the GA and the baselines are left out, so the study's floor is above this
 one. With ``--study RESULTS.json`` (a ``jaxgen reproduce`` results file of the same config) each
 row's measured training time (``meta.training[...].run_s``) is put beside its floor.
@@ -26,7 +26,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import sys
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -34,7 +33,15 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
-from bench._common import BenchRun, at_least, bench_parser, print_table, settings_from, si
+from bench._common import (
+    BenchRun,
+    at_least,
+    bench_parser,
+    print_table,
+    settings_from,
+    si,
+    time_steps,
+)
 from jaxgen.dqn import make_train
 from jaxgen.experiments import Q_METHODS, ReproduceConfig, controllers, follower, quick_config
 
@@ -47,11 +54,11 @@ class Settings:
     config: str  # "full" or "quick": which study
     agents: tuple[int, ...] | None  # None: the study's own agent counts
     repeats: int  # timed GEMM loops per shape
-    gemm_calls: int  # GEMMs per timed loop
+    min_time: float  # seconds per timed GEMM loop
 
 
-FULL = Settings(config="full", agents=None, repeats=5, gemm_calls=200)
-QUICK = Settings(config="quick", agents=(1,), repeats=2, gemm_calls=20)
+FULL = Settings(config="full", agents=None, repeats=5, min_time=0.3)
+QUICK = Settings(config="quick", agents=(1,), repeats=2, min_time=0.03)
 
 
 def study_config(name: str) -> ReproduceConfig:
@@ -93,12 +100,12 @@ def row_flops(config: ReproduceConfig, method: str, n: int) -> dict[str, Any]:
         "flops_per_update": update,
         "updates_per_seed": iterations * dqn.updates_per_train,
         "flops": per_seed * len(config.seeds),
-        "first_layer": _first_layer(trainer, runner),
+        "first_layer": _first_layer(runner),
         "batch": dqn.batch_size,
     }
 
 
-def _first_layer(trainer, runner) -> list[int]:
+def _first_layer(runner) -> list[int]:
     """(input, width) of the Q-network's first Dense kernel (one seed's parameters)."""
     kernels = [
         leaf.shape
@@ -108,26 +115,21 @@ def _first_layer(trainer, runner) -> list[int]:
     return list(kernels[0])
 
 
-def gemm_rate(m: int, k: int, n: int, repeats: int, calls: int) -> float:
-    """Best float32 FLOP/s of ``calls`` (m x k) @ (k x n) GEMMs in a jitted loop. The operand
-    takes the loop's carry (times 0) so that XLA cannot hoist the product out of the loop."""
+def gemm_rate(m: int, k: int, n: int, repeats: int, min_time: float) -> float:
+    """Best float32 FLOP/s of (m x k) @ (k x n) GEMMs in a jitted loop (``time_steps``: the
+    best of ``repeats`` calls of about ``min_time`` each). The operand takes the loop's carry
+    (times 0) so that XLA cannot hoist the product out of the loop."""
     x = jax.random.uniform(jax.random.key(0), (m, k), jnp.float32)
     w = jax.random.normal(jax.random.key(1), (k, n), jnp.float32)
 
-    def loop(x, w):
+    def loop(acc, steps, x, w):
         def body(_, acc):
             return acc + jnp.sum(jnp.dot(x + acc * 0.0, w))
 
-        return jax.lax.fori_loop(0, calls, body, jnp.float32(0))
+        return jax.lax.fori_loop(0, steps, body, acc)
 
-    run = jax.jit(loop)
-    jax.block_until_ready(run(x, w))
-    best = float("inf")
-    for _ in range(repeats):
-        start = time.perf_counter()
-        jax.block_until_ready(run(x, w))
-        best = min(best, time.perf_counter() - start)
-    return 2.0 * m * k * n * calls / best
+    timing, _ = time_steps(jax.jit(loop), jnp.float32(0), x, w, repeats=repeats, min_time=min_time)
+    return max(timing.rates(2.0 * m * k * n))
 
 
 def measured_run_s(study: dict[str, Any] | None, method: str, n: int) -> float | None:
@@ -177,7 +179,7 @@ def main(argv: list[str] | None = None) -> int:
     gemms = []
     for batch, k, width in run.track(shapes, lambda s: f"GEMM {s[0]}x{s[1]} @ {s[1]}x{s[2]}"):
         for m in (batch, 2 * batch, 4 * batch):
-            rate = gemm_rate(m, k, width, settings.repeats, settings.gemm_calls)
+            rate = gemm_rate(m, k, width, settings.repeats, settings.min_time)
             gemms.append({"m": m, "k": k, "n": width, "flops_per_s": rate})
     peak = max(g["flops_per_s"] for g in gemms)
     for r in rows:
