@@ -15,7 +15,9 @@ CHECK = Path(__file__).resolve().parent / "_sharded_check.py"
 ROOT = CHECK.parent.parent
 
 
-@pytest.mark.parametrize("devices", [4, pytest.param(8, marks=pytest.mark.slow)])
+# A subprocess with forced host devices running the env, the GA and training end to end: slow.
+@pytest.mark.slow
+@pytest.mark.parametrize("devices", [4, 8])
 def test_sharded_results_match_one_device(devices):
     env = _repo_env(XLA_FLAGS=f"--xla_force_host_platform_device_count={devices}")
     proc = subprocess.run(
