@@ -123,7 +123,6 @@ def test_core_ceiling_sketch_agrees_with_jaxgen_and_reports_three_rates(tmp_path
     )
 
 
-# A bench script end to end (the slow pass runs it; CI runs both passes).
 @pytest.mark.slow
 def test_grid_peers_quick_measures_every_path_and_checks_both_targets(tmp_path):
     from bench import grid_peers
@@ -154,7 +153,6 @@ def test_grid_peers_quick_measures_every_path_and_checks_both_targets(tmp_path):
         assert low <= mid <= high and low == pytest.approx(min(want))
 
 
-# A bench script end to end (the slow pass runs it; CI runs both passes).
 @pytest.mark.slow
 def test_rejax_peer_quick_trains_both_learners_at_equal_work(tmp_path):
     from bench import rejax_peer

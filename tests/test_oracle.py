@@ -155,7 +155,6 @@ def test_oracle_planner_refuses_an_online_env():
         oracle_planner(shared_but_blind)
 
 
-# A bench script end to end (the slow pass runs it; CI runs both passes).
 @pytest.mark.slow
 def test_oracle_bench_quick_writes_its_table(tmp_path):
     import json
@@ -176,7 +175,6 @@ def test_oracle_bench_quick_writes_its_table(tmp_path):
             assert m["makespan_over_lb_common"] >= 1.0, name  # LB is a lower bound
 
 
-# A bench script end to end (the slow pass runs it; CI runs both passes).
 @pytest.mark.slow
 def test_hint_followers_bench_quick(tmp_path):
     import json
