@@ -10,6 +10,10 @@ from jaxgen._checks import check_int
 from jaxgen.env import canonical_observation, constants, observation_parts
 
 
+# How the paper's state reaches the Q-network's MLP (``jaxgen.dqn.network``).
+ENCODERS = ("dense", "multiscale")
+
+
 @dataclasses.dataclass(frozen=True)
 class DQNConfig:
     """Hyper-parameters of ``make_train`` (frozen and hashable: it is static under jit).
@@ -91,6 +95,12 @@ class DQNConfig:
         other, otherwise repeat the same greedy moves forever). It reads the agent's own
         position history (the policy state); training's epsilon-greedy acting does not use it.
         0 (the default) disables it.
+      encoder: how the paper's state (observation part ``grid``) reaches the MLP
+        (``jaxgen.dqn.network``): ``"dense"`` (the centred map flattened, or the raw map with
+        ``centre_grid=False``) or ``"multiscale"`` (agent-centred maps at ``num_scales`` scales
+        of ``scale_size`` x ``scale_size`` pooled cells: a fixed-size input on any grid).
+      scale_size: side of each multiscale stack (odd).
+      num_scales: number of multiscale stacks (scale l pools 3**l x 3**l cells).
     """
 
     num_envs: int = 256
@@ -121,6 +131,9 @@ class DQNConfig:
     planner_prior: float = 0.0
     planner_bias: float = 0.0
     unstick_prob: float = 0.0
+    encoder: str = "dense"
+    scale_size: int = 7
+    num_scales: int = 2
 
     def __post_init__(self) -> None:
         """Checks every field (longer than 60 lines: one flat check per field)."""
@@ -135,6 +148,8 @@ class DQNConfig:
             "epsilon_decay_steps",
             "target_update_period",
             "pool_size",
+            "num_scales",
+            "scale_size",
         ):
             check_int(name, getattr(self, name), low=1)
         if self.learning_starts < 0:
@@ -195,6 +210,12 @@ class DQNConfig:
         for name in ("double", "centre_grid"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
+        if self.encoder not in ENCODERS:
+            raise ValueError(f"encoder must be one of {ENCODERS}, got {self.encoder!r}")
+        if self.scale_size % 2 == 0:
+            raise ValueError(f"scale_size must be odd (the agent is the centre), got {self.scale_size}")
+        if self.encoder == "multiscale" and not self.centre_grid:
+            raise ValueError("encoder='multiscale' is agent-centred: it needs centre_grid=True")
         if any(int(c) < 1 for c in self.conv_channels):
             raise ValueError(f"conv_channels must be widths >= 1, got {self.conv_channels!r}")
 

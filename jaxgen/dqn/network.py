@@ -20,6 +20,22 @@ neighbourhood is at the same input position wherever the agent stands, which an 
 allocentric map has to learn separately for every cell (measured on validation maps: 40.6% vs
 see ``bench/results/observation_choice.json``). ``conv_channels`` adds 3x3 'SAME' conv layers
 over each spatial part where that pays (larger grids).
+
+Encoders of the paper's state (``encoder``; the ``grid`` observation itself is the same):
+
+  * ``"dense"`` (the incumbent): the centred (2H - 1) x (2W - 1) x 7 map, flattened into the
+    MLP (2527 inputs on 10 x 10).
+  * ``"multiscale"``: egocentric maps at a few scales, as in Jonnarth et al., "Learning
+    Coverage Paths in Unknown Environments with Deep Reinforcement Learning" (ICML 2024): the
+    knowledge map centred on the agent, read as ``num_scales`` stacks of ``scale_size`` x
+    ``scale_size`` cells, scale l pooling 3**l x 3**l cells into one (the share of each of the
+    five informative planes: unknown, covered, obstacle or off-grid, other agent, waypoint; known
+    free is the planes' baseline and the agent's own cell is always the centre). Full
+    resolution nearby, coarser further out, a fixed-size input (2 x 7 x 7 x 5 = 490 on any grid;
+    two scales see 21 x 21 cells around the agent, the whole map on grids up to 11 x 11), so the
+    same network runs on grid sizes it was not trained on. An MLP reads the stacks: on this CPU
+    XLA's convolutions of such small maps cost more than the dense layer they would replace (a
+    conv torso was measured 6x slower per update, ``DQNConfig``'s docstring).
 """
 
 from __future__ import annotations
@@ -53,6 +69,10 @@ class QNetwork(nn.Module):
         late-episode states whose nearest uncovered cell is far, where gamma**distance makes the
         moves' true Q-values nearly equal) the policy breaks the tie towards the greedy
         planner's move. 0 (the default) adds nothing. Needs ``hints`` in ``observation``.
+      planner_bias: weight of the planner cost in the action choice (``action_scores``).
+      encoder: how the ``grid`` part reaches the MLP: ``"dense"`` (the centred map, or the raw
+        one with ``centre_grid=False``) or ``"multiscale"`` (see the module docstring).
+      scale_size, num_scales: the multiscale stacks' side (odd) and count.
     """
 
     num_actions: int
@@ -62,6 +82,9 @@ class QNetwork(nn.Module):
     centre_grid: bool = True
     planner_prior: float = 0.0
     planner_bias: float = 0.0
+    encoder: str = "dense"
+    scale_size: int = 7
+    num_scales: int = 2
 
     @nn.compact
     def __call__(self, obs: Observation) -> jax.Array:
@@ -73,7 +96,11 @@ class QNetwork(nn.Module):
                 inputs.append(value.reshape((-1, value.shape[-1])).astype(jnp.float32))
                 continue
             g = value.reshape((-1, *value.shape[-3:]))  # (M, H', W', C)
-            if part == "grid" and self.centre_grid:  # centre_on_agent's floats
+            if part == "grid" and self.encoder == "multiscale":
+                g = jax.vmap(multiscale_maps, in_axes=(0, None, None))(
+                    g, self.scale_size, self.num_scales
+                )  # (M, scales, size, size, 5)
+            elif part == "grid" and self.centre_grid:  # centre_on_agent's floats
                 g = code_floats(jax.vmap(centred_codes)(g), g.shape[-1])
             else:
                 g = g.astype(jnp.float32)
@@ -124,6 +151,9 @@ def q_network(config: Any, num_actions: int = constants.NUM_ACTIONS) -> QNetwork
         config.centre_grid,
         config.planner_prior,
         config.planner_bias,
+        config.encoder,
+        config.scale_size,
+        config.num_scales,
     )
 
 
@@ -140,10 +170,12 @@ def centre_on_agent(knowledge_map: jax.Array) -> jax.Array:
     return code_bits(codes, knowledge_map.shape[-1]) != 0  # (2H - 1, 2W - 1, C)
 
 
-def centred_codes(knowledge_map: jax.Array) -> jax.Array:
-    """uint8[2H - 1, 2W - 1]: ``centre_on_agent``'s window as one code per cell (bit c set iff
-    channel c is), before the channels are unpacked."""
+def centred_codes(knowledge_map: jax.Array, size: int | None = None) -> jax.Array:
+    """uint8[S, S'] with S = 2H - 1, S' = 2W - 1 (or ``size`` x ``size``, odd): ``centre_on_agent``'s
+    window as one code per cell (bit c set iff channel c is), before the channels are unpacked;
+    the agent's cell is the centre, cells beyond the grid are known obstacles."""
     h, w, c = knowledge_map.shape
+    fh, fw = (2 * h - 1, 2 * w - 1) if size is None else (size, size)
     if c > 8:
         raise ValueError(
             f"centre_on_agent packs the channels into uint8: got {c} channels, at most 8"
@@ -153,8 +185,40 @@ def centred_codes(knowledge_map: jax.Array) -> jax.Array:
     bits = jnp.left_shift(jnp.uint8(1), jnp.arange(c, dtype=jnp.uint8)).reshape((1, 1, c))
     code = jnp.sum(jnp.where(knowledge_map, bits, jnp.uint8(0)), axis=-1, dtype=jnp.uint8)
     off_grid = jnp.uint8(1 << constants.MAP_OBSTACLE)
-    padded = jnp.pad(code, ((h - 1, h - 1), (w - 1, w - 1)), constant_values=off_grid)
-    return jax.lax.dynamic_slice(padded, (row, col), (2 * h - 1, 2 * w - 1))
+    ph, pw = (fh - 1) // 2, (fw - 1) // 2
+    padded = jnp.pad(code, ((ph, ph), (pw, pw)), constant_values=off_grid)
+    return jax.lax.dynamic_slice(padded, (row, col), (fh, fw))
+
+
+# The knowledge-map planes the multiscale encoder pools (known free is their baseline: exactly
+# one of unknown / free / covered / obstacle holds per cell; the agent's own cell is the centre).
+MULTISCALE_PLANES = (
+    constants.MAP_UNKNOWN,
+    constants.MAP_COVERED,
+    constants.MAP_OBSTACLE,
+    constants.MAP_AGENT,
+    constants.MAP_WAYPOINT,
+)
+SCALE_FACTOR = 3  # scale l pools 3**l x 3**l cells: odd blocks keep the agent at the centre
+
+
+def multiscale_maps(knowledge_map: jax.Array, size: int = 7, scales: int = 2) -> jax.Array:
+    """bool[H, W, 7] -> float32[scales, size, size, 5]: the agent-centred knowledge map at
+    ``scales`` resolutions (module docstring, ``"multiscale"``); entry [l, i, j, p] is the share
+    of the 3**l x 3**l cells of block (i, j) of scale l that have plane ``MULTISCALE_PLANES[p]``
+    set (off-grid cells count as obstacles)."""
+    if size < 1 or size % 2 == 0 or scales < 1:
+        raise ValueError(f"multiscale needs an odd size >= 1 and scales >= 1, got {size}, {scales}")
+    frame = size * SCALE_FACTOR ** (scales - 1)
+    codes = centred_codes(knowledge_map, frame)  # (frame, frame)
+    planes = code_floats(codes, knowledge_map.shape[-1])[..., list(MULTISCALE_PLANES)]
+    levels = []
+    for level in range(scales):  # a static loop over the few scales, each a crop and a mean
+        block = SCALE_FACTOR**level
+        start = (frame - size * block) // 2
+        crop = planes[start : start + size * block, start : start + size * block]
+        levels.append(crop.reshape(size, block, size, block, -1).mean(axis=(1, 3)))
+    return jnp.stack(levels)
 
 
 def code_floats(codes: jax.Array, channels: int) -> jax.Array:

@@ -296,6 +296,9 @@ def q_factory(net: QNetwork, mask_actions: bool, unstick_prob: float = 0.0) -> C
         net.centre_grid,
         net.planner_prior,
         net.planner_bias,
+        net.encoder,
+        net.scale_size,
+        net.num_scales,
         mask_actions,
         unstick_prob,
     )

@@ -1,0 +1,229 @@
+"""Encoders of the paper's state: validation coverage per second of training, paired.
+
+Trains Table 1's ``ddqn`` row (the paper's ``grid`` state, the full study's budget
+``ReproduceConfig().dqn_config(n, "ddqn")``) once per encoder variant, the same seeds and the
+same validation maps for every variant, keeping parameter snapshots along the way, and
+evaluates each snapshot's greedy policy on VALIDATION maps at T = 100 (a tuning benchmark
+never reads the held-out set). For each variant it reports:
+
+  * the coverage-vs-training-seconds curve (``curve.png``);
+  * FLOPs per env step and per update (XLA's cost analysis of the compiled pieces, as
+    ``bench.study_floor``) and the measured seconds per env step and per update;
+  * the paired difference to the incumbent (``dense``) at the last snapshot: per seed the mean
+    over maps of variant - incumbent, a Student-t 95% interval over seeds.
+
+    python -m bench.paper_encoders                  # n = 1, 3, 5; 3 seeds; 200 maps
+    python -m bench.paper_encoders --quick          # n = 1, 1 seed, 100k env steps, 30 maps
+
+(from the repository root; ``--out DIR``: ``results.json`` and ``curve.png`` in that folder).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import jax
+import numpy as np
+
+from bench._common import RESULTS_DIR, BenchRun, at_least, bench_parser, print_table, time_steps
+from bench.study_floor import row_flops
+from jaxgen._io import atomic_path
+from jaxgen.dqn import make_train, run_training
+from jaxgen.evaluate import evaluate_seeds, student_t_ci
+from jaxgen.experiments import ReproduceConfig, controllers, eval_key, methods
+
+# name -> DQNConfig fields on top of the study's (the incumbent first: the others pair with it).
+VARIANTS: dict[str, dict[str, Any]] = {
+    "dense": {},  # today's centred MLP: 19 x 19 x 7 = 2527 -> 128 -> 64
+    "dense_narrow": {"hidden": (64, 64)},  # a narrower first layer
+    "multiscale": {"encoder": "multiscale"},  # 2 x 7 x 7 x 5 = 490 -> 128 -> 64
+    "multiscale_x2": {"encoder": "multiscale", "train_every": 1},  # twice the updates per step
+}
+
+
+def _study(fields: dict[str, Any], train_env_steps: int | None, quick: bool) -> ReproduceConfig:
+    study = ReproduceConfig()
+    dqn = dataclasses.replace(study.dqn, **fields)
+    if quick:
+        dqn = dataclasses.replace(dqn, learning_starts=2_000, buffer_size=20_000, chunk_iterations=50)
+    study = dataclasses.replace(study, dqn=dqn)
+    if train_env_steps is not None:
+        study = dataclasses.replace(study, train_env_steps=train_env_steps)
+    return study
+
+
+def piece_seconds(study: ReproduceConfig, n: int) -> dict[str, float]:
+    """Measured seconds of one env step (all B envs) and one update, one seed, jitted loops."""
+    env, _, _ = controllers(study.height, study.width, n, study.knowledge)
+    trainer = make_train(env, study.dqn_config(n, "ddqn"), study.map_family.params)
+    runner = jax.jit(trainer.init)(jax.random.key(0))
+    out = {}
+    for name, piece in (("env_step", trainer.env_step), ("update", trainer.update)):
+
+        def loop(carry, steps, piece=piece):
+            return jax.lax.fori_loop(0, steps, lambda _, c: piece(c, None)[0], carry)
+
+        timing, _ = time_steps(jax.jit(loop), runner, repeats=5, min_time=0.5)
+        out[f"seconds_per_{name}"] = timing.median_s / timing.steps_per_call
+    return out
+
+
+def run_variant(name, study, n, seeds, snapshots, maps, sha, console) -> dict[str, Any]:
+    config = study.dqn_config(n, "ddqn")
+    env, _, _ = controllers(study.height, study.width, n, study.knowledge)
+    console.print(f"[bold]{name}[/], n = {n}: {config.env_steps:,} env steps per seed")
+    result = run_training(
+        env, config, seeds=tuple(seeds), env_params=study.map_family.params,
+        snapshot_every=max(1, config.num_chunks // snapshots), progress=True,
+    )  # fmt: skip
+    factory = methods.q_factory(methods.network(env, config), config.mask_actions,
+                                config.unstick_prob)  # fmt: skip
+    key = eval_key(study.eval_seed, n)
+    snaps = list(result.snapshots)
+    if not snaps or snaps[-1][0] != result.chunks_done:
+        snaps.append((result.chunks_done, result.env_steps, result.run_s, result.params))
+    curve = []
+    for chunks, env_steps, trained_s, params in snaps:
+        results = evaluate_seeds(env, factory, params, maps, study.map_family.params, key,
+                                 budgets=("T100",), method="ddqn", seeds=seeds,
+                                 map_set_sha256=sha)  # fmt: skip
+        per_map = [np.asarray(r.per_map["T100"].coverage, np.float64) for r in results]
+        curve.append({
+            "chunks": int(chunks), "env_steps": int(env_steps),
+            "train_seconds": round(float(trained_s), 2),
+            "coverage_T100_per_seed": [float(v.mean()) for v in per_map],
+            "coverage_T100": float(np.mean([v.mean() for v in per_map])),
+        })  # fmt: skip
+        curve[-1]["_per_map"] = per_map
+        console.print(f"  {env_steps:>10,} env steps ({trained_s:6.1f} s): "
+                      f"{curve[-1]['coverage_T100']:.1f}%")  # fmt: skip
+    flops = row_flops(study, "ddqn", n)
+    return {
+        "variant": name,
+        "num_agents": n,
+        "seeds": list(seeds),
+        "config": config.to_dict(),
+        "compile_seconds": round(result.compile_s, 2),
+        "train_seconds": round(result.run_s, 2),
+        "env_steps_per_seed": int(result.env_steps),
+        "flops_per_env_step": flops["flops_per_env_step"],
+        "flops_per_update": flops["flops_per_update"],
+        "first_layer": flops["first_layer"],
+        **piece_seconds(study, n),
+        "curve": curve,
+    }
+
+
+def pair_with_incumbent(rows: list[dict]) -> None:
+    """Adds ``minus_incumbent_T100`` (last snapshots, per seed the mean over maps of the
+    difference, Student-t 95% over seeds) to every non-incumbent row; drops the per-map arrays."""
+    incumbent = {r["num_agents"]: r for r in rows if r["variant"] == next(iter(VARIANTS))}
+    for r in rows:
+        base = incumbent.get(r["num_agents"])
+        if base is not None and r is not base:
+            diffs = [
+                float((a - b).mean())
+                for a, b in zip(r["curve"][-1]["_per_map"], base["curve"][-1]["_per_map"],
+                                strict=True)
+            ]  # fmt: skip
+            mean, low, high = student_t_ci(diffs)
+            r["minus_incumbent_T100"] = {"mean": mean, "ci95": [low, high], "per_seed": diffs}
+    for r in rows:
+        for c in r["curve"]:
+            c.pop("_per_map", None)
+
+
+def plot(rows: list[dict], path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    agents = sorted({r["num_agents"] for r in rows})
+    fig, axes = plt.subplots(1, len(agents), figsize=(5 * len(agents), 4), squeeze=False)
+    for ax, n in zip(axes[0], agents, strict=True):
+        for r in (r for r in rows if r["num_agents"] == n):
+            ax.plot([c["train_seconds"] for c in r["curve"]],
+                    [c["coverage_T100"] for c in r["curve"]], marker="o", label=r["variant"])  # fmt: skip
+        ax.set_title(f"ddqn (paper state), n = {n}")
+        ax.set_xlabel(f"training seconds ({len(rows[0]['seeds'])} seeds vmapped, 2-core CPU)")
+        ax.set_ylabel("validation coverage@T100 (%, mean over seeds)")
+        ax.grid(alpha=0.3)
+        ax.legend()
+    fig.tight_layout()
+    with atomic_path(path, ".png") as tmp:
+        fig.savefig(tmp, dpi=110)
+
+
+def print_rows(run: BenchRun, rows: list[dict]) -> None:
+    table = []
+    for r in rows:
+        d = r.get("minus_incumbent_T100")
+        table.append([
+            r["num_agents"], r["variant"], "x".join(map(str, r["first_layer"])),
+            f"{r['flops_per_update'] / 1e6:.0f}", f"{r['flops_per_env_step'] / 1e3:.0f}",
+            f"{r['seconds_per_update'] * 1e3:.2f}", f"{r['seconds_per_env_step'] * 1e3:.2f}",
+            f"{r['train_seconds']:.0f}", f"{r['curve'][-1]['coverage_T100']:.1f}%",
+            "" if d is None else "{:+.2f} [{:+.2f}, {:+.2f}]".format(d["mean"], *d["ci95"]),
+        ])  # fmt: skip
+    print_table(
+        run.console,
+        "paper-state encoders: validation coverage@T100 after the study's budget, paired to dense",
+        ["n", "encoder", "first layer", "MFLOP/update", "kFLOP/env step", "ms/update",
+         "ms/env step (B)", "train s", "T100", "- dense (t95 over seeds)"],
+        table,
+        numeric=["MFLOP/update", "kFLOP/env step", "ms/update", "ms/env step (B)", "train s"],
+    )  # fmt: skip
+
+
+def main(argv=None) -> int:
+    parser = bench_parser(
+        __doc__, "paper_encoders", quick="n = 1, 1 seed, 100k env steps, 30 maps",
+        out=RESULTS_DIR / "paper_encoders", out_help="output folder (results.json, curve.png)",
+    )  # fmt: skip
+    parser.add_argument("--agents", type=at_least(1), nargs="+", default=None)
+    parser.add_argument("--seeds", type=int, nargs="+", default=None)
+    parser.add_argument("--maps", type=at_least(2), default=None, help="validation maps")
+    parser.add_argument("--snapshots", type=at_least(2), default=None, help="copies per run")
+    parser.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=None)
+    parser.add_argument("--train-env-steps", type=at_least(1), default=None,
+                        help="env steps per seed at n = 1 (default: the full study's)")  # fmt: skip
+    args = parser.parse_args(argv)
+    agents = args.agents or ([1] if args.quick else [1, 3, 5])
+    seeds = args.seeds or ([0] if args.quick else [0, 1, 2])
+    num_maps = args.maps or (30 if args.quick else 200)
+    names = args.variants or list(VARIANTS)
+    steps = args.train_env_steps or (100_000 if args.quick else None)
+    run = BenchRun("paper_encoders", args.quick)
+    maps, _, sha = ReproduceConfig().map_family.maps("validation", num_maps)
+    run.console.print(f"validation set: {num_maps} maps, sha256 {sha}")
+    rows = [
+        run_variant(name, _study(VARIANTS[name], steps, args.quick), n, seeds,
+                    args.snapshots or (3 if args.quick else 6), maps, sha, run.console)  # fmt: skip
+        for n in agents
+        for name in names
+    ]
+    pair_with_incumbent(rows)
+    args.out.mkdir(parents=True, exist_ok=True)
+    fields = {
+        "question": "which encoder of the paper's grid state buys the most validation coverage "
+        "per second of training on this CPU (Table 1's ddqn row, the study's budget)",
+        "command": "python -m bench.paper_encoders" + (" --quick" if args.quick else ""),
+        "map_stream": "validation",
+        "map_set_sha256": sha,
+        "num_maps": num_maps,
+        "variants": {k: {f: list(v) if isinstance(v, tuple) else v for f, v in d.items()}
+                     for k, d in VARIANTS.items() if k in names},  # fmt: skip
+        "interval": "minus_incumbent_T100: last snapshots, per seed the mean over maps of "
+        "variant - dense, Student-t 95% over seeds (df = S - 1)",
+        "rows": rows,
+    }
+    run.finish(args.out / "results.json", fields, packages=["flax", "optax"])
+    plot(rows, args.out / "curve.png")
+    print_rows(run, rows)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
