@@ -46,7 +46,9 @@ def _study(fields: dict[str, Any], train_env_steps: int | None, quick: bool) -> 
     study = ReproduceConfig()
     dqn = dataclasses.replace(study.dqn, **fields)
     if quick:
-        dqn = dataclasses.replace(dqn, learning_starts=2_000, buffer_size=20_000, chunk_iterations=50)
+        dqn = dataclasses.replace(
+            dqn, learning_starts=2_000, buffer_size=20_000, chunk_iterations=50
+        )
     study = dataclasses.replace(study, dqn=dqn)
     if train_env_steps is not None:
         study = dataclasses.replace(study, train_env_steps=train_env_steps)
@@ -199,8 +201,16 @@ def main(argv=None) -> int:
     maps, _, sha = ReproduceConfig().map_family.maps("validation", num_maps)
     run.console.print(f"validation set: {num_maps} maps, sha256 {sha}")
     rows = [
-        run_variant(name, _study(VARIANTS[name], steps, args.quick), n, seeds,
-                    args.snapshots or (3 if args.quick else 6), maps, sha, run.console)  # fmt: skip
+        run_variant(
+            name,
+            _study(VARIANTS[name], steps, args.quick),
+            n,
+            seeds,
+            args.snapshots or (3 if args.quick else 6),
+            maps,
+            sha,
+            run.console,
+        )  # fmt: skip
         for n in agents
         for name in names
     ]
@@ -213,8 +223,11 @@ def main(argv=None) -> int:
         "map_stream": "validation",
         "map_set_sha256": sha,
         "num_maps": num_maps,
-        "variants": {k: {f: list(v) if isinstance(v, tuple) else v for f, v in d.items()}
-                     for k, d in VARIANTS.items() if k in names},  # fmt: skip
+        "variants": {
+            k: {f: list(v) if isinstance(v, tuple) else v for f, v in d.items()}
+            for k, d in VARIANTS.items()
+            if k in names
+        },  # fmt: skip
         "interval": "minus_incumbent_T100: last snapshots, per seed the mean over maps of "
         "variant - dense, Student-t 95% over seeds (df = S - 1)",
         "rows": rows,

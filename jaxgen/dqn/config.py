@@ -9,7 +9,6 @@ from typing import Any
 from jaxgen._checks import check_int
 from jaxgen.env import canonical_observation, constants, observation_parts
 
-
 # How the paper's state reaches the Q-network's MLP (``jaxgen.dqn.network``).
 ENCODERS = ("dense", "multiscale")
 
@@ -213,7 +212,9 @@ class DQNConfig:
         if self.encoder not in ENCODERS:
             raise ValueError(f"encoder must be one of {ENCODERS}, got {self.encoder!r}")
         if self.scale_size % 2 == 0:
-            raise ValueError(f"scale_size must be odd (the agent is the centre), got {self.scale_size}")
+            raise ValueError(
+                f"scale_size must be odd (the agent is the centre), got {self.scale_size}"
+            )
         if self.encoder == "multiscale" and not self.centre_grid:
             raise ValueError("encoder='multiscale' is agent-centred: it needs centre_grid=True")
         if any(int(c) < 1 for c in self.conv_channels):

@@ -676,6 +676,12 @@ def _summary_over_seeds(
         return float(low), float(high)
 
     ci = {m: over_seeds(table[:, i], i) for i, m in enumerate(CI_METRICS)}
+    kind = interval
+    coverage = table[:, fields.index("coverage_mean")]
+    low, high = ci["coverage"]
+    if interval == "student_t" and (low < 0.0 or high > 100.0):  # the protocol: the seeds' range
+        ci["coverage"] = (float(coverage.min()), float(coverage.max()))
+        kind = "seed_range"
     means = dict(zip(fields, table.mean(axis=0).tolist(), strict=True))
     ratio = np.array([s.makespan_over_lb for s in summaries], np.float64)
     ratio = ratio[np.isfinite(ratio)]
@@ -689,6 +695,7 @@ def _summary_over_seeds(
         coverage_ci=ci["coverage"],
         makespan_over_lb=float(ratio.mean()) if ratio.size else float("nan"),
         ci=ci,
+        coverage_ci_kind=kind,
     )
 
 

@@ -341,6 +341,10 @@ class BudgetSummary:
       makespan_over_lb: mean over the maps reaching 100% (NaN if none).
       ci: bootstrap CI (low, high) of every mean in ``CI_METRICS`` (and of makespan_over_lb when
         defined), keyed by metric name.
+      coverage_ci_kind: what ``coverage_ci`` is: ``"bootstrap"`` (over maps, or over seeds),
+        ``"student_t"`` (over seeds) or ``"seed_range"`` (the seeds' lowest and highest
+        coverage: the protocol's stand-in for a Student-t interval that would reach past 0 or
+        100%; 2 seeds give +-12.7 sd).
     """
 
     budget: str
@@ -356,6 +360,7 @@ class BudgetSummary:
     collisions: float
     makespan_over_lb: float
     ci: dict[str, tuple[float, float]]
+    coverage_ci_kind: str = "bootstrap"
 
 
 def summarize(

@@ -154,9 +154,13 @@ SCHEMA_DOC = {
     "coverage_ci": "[low, high] 95% interval in %: Student t over seeds (df = S - 1) for the "
     "learned methods (ga and the Q-learning rows), bootstrap over maps otherwise",
     "ci_over": "'seeds' or 'maps'",
-    "ci_method": "'student_t' (over seeds) or 'bootstrap' (over maps)",
+    "ci_method": "'student_t' (over seeds), 'seed_range' (over seeds: the lowest and highest "
+    "seed, where a Student-t interval would reach past 0 or 100%) or 'bootstrap' (over maps)",
     "observation": "what the Q-network reads (grid = the paper's knowledge map, window, hints,"
     " or a sum); null for rows without a Q-network",
+    "encoder": "how the network encodes the grid state (meta.encoder_doc); null without one",
+    "train_env_steps_per_seed": "env steps each seed of a Q-learning row trained for; null for "
+    "the other rows",
     "steps_to_90, steps_to_100": "mean steps to 90% / 100% coverage, censored at the budget",
     "reached_90, reached_100": "share of maps reaching 90% / 100% within the budget",
     "overlap": "agent-steps ending on an already covered cell / (n T)",
@@ -191,6 +195,15 @@ OBSERVATION_DOC = {
     "split": "4 features: the same towards greedy_split's target (the nearest cell not known "
     "covered in the agent's own part of the start-position split, else anywhere); "
     "Observation.split",
+}
+
+
+ENCODER_DOC = {
+    "dense": "the knowledge map re-centred on the agent ((2H - 1) x (2W - 1) x 7, cells off the "
+    "grid as obstacles), flattened into the MLP (2527 inputs on 10 x 10)",
+    "multiscale": "the agent-centred knowledge map at 2 scales of 7 x 7 cells (scale 1 pools 3 x 3"
+    " cells): the shares of unknown, covered, obstacle or off-grid, other agent and waypoint "
+    "cells per block, 490 inputs on any grid size (jaxgen.dqn.network.multiscale_maps)",
 }
 
 
@@ -378,6 +391,14 @@ class ReproduceConfig:
             return self.observation
         return self.variant_observation if spec == "variant" else spec
 
+    def encoder_of(self, method: str) -> str | None:
+        """How ``method``'s Q-network encodes the paper's ``grid`` state (None for rows whose
+        network does not read it, or that have none)."""
+        observation = self.observation_of(method)
+        if observation is None or "grid" not in observation.split("+"):
+            return None
+        return self.dqn_config(self.num_agents[0], method).encoder
+
     def variant_fields(self, observation: str | None = None) -> dict[str, Any]:
         """Our rows' ``DQNConfig`` fields, ``observation`` and ``variant_dqn``, for a run that
         may name another observation: with one other than ``variant_observation`` the planner
@@ -517,8 +538,20 @@ class ReproduceResult:
         for row in rows:
             learned = row["method"] in LEARNED
             row["ci_over"] = "seeds" if learned else "maps"
-            row["ci_method"] = "student_t" if learned else "bootstrap"
+            row["ci_method"] = (
+                self.result(row["method"], row["num_agents"])
+                .summary[row["budget"]]
+                .coverage_ci_kind
+                if learned
+                else "bootstrap"
+            )
             row["observation"] = self.config.observation_of(row["method"])
+            row["encoder"] = self.config.encoder_of(row["method"])
+            row["train_env_steps_per_seed"] = (
+                self.config.dqn_config(row["num_agents"], row["method"]).env_steps
+                if row["method"] in Q_METHODS
+                else None
+            )
         return rows
 
     def comparisons(self) -> list[PairedComparison]:
@@ -834,6 +867,8 @@ def _meta(config: ReproduceConfig, run: _Run, sha256: str, map_meta: dict, resum
         **git_provenance(),
         "observations": {m: config.observation_of(m) for m in config.q_methods},
         "observation_doc": OBSERVATION_DOC,
+        "encoders": {m: config.encoder_of(m) for m in config.q_methods},
+        "encoder_doc": ENCODER_DOC,
         "num_maps": config.num_maps,
         "knowledge": config.knowledge,
         "waypoint_protocol": WAYPOINT_PROTOCOL,
