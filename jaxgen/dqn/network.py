@@ -211,13 +211,18 @@ def multiscale_maps(knowledge_map: jax.Array, size: int = 7, scales: int = 2) ->
         raise ValueError(f"multiscale needs an odd size >= 1 and scales >= 1, got {size}, {scales}")
     frame = size * SCALE_FACTOR ** (scales - 1)
     codes = centred_codes(knowledge_map, frame)  # (frame, frame)
-    planes = code_floats(codes, knowledge_map.shape[-1])[..., list(MULTISCALE_PLANES)]
+    bits = code_bits_of(codes, MULTISCALE_PLANES)  # uint8 (frame, frame, 5)
     levels = []
-    for level in range(scales):  # a static loop over the few scales, each a crop and a mean
+    for level in range(scales):  # a static loop over the few scales, each a crop and a pool
         block = SCALE_FACTOR**level
         start = (frame - size * block) // 2
-        crop = planes[start : start + size * block, start : start + size * block]
-        levels.append(crop.reshape(size, block, size, block, -1).mean(axis=(1, 3)))
+        crop = bits[start : start + size * block, start : start + size * block]
+        # Counts summed one axis at a time in integers: on this CPU a 2-axis float mean of the
+        # reshaped crop took ~5x longer than the whole dense encoder's centring.
+        count = jnp.uint8 if block * block < 256 else jnp.int32
+        rows = crop.reshape(size, block, size * block, -1).sum(axis=1, dtype=count)
+        cells = rows.reshape(size, size, block, -1).sum(axis=2, dtype=count)
+        levels.append(cells.astype(jnp.float32) * (1.0 / (block * block)))
     return jnp.stack(levels)
 
 
@@ -238,6 +243,14 @@ def code_bits(codes: jax.Array, channels: int) -> jax.Array:
     """uint8[..., channels]: bit c of each uint8 code (0 or 1), the channels that
     ``centred_codes`` packed, unpacked (``centre_on_agent`` and ``code_floats`` read them)."""
     shifts = jnp.arange(channels, dtype=jnp.uint8).reshape((1,) * codes.ndim + (channels,))
+    return (codes[..., None] >> shifts) & jnp.uint8(1)
+
+
+def code_bits_of(codes: jax.Array, channels: Sequence[int]) -> jax.Array:
+    """uint8[..., len(channels)]: bits ``channels`` of each uint8 code (0 or 1), by shifts (a
+    channel list taken from all the bits would be a gather, which XLA's CPU backend emits
+    element by element)."""
+    shifts = jnp.asarray(channels, jnp.uint8).reshape((1,) * codes.ndim + (len(channels),))
     return (codes[..., None] >> shifts) & jnp.uint8(1)
 
 
