@@ -78,9 +78,10 @@ def test_multiscale_network_runs_on_grid_sizes_it_was_not_built_on():
     q_a, q_b = net.apply(params, obs_a), net.apply(params, obs_b)  # the same parameters
     assert q_a.shape == q_b.shape == (2, constants.NUM_ACTIONS)
     assert np.isfinite(np.asarray(q_b)).all()
-    with pytest.raises(Exception):  # the dense encoder's input width depends on the grid
-        dense = q_network(DQNConfig(observation="grid", hidden=(16,)))
-        dense.apply(dense.init(jax.random.key(2), obs_a), obs_b)
+    dense = q_network(DQNConfig(observation="grid", hidden=(16,)))  # its width is the grid's
+    widths = [dense.init(jax.random.key(2), o)["params"]["Dense_0"]["kernel"].shape[0]
+              for o in (obs_a, obs_b)]  # fmt: skip
+    assert widths == [19 * 19 * 7, 13 * 25 * 7]
 
 
 @pytest.mark.parametrize(
