@@ -21,6 +21,8 @@ never reads the held-out set). For each variant it reports:
 from __future__ import annotations
 
 import dataclasses
+import json
+from pathlib import Path
 from typing import Any
 
 import jax
@@ -30,7 +32,7 @@ from bench._common import RESULTS_DIR, BenchRun, at_least, bench_parser, print_t
 from bench.study_floor import row_flops
 from jaxgen._io import atomic_path
 from jaxgen.dqn import make_train, run_training
-from jaxgen.evaluate import evaluate_seeds, student_t_ci
+from jaxgen.evaluate import evaluate_seeds, paired_difference, student_t_ci
 from jaxgen.experiments import ReproduceConfig, controllers, eval_key, methods
 
 # name -> DQNConfig fields on top of the study's (the incumbent first: the others pair with it).
@@ -39,6 +41,7 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "dense_narrow": {"hidden": (64, 64)},  # a narrower first layer
     "multiscale": {"encoder": "multiscale"},  # 2 x 7 x 7 x 5 = 490 -> 128 -> 64
     "multiscale_x2": {"encoder": "multiscale", "train_every": 1},  # twice the updates per step
+    "multiscale_x4": {"encoder": "multiscale", "train_every": 1, "updates_per_train": 2},
 }
 
 
@@ -85,7 +88,7 @@ def run_variant(name, study, n, seeds, snapshots, maps, sha, console) -> dict[st
     snaps = list(result.snapshots)
     if not snaps or snaps[-1][0] != result.chunks_done:
         snaps.append((result.chunks_done, result.env_steps, result.run_s, result.params))
-    curve = []
+    curve, previous = [], None
     for chunks, env_steps, trained_s, params in snaps:
         results = evaluate_seeds(env, factory, params, maps, study.map_family.params, key,
                                  budgets=("T100",), method="ddqn", seeds=seeds,
@@ -97,10 +100,13 @@ def run_variant(name, study, n, seeds, snapshots, maps, sha, console) -> dict[st
             "coverage_T100_per_seed": [float(v.mean()) for v in per_map],
             "coverage_T100": float(np.mean([v.mean() for v in per_map])),
         })  # fmt: skip
-        curve[-1]["_per_map"] = per_map
+        if previous is not None:
+            curve[-1]["minus_previous_T100"] = _paired(per_map, previous, key)
+        previous = per_map
         console.print(f"  {env_steps:>10,} env steps ({trained_s:6.1f} s): "
                       f"{curve[-1]['coverage_T100']:.1f}%")  # fmt: skip
     flops = row_flops(study, "ddqn", n)
+    curve[-1]["coverage_T100_per_map"] = [v.tolist() for v in previous]  # for later pairings
     return {
         "variant": name,
         "num_agents": n,
@@ -117,23 +123,27 @@ def run_variant(name, study, n, seeds, snapshots, maps, sha, console) -> dict[st
     }
 
 
+def _paired(a: list[np.ndarray], b: list[np.ndarray], key: jax.Array) -> dict[str, Any]:
+    """a - b for per-seed per-map coverages of the same seeds on the same maps: per seed the
+    mean over maps, a Student-t 95% interval over seeds, and a 95% bootstrap over all
+    seed-map pairs (``jaxgen.evaluate.paired_difference``)."""
+    per_seed = [float((x - y).mean()) for x, y in zip(a, b, strict=True)]
+    mean, low, high = student_t_ci(per_seed)
+    boot = paired_difference(np.concatenate(a), np.concatenate(b), key)
+    return {"mean": mean, "ci95_t_over_seeds": [low, high], "per_seed": per_seed,
+            "ci95_bootstrap_over_pairs": list(boot.ci)}  # fmt: skip
+
+
 def pair_with_incumbent(rows: list[dict]) -> None:
-    """Adds ``minus_incumbent_T100`` (last snapshots, per seed the mean over maps of the
-    difference, Student-t 95% over seeds) to every non-incumbent row; drops the per-map arrays."""
+    """Adds ``minus_incumbent_T100`` (the last snapshots, ``_paired``) to every row that has an
+    incumbent (``dense``) row at its n."""
     incumbent = {r["num_agents"]: r for r in rows if r["variant"] == next(iter(VARIANTS))}
     for r in rows:
         base = incumbent.get(r["num_agents"])
         if base is not None and r is not base:
-            diffs = [
-                float((a - b).mean())
-                for a, b in zip(r["curve"][-1]["_per_map"], base["curve"][-1]["_per_map"],
-                                strict=True)
-            ]  # fmt: skip
-            mean, low, high = student_t_ci(diffs)
-            r["minus_incumbent_T100"] = {"mean": mean, "ci95": [low, high], "per_seed": diffs}
-    for r in rows:
-        for c in r["curve"]:
-            c.pop("_per_map", None)
+            a, b = (np.asarray(x["curve"][-1]["coverage_T100_per_map"]) for x in (r, base))
+            key = eval_key(0, r["num_agents"])
+            r["minus_incumbent_T100"] = _paired(list(a), list(b), key)
 
 
 def plot(rows: list[dict], path) -> None:
@@ -162,18 +172,23 @@ def print_rows(run: BenchRun, rows: list[dict]) -> None:
     table = []
     for r in rows:
         d = r.get("minus_incumbent_T100")
+        last = r["curve"][-1].get("minus_previous_T100")
         table.append([
             r["num_agents"], r["variant"], "x".join(map(str, r["first_layer"])),
             f"{r['flops_per_update'] / 1e6:.0f}", f"{r['flops_per_env_step'] / 1e3:.0f}",
             f"{r['seconds_per_update'] * 1e3:.2f}", f"{r['seconds_per_env_step'] * 1e3:.2f}",
             f"{r['train_seconds']:.0f}", f"{r['curve'][-1]['coverage_T100']:.1f}%",
-            "" if d is None else "{:+.2f} [{:+.2f}, {:+.2f}]".format(d["mean"], *d["ci95"]),
+            "" if last is None else "{:+.2f} [{:+.2f}, {:+.2f}]".format(
+                last["mean"], *last["ci95_bootstrap_over_pairs"]),
+            "" if d is None else "{:+.2f} [{:+.2f}, {:+.2f}]".format(
+                d["mean"], *d["ci95_t_over_seeds"]),
         ])  # fmt: skip
     print_table(
         run.console,
         "paper-state encoders: validation coverage@T100 after the study's budget, paired to dense",
         ["n", "encoder", "first layer", "MFLOP/update", "kFLOP/env step", "ms/update",
-         "ms/env step (B)", "train s", "T100", "- dense (t95 over seeds)"],
+         "ms/env step (B)", "train s", "T100", "last - previous (boot95)",
+         "- dense (t95 over seeds)"],
         table,
         numeric=["MFLOP/update", "kFLOP/env step", "ms/update", "ms/env step (B)", "train s"],
     )  # fmt: skip
@@ -189,6 +204,9 @@ def main(argv=None) -> int:
     parser.add_argument("--maps", type=at_least(2), default=None, help="validation maps")
     parser.add_argument("--snapshots", type=at_least(2), default=None, help="copies per run")
     parser.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=None)
+    parser.add_argument("--merge", type=Path, default=None,
+                        help="an earlier results.json of this bench (same maps and seeds): its rows"
+                        " join this run's (e.g. the incumbent, for pairing)")  # fmt: skip
     parser.add_argument("--train-env-steps", type=at_least(1), default=None,
                         help="env steps per seed at n = 1 (default: the full study's)")  # fmt: skip
     args = parser.parse_args(argv)
@@ -214,6 +232,16 @@ def main(argv=None) -> int:
         for n in agents
         for name in names
     ]
+    if args.merge is not None:
+        earlier = json.loads(args.merge.read_text())
+        if earlier["map_set_sha256"] != sha or any(
+            r["seeds"] != list(seeds) for r in earlier["rows"]
+        ):
+            parser.error(f"--merge {args.merge}: other maps or seeds than this run's")
+        done = {(r["variant"], r["num_agents"]) for r in rows}
+        rows = [r for r in earlier["rows"] if (r["variant"], r["num_agents"]) not in done] + rows
+        rows.sort(key=lambda r: (r["num_agents"], list(VARIANTS).index(r["variant"])))
+        names = [v for v in VARIANTS if any(r["variant"] == v for r in rows)]
     pair_with_incumbent(rows)
     args.out.mkdir(parents=True, exist_ok=True)
     fields = {
@@ -228,8 +256,9 @@ def main(argv=None) -> int:
             for k, d in VARIANTS.items()
             if k in names
         },  # fmt: skip
-        "interval": "minus_incumbent_T100: last snapshots, per seed the mean over maps of "
-        "variant - dense, Student-t 95% over seeds (df = S - 1)",
+        "interval": "minus_incumbent_T100 (last snapshots, variant - dense) and each snapshot's "
+        "minus_previous_T100: per seed the mean over maps of the difference, Student-t 95% over"
+        " seeds (df = S - 1), and a 95% bootstrap over all seed-map pairs",
         "rows": rows,
     }
     run.finish(args.out / "results.json", fields, packages=["flax", "optax"])
