@@ -22,13 +22,21 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import time
 from pathlib import Path
 from typing import Any
 
 import jax
 import numpy as np
 
-from bench._common import RESULTS_DIR, BenchRun, at_least, bench_parser, print_table, time_steps
+from bench._common import (
+    RESULTS_DIR,
+    BenchRun,
+    at_least,
+    bench_parser,
+    print_table,
+    write_json_atomic,
+)
 from bench.study_floor import row_flops
 from jaxgen._io import atomic_path
 from jaxgen.dqn import make_train, run_training
@@ -52,26 +60,50 @@ def _study(fields: dict[str, Any], train_env_steps: int | None, quick: bool) -> 
         dqn = dataclasses.replace(
             dqn, learning_starts=2_000, buffer_size=20_000, chunk_iterations=50
         )
-    study = dataclasses.replace(study, dqn=dqn)
+    study = dataclasses.replace(study, dqn=dqn, paper_dqn=())  # the variant's fields only
     if train_env_steps is not None:
         study = dataclasses.replace(study, train_env_steps=train_env_steps)
     return study
 
 
-def piece_seconds(study: ReproduceConfig, n: int) -> dict[str, float]:
-    """Measured seconds of one env step (all B envs) and one update, one seed, jitted loops."""
+def piece_seconds(study: ReproduceConfig, n: int, iterations: int = 50) -> dict[str, float]:
+    """Measured seconds of one env step (all B envs, acting included) and one update, one seed:
+    the row's training chunk timed as it is and with twice the updates per iteration (the
+    difference is the updates'; the rest is the env steps'), the best of 3 calls each.
+    (Timing the pieces in a loop of their own measured the loop's copies of the replay buffer.)
+    """
     env, _, _ = controllers(study.height, study.width, n, study.knowledge)
-    trainer = make_train(env, study.dqn_config(n, "ddqn"), study.map_family.params)
-    runner = jax.jit(trainer.init)(jax.random.key(0))
-    out = {}
-    for name, piece in (("env_step", trainer.env_step), ("update", trainer.update)):
+    row = dataclasses.replace(study.dqn_config(n, "ddqn"), chunk_iterations=iterations)
+    times = []
+    for config in (row, dataclasses.replace(row, updates_per_train=2 * row.updates_per_train)):
+        trainer = make_train(env, config, study.map_family.params)
+        chunk = jax.jit(trainer.chunk, donate_argnums=0)
+        runner, _ = chunk(jax.jit(trainer.init)(jax.random.key(0)))
+        best = float("inf")
+        for _ in range(3):
+            start = time.perf_counter()
+            runner, _ = chunk(runner)
+            jax.block_until_ready(runner)
+            best = min(best, time.perf_counter() - start)
+        times.append(best)
+    per_update = (times[1] - times[0]) / (iterations * row.updates_per_train)
+    per_env_step = (times[0] - per_update * iterations * row.updates_per_train) / (
+        iterations * row.train_every
+    )
+    return {"seconds_per_env_step": per_env_step, "seconds_per_update": per_update}
 
-        def loop(carry, steps, piece=piece):
-            return jax.lax.fori_loop(0, steps, lambda _, c: piece(c, None)[0], carry)
 
-        timing, _ = time_steps(jax.jit(loop), runner, repeats=5, min_time=0.5)
-        out[f"seconds_per_{name}"] = timing.median_s / timing.steps_per_call
-    return out
+def remeasure(path: Path, console) -> None:
+    """Re-times every row of a results file of this bench (``piece_seconds``), in place."""
+    doc = json.loads(path.read_text())
+    for r in doc["rows"]:
+        study = _study(VARIANTS[r["variant"]], None, False)
+        r.update(piece_seconds(study, r["num_agents"]))
+        console.print(f"{r['variant']} n = {r['num_agents']}: "
+                      f"{r['seconds_per_update'] * 1e3:.2f} ms/update, "
+                      f"{r['seconds_per_env_step'] * 1e3:.2f} ms/env step")  # fmt: skip
+    doc["piece_timing"] = piece_seconds.__doc__.split("(")[0].strip()
+    write_json_atomic(path, doc)
 
 
 def run_variant(name, study, n, seeds, snapshots, maps, sha, console) -> dict[str, Any]:
@@ -209,7 +241,12 @@ def main(argv=None) -> int:
                         " join this run's (e.g. the incumbent, for pairing)")  # fmt: skip
     parser.add_argument("--train-env-steps", type=at_least(1), default=None,
                         help="env steps per seed at n = 1 (default: the full study's)")  # fmt: skip
+    parser.add_argument("--remeasure", type=Path, default=None,
+                        help="only re-time the pieces of every row of this results.json")  # fmt: skip
     args = parser.parse_args(argv)
+    if args.remeasure is not None:
+        remeasure(args.remeasure, BenchRun("paper_encoders", args.quick).console)
+        return 0
     agents = args.agents or ([1] if args.quick else [1, 3, 5])
     seeds = args.seeds or ([0] if args.quick else [0, 1, 2])
     num_maps = args.maps or (30 if args.quick else 200)

@@ -215,6 +215,8 @@ def test_only_some_rows_gives_the_full_run_s_numbers_for_them(reproduced, tmp_pa
         (["reproduce", "--variant-dqn", "planner_bias"], "--variant-dqn takes FIELD=VALUE"),
         (["reproduce", "--variant-dqn", "bias=1"], "'bias' is not a DQNConfig field"),
         (["reproduce", "--variant-dqn", "train_every=0"], "train_every"),
+        (["reproduce", "--paper-dqn", "encoder=conv"], "encoder must be one of"),
+        (["reproduce", "--paper-dqn", "encoder"], "--paper-dqn takes FIELD=VALUE"),
         (["reproduce", "--only", "pixels"], "only must name rows among"),
         (["train", "--observation", "grid+grid"], "observation"),
         (["train", "--planner-bias", "-1"], "planner_bias must be a finite number >= 0"),

@@ -169,6 +169,22 @@ def test_reproduce_config_scales_training_with_agents():
     )
 
 
+def test_paper_dqn_sets_the_paper_rows_only():
+    config = ReproduceConfig(paper_dqn={"encoder": "dense", "train_every": 2, "lr": 3e-4})
+    assert config.paper_dqn == (("encoder", "dense"), ("lr", 3e-4), ("train_every", 2))
+    assert config.to_dict()["paper_dqn"] == {"encoder": "dense", "lr": 3e-4, "train_every": 2}
+    for method in ("ddqn", "ga_ddqn"):
+        paper = config.dqn_config(2, method)
+        assert (paper.encoder, paper.lr, paper.train_every) == ("dense", 3e-4, 2)
+        assert config.encoder_of(method) == "dense"
+    ours = config.dqn_config(2, "ga_ddqn+")
+    assert (ours.lr, ours.train_every) == (config.dqn.lr, config.dqn.train_every)
+    assert config.encoder_of("ga_ddqn+") is None  # hints+split: no grid to encode
+    assert ReproduceConfig().encoder_of("ddqn") == "multiscale"
+    with pytest.raises(ValueError, match="paper_dqn: 'observation' is not a DQNConfig field"):
+        ReproduceConfig(paper_dqn={"observation": "hints"})
+
+
 def test_variant_dqn_sets_our_rows_only_and_only_picks_rows():
     config = ReproduceConfig(variant_dqn={"planner_bias": 1, "train_every": 1},
                              variant_observation="hints+target")  # fmt: skip
@@ -177,9 +193,9 @@ def test_variant_dqn_sets_our_rows_only_and_only_picks_rows():
     for method in ("ga_ddqn+", "ddqn+"):
         ours = config.dqn_config(3, method)
         assert (ours.planner_bias, ours.train_every, ours.observation) == (1.0, 1, "hints+target")
-    for method in ("ddqn", "ga_ddqn"):  # the paper's rows keep the study's DQNConfig
+    for method in ("ddqn", "ga_ddqn"):  # the paper's rows: the study's DQNConfig + paper_dqn
         paper = config.dqn_config(3, method)
-        assert (paper.planner_bias, paper.train_every) == (0.0, config.dqn.train_every)
+        assert (paper.planner_bias, paper.train_every, paper.encoder) == (0.0, 1, "multiscale")
         assert paper == ReproduceConfig().dqn_config(3, method)
     # Same env-step budget per seed (whole chunks of the row's own chunk size).
     ours, paper = config.dqn_config(3, "ga_ddqn+"), config.dqn_config(3, "ga_ddqn")

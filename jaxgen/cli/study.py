@@ -106,6 +106,15 @@ def add_commands(commands: Any) -> None:
         " none)",
     )
     rep.add_argument(
+        "--paper-dqn",
+        nargs="+",
+        default=None,
+        metavar="FIELD=VALUE",
+        help="DQNConfig fields that the paper-state rows (ddqn, ga_ddqn) set on top of the"
+        " study's (default: encoder=multiscale train_every=1, chosen on validation maps;"
+        " 'encoder=dense train_every=2' is the earlier network; 'none' for none)",
+    )
+    rep.add_argument(
         "--only",
         nargs="+",
         default=None,
@@ -278,6 +287,7 @@ def _reproduce_config(args: argparse.Namespace) -> Any:
             stream=args.map_stream,
             variant_observation=args.variant_observation or base.variant_observation,
             variant_dqn=_variant_dqn(args.variant_dqn, default_variant),
+            paper_dqn=_variant_dqn(args.paper_dqn, base.paper_dqn, "--paper-dqn"),
             only=tuple(args.only) if args.only else None,
         )
     except ValueError as err:
@@ -285,8 +295,8 @@ def _reproduce_config(args: argparse.Namespace) -> Any:
     return config
 
 
-def _variant_dqn(items: list[str] | None, default: Any) -> Any:
-    """``--variant-dqn FIELD=VALUE ...`` -> {field: value} (``DQNConfig.parse_field``);
+def _variant_dqn(items: list[str] | None, default: Any, flag: str = "--variant-dqn") -> Any:
+    """``--variant-dqn FIELD=VALUE ...`` (or ``flag``) -> {field: value} (``DQNConfig.parse_field``);
     ``none`` -> {}; not given -> ``default``. Which fields a row may set is checked by
     ``ReproduceConfig``."""
     from jaxgen.dqn import DQNConfig
@@ -299,11 +309,11 @@ def _variant_dqn(items: list[str] | None, default: Any) -> Any:
     for item in items:
         key, sep, text = item.partition("=")
         if not sep or not key or not text:
-            raise ValueError(f"--variant-dqn takes FIELD=VALUE items, got {item!r}")
+            raise ValueError(f"{flag} takes FIELD=VALUE items, got {item!r}")
         try:
             out[key] = DQNConfig.parse_field(key, text)
         except ValueError as err:
-            raise ValueError(f"--variant-dqn: {err}") from None
+            raise ValueError(f"{flag}: {err}") from None
     return out
 
 

@@ -242,14 +242,14 @@ def code_floats(codes: jax.Array, channels: int) -> jax.Array:
 def code_bits(codes: jax.Array, channels: int) -> jax.Array:
     """uint8[..., channels]: bit c of each uint8 code (0 or 1), the channels that
     ``centred_codes`` packed, unpacked (``centre_on_agent`` and ``code_floats`` read them)."""
-    shifts = jnp.arange(channels, dtype=jnp.uint8).reshape((1,) * codes.ndim + (channels,))
-    return (codes[..., None] >> shifts) & jnp.uint8(1)
+    return code_bits_of(codes, range(channels))
 
 
 def code_bits_of(codes: jax.Array, channels: Sequence[int]) -> jax.Array:
     """uint8[..., len(channels)]: bits ``channels`` of each uint8 code (0 or 1), by shifts (a
     channel list taken from all the bits would be a gather, which XLA's CPU backend emits
     element by element)."""
+    channels = list(channels)
     shifts = jnp.asarray(channels, jnp.uint8).reshape((1,) * codes.ndim + (len(channels),))
     return (codes[..., None] >> shifts) & jnp.uint8(1)
 

@@ -207,6 +207,12 @@ ENCODER_DOC = {
 }
 
 
+# The paper rows' encoder and update rate, chosen on validation maps (bench/paper_encoders.py):
+# the multiscale egocentric maps (490 inputs instead of the centred map's 2527) with one
+# update per 256 env steps (train_every 1) instead of per 512.
+PAPER_DQN = (("encoder", "multiscale"), ("train_every", 1))
+
+
 def _ga_default() -> GAConfig:
     return GAConfig(population_size=16, generations=10, num_maps=4, rollout_steps=100)
 
@@ -284,6 +290,7 @@ class ReproduceConfig:
     observation: str = "grid"
     variant_observation: str = "hints+split"
     variant_dqn: Any = (("planner_bias", 1.0), ("unstick_prob", 1.0))
+    paper_dqn: Any = PAPER_DQN
     only: tuple[str, ...] | None = None
     ablations: bool = False
     stream: str = "heldout"
@@ -332,6 +339,7 @@ class ReproduceConfig:
         object.__setattr__(self, "seeds", tuple(int(s) for s in seeds))
         object.__setattr__(self, "budgets", tuple(self.budgets))
         object.__setattr__(self, "variant_dqn", _variant_pairs(self.variant_dqn))
+        object.__setattr__(self, "paper_dqn", _variant_pairs(self.paper_dqn, "paper_dqn"))
         if self.only is not None:
             every = self._all_methods
             only = tuple(self.only)
@@ -416,6 +424,8 @@ class ReproduceConfig:
         config = self.dqn
         if Q_METHODS[method].observation == "variant" and self.variant_dqn:
             config = dataclasses.replace(config, **dict(self.variant_dqn))
+        if Q_METHODS[method].observation == "paper" and self.paper_dqn:
+            config = dataclasses.replace(config, **dict(self.paper_dqn))
         config = config.with_env_steps(self.train_env_steps / num_agents**TRAIN_ENV_STEPS_EXPONENT)
         return dataclasses.replace(
             config, observation=self.observation_of(method), double=Q_METHODS[method].double
@@ -437,6 +447,7 @@ class ReproduceConfig:
         out["seeds"] = list(self.seeds)
         out["budgets"] = list(self.budgets)
         out["variant_dqn"] = dict(self.variant_dqn)
+        out["paper_dqn"] = dict(self.paper_dqn)
         out["only"] = None if self.only is None else list(self.only)
         return out
 
@@ -445,21 +456,20 @@ class ReproduceConfig:
 _ROW_FIELDS = ("total_env_steps", "observation", "double")
 
 
-def _variant_pairs(value: Any) -> tuple[tuple[str, Any], ...]:
-    """``variant_dqn`` as sorted (field, value) pairs (hashable, one order in results.json);
-    raises ValueError naming a field that is not a ``DQNConfig`` field or is set per row."""
+def _variant_pairs(value: Any, name: str = "variant_dqn") -> tuple[tuple[str, Any], ...]:
+    """``variant_dqn`` (or ``paper_dqn``, ``name``) as sorted (field, value) pairs (hashable, one
+    order in results.json); raises ValueError naming a field that is not a ``DQNConfig`` field
+    or is set per row."""
     items = value.items() if isinstance(value, dict) else value
     try:
         pairs = dict(items)
     except (TypeError, ValueError):
-        raise ValueError(
-            f"variant_dqn must be a mapping of DQNConfig fields, got {value!r}"
-        ) from None
+        raise ValueError(f"{name} must be a mapping of DQNConfig fields, got {value!r}") from None
     fields = {f.name for f in dataclasses.fields(DQNConfig)} - set(_ROW_FIELDS)
     bad = sorted(k for k in pairs if k not in fields)
     if bad:
         raise ValueError(
-            f"variant_dqn: {', '.join(map(repr, bad))} is not a DQNConfig field that a row may"
+            f"{name}: {', '.join(map(repr, bad))} is not a DQNConfig field that a row may"
             f" set (not {', '.join(_ROW_FIELDS)})"
         )
     defaults = {f.name: f.default for f in dataclasses.fields(DQNConfig)}
