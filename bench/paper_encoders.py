@@ -66,31 +66,28 @@ def _study(fields: dict[str, Any], train_env_steps: int | None, quick: bool) -> 
     return study
 
 
-def piece_seconds(study: ReproduceConfig, n: int, iterations: int = 50) -> dict[str, float]:
-    """Measured seconds of one env step (all B envs, acting included) and one update, one seed:
-    the row's training chunk timed as it is and with twice the updates per iteration (the
-    difference is the updates'; the rest is the env steps'), the best of 3 calls each.
-    (Timing the pieces in a loop of their own measured the loop's copies of the replay buffer.)
-    """
+def piece_seconds(study: ReproduceConfig, n: int, steps: int = 200) -> dict[str, float]:
+    """Measured seconds of one env step (all B envs, acting included) and of one update, one
+    seed: each piece of the row's trainer in a ``lax.scan`` of ``steps`` on the state after a
+    chunk of training (donated, as the training chunk does), the best of 5 interleaved calls."""
     env, _, _ = controllers(study.height, study.width, n, study.knowledge)
-    row = dataclasses.replace(study.dqn_config(n, "ddqn"), chunk_iterations=iterations)
-    times = []
-    for config in (row, dataclasses.replace(row, updates_per_train=2 * row.updates_per_train)):
-        trainer = make_train(env, config, study.map_family.params)
-        chunk = jax.jit(trainer.chunk, donate_argnums=0)
-        runner, _ = chunk(jax.jit(trainer.init)(jax.random.key(0)))
-        best = float("inf")
-        for _ in range(3):
+    trainer = make_train(env, study.dqn_config(n, "ddqn"), study.map_family.params)
+    runner, _ = jax.jit(trainer.chunk)(jax.jit(trainer.init)(jax.random.key(0)))
+    pieces = {}
+    for name, piece in (("env_step", trainer.env_step), ("update", trainer.update)):
+
+        def loop(runner, piece=piece):
+            return jax.lax.scan(piece, runner, None, length=steps)[0]
+
+        pieces[name] = jax.jit(loop, donate_argnums=0)
+        runner = pieces[name](runner)
+    best = dict.fromkeys(pieces, float("inf"))
+    for _ in range(5):
+        for name, program in pieces.items():
             start = time.perf_counter()
-            runner, _ = chunk(runner)
-            jax.block_until_ready(runner)
-            best = min(best, time.perf_counter() - start)
-        times.append(best)
-    per_update = (times[1] - times[0]) / (iterations * row.updates_per_train)
-    per_env_step = (times[0] - per_update * iterations * row.updates_per_train) / (
-        iterations * row.train_every
-    )
-    return {"seconds_per_env_step": per_env_step, "seconds_per_update": per_update}
+            runner = jax.block_until_ready(program(runner))
+            best[name] = min(best[name], (time.perf_counter() - start) / steps)
+    return {f"seconds_per_{name}": seconds for name, seconds in best.items()}
 
 
 def remeasure(path: Path, console) -> None:
@@ -188,8 +185,10 @@ def plot(rows: list[dict], path) -> None:
     fig, axes = plt.subplots(1, len(agents), figsize=(5 * len(agents), 4), squeeze=False)
     for ax, n in zip(axes[0], agents, strict=True):
         for r in (r for r in rows if r["num_agents"] == n):
+            colour = f"C{list(VARIANTS).index(r['variant'])}"  # one colour per variant
             ax.plot([c["train_seconds"] for c in r["curve"]],
-                    [c["coverage_T100"] for c in r["curve"]], marker="o", label=r["variant"])  # fmt: skip
+                    [c["coverage_T100"] for c in r["curve"]], marker="o", color=colour,
+                    label=r["variant"])  # fmt: skip
         ax.set_title(f"ddqn (paper state), n = {n}")
         ax.set_xlabel(f"training seconds ({len(rows[0]['seeds'])} seeds vmapped, 2-core CPU)")
         ax.set_ylabel("validation coverage@T100 (%, mean over seeds)")
@@ -276,9 +275,17 @@ def main(argv=None) -> int:
         ):
             parser.error(f"--merge {args.merge}: other maps or seeds than this run's")
         done = {(r["variant"], r["num_agents"]) for r in rows}
-        rows = [r for r in earlier["rows"] if (r["variant"], r["num_agents"]) not in done] + rows
+        kept = [r for r in earlier["rows"] if (r["variant"], r["num_agents"]) not in done]
+        merged_from = {
+            "file": str(args.merge),
+            "rows": sorted({f"{r['variant']} n={r['num_agents']}" for r in kept}),
+            "metadata": earlier["metadata"],
+        }
+        rows = kept + rows
         rows.sort(key=lambda r: (r["num_agents"], list(VARIANTS).index(r["variant"])))
         names = [v for v in VARIANTS if any(r["variant"] == v for r in rows)]
+    else:
+        merged_from = None
     pair_with_incumbent(rows)
     args.out.mkdir(parents=True, exist_ok=True)
     fields = {
@@ -296,6 +303,7 @@ def main(argv=None) -> int:
         "interval": "minus_incumbent_T100 (last snapshots, variant - dense) and each snapshot's "
         "minus_previous_T100: per seed the mean over maps of the difference, Student-t 95% over"
         " seeds (df = S - 1), and a 95% bootstrap over all seed-map pairs",
+        "merged_from": merged_from,
         "rows": rows,
     }
     run.finish(args.out / "results.json", fields, packages=["flax", "optax"])

@@ -193,10 +193,15 @@ def _ours(args: argparse.Namespace) -> dict[str, Any]:
     """The DQNConfig fields of the run: Table 1's + rows' observation and ``variant_dqn`` (the
     configuration chosen on validation maps), with what the command line gives instead. A
     planner bias is kept only with the + rows' observation (it reads that observation's
-    features), unless ``--planner-bias`` is given."""
+    features), unless ``--planner-bias`` is given; an observation with the paper's grid state
+    also takes the paper rows' ``paper_dqn`` (its encoder and update rate)."""
+    from jaxgen.env import observation_parts
     from jaxgen.experiments import ReproduceConfig
 
-    fields = ReproduceConfig().variant_fields(args.observation)
+    study = ReproduceConfig()
+    fields = study.variant_fields(args.observation)
+    if "grid" in observation_parts(fields["observation"]):  # the paper rows' encoder and rate
+        fields.update(dict(study.paper_dqn))
     for name in ("planner_bias", "train_every", "unstick_prob"):
         if getattr(args, name) is not None:
             fields[name] = getattr(args, name)
