@@ -107,10 +107,21 @@ def test_evaluate_seeds_matches_one_seed_at_a_time_and_combines_over_seeds(setup
     seed_means = [r.summary["T100"].coverage_mean for r in results]
     s = combined.summary["T100"]
     assert s.coverage_mean == pytest.approx(np.mean(seed_means))
-    # Student t over the 2 seeds (df = 1, t = 12.706): mean +- t * sd / sqrt(2), by hand.
+    # Student t over the 2 seeds (df = 1, t = 12.706): mean +- t * sd / sqrt(2), by hand; where
+    # that would pass 0 or 100%, the protocol's seeds' range instead.
     half = 12.706204736 * np.std(seed_means, ddof=1) / np.sqrt(2)
-    np.testing.assert_allclose(s.coverage_ci, (np.mean(seed_means) - half,
-                                               np.mean(seed_means) + half), rtol=1e-9)  # fmt: skip
+    t_ci = (np.mean(seed_means) - half, np.mean(seed_means) + half)
+    if t_ci[0] < 0 or t_ci[1] > 100:
+        assert s.coverage_ci_kind == "seed_range"
+        np.testing.assert_array_equal(s.coverage_ci, (min(seed_means), max(seed_means)))
+    else:
+        assert s.coverage_ci_kind == "student_t"
+        np.testing.assert_allclose(s.coverage_ci, t_ci, rtol=1e-9)
+    # The other metrics keep the Student-t interval.
+    steps = [r.summary["T100"].steps_to_90 for r in results]
+    half = 12.706204736 * np.std(steps, ddof=1) / np.sqrt(2)
+    np.testing.assert_allclose(s.ci["steps_to_90"], (np.mean(steps) - half, np.mean(steps) + half),
+                               rtol=1e-9)  # fmt: skip
     assert combined.meta["ci_over"] == "seeds" and combined.meta["ci_method"] == "student_t"
     assert len(combined.meta["per_seed"]) == 2
     np.testing.assert_array_equal(
@@ -157,8 +168,8 @@ def test_reproduce_config_scales_training_with_agents():
     config = ReproduceConfig()
     steps = [config.dqn_config(n).env_steps for n in (1, 2, 5)]
     assert steps[0] > steps[1] > steps[2] > 0
-    chunk = config.dqn.chunk_env_steps
-    assert all((s - config.dqn.warmup_env_steps) % chunk == 0 for s in steps)
+    row = config.dqn_config(1)  # the paper rows' chunk (paper_dqn sets train_every)
+    assert all((s - row.warmup_env_steps) % row.chunk_env_steps == 0 for s in steps)
     assert config.ga_config(5).num_waypoints == 12 and config.ga_config(1).num_waypoints == 4
     # The paper's rows read the paper's state, ours the variant, the ablation the plain target.
     assert config.dqn_config(3, "ga_ddqn").observation == "grid"

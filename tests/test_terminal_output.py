@@ -71,6 +71,9 @@ def test_the_study_summary_fits_80_columns_for_five_agent_counts() -> None:
     assert all(line.count("100.0±10.5") == 5 for line in body)
     assert body[1].split()[:2] == ["rand", "wp"] and "…" not in buffer.getvalue()
     key = summary_key(Result())
-    assert "rand wp = random waypoints" in key and "GA+DDQN = GA+DDQN (paper) [grid]" in key
+    assert (
+        "rand wp = random waypoints" in key
+        and "GA+DDQN = GA+DDQN (paper) [grid, multiscale]" in key
+    )
     ours = f"GA+DDQN+ = GA+DDQN+ (ours) [{Result.config.variant_observation}]"
     assert ours in key and "split = greedy split" in key
