@@ -60,14 +60,22 @@ def test_reproduce_writes_every_output(reproduced):
         learned = row["method"] in LEARNED
         if row["method"] == "lower_bound":
             assert row["coverage_mean"] is None
-        elif learned:  # Student t over 2 seeds: may reach past [0, 100], never clamped
+        elif learned:  # Student t over 2 seeds, or the seeds' range where it would pass a bound
             low, high = row["coverage_ci"]
             assert low <= row["coverage_mean"] <= high
+            seeds = [s[row["budget"]]["coverage_mean"]
+                     for s in doc["per_seed"][f"{row['method']}-n1"]]  # fmt: skip
+            if row["ci_method"] == "seed_range":
+                assert [low, high] == pytest.approx([min(seeds), max(seeds)])
+            else:
+                assert row["ci_method"] == "student_t"
         else:
             low, high = row["coverage_ci"]
             assert 0.0 <= low <= row["coverage_mean"] <= high <= 100.0
+            assert row["ci_method"] == "bootstrap"
+        if learned and row["method"] != "lower_bound":
+            assert 0.0 <= row["coverage_ci"][0] and row["coverage_ci"][1] <= 100.0
         assert row["ci_over"] == ("seeds" if learned else "maps")
-        assert row["ci_method"] == ("student_t" if learned else "bootstrap")
         paper_state = row["method"] in ("ddqn", "ga_ddqn")
         assert (row["observation"] == "grid") == paper_state
         if row["method"] in ("ddqn+", "ga_ddqn+"):
