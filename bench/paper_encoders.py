@@ -37,6 +37,7 @@ from bench._common import (
     print_table,
     write_json_atomic,
 )
+from bench.paper_learning import add_curve_arguments, snapshots_with_last
 from bench.study_floor import row_flops
 from jaxgen._io import atomic_path
 from jaxgen.dqn import make_train, run_training
@@ -114,9 +115,7 @@ def run_variant(name, study, n, seeds, snapshots, maps, sha, console) -> dict[st
     factory = methods.q_factory(methods.network(env, config), config.mask_actions,
                                 config.unstick_prob)  # fmt: skip
     key = eval_key(study.eval_seed, n)
-    snaps = list(result.snapshots)
-    if not snaps or snaps[-1][0] != result.chunks_done:
-        snaps.append((result.chunks_done, result.env_steps, result.run_s, result.params))
+    snaps = snapshots_with_last(result)
     curve, previous = [], None
     for chunks, env_steps, trained_s, params in snaps:
         results = evaluate_seeds(env, factory, params, maps, study.map_family.params, key,
@@ -230,10 +229,7 @@ def main(argv=None) -> int:
         __doc__, "paper_encoders", quick="n = 1, 1 seed, 100k env steps, 30 maps",
         out=RESULTS_DIR / "paper_encoders", out_help="output folder (results.json, curve.png)",
     )  # fmt: skip
-    parser.add_argument("--agents", type=at_least(1), nargs="+", default=None)
-    parser.add_argument("--seeds", type=int, nargs="+", default=None)
-    parser.add_argument("--maps", type=at_least(2), default=None, help="validation maps")
-    parser.add_argument("--snapshots", type=at_least(2), default=None, help="copies per run")
+    add_curve_arguments(parser)
     parser.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=None)
     parser.add_argument("--merge", type=Path, default=None,
                         help="an earlier results.json of this bench (same maps and seeds): its rows"

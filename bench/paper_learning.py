@@ -38,6 +38,23 @@ def _paired(snapshot: np.ndarray, last: np.ndarray, key: jax.Array) -> dict:
     return {"mean": d.mean, "ci95": list(d.ci)}
 
 
+def snapshots_with_last(result) -> list[tuple]:
+    """A run's parameter snapshots (chunks, env steps, seconds, params), ending with the trained
+    parameters (the last point of every learning curve)."""
+    snaps = list(result.snapshots)
+    if not snaps or snaps[-1][0] != result.chunks_done:
+        snaps.append((result.chunks_done, result.env_steps, result.run_s, result.params))
+    return snaps
+
+
+def add_curve_arguments(parser) -> None:
+    """The options of a learning-curve benchmark: agent counts, seeds, maps, snapshots."""
+    parser.add_argument("--agents", type=at_least(1), nargs="+", default=None)
+    parser.add_argument("--seeds", type=int, nargs="+", default=None)
+    parser.add_argument("--maps", type=at_least(2), default=None, help="validation maps")
+    parser.add_argument("--snapshots", type=at_least(2), default=None, help="copies per run")
+
+
 def run_one(study: ReproduceConfig, num_agents: int, seeds, snapshots: int, maps, sha, console):
     config = study.dqn_config(num_agents, "ddqn")
     env, _, _ = controllers(study.height, study.width, num_agents, study.knowledge)
@@ -55,9 +72,7 @@ def run_one(study: ReproduceConfig, num_agents: int, seeds, snapshots: int, maps
     factory = methods.q_factory(methods.network(env, config), config.mask_actions,
                                 config.unstick_prob)  # fmt: skip
     key = eval_key(study.eval_seed, num_agents)
-    snaps = list(result.snapshots)
-    if not snaps or snaps[-1][0] != result.chunks_done:  # the trained parameters are the last point
-        snaps.append((result.chunks_done, result.env_steps, result.run_s, result.params))
+    snaps = snapshots_with_last(result)
     points = []
     for chunks, env_steps, trained_s, snap_params in snaps:
         results = evaluate_seeds(env, factory, snap_params, maps, env_params, key, budgets=BUDGETS,
@@ -155,10 +170,7 @@ def main(argv=None) -> int:
         __doc__, "paper_learning", quick="n = 1, 1 seed, 150k env steps, 50 maps",
         out=RESULTS_DIR / "paper_learning", out_help="output folder (results.json, curve.png)",
     )  # fmt: skip
-    parser.add_argument("--agents", type=at_least(1), nargs="+", default=None)
-    parser.add_argument("--seeds", type=int, nargs="+", default=None)
-    parser.add_argument("--maps", type=at_least(2), default=None, help="validation maps")
-    parser.add_argument("--snapshots", type=at_least(2), default=None, help="copies per run")
+    add_curve_arguments(parser)
     args = parser.parse_args(argv)
     agents = args.agents or ([1] if args.quick else [1, 3, 5])
     seeds = args.seeds or ([0] if args.quick else [0, 1])

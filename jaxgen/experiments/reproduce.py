@@ -57,7 +57,7 @@ from jaxgen._io import atomic_write_text, git_provenance, json_safe, load_tree, 
 from jaxgen._signals import Interrupted
 from jaxgen._version import __version__ as jaxgen_version
 from jaxgen.dqn import DQNConfig, run_training, save_policy
-from jaxgen.env import canonical_observation
+from jaxgen.env import canonical_observation, observation_parts
 from jaxgen.evaluate import (
     BUDGETS,
     DEFAULT_HELDOUT,
@@ -403,7 +403,7 @@ class ReproduceConfig:
         """How ``method``'s Q-network encodes the paper's ``grid`` state (None for rows whose
         network does not read it, or that have none)."""
         observation = self.observation_of(method)
-        if observation is None or "grid" not in observation.split("+"):
+        if observation is None or "grid" not in observation_parts(observation):
             return None
         return self.dqn_config(self.num_agents[0], method).encoder
 
