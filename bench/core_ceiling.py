@@ -1,7 +1,8 @@
 """How fast could a core step be on this CPU? A bit-packed sketch beside jaxgen's core and Cleaner.
 
-The env-core target (>= 10x jumanji's Cleaner) is not met. This script estimates how far an
-XLA-CPU step of the same kind could go: ``sketch_step`` is a stripped-down core step written for
+Env v2's target: a core step >= 4x jumanji's Cleaner (10x10, n = 3, B = 4096, random actions).
+This script times env v2's batch-native core (``jaxgen.env.batch``) against it, beside the vmapped
+v1 core and a sketch that estimates how far an XLA-CPU step of the same kind could go: ``sketch_step`` is a stripped-down core step written for
 speed, not the library's (no ``covered_by``, no waypoints, no info dict, no truncation), with
 every (H, W) mask bit-packed into one uint32 per row (W <= 32) and the batch as the *last* axis
 (no vmap), so XLA's loops vectorise across environments. It keeps the moves (rules 1-4 of
@@ -15,6 +16,9 @@ in interleaved rounds (``bench._common.time_interleaved``; each row also gives i
 Cleaner's round by round):
 
   jaxgen-core    vmapped ``GridCoverage.step_core``
+  jaxgen-v2-core ``jaxgen.env.batch.step_core``: env v2's batch-native core, every rule of
+                 ``GridCoverage.step_core`` (checked against it here, and bit for bit in
+                 ``tests/test_env_batch.py``)
   cleaner-raw    vmapped ``Cleaner.step``
   packed-sketch  the sketch (an upper-bound estimate, not an implementation of jaxgen's env)
 
@@ -46,11 +50,14 @@ from bench.env_throughput import (
     cleaner_batch_step,
     jaxgen_batch_step,
     make_loop,
+    total,
 )
+from jaxgen.env import batch as batch_core
 from jaxgen.env import grid
 
 U32 = jnp.uint32
 SIDE = 10
+TARGET_VS_CLEANER = 4.0  # env v2's acceptance: core step >= 4x Cleaner (10x10, n = 3, B = 4096)
 
 
 def sketch_loop(num_agents: int, batch: int):
@@ -147,6 +154,54 @@ def check_against_jaxgen(env, states, num_steps: int = 20) -> int:
     return int(batch - jnp.sum(same))
 
 
+def v2_loop(env, batch: int):
+    """(carry, num_steps, params) -> carry: ``num_steps`` steps of env v2's batch-native core with
+    the same action source as the others; the carry is (state, key, checksum)."""
+    spec = batch_core.CoreSpec.of(env)
+
+    def loop(carry, num_steps, params):
+        def body(t, carry):
+            state, key, checksum = carry
+            actions = random_actions(jax.random.fold_in(key, t), (env.num_agents, batch))
+            state, reward, terminated, truncated, _ = batch_core.step_core(
+                spec, state, actions, params
+            )
+            checksum = checksum + total(reward, terminated, truncated)
+            return state, key, checksum
+
+        return jax.lax.fori_loop(0, num_steps, body, carry)
+
+    return loop
+
+
+def check_v2(env, states, params, num_steps: int = 20) -> int:
+    """Steps jaxgen's core and v2's batch core with the same actions; returns mismatching envs."""
+    n, batch = env.num_agents, states.positions.shape[0]
+    key = jax.random.key(7)
+    carry = (batch_core.batch_last(states), key, jnp.float32(0))
+    v2 = jax.jit(v2_loop(env, batch))(carry, jnp.int32(num_steps), params)[0]
+
+    def body(t, states):
+        actions = random_actions(jax.random.fold_in(key, t), (n, batch)).T
+        step = jax.vmap(env.step_core, in_axes=(None, 0, 0, None))
+        return step(key, states, actions, params)[0]
+
+    states = jax.jit(lambda s: jax.lax.fori_loop(0, num_steps, body, s))(states)
+    got = batch_core.batch_first(v2, env.width)
+    same = jnp.ones((batch,), bool)
+    for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(states), strict=True):
+        same &= jnp.all((a == b).reshape(batch, -1), axis=1)
+    return int(batch - jnp.sum(same))
+
+
+def v2_case(env, states, params):
+    """(compiled loop, carry, args) of v2's core, for ``time_interleaved``."""
+    batch = states.positions.shape[0]
+    carry = (batch_core.batch_last(states), jax.random.key(1), jnp.float32(0))
+    compiled, _ = compile_timed(v2_loop(env, batch), carry, jnp.int32(1), params)
+    return compiled, carry, (params,)
+
+
 def sketch_case(states):
     """(compiled loop, carry, args) of the sketch, for ``time_interleaved``."""
     loop = sketch_loop(states.positions.shape[1], states.positions.shape[0])
@@ -172,6 +227,10 @@ def measure_rates(n: int, batch: int, min_time: float, repeats: int) -> tuple[di
         "cleaner-raw": (compile_timed(cleaner_loop, cleaner_carry, jnp.int32(1))[0],
                         cleaner_carry, ()),
     }  # fmt: skip
+    v2_mismatches = check_v2(jaxgen_case.env, carry.state, jaxgen_case.params)
+    if v2_mismatches:
+        raise RuntimeError(f"env v2's core disagrees with GridCoverage on {v2_mismatches} envs")
+    cases["jaxgen-v2-core"] = v2_case(jaxgen_case.env, carry.state, jaxgen_case.params)
     mismatches = check_against_jaxgen(jaxgen_case.env, carry.state)
     if not mismatches:
         cases["packed-sketch"] = sketch_case(carry.state)
@@ -221,16 +280,22 @@ def main(argv: list[str] | None = None) -> int:
          for r in rows],
         numeric=("env-steps/s", "x Cleaner"),
     )  # fmt: skip
-    need = 10 * rates["cleaner-raw"]
-    run.console.print(f"10x Cleaner would be {si(need)} env-steps/s; the packed sketch reaches"
-                      f" {rates['packed-sketch'] / need:.0%} of that.")  # fmt: skip
+    target = TARGET_VS_CLEANER * rates["cleaner-raw"]
+    v2 = rates["jaxgen-v2-core"] / rates["cleaner-raw"]
+    run.console.print(
+        f"target: core step >= {TARGET_VS_CLEANER:g}x Cleaner ({si(target)} env-steps/s): env v2's"
+        f" core {v2:.2f}x, {'met' if v2 >= TARGET_VS_CLEANER else 'not met'}; the packed sketch"
+        f" {rates['packed-sketch'] / rates['cleaner-raw']:.2f}x"
+    )
     settings = {"grid": SIDE, "num_agents": n, "batch": batch, "min_time": args.min_time,
                 "repeats": args.repeats}  # fmt: skip
     fields = {
         "settings": settings,
         "rows": rows,
         "sketch_mismatching_envs": mismatches,
-        "ten_x_cleaner_env_steps_per_s": need,
+        "target_vs_cleaner": TARGET_VS_CLEANER,
+        "v2_vs_cleaner": v2,
+        "target_met": bool(v2 >= TARGET_VS_CLEANER),
     }
     run.finish(args.out, fields, packages=("jumanji",))
     return 0

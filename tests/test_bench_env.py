@@ -100,7 +100,7 @@ def test_random_actions_uniform_and_keyed() -> None:
 
 
 @pytest.mark.slow
-def test_core_ceiling_sketch_agrees_with_jaxgen_and_reports_three_rates(tmp_path: Path) -> None:
+def test_core_ceiling_sketch_agrees_with_jaxgen_and_reports_four_rates(tmp_path: Path) -> None:
     out = tmp_path / "ceiling.json"
     proc = subprocess.run(
         [sys.executable, "-m", "bench.core_ceiling", "--quick", "--out", str(out)],
@@ -113,9 +113,12 @@ def test_core_ceiling_sketch_agrees_with_jaxgen_and_reports_three_rates(tmp_path
     result = json.loads(out.read_text())
     assert result["sketch_mismatching_envs"] == 0  # same moves, coverage and knowledge as jaxgen
     rates = {r["step"]: r["env_steps_per_s"] for r in result["rows"]}
-    assert set(rates) == {"jaxgen-core", "cleaner-raw", "packed-sketch"}
+    assert set(rates) == {"jaxgen-core", "jaxgen-v2-core", "cleaner-raw", "packed-sketch"}
     assert all(math.isfinite(v) and v > 0 for v in rates.values())
-    assert result["ten_x_cleaner_env_steps_per_s"] == pytest.approx(10 * rates["cleaner-raw"])
+    v2 = rates["jaxgen-v2-core"] / rates["cleaner-raw"]
+    assert result["v2_vs_cleaner"] == pytest.approx(v2)
+    assert result["target_vs_cleaner"] == 4.0
+    assert result["target_met"] == (v2 >= 4.0)
     # Timed in interleaved rounds: one ratio to Cleaner per round, Cleaner's own is 1.
     rounds = {r["step"]: r["vs_cleaner_per_round"] for r in result["rows"]}
     assert len({len(v) for v in rounds.values()}) == 1 and rounds["cleaner-raw"] == [1.0] * len(

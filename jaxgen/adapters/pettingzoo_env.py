@@ -15,6 +15,7 @@ from pettingzoo import ParallelEnv
 
 from jaxgen.adapters._core import check_render_mode, make_core, render_rgb, resolve_env
 from jaxgen.env import constants
+from jaxgen.env import env as env_module
 
 
 class CoverageParallelEnv(ParallelEnv):
@@ -63,8 +64,9 @@ class CoverageParallelEnv(ParallelEnv):
         self.render_mode = render_mode
         self.possible_agents = [f"agent_{i}" for i in range(core.num_agents)]
         self.agents: list[str] = []
-        self._reset = self.core._reset_jit  # already jitted
-        self._step = self.core._step_jit
+        # The compiled entry points without GridCoverage's checks (this adapter checks itself).
+        self._reset = functools.partial(env_module._reset_jit, core)
+        self._step = functools.partial(env_module._step_jit, core)
         self._state = None
         self._rng = np.random.default_rng()
 

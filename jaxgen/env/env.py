@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import jax
@@ -132,13 +133,20 @@ class GridCoverage:
                 f" ({min_free} for {type(map_generator).__name__})"
             )
         self.map_generator = map_generator
-        # Public entry points validate concrete inputs, then run compiled code; called under a
-        # caller's jit these inner jits are simply inlined.
-        self._reset_jit = jax.jit(self._reset)
-        self._reset_to_jit = jax.jit(self._reset_to)
-        self._step_jit = jax.jit(self._step)
-        self._step_core_jit = jax.jit(self._step_core)
-        self._observe_jit = jax.jit(self._observe)
+
+    def _key(self) -> tuple:
+        return (
+            self.height, self.width, self.num_agents, self.num_waypoints, self.view_radius,
+            self.max_steps, self.knowledge, self.start, self.obs_radius, self.map_generator,
+        )  # fmt: skip
+
+    def __eq__(self, other: object) -> bool:
+        """Envs built with equal arguments (and equal map generators) are equal: the public
+        entry points are jitted with the env static, so equal envs share compiled programs."""
+        return type(other) is type(self) and other._key() == self._key()
+
+    def __hash__(self) -> int:
+        return hash((type(self).__name__, self._key()))
 
     @property
     def _full_bits(self) -> jax.Array:
@@ -183,7 +191,7 @@ class GridCoverage:
         """Draws a map from the generator and starts an episode on it (see ``reset_to``)."""
         self.validate_params(params)
         self._validate_waypoints(waypoints)
-        return self._reset_jit(key, params, waypoints)
+        return _reset_jit(self, key, params, waypoints)
 
     def reset_to(
         self,
@@ -205,7 +213,7 @@ class GridCoverage:
         self.validate_map(grid_map)
         self._validate_waypoints(waypoints)
         self.validate_params(params)
-        return self._reset_to_jit(key, grid_map, params, waypoints)
+        return _reset_to_jit(self, key, grid_map, params, waypoints)
 
     def step(
         self, key: jax.Array, state: EnvState, actions: jax.Array, params: EnvParams
@@ -218,18 +226,18 @@ class GridCoverage:
           ``waypoints_reached`` int32[n].
         """
         self._validate_actions(actions)
-        return self._step_jit(key, state, jnp.asarray(actions), params)
+        return _step_jit(self, key, state, jnp.asarray(actions), params)
 
     def step_core(
         self, key: jax.Array, state: EnvState, actions: jax.Array, params: EnvParams
     ) -> tuple[EnvState, jax.Array, jax.Array, jax.Array, dict[str, jax.Array]]:
         """``step`` without building the observation: moves, collisions, coverage, sensing."""
         self._validate_actions(actions)
-        return self._step_core_jit(key, state, jnp.asarray(actions), params)
+        return _step_core_jit(self, key, state, jnp.asarray(actions), params)
 
     def observe(self, state: EnvState, params: EnvParams) -> Observation:
         """Builds every agent's observation from its own knowledge."""
-        return self._observe_jit(state, params)
+        return _observe_jit(self, state, params)
 
     # ------------------------------------------------------------------ pure implementations
 
@@ -604,3 +612,34 @@ class GridCoverage:
             raise ValueError(
                 f"waypoints {wp[bad].tolist()} lie outside the {self.height}x{self.width} grid"
             )
+
+
+# Public entry points validate concrete inputs, then run these: compiled with the env static, so
+# JAX's own cache keys them on equal envs (``GridCoverage.__eq__``), not on each object's bound
+# methods. Called under a caller's jit they are simply inlined.
+_static_env = functools.partial(jax.jit, static_argnums=0)
+
+
+@_static_env
+def _reset_jit(env, key, params, waypoints):
+    return env._reset(key, params, waypoints)
+
+
+@_static_env
+def _reset_to_jit(env, key, grid_map, params, waypoints):
+    return env._reset_to(key, grid_map, params, waypoints)
+
+
+@_static_env
+def _step_jit(env, key, state, actions, params):
+    return env._step(key, state, actions, params)
+
+
+@_static_env
+def _step_core_jit(env, key, state, actions, params):
+    return env._step_core(key, state, actions, params)
+
+
+@_static_env
+def _observe_jit(env, state, params):
+    return env._observe(state, params)

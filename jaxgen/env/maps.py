@@ -8,6 +8,7 @@ where obstacles are.
 
 from __future__ import annotations
 
+import hashlib
 from typing import Protocol
 
 import jax
@@ -51,12 +52,27 @@ class MapGenerator(Protocol):
     def __call__(self, key: jax.Array, params: EnvParams) -> GridMap: ...
 
 
+class _ValueEquality:
+    """Equality and hash by ``_key()``: equal generators are interchangeable, so an env built
+    from an equal generator is an equal env, and ``jax.jit`` (the env static) reuses its compiled
+    programs instead of compiling them again for every new object."""
+
+    def _key(self) -> tuple:
+        raise NotImplementedError
+
+    def __eq__(self, other: object) -> bool:
+        return type(other) is type(self) and other._key() == self._key()
+
+    def __hash__(self) -> int:
+        return hash((type(self).__name__, self._key()))
+
+
 def corner_mask(height: int, width: int) -> jax.Array:
     """bool[H, W], True only at the bottom-left corner (row H-1, column 0)."""
     return jnp.zeros((height, width), bool).at[height - 1, 0].set(True)
 
 
-class RandomObstacles:
+class RandomObstacles(_ValueEquality):
     """The paper family: i.i.d. obstacles with probability ``params.obstacle_density``.
 
     The bottom-left corner is always free. A draw whose free component around the corner holds
@@ -92,6 +108,12 @@ class RandomObstacles:
         self.min_reachable_fraction = min_reachable_fraction
         self.max_tries = max_tries
 
+    def _key(self) -> tuple:
+        return (
+            self.height, self.width, self.min_reachable_cells, self.min_reachable_fraction,
+            self.max_tries,
+        )  # fmt: skip
+
     def _draw(self, key: jax.Array, density: jax.Array) -> tuple[jax.Array, jax.Array]:
         corner = corner_mask(self.height, self.width)
         obstacles = jax.random.bernoulli(key, density, (self.height, self.width)) & ~corner
@@ -123,7 +145,7 @@ class RandomObstacles:
         return GridMap(obstacles=obstacles, starts=jnp.zeros_like(obstacles))
 
 
-class Maze:
+class Maze(_ValueEquality):
     """Perfect mazes (a uniformly random depth-first spanning tree; exactly one path between cells).
 
     Maze cells sit on rows ``H-1, H-3, ...`` and columns ``0, 2, ...`` so that the bottom-left corner
@@ -138,6 +160,9 @@ class Maze:
         self.cell_rows = (height + 1) // 2
         self.cell_cols = (width + 1) // 2
         self.min_free_cells = 2 * self.cell_rows * self.cell_cols - 1  # cells + carved walls
+
+    def _key(self) -> tuple:
+        return (self.height, self.width)
 
     def __call__(self, key: jax.Array, params: EnvParams) -> GridMap:
         del params
@@ -185,7 +210,7 @@ class Maze:
         return GridMap(obstacles=~free, starts=jnp.zeros_like(free))
 
 
-class Rooms:
+class Rooms(_ValueEquality):
     """Rooms and doors: walls every ``room_size + 1`` cells, one random door in each wall segment.
 
     Wall lines are counted from the bottom-left corner, so the corner is inside a room. Every wall
@@ -209,6 +234,9 @@ class Rooms:
         walls = int((wall_row[:, None] | wall_col[None, :]).sum())
         doors = int(wall_row.sum()) * runs(~wall_col) + int(wall_col.sum()) * runs(~wall_row)
         self.min_free_cells = height * width - walls + doors
+
+    def _key(self) -> tuple:
+        return (self.height, self.width, self.room_size)
 
     def __call__(self, key: jax.Array, params: EnvParams) -> GridMap:
         del params
@@ -239,7 +267,7 @@ class Rooms:
         return GridMap(obstacles=obstacles, starts=jnp.zeros_like(obstacles))
 
 
-class FixedMaps:
+class FixedMaps(_ValueEquality):
     """Samples uniformly from a given stack of maps (e.g. a held-out set or hand-built maps)."""
 
     def __init__(self, maps: GridMap):
@@ -254,6 +282,13 @@ class FixedMaps:
         self.num_maps, self.height, self.width = obstacles.shape
         per_map, _ = start_candidates(obstacles, np.asarray(maps.starts).reshape(obstacles.shape))
         self.min_free_cells = int(per_map.min())
+        # Equal maps make equal generators: keyed on a digest of their bits, not the arrays.
+        digest = hashlib.sha256(np.packbits(obstacles).tobytes())
+        digest.update(np.packbits(np.asarray(self.maps.starts, bool)).tobytes())
+        self._digest = (tuple(obstacles.shape), digest.hexdigest())
+
+    def _key(self) -> tuple:
+        return self._digest
 
     def __call__(self, key: jax.Array, params: EnvParams) -> GridMap:
         del params

@@ -1,0 +1,313 @@
+"""Env v2's batch-native core: one step of B environments at once, the batch as the last axis.
+
+``GridCoverage.step_core`` is written for one environment and ``vmap``-ed; XLA's CPU backend then
+puts the batch axis first and its loops run over the few cells of one grid row (a 10x10 grid is
+10 packed words), so they hardly vectorise. Here every array has the batch as its **last** axis
+(``BatchState``): each operation runs over B contiguous lanes, which XLA's CPU loops vectorise
+(``bench/core_ceiling.py``'s sketch of this layout ran 4.6x jumanji's Cleaner where the vmapped step
+ran 1.1x). The rules are exactly ``GridCoverage``'s (moves and the four blocking rules, coverage,
+private/shared sensing, waypoints, rewards, termination, truncation, info), and
+``tests/test_env_batch.py`` checks state, reward, done and info against the vmapped step bit for bit.
+
+No Python loop over agents or environments: agents are a leading axis, the batch the trailing one.
+
+Layouts (n agents, k waypoints, ``words = ceil(W / 32)`` packed words per row, B environments):
+``BatchState`` holds ``EnvState``'s fields with the batch axis moved to the end and each packed
+grid's H x words words flattened to R = H * words (see the packed helpers), each (row, column)
+pair held as two arrays (``rows`` / ``cols``: a stacked (n, 2, B) array made the step 1.8x slower,
+its slices fusing badly), and
+``covered_by`` (int16[H, W], the first agent on each cell) is held as ``first_cover_bits``
+(uint32[n, R, B], agent i's first-covered cells), which the step updates with the same word
+operations as coverage instead of a scatter. ``batch_last`` / ``batch_first`` convert from / to a
+batch of ``EnvState`` (leading axis B) exactly.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from jaxgen.env import constants, grid
+from jaxgen.env.types import EnvParams, EnvState
+
+U32 = jnp.uint32
+WORD = grid.WORD
+
+
+@dataclasses.dataclass(frozen=True)
+class CoreSpec:
+    """The static part of an environment that its core step depends on (hashable: ``jax.jit``
+    with the spec static shares one compiled program between equal specs)."""
+
+    height: int
+    width: int
+    num_agents: int
+    num_waypoints: int
+    view_radius: int
+    knowledge: str
+
+    @property
+    def words(self) -> int:
+        return grid.num_words(self.width)
+
+    @classmethod
+    def of(cls, env) -> CoreSpec:
+        """The spec of a ``GridCoverage``."""
+        return cls(
+            env.height, env.width, env.num_agents, env.num_waypoints, env.view_radius, env.knowledge
+        )
+
+
+@struct.dataclass
+class BatchState:
+    """A batch of episodes, batch axis last (see the module docstring for the layouts)."""
+
+    obstacle_bits: jax.Array  # (R, B) uint32, R = H * words
+    covered_bits: jax.Array  # (R, B) uint32, R = H * words
+    first_cover_bits: jax.Array  # (n, R, B) uint32
+    rows: jax.Array  # (n, B) int32, EnvState.positions[:, 0]
+    cols: jax.Array  # (n, B) int32, EnvState.positions[:, 1]
+    start_rows: jax.Array  # (n, B) int32
+    start_cols: jax.Array  # (n, B) int32
+    region_bits: jax.Array  # (n, R, B) uint32
+    seen_bits: jax.Array  # (n, R, B) uint32
+    known_covered_bits: jax.Array  # (n, R, B) uint32
+    wp_rows: jax.Array  # (k, B) int32, EnvState.waypoints[:, 0]
+    wp_cols: jax.Array  # (k, B) int32
+    waypoint_reached: jax.Array  # (k, B) bool
+    known_reached: jax.Array  # (n, k, B) bool
+    time: jax.Array  # (B,) int32
+    collisions: jax.Array  # (n, B) int32
+    overlap: jax.Array  # (n, B) int32
+    num_coverable: jax.Array  # (B,) int32
+
+    @property
+    def batch_size(self) -> int:
+        return self.time.shape[-1]
+
+
+def _last(x: jax.Array) -> jax.Array:
+    return jnp.moveaxis(x, 0, -1)
+
+
+def _first(x: jax.Array) -> jax.Array:
+    return jnp.moveaxis(x, -1, 0)
+
+
+_PACKED = ("obstacle_bits", "covered_bits", "region_bits", "seen_bits", "known_covered_bits")
+_PAIRS = {
+    "positions": ("rows", "cols"),
+    "start_positions": ("start_rows", "start_cols"),
+    "waypoints": ("wp_rows", "wp_cols"),
+}
+
+
+def batch_last(states: EnvState) -> BatchState:
+    """A ``BatchState`` from a batch of ``EnvState`` (leading axis B)."""
+    n = states.positions.shape[-2]
+    agent = jnp.arange(n, dtype=states.covered_by.dtype)
+    first_cover = states.covered_by[:, None] == agent[None, :, None, None]  # (B, n, H, W)
+    fields = {f.name: getattr(states, f.name) for f in dataclasses.fields(EnvState)}
+    del fields["covered_by"]
+    fields["first_cover_bits"] = grid.pack_bits(first_cover)
+    for pair, (row, col) in _PAIRS.items():
+        value = fields.pop(pair)
+        fields[row], fields[col] = value[..., 0], value[..., 1]
+    for name in (*_PACKED, "first_cover_bits"):  # (..., H, words) -> (..., R)
+        fields[name] = fields[name].reshape(*fields[name].shape[:-2], -1)
+    return BatchState(**{name: _last(value) for name, value in fields.items()})
+
+
+def batch_first(state: BatchState, width: int) -> EnvState:
+    """The batch of ``EnvState`` (leading axis B) that ``state`` holds; ``width``: the grid's."""
+    words = grid.num_words(width)
+    fields = {f.name: _first(getattr(state, f.name)) for f in dataclasses.fields(BatchState)}
+    for name in (*_PACKED, "first_cover_bits"):  # (..., R) -> (..., H, words)
+        fields[name] = fields[name].reshape(*fields[name].shape[:-1], -1, words)
+    for pair, (row, col) in _PAIRS.items():
+        fields[pair] = jnp.stack([fields.pop(row), fields.pop(col)], axis=-1)
+    first_cover = grid.unpack_bits(fields.pop("first_cover_bits"), width)  # (B, n, H, W)
+    n = first_cover.shape[1]
+    agent = jnp.arange(n, dtype=jnp.int16)[None, :, None, None]
+    covered_by = jnp.max(jnp.where(first_cover, agent, jnp.int16(-1)), axis=1)
+    return EnvState(covered_by=covered_by, **fields)
+
+
+# ---------------------------------------------------------------------- packed helpers
+#
+# A packed grid of one env is its H x words words flattened row-major into R = H * words words
+# (word w of row r at r * words + w), so every packed batch is a 2-D (R, B) array (3-D with an
+# agent axis): on 10 x 10 exactly the (H, B) layout of ``bench/core_ceiling.py``'s sketch. Cells
+# are read and written through a one-hot over R (B-wide selects), not gathers or scatters.
+
+
+def _word_index(spec: CoreSpec, rows: jax.Array, cols: jax.Array) -> jax.Array:
+    return rows * spec.words + cols // WORD if spec.words > 1 else rows
+
+
+def _read(spec: CoreSpec, bits: jax.Array, rows: jax.Array, cols: jax.Array) -> jax.Array:
+    """bool[m, B]: cell (rows[i, b], cols[i, b]) of each env's packed grid ``bits`` (R, B)."""
+    at = jnp.arange(bits.shape[0], dtype=jnp.int32)[None, :, None]
+    hit = at == _word_index(spec, rows, cols)[:, None, :]  # (m, R, B)
+    word = jax.lax.reduce(jnp.where(hit, bits[None], U32(0)), U32(0), jax.lax.bitwise_or, (1,))
+    return ((word >> (cols % WORD).astype(U32)) & 1).astype(bool)
+
+
+def _cells(spec: CoreSpec, rows: jax.Array, cols: jax.Array) -> jax.Array:
+    """uint32[m, R, B]: one packed grid per cell (rows[i, b], cols[i, b])."""
+    at = jnp.arange(spec.height * spec.words, dtype=jnp.int32)[None, :, None]
+    hit = at == _word_index(spec, rows, cols)[:, None, :]
+    bit = U32(1) << (cols % WORD).astype(U32)  # (m, B)
+    return jnp.where(hit, bit[:, None, :], U32(0))
+
+
+def _boxes(spec: CoreSpec, rows: jax.Array, cols: jax.Array) -> jax.Array:
+    """uint32[m, R, B]: per centre, the on-grid cells within Chebyshev ``view_radius``
+    (``grid.box_bits`` in this layout)."""
+    r, words = spec.view_radius, spec.words
+    flat = np.arange(spec.height * words)
+    row_of = jnp.asarray(flat // words, jnp.int32)[None, :, None]  # (1, R, 1)
+    lo = jnp.maximum(cols - r, 0)[:, None, :]  # (m, 1, B), columns
+    hi = jnp.minimum(cols + r, spec.width - 1)[:, None, :]
+    if words > 1:  # offsets within each word
+        first = jnp.asarray(flat % words * WORD, jnp.int32)[None, :, None]
+        lo, hi = lo - first, hi - first
+        empty = (hi < 0) | (lo > WORD - 1)
+        lo, hi = jnp.clip(lo, 0, WORD - 1), jnp.clip(hi, 0, WORD - 1)
+    lo_bits = U32(grid.ALL_BITS) << lo.astype(U32)
+    hi_bits = U32(grid.ALL_BITS) >> (WORD - 1 - hi).astype(U32)
+    near = jnp.abs(row_of - rows[:, None, :]) <= r  # (m, R, B)
+    if words > 1:
+        near = near & ~empty
+    return jnp.where(near, lo_bits & hi_bits, U32(0))
+
+
+def _any(x: jax.Array, axis: int = 0) -> jax.Array:
+    return jax.lax.reduce(x, U32(0), jax.lax.bitwise_or, (axis,))
+
+
+def _count(bits: jax.Array) -> jax.Array:
+    """int32[..., B]: set cells of packed grids (..., R, B)."""
+    return jnp.sum(jax.lax.population_count(bits).astype(jnp.int32), axis=-2)
+
+
+# ---------------------------------------------------------------------- the step
+
+
+def _resolve_moves(spec: CoreSpec, obstacle_bits, rows, cols, actions):
+    """``GridCoverage._resolve_moves`` for a batch: (new rows, new cols, moved), each (n, B)."""
+    n = spec.num_agents
+    valid = (actions >= 0) & (actions < constants.NUM_ACTIONS)
+    action = jnp.clip(actions, 0, constants.NUM_ACTIONS - 1)
+    # constants.MOVES as selects (a table lookup would be a per-lane gather): 0 up, 1 down,
+    # 2 left, 3 right.
+    tr = rows + jnp.where(action == 0, -1, jnp.where(action == 1, 1, 0))
+    tc = cols + jnp.where(action == 2, -1, jnp.where(action == 3, 1, 0))
+    inside = (tr >= 0) & (tr < spec.height) & (tc >= 0) & (tc < spec.width)
+    safe_r = jnp.clip(tr, 0, spec.height - 1)
+    safe_c = jnp.clip(tc, 0, spec.width - 1)
+    proposes = valid & inside & ~_read(spec, obstacle_bits, safe_r, safe_c)  # rule 1
+    same = (tr[:, None] == tr[None]) & (tc[:, None] == tc[None])  # (n, n, B)
+    lower = jnp.tril(jnp.ones((n, n), bool), k=-1)[..., None]  # [i, j]: j < i
+    vertex_lost = jnp.any(same & lower & proposes[None], axis=1)  # rule 2
+    enters = (tr[:, None] == rows[None]) & (tc[:, None] == cols[None])  # [i, j]: target_i == pos_j
+    swap = enters & jnp.swapaxes(enters, 0, 1) & proposes[None]
+    moving = proposes & ~vertex_lost & ~jnp.any(swap, axis=1)  # rule 3
+
+    def stay_blocks(_, moving):  # rule 4 to its fixed point, unrolled as in GridCoverage
+        return moving & ~jnp.any(enters & ~moving[None], axis=1)
+
+    moving = jax.lax.fori_loop(0, n, stay_blocks, moving, unroll=True)
+    return jnp.where(moving, tr, rows), jnp.where(moving, tc, cols), moving
+
+
+def _sense(spec: CoreSpec, state: BatchState) -> BatchState:
+    """``GridCoverage._sense`` for a batch."""
+    rows, cols = state.rows, state.cols
+    in_view = _boxes(spec, rows, cols)  # (n, R, B)
+    gap_r = jnp.abs(rows[:, None] - state.wp_rows[None])  # (n, k, B)
+    gap_c = jnp.abs(cols[:, None] - state.wp_cols[None])
+    wp_in_view = (gap_r <= spec.view_radius) & (gap_c <= spec.view_radius)
+    if spec.knowledge == "shared":
+        in_view = jnp.broadcast_to(_any(in_view)[None], in_view.shape)
+        wp_in_view = jnp.broadcast_to(jnp.any(wp_in_view, axis=0)[None], wp_in_view.shape)
+    if spec.num_waypoints > 0:
+        on_obstacle = _read(spec, state.obstacle_bits, state.wp_rows, state.wp_cols)
+        wp_done = state.waypoint_reached | on_obstacle
+    else:
+        wp_done = state.waypoint_reached
+    return state.replace(
+        seen_bits=state.seen_bits | in_view,
+        known_covered_bits=(in_view & state.covered_bits[None])
+        | (~in_view & state.known_covered_bits),
+        known_reached=jnp.where(wp_in_view, wp_done[None], state.known_reached),
+    )
+
+
+def coverage(state: BatchState) -> jax.Array:
+    """float32[B]: share of coverable cells covered."""
+    covered = _count(state.covered_bits & ~state.obstacle_bits)
+    return covered / jnp.maximum(state.num_coverable, 1)
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def step_core(
+    spec: CoreSpec, state: BatchState, actions: jax.Array, params: EnvParams
+) -> tuple[BatchState, jax.Array, jax.Array, jax.Array, dict[str, jax.Array]]:
+    """One synchronous move of all agents in every env: ``GridCoverage.step_core``, batched.
+
+    Args:
+      spec: the static env (``CoreSpec.of(env)``).
+      state: the batch, batch axis last.
+      actions: int32[n, B]. An action outside 0..3 is a blocked move, as inside jit there.
+      params: shared by the whole batch (its fields are scalars, traced or not).
+
+    Returns:
+      (state, reward float32[n, B], terminated bool[B], truncated bool[B], info) with info's
+      ``coverage`` float32[B], ``new_cells`` bool[n, B], ``blocked`` bool[n, B] and
+      ``waypoints_reached`` int32[n, B]: ``GridCoverage.step_core``'s, batch axis last.
+    """
+    rows, cols, moved = _resolve_moves(spec, state.obstacle_bits, state.rows, state.cols, actions)
+    was_covered = _read(spec, state.covered_bits, rows, cols)  # (n, B)
+    cells = _cells(spec, rows, cols)  # (n, R, B)
+    new_cell = ~was_covered
+    # Agents stand on distinct cells, so "the first agent on a newly covered cell" is the agent
+    # whose cell it is.
+    first_cover = state.first_cover_bits | jnp.where(new_cell[:, None, :], cells, U32(0))
+    at_waypoint = (rows[:, None] == state.wp_rows[None]) & (cols[:, None] == state.wp_cols[None])
+    newly_reached = at_waypoint & ~state.waypoint_reached[None]
+    reached_count = jnp.sum(newly_reached, axis=1)  # (n, B)
+    blocked = ~moved
+    reward = (
+        params.waypoint_reward * reached_count
+        + params.coverage_reward * new_cell
+        - params.step_cost
+        - params.collision_penalty * blocked
+        - params.revisit_penalty * was_covered
+    ).astype(jnp.float32)
+    state = state.replace(
+        covered_bits=state.covered_bits | _any(cells),
+        first_cover_bits=first_cover,
+        rows=rows,
+        cols=cols,
+        waypoint_reached=state.waypoint_reached | jnp.any(newly_reached, axis=0),
+        time=state.time + 1,
+        collisions=state.collisions + blocked,
+        overlap=state.overlap + was_covered,
+    )
+    state = _sense(spec, state)
+    full = grid.full_bits(spec.height, spec.width).reshape(-1, 1)  # (R, 1): every cell set
+    terminated = jnp.all((state.covered_bits | state.obstacle_bits) == full, axis=0)
+    truncated = (state.time >= params.max_steps) & ~terminated
+    info = {
+        "coverage": coverage(state),
+        "new_cells": new_cell,
+        "blocked": blocked,
+        "waypoints_reached": reached_count,
+    }
+    return state, reward, terminated, truncated, info

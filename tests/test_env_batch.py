@@ -1,0 +1,115 @@
+"""Env v2's batch-native core (``jaxgen.env.batch``) equals the vmapped ``GridCoverage`` step.
+
+Kept until the old core is deleted: random episodes (actions drawn from -1..4, so invalid
+actions are exercised too) on both knowledge modes, 1-6 agents, square, non-square and
+multi-word (W > 32) grids, with and without waypoints; every step's state, reward, terminated,
+truncated and info must be the same bits.
+"""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxgen.env import GridCoverage, RandomObstacles
+from jaxgen.env import batch as core
+
+# (height, width, agents, waypoints, view radius, knowledge)
+# Two cases in the fast pass (each compiles both cores); the rest under the slow marker.
+_slow = pytest.mark.slow
+CASES = [
+    (7, 13, 6, 3, 2, "private"),
+    (5, 40, 4, 2, 1, "shared"),
+    pytest.param((10, 10, 1, 0, 1, "private"), marks=_slow),
+    pytest.param((10, 10, 3, 4, 1, "shared"), marks=_slow),
+    pytest.param((6, 6, 5, 0, 0, "private"), marks=_slow),
+]
+BATCH, STEPS = 24, 30
+
+
+def _episodes(height, width, n, k, radius, knowledge):
+    env = GridCoverage(
+        height,
+        width,
+        n,
+        num_waypoints=k,
+        view_radius=radius,
+        knowledge=knowledge,
+        max_steps=12,  # truncation happens inside the 30 steps
+        map_generator=RandomObstacles(height, width, min_reachable_cells=n),
+    )
+    params = env.default_params.replace(step_cost=0.01)
+    keys = jax.random.split(jax.random.key(height * 100 + width + n), BATCH)
+    _, states = jax.vmap(env.reset, in_axes=(0, None))(keys, params)
+    actions = jax.random.randint(jax.random.key(1), (STEPS, BATCH, n), -1, 5)
+    spec = core.CoreSpec.of(env)
+
+    @jax.jit
+    def run(states, actions):
+        old_step = jax.vmap(env._step_core, in_axes=(None, 0, 0, None))
+
+        def body(carry, a):
+            old, new = carry
+            old, *old_out = old_step(jax.random.key(0), old, a, params)
+            new, *new_out = core.step_core(spec, new, a.T, params)
+            return (old, new), (old, core.batch_first(new, width), old_out, new_out)
+
+        return jax.lax.scan(body, (states, core.batch_last(states)), actions)[1]
+
+    return states, run(states, actions)
+
+
+@pytest.mark.parametrize("case", CASES, ids=lambda c: "{}x{}-n{}-k{}-r{}-{}".format(*c))
+def test_batch_core_equals_vmapped_step(case):
+    states, (old, new, old_out, new_out) = _episodes(*case)
+    # The conversion itself is exact.
+    round_trip = core.batch_first(core.batch_last(states), case[1])
+    jax.tree.map(np.testing.assert_array_equal, round_trip, states)
+    # Every step's state, in EnvState layout.
+    jax.tree.map(np.testing.assert_array_equal, new, old)
+    reward, terminated, truncated, info = old_out
+    reward2, terminated2, truncated2, info2 = new_out
+    np.testing.assert_array_equal(jnp.swapaxes(reward2, 1, 2), reward)
+    np.testing.assert_array_equal(terminated2, terminated)
+    np.testing.assert_array_equal(truncated2, truncated)
+    assert set(info2) == set(info)
+    for name in info:
+        got = info2[name] if info2[name].ndim == 2 else jnp.swapaxes(info2[name], 1, 2)
+        np.testing.assert_array_equal(got, info[name], err_msg=name)
+    # The episodes did something: agents moved, were blocked, and some were truncated.
+    assert np.any(np.asarray(old.positions[0]) != np.asarray(old.positions[-1]))
+    assert np.any(np.asarray(info["blocked"]))
+    assert np.any(np.asarray(truncated))
+
+
+def test_spec_is_hashable_and_equal_for_equal_envs():
+    a = core.CoreSpec.of(GridCoverage(10, 10, 3))
+    b = core.CoreSpec.of(GridCoverage(10, 10, 3))
+    assert a == b and hash(a) == hash(b)
+    assert a != core.CoreSpec.of(GridCoverage(10, 10, 3, knowledge="shared"))
+
+
+def test_equal_envs_share_compiled_programs():
+    from jaxgen.env import FixedMaps, GridMap
+    from jaxgen.env import env as env_module
+
+    # A configuration no other test uses, so that nothing compiled it before.
+    a, b = GridCoverage(5, 9, 2, view_radius=3), GridCoverage(5, 9, 2, view_radius=3)
+    shared = GridCoverage(5, 9, 2, view_radius=3, knowledge="shared")
+    assert a == b and hash(a) == hash(b) and a != shared
+    params = a.default_params
+    before = env_module._reset_jit._cache_size()
+    a.reset(jax.random.key(0), params)
+    b.reset(jax.random.key(1), params)
+    assert env_module._reset_jit._cache_size() == before + 1  # one program for both
+    shared.reset(jax.random.key(0), params)
+    assert env_module._reset_jit._cache_size() == before + 2
+    # Map generators compare by value too (fixed maps by their bits).
+    empty = GridMap(obstacles=np.zeros((6, 6), bool), starts=np.zeros((6, 6), bool))
+    one_obstacle = np.zeros((6, 6), bool)
+    one_obstacle[0, 3] = True
+    wall = empty.replace(obstacles=one_obstacle)
+    assert FixedMaps(empty) == FixedMaps(empty)
+    assert FixedMaps(empty) != FixedMaps(wall)
+    assert GridCoverage(6, 6, 2, map_generator=FixedMaps(empty)) != GridCoverage(6, 6, 2)
+    assert RandomObstacles(6, 6) == RandomObstacles(6, 6) != RandomObstacles(6, 6, max_tries=3)
