@@ -1,9 +1,10 @@
-"""Env v2's batch-native core (``jaxgen.env.batch``) equals the vmapped ``GridCoverage`` step.
+"""Env v2's batch-native core and observation (``jaxgen.env.batch``, ``jaxgen.env.batch_observe``)
+equal the vmapped ``GridCoverage`` step and observation.
 
 Kept until the old core is deleted: random episodes (actions drawn from -1..4, so invalid
 actions are exercised too) on both knowledge modes, 1-6 agents, square, non-square and
 multi-word (W > 32) grids, with and without waypoints; every step's state, reward, terminated,
-truncated and info must be the same bits.
+truncated, info and observation (every part) must be the same bits.
 """
 
 import jax
@@ -11,7 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxgen.env import GridCoverage, RandomObstacles
+from jaxgen.env import GridCoverage, RandomObstacles, batch_observe
 from jaxgen.env import batch as core
 
 # (height, width, agents, waypoints, view radius, knowledge)
@@ -48,10 +49,15 @@ def _episodes(height, width, n, k, radius, knowledge):
     def run(states, actions):
         old_step = jax.vmap(env._step_core, in_axes=(None, 0, 0, None))
 
+        old_observe = jax.vmap(env._observe, in_axes=(0, None))
+        every_part = batch_observe.parts_of(None)
+
         def body(carry, a):
             old, new = carry
             old, *old_out = old_step(jax.random.key(0), old, a, params)
             new, *new_out = core.step_core(spec, new, a.T, params)
+            old_out.append(old_observe(old, params))
+            new_out.append(batch_observe.observe(spec, new, params, env.obs_radius, every_part))
             return (old, new), (old, core.batch_first(new, width), old_out, new_out)
 
         return jax.lax.scan(body, (states, core.batch_last(states)), actions)[1]
@@ -67,8 +73,9 @@ def test_batch_core_equals_vmapped_step(case):
     jax.tree.map(np.testing.assert_array_equal, round_trip, states)
     # Every step's state, in EnvState layout.
     jax.tree.map(np.testing.assert_array_equal, new, old)
-    reward, terminated, truncated, info = old_out
-    reward2, terminated2, truncated2, info2 = new_out
+    reward, terminated, truncated, info, obs = old_out
+    reward2, terminated2, truncated2, info2, obs2 = new_out
+    jax.tree.map(np.testing.assert_array_equal, obs2, obs)  # every observation part
     np.testing.assert_array_equal(jnp.swapaxes(reward2, 1, 2), reward)
     np.testing.assert_array_equal(terminated2, terminated)
     np.testing.assert_array_equal(truncated2, truncated)
@@ -113,3 +120,21 @@ def test_equal_envs_share_compiled_programs():
     assert FixedMaps(empty) != FixedMaps(wall)
     assert GridCoverage(6, 6, 2, map_generator=FixedMaps(empty)) != GridCoverage(6, 6, 2)
     assert RandomObstacles(6, 6) == RandomObstacles(6, 6) != RandomObstacles(6, 6, max_tries=3)
+
+
+def test_observe_computes_only_the_parts_asked_for():
+    env = GridCoverage(6, 6, 2, num_waypoints=2)
+    params = env.default_params
+    _, states = jax.vmap(env.reset, in_axes=(0, None))(
+        jax.random.split(jax.random.key(3), 4), params
+    )
+    spec, batch = core.CoreSpec.of(env), core.batch_last(states)
+    old = jax.vmap(env.observe, in_axes=(0, None))(states, params)
+    for name in ("hints", "grid", "window+split", "target"):
+        parts = batch_observe.parts_of(name)
+        got = batch_observe.observe(spec, batch, params, env.obs_radius, parts)
+        want = old.select(name)
+        jax.tree.map(np.testing.assert_array_equal, got, want)  # shapes of the dropped too
+    assert batch_observe.parts_of("split+window") == ("window", "split")
+    with pytest.raises(ValueError, match="observation must be one of"):
+        batch_observe.parts_of("windows")

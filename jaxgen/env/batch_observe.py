@@ -1,0 +1,294 @@
+"""Env v2's batch-native observation: ``GridCoverage.observe`` for a ``BatchState``, computing only
+the parts asked for.
+
+The parts are the observation names of ``jaxgen.env.types.observation_parts`` (``grid``: the
+paper's knowledge map, ``window``, ``hints``, ``target``, ``split``), parsed once into a static
+tuple; ``action_mask`` is always built. Every value equals the vmapped ``GridCoverage.observe``
+bit for bit (``tests/test_env_batch.py``). The work runs batch-last, like the core step (each
+operation over B lanes); the outputs are batch-first per agent, ``Observation``'s layout with a
+leading B: what a network or a replay buffer consumes.
+
+The BFS of the hints runs on every (agent, env) lane at once: one ``while_loop`` until every lane
+is done, each lane frozen once its own stopping rule holds (the semantics of a vmapped loop,
+without vmap's per-lane bookkeeping).
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxgen.env import constants, grid
+from jaxgen.env.batch import WORD, BatchState, CoreSpec, _any, _cells, _count
+from jaxgen.env.types import EnvParams, Observation, observation_parts
+
+U32 = jnp.uint32
+UNREACHED = grid.UNREACHED
+
+
+def parts_of(observation: str | None) -> tuple[str, ...]:
+    """The static parts tuple of an observation name (None: every part)."""
+    if observation is None:
+        return tuple(constants.OBSERVATION_PARTS)
+    return observation_parts(observation)
+
+
+# ---------------------------------------------------------------------- packed lanes
+#
+# Per-agent packed grids are (n, R, B); a "lane" is one (agent, env) pair.
+
+
+def _as_rows(spec: CoreSpec, bits: jax.Array) -> jax.Array:
+    """(..., R, B) -> (..., H, words, B)."""
+    return bits.reshape(*bits.shape[:-2], spec.height, spec.words, bits.shape[-1])
+
+
+def _dilate(spec: CoreSpec, bits: jax.Array) -> jax.Array:
+    """``grid.dilate_packed`` for (..., R, B) packed grids (padding bits may come out set)."""
+    x = _as_rows(spec, bits)  # (..., H, words, B)
+    zero_row = jnp.zeros_like(x[..., :1, :, :])
+    below = jnp.concatenate([x[..., 1:, :, :], zero_row], axis=-3)
+    above = jnp.concatenate([zero_row, x[..., :-1, :, :]], axis=-3)
+    from_left, from_right = x << 1, x >> 1
+    if spec.words > 1:
+        zero_word = jnp.zeros_like(x[..., :1, :])
+        from_left = from_left | jnp.concatenate([zero_word, x[..., :-1, :] >> 31], axis=-2)
+        from_right = from_right | jnp.concatenate([x[..., 1:, :] << 31, zero_word], axis=-2)
+    return (x | below | above | from_left | from_right).reshape(bits.shape)
+
+
+def _read_lanes(spec: CoreSpec, bits: jax.Array, rows: jax.Array, cols: jax.Array) -> jax.Array:
+    """bool[n, m, B]: per lane, cells (rows[a, i, b], cols[a, i, b]) of its own grid (n, R, B)."""
+    at = jnp.arange(bits.shape[1], dtype=jnp.int32)[None, None, :, None]
+    index = rows * spec.words + cols // WORD if spec.words > 1 else rows
+    hit = at == index[:, :, None, :]  # (n, m, R, B)
+    word = _any(jnp.where(hit, bits[:, None], U32(0)), 2)  # (n, m, B)
+    return ((word >> (cols % WORD).astype(U32)) & 1).astype(bool)
+
+
+def _distances_at(spec, open_bits, source_bits, rows, cols, valid, slack: int):
+    """``grid.distances_at_packed(..., slack)`` per lane: int32[n, m, B]."""
+
+    def read(bits):
+        return _read_lanes(spec, bits, rows, cols)
+
+    def pending(dist, changed, layer):
+        waiting = changed & jnp.any(valid & (dist >= UNREACHED), axis=1)  # (n, B)
+        nearest = jnp.min(jnp.where(valid, dist, UNREACHED), axis=1)
+        return waiting & ((nearest >= UNREACHED) | (layer < nearest + slack))
+
+    def cond(carry):
+        _, _, active, _ = carry
+        return jnp.any(active)
+
+    def body(carry):
+        reached, dist, active, layer = carry
+        grown = _dilate(spec, reached) & open_bits & ~reached
+        changed = jnp.any(grown != 0, axis=1)  # (n, B)
+        grown = jnp.where(active[:, None], grown, U32(0))  # finished lanes stay as they are
+        new_dist = jnp.where(read(grown) & (dist >= UNREACHED), layer + 1, dist)
+        dist = jnp.where(active[:, None], new_dist, dist)
+        layer = layer + 1
+        return reached | grown, dist, active & pending(dist, changed, layer), layer
+
+    dist0 = jnp.where(read(source_bits), 0, UNREACHED).astype(jnp.int32)
+    active0 = pending(dist0, jnp.ones(dist0.shape[::2], bool), jnp.int32(0))
+    _, dist, _, _ = jax.lax.while_loop(cond, body, (source_bits, dist0, active0, jnp.int32(0)))
+    return jnp.where(valid, dist, UNREACHED)
+
+
+def _first_nearest(spec, open_bits, source_bits, target_bits):
+    """``grid.first_nearest_packed`` per lane: a packed one-hot (n, R, B), zeros if none."""
+
+    def cond(carry):
+        _, _, active = carry
+        return jnp.any(active)
+
+    def body(carry):
+        reached, hit, active = carry
+        grown = _dilate(spec, reached) & open_bits & ~reached
+        changed = jnp.any(grown != 0, axis=1)
+        grown = jnp.where(active[:, None], grown, U32(0))
+        hit = jnp.where(active[:, None], grown & target_bits, hit)
+        return reached | grown, hit, active & changed & ~jnp.any(hit != 0, axis=1)
+
+    hit0 = source_bits & target_bits
+    init = (source_bits, hit0, ~jnp.any(hit0 != 0, axis=1))
+    _, hit, _ = jax.lax.while_loop(cond, body, init)
+    at = jnp.arange(hit.shape[1], dtype=jnp.int32)[None, :, None]
+    first = jnp.argmax(hit != 0, axis=1)  # (n, B): the first non-zero word, row-major
+    on_first = at == first[:, None]
+    word = _any(jnp.where(on_first, hit, U32(0)), 1)  # (n, B)
+    lowest = word & (~word + U32(1))
+    return jnp.where(on_first, lowest[:, None], U32(0))
+
+
+# ---------------------------------------------------------------------- the observation
+
+
+def _marked(spec: CoreSpec, rows, cols, mark) -> jax.Array:
+    """uint32[n, R, B]: per agent a, the packed grid of cells (rows[i], cols[i]) where
+    mark[a, i] (rows, cols: (m, B); mark: (n, m, B))."""
+    cells = _cells(spec, rows, cols)  # (m, R, B)
+    return _any(jnp.where(mark[:, :, None, :], cells[None], U32(0)), 1)
+
+
+def _window(spec: CoreSpec, channels: jax.Array, rows, cols, radius: int) -> jax.Array:
+    """bool[n, S, S, C, B]: ``grid.window_bits`` per lane; channels (n, C, R, B)."""
+    size = 2 * radius + 1
+    offsets = jnp.arange(size, dtype=jnp.int32) - radius
+    wr = rows[:, None, :] + offsets[None, :, None]  # (n, S, B)
+    wc = cols[:, None, :] + offsets[None, :, None]
+    x = _as_rows(spec, channels)  # (n, C, H, words, B)
+    at = jnp.arange(spec.height, dtype=jnp.int32)[None, None, :, None]
+    on_row = at == jnp.clip(wr, 0, spec.height - 1)[:, :, None, :]  # (n, S, H, B)
+    picked = _any(jnp.where(on_row[:, :, None, :, None, :], x[:, None], U32(0)), 3)
+    # picked: (n, S, C, words, B), the window's rows
+    safe_c = jnp.clip(wc, 0, spec.width - 1)  # (n, S, B)
+    if spec.words == 1:
+        word = picked[:, :, None, :, 0, :]  # (n, S, 1, C, B)
+    else:
+        which = (safe_c // WORD)[:, :, None, :] == jnp.arange(spec.words)[None, None, :, None]
+        word = _any(
+            jnp.where(which[:, None, :, None, :, :], picked[:, :, None], U32(0)), 4
+        )  # (n, S, S, C, B)
+    shift = (safe_c % WORD).astype(U32)[:, None, :, None, :]
+    bits = ((word >> shift) & 1).astype(bool)  # (n, S, S, C, B)
+    on_grid = ((wr >= 0) & (wr < spec.height))[:, :, None, :] & ((wc >= 0) & (wc < spec.width))[
+        :, None, :, :
+    ]  # (n, S, S, B)
+    fill = np.zeros(len(constants.CHANNELS), bool)
+    fill[constants.CH_OBSTACLE] = True  # off-grid cells read as known obstacles
+    return jnp.where(on_grid[:, :, :, None, :], bits, jnp.asarray(fill)[None, None, None, :, None])
+
+
+def _unpack(spec: CoreSpec, bits: jax.Array) -> jax.Array:
+    """bool[..., H, W, B] from packed (..., R, B)."""
+    x = _as_rows(spec, bits)  # (..., H, words, B)
+    shifts = jnp.arange(WORD, dtype=U32).reshape((1,) * (x.ndim - 1) + (WORD, 1))
+    out = (x[..., None, :] >> shifts) & 1  # (..., H, words, 32, B)
+    out = out.reshape(*x.shape[:-2], spec.words * WORD, x.shape[-1])
+    return out[..., : spec.width, :].astype(bool)
+
+
+def _to_batch_first(x: jax.Array) -> jax.Array:
+    """(n, ..., B) -> (B, n, ...)."""
+    return jnp.moveaxis(x, -1, 0)
+
+
+@functools.partial(jax.jit, static_argnums=(0, 3, 4))
+def observe(
+    spec: CoreSpec,
+    state: BatchState,
+    params: EnvParams,
+    obs_radius: int,
+    parts: tuple[str, ...],
+) -> Observation:
+    """Every agent's observation in every env, only ``parts`` computed (``parts_of(name)``).
+
+    Returns an ``Observation`` with a leading batch axis (B, n, ...); the fields of parts not
+    asked for are empty (last axis 0), as ``Observation.select`` makes them.
+    """
+    del params  # the observation depends on the state only (kept for the step's signature)
+    h, w, n, b = spec.height, spec.width, spec.num_agents, state.batch_size
+    rows, cols = state.rows, state.cols
+    full = grid.full_bits(h, w).reshape(1, -1, 1)  # (1, R, 1)
+    seen = state.seen_bits  # (n, R, B)
+    known_obstacle = seen & state.obstacle_bits[None]
+    open_bits = ~known_obstacle & full
+    known_cov = state.known_covered_bits & seen
+    if spec.knowledge == "shared":
+        sees = ~jnp.eye(n, dtype=bool)[..., None] & jnp.ones((1, 1, b), bool)
+    else:
+        gap = jnp.maximum(
+            jnp.abs(rows[:, None] - rows[None]), jnp.abs(cols[:, None] - cols[None])
+        )  # (n, n, B)
+        sees = (gap <= spec.view_radius) & ~jnp.eye(n, dtype=bool)[..., None]
+    others = _marked(spec, rows, cols, sees)  # (n, R, B)
+    wp_open = ~state.known_reached  # (n, k, B)
+    wp_bits = _marked(spec, state.wp_rows, state.wp_cols, wp_open)
+
+    moves = constants.MOVES
+    nr = rows[:, None, :] + jnp.asarray(moves[:, 0])[None, :, None]  # (n, 4, B)
+    nc = cols[:, None, :] + jnp.asarray(moves[:, 1])[None, :, None]
+    inside = (nr >= 0) & (nr < h) & (nc >= 0) & (nc < w)
+    safe_r, safe_c = jnp.clip(nr, 0, h - 1), jnp.clip(nc, 0, w - 1)
+    nbr_open = inside & ~_read_lanes(spec, known_obstacle, safe_r, safe_c)
+    action_mask = nbr_open & ~_read_lanes(spec, others, safe_r, safe_c)  # (n, 4, B)
+
+    def towards(targets):  # ``GridCoverage._observe_agent``'s, per lane
+        d = _distances_at(spec, open_bits, targets, safe_r, safe_c, nbr_open, slack=2)
+        best = jnp.min(d, axis=1)  # (n, B)
+        step = jnp.where(d >= UNREACHED, 1.0, jnp.clip(d - best[:, None], 0, 2) / 2.0)  # (n, 4, B)
+        distance = jnp.where(best >= UNREACHED, 1.0, (best + 1.0) / (h + w))
+        return step, jnp.minimum(distance, 1.0)
+
+    side = 2 * obs_radius + 1
+    empty = {  # the shapes ``Observation.select`` gives the parts not asked for
+        "grid": jnp.zeros((b, n, side, side, 0), bool),
+        "features": jnp.zeros((b, n, 0), jnp.float32),
+        "map": jnp.zeros((b, n, h, w, 0), bool),
+        "target": jnp.zeros((b, n, 0), jnp.float32),
+        "split": jnp.zeros((b, n, 0), jnp.float32),
+    }
+    out = dict(empty, action_mask=_to_batch_first(action_mask))
+    frontier = ~known_cov & open_bits
+    if "window" in parts:
+        channels = jnp.stack(
+            [known_obstacle, known_cov, ~seen, others, wp_bits & ~known_obstacle], axis=1
+        )  # (n, C, R, B), constants.CHANNELS
+        out["grid"] = _to_batch_first(_window(spec, channels, rows, cols, obs_radius))
+    if "hints" in parts:
+        frontier_step, frontier_dist = towards(frontier)
+        if spec.num_waypoints > 0:
+            wp_step, wp_dist = towards(wp_bits & open_bits)
+        else:
+            wp_step, wp_dist = jnp.ones((n, 4, b)), jnp.ones((n, b), jnp.float32)
+        fraction = _count(known_cov) / jnp.maximum(_count(open_bits), 1)
+        features = jnp.concatenate(
+            [
+                frontier_step,
+                wp_step,
+                jnp.stack(
+                    [frontier_dist, wp_dist, rows / (h - 1), cols / (w - 1), fraction], axis=1
+                ),
+            ],
+            axis=1,
+        ).astype(jnp.float32)  # (n, 13, B)
+        out["features"] = _to_batch_first(features)
+    if "target" in parts or "split" in parts:
+        me = _marked(
+            spec, rows, cols, jnp.eye(n, dtype=bool)[..., None] & jnp.ones((1, 1, b), bool)
+        )
+        nearest = _first_nearest(spec, open_bits, me, frontier)
+        if "target" in parts:
+            out["target"] = _to_batch_first(towards(nearest)[0].astype(jnp.float32))
+        if "split" in parts:
+            own = _first_nearest(spec, open_bits, me, frontier & state.region_bits)
+            has_own = jnp.any(own != 0, axis=1)[:, None]
+            split = towards(jnp.where(has_own, own, nearest))[0]
+            out["split"] = _to_batch_first(split.astype(jnp.float32))
+    if "grid" in parts:
+        unpack = functools.partial(_unpack, spec)
+        seen_c, cov_c, obst_c = unpack(seen), unpack(known_cov), unpack(known_obstacle)
+        true_obstacle = unpack(state.obstacle_bits)[None]
+        me_map = (jnp.arange(h)[None, :, None, None] == rows[:, None, None, :]) & (
+            jnp.arange(w)[None, None, :, None] == cols[:, None, None, :]
+        )  # (n, H, W, B)
+        knowledge_map = jnp.stack(
+            [
+                ~seen_c,
+                seen_c & ~true_obstacle & ~cov_c,
+                cov_c,
+                obst_c,
+                me_map,
+                unpack(others),
+                unpack(wp_bits) & ~obst_c,
+            ],
+            axis=-2,
+        )  # (n, H, W, 7, B), constants.MAP_CHANNELS
+        out["map"] = _to_batch_first(knowledge_map)
+    return Observation(**out)
