@@ -15,14 +15,19 @@ does not move a ratio:
   jaxgen-hints      the same env, the consumer reads the default observation of jaxgen's adapters
                     and ``jaxgen train`` variant rows: window + hints (two BFS per agent and step).
   jaxgen-grid       the same env, the paper's DDQN state only (the H x W x 7 knowledge map).
+  v2-window, v2-hints, v2-grid
+                    the same three on env v2's batch path (``jaxgen.env.BatchEnv``: the
+                    batch-native core and observation, auto-reset from a pool), which computes
+                    only the parts asked for.
   xminigrid         ``xminigrid.make("MiniGrid-Empty-8x8")`` with its ``GymAutoResetWrapper``;
                     observation: the agent's 7 x 7 egocentric view.
   navix             ``navix.make("Navix-Empty-8x8-v0")`` (its ``step`` auto-resets); observation:
                     its registered default (``symbolic``).
 
 The peers' empty 8 x 8 rooms are smaller and simpler than jaxgen's 10 x 10 random maps; the
-comparison is per env step, as the speed issue states it. Targets (speed issue): window-only
->= Navix, window + hints >= 2x XLand-MiniGrid, both at B = 4096 in the same run.
+comparison is per env step, as the speed issue states it. Targets (env v2's issue): window-only
+>= Navix, window + hints >= 2x XLand-MiniGrid, both at B = 4096 in the same run, checked for the v2
+rows (and, for reference, for the vmapped v1 rows).
 
     python -m bench.grid_peers [--quick] [--batch 4096] [--out FILE.json]
 
@@ -54,13 +59,17 @@ from bench._common import (
     si,
 )
 from bench.env_throughput import ScanCarry, make_loop, ratio_per_round, time_rows, total
-from jaxgen.env import AutoReset, make
+from jaxgen.env import AutoReset, BatchEnv, make
 
 PACKAGES = ("jaxlib", "xminigrid", "navix", "flax")
 JAXGEN_PATHS = {"jaxgen-window": "window", "jaxgen-hints": "window+hints", "jaxgen-grid": "grid"}
+# env v2's batch path (``jaxgen.env.BatchEnv``), the same observations
+V2_PATHS = {"v2-window": "window", "v2-hints": "window+hints", "v2-grid": "grid"}
 PEERS = ("xminigrid", "navix")  # names in bench._common.PEER_MODULES
 # (name, numerator path, denominator path, minimum ratio of env-steps/s)
 TARGETS = (
+    ("v2-window / navix", "v2-window", "navix", 1.0),
+    ("v2-hints / xminigrid", "v2-hints", "xminigrid", 2.0),
     ("jaxgen-window / navix", "jaxgen-window", "navix", 1.0),
     ("jaxgen-hints / xminigrid", "jaxgen-hints", "xminigrid", 2.0),
 )
@@ -104,6 +113,27 @@ def jaxgen_case(key: jax.Array, settings: Any, observation: str, num_agents: int
 
     index = jax.random.randint(jax.random.fold_in(key, 1), (batch,), 0, settings.pool_size)
     state = jax.tree.map(lambda x: x[index], pool.states)
+    carry = ScanCarry(key=jax.random.fold_in(key, 2), state=state, checksum=jnp.float32(0))
+    return make_loop(batch_step), carry, (params, pool)
+
+
+def v2_case(key: jax.Array, settings: Any, observation: str, num_agents: int = 1):
+    """(loop, carry, constants) for env v2's batch path (``BatchEnv.step``, auto-reset from a
+    pool), computing ``observation`` only."""
+    env, params = make(ENV_NAME, num_agents=num_agents)
+    benv = BatchEnv(env, observation)
+    pool = jax.block_until_ready(benv.make_pool(key, params, settings.pool_size))
+    batch = settings.batch
+
+    def batch_step(key, state, params, pool):
+        key_actions, key_env = jax.random.split(key)
+        actions = random_actions(key_actions, (batch, num_agents), 4)
+        obs, state, reward, terminated, truncated, _ = benv.step(
+            key_env, state, actions, params, pool
+        )
+        return state, total(reward, terminated, truncated, *jax.tree.leaves(obs))
+
+    _, state = benv.reset(jax.random.fold_in(key, 1), params, pool, batch)
     carry = ScanCarry(key=jax.random.fold_in(key, 2), state=state, checksum=jnp.float32(0))
     return make_loop(batch_step), carry, (params, pool)
 
@@ -160,15 +190,18 @@ def run_all(settings: Settings, run: BenchRun) -> list[dict[str, Any]]:
         (path, lambda key, obs=obs: jaxgen_case(key, settings, obs))
         for path, obs in JAXGEN_PATHS.items()
     ]
+    cases += [
+        (path, lambda key, obs=obs: v2_case(key, settings, obs)) for path, obs in V2_PATHS.items()
+    ]
     cases += [("xminigrid", lambda key: xminigrid_case(key, settings)),
               ("navix", lambda key: navix_case(key, settings))]  # fmt: skip
     rows, timed = [], []
     for path, build in run.track(cases, lambda case: f"compile {case[0]}, B={settings.batch}"):
         missing = peer_unavailable(path) if path in PEERS else None
         row: dict[str, Any] = {"path": path, "batch": settings.batch, "num_agents": 1}
-        if path in JAXGEN_PATHS:
+        if path in JAXGEN_PATHS or path in V2_PATHS:
             row["env"] = f"{ENV_NAME} (10x10, p=0.2, n=1)"
-            row["observation"] = JAXGEN_PATHS[path]
+            row["observation"] = {**JAXGEN_PATHS, **V2_PATHS}[path]
         else:
             row["env"] = "MiniGrid-Empty-8x8" if path == "xminigrid" else "Navix-Empty-8x8-v0"
         rows.append(row)

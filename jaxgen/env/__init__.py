@@ -1,6 +1,9 @@
-"""The grid-coverage environment: ``GridCoverage``, its types, map generators and wrappers."""
+"""The grid-coverage environment: ``GridCoverage``, its types, map generators and wrappers, and
+env v2's batch path (``BatchEnv``: B environments at once, batch axis last)."""
 
 from jaxgen.env import constants
+from jaxgen.env.batch import BatchState, CoreSpec
+from jaxgen.env.batch_env import BatchEnv, BatchPool
 from jaxgen.env.env import GridCoverage
 from jaxgen.env.maps import (
     FixedMaps,
@@ -27,6 +30,10 @@ from jaxgen.env.wrappers import AutoReset, ResetPool
 
 __all__ = [
     "AutoReset",
+    "BatchEnv",
+    "BatchPool",
+    "BatchState",
+    "CoreSpec",
     "canonical_observation",
     "observation_parts",
     "EnvParams",

@@ -165,15 +165,6 @@ def _window(spec: CoreSpec, channels: jax.Array, rows, cols, radius: int) -> jax
     return jnp.where(on_grid[:, :, :, None, :], bits, jnp.asarray(fill)[None, None, None, :, None])
 
 
-def _unpack(spec: CoreSpec, bits: jax.Array) -> jax.Array:
-    """bool[..., H, W, B] from packed (..., R, B)."""
-    x = _as_rows(spec, bits)  # (..., H, words, B)
-    shifts = jnp.arange(WORD, dtype=U32).reshape((1,) * (x.ndim - 1) + (WORD, 1))
-    out = (x[..., None, :] >> shifts) & 1  # (..., H, words, 32, B)
-    out = out.reshape(*x.shape[:-2], spec.words * WORD, x.shape[-1])
-    return out[..., : spec.width, :].astype(bool)
-
-
 def _to_batch_first(x: jax.Array) -> jax.Array:
     """(n, ..., B) -> (B, n, ...)."""
     return jnp.moveaxis(x, -1, 0)
@@ -272,13 +263,20 @@ def observe(
             split = towards(jnp.where(has_own, own, nearest))[0]
             out["split"] = _to_batch_first(split.astype(jnp.float32))
     if "grid" in parts:
-        unpack = functools.partial(_unpack, spec)
+        # Built batch-first from the packed words transposed (R words per lane): the H x W x 7
+        # booleans then come out in the output's layout (unpacking batch-last and transposing
+        # the booleans ran slower than the vmapped v1 map at B = 64).
+        def unpack(bits):  # (n, R, B) or (R, B) -> bool (B, n, H, W) or (B, H, W)
+            words = _to_batch_first(bits)
+            return grid.unpack_bits(words.reshape(*words.shape[:-1], h, spec.words), w)
+
         seen_c, cov_c, obst_c = unpack(seen), unpack(known_cov), unpack(known_obstacle)
-        true_obstacle = unpack(state.obstacle_bits)[None]
-        me_map = (jnp.arange(h)[None, :, None, None] == rows[:, None, None, :]) & (
-            jnp.arange(w)[None, None, :, None] == cols[:, None, None, :]
-        )  # (n, H, W, B)
-        knowledge_map = jnp.stack(
+        true_obstacle = unpack(state.obstacle_bits)[:, None]
+        rows_b, cols_b = _to_batch_first(rows), _to_batch_first(cols)  # (B, n)
+        me_map = (jnp.arange(h)[None, None, :, None] == rows_b[:, :, None, None]) & (
+            jnp.arange(w)[None, None, None, :] == cols_b[:, :, None, None]
+        )  # (B, n, H, W)
+        out["map"] = jnp.stack(
             [
                 ~seen_c,
                 seen_c & ~true_obstacle & ~cov_c,
@@ -288,7 +286,6 @@ def observe(
                 unpack(others),
                 unpack(wp_bits) & ~obst_c,
             ],
-            axis=-2,
-        )  # (n, H, W, 7, B), constants.MAP_CHANNELS
-        out["map"] = _to_batch_first(knowledge_map)
+            axis=-1,
+        )  # (B, n, H, W, 7), constants.MAP_CHANNELS
     return Observation(**out)

@@ -1,0 +1,164 @@
+"""``BatchEnv``: env v2's batch path, B environments reset and stepped at once with auto-reset.
+
+The batch-native counterpart of ``AutoReset(GridCoverage)`` under ``vmap``: the state is a
+``BatchState`` (batch axis last, ``jaxgen.env.batch``), the step is ``batch.step_core`` followed by
+``batch_observe.observe`` of the requested observation parts only, and finished episodes restart
+from a pool of start states (as ``jaxgen.env.AutoReset``: a pool entry is copied where an episode
+ended; the observation that ended it is ``info["final_observation"]``).
+
+``BatchEnv`` is a frozen, hashable value (its env compares by value and the observation name is
+parsed once into a static parts tuple), and its methods are jitted with it static, so equal
+``BatchEnv`` share compiled programs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from jaxgen.env import batch_observe
+from jaxgen.env.batch import BatchState, CoreSpec, batch_first, batch_last, step_core
+from jaxgen.env.env import GridCoverage
+from jaxgen.env.types import EnvParams, EnvState, GridMap, Observation
+
+
+@struct.dataclass
+class BatchPool:
+    """P start states (batch axis last) and their observations (leading P)."""
+
+    states: BatchState
+    observations: Observation
+
+    @property
+    def size(self) -> int:
+        return self.states.batch_size
+
+
+def _where_done(done: jax.Array, if_done, otherwise, batch_last_axis: bool):
+    """Per env, ``if_done`` where ``done`` else ``otherwise`` (batch axis last or first)."""
+
+    def select(a, b):
+        shape = (*([1] * (b.ndim - 1)), -1) if batch_last_axis else (-1, *([1] * (b.ndim - 1)))
+        return jnp.where(done.reshape(shape), a, b)
+
+    return jax.tree.map(select, if_done, otherwise)
+
+
+@dataclasses.dataclass(frozen=True)
+class BatchEnv:
+    """B copies of ``env`` stepped as one batch; ``observation`` names the parts to compute
+    (``jaxgen.env.types.observation_parts``; None: every part)."""
+
+    env: GridCoverage
+    observation: str | None = None
+    parts: tuple[str, ...] = dataclasses.field(init=False, compare=False)
+
+    def __post_init__(self):
+        parts = batch_observe.parts_of(self.observation)  # parsed once (ValueError if bad)
+        object.__setattr__(self, "parts", parts)
+        if self.observation is not None:  # one spelling, so equal observations compare equal
+            object.__setattr__(self, "observation", "+".join(parts))
+
+    @property
+    def spec(self) -> CoreSpec:
+        return CoreSpec.of(self.env)
+
+    def make_pool(
+        self,
+        key: jax.Array,
+        params: EnvParams,
+        size: int,
+        maps: GridMap | None = None,
+        waypoints: jax.Array | None = None,
+    ) -> BatchPool:
+        """``size`` start states from the env's generator, or from ``maps`` (leading axis = size)."""
+        if isinstance(size, bool) or not isinstance(size, int) or size < 1:
+            raise ValueError(f"pool size must be an integer >= 1, got {size!r}")
+        return _make_pool(self, key, params, size, maps, waypoints)
+
+    def to_batch(self, states: EnvState) -> BatchState:
+        """A ``BatchState`` from a batch of ``EnvState`` (leading axis B)."""
+        return batch_last(states)
+
+    def from_batch(self, state: BatchState) -> EnvState:
+        """The batch of ``EnvState`` (leading axis B) that ``state`` holds."""
+        return batch_first(state, self.env.width)
+
+    def observe(self, state: BatchState, params: EnvParams) -> Observation:
+        return batch_observe.observe(self.spec, state, params, self.env.obs_radius, self.parts)
+
+    def reset(
+        self, key: jax.Array, params: EnvParams, pool: BatchPool, batch: int
+    ) -> tuple[Observation, BatchState]:
+        """``batch`` episodes drawn uniformly from the pool."""
+        return _reset(self, key, params, pool, batch)
+
+    def step(
+        self,
+        key: jax.Array,
+        state: BatchState,
+        actions: jax.Array,
+        params: EnvParams,
+        pool: BatchPool,
+    ) -> tuple[Observation, BatchState, jax.Array, jax.Array, jax.Array, dict]:
+        """One step of every env, finished ones restarted from ``pool``.
+
+        Args:
+          key: draws the pool entries of the envs that finish.
+          actions: int32[B, n] (batch first, as a policy emits them).
+
+        Returns:
+          (obs (B, n, ...), state, reward float32[B, n], terminated bool[B], truncated bool[B],
+          info) with info's ``coverage`` float32[B] (of the finished state), ``new_cells``,
+          ``blocked``, ``waypoints_reached`` ([B, n]) and ``final_observation``.
+        """
+        return _step(self, key, state, actions, params, pool)
+
+
+@functools.partial(jax.jit, static_argnums=(0, 3))
+def _make_pool(benv: BatchEnv, key, params, size, maps, waypoints) -> BatchPool:
+    keys = jax.random.split(key, size)
+    env = benv.env
+    if maps is None:
+        _, states = jax.vmap(env._reset, in_axes=(0, None, None))(keys, params, waypoints)
+    else:
+        _, states = jax.vmap(env._reset_to, in_axes=(0, 0, None, None))(
+            keys, maps, params, waypoints
+        )
+    state = batch_last(states)
+    return BatchPool(states=state, observations=benv.observe(state, params))
+
+
+@functools.partial(jax.jit, static_argnums=(0, 4))
+def _reset(benv: BatchEnv, key, params, pool: BatchPool, batch: int):
+    del params
+    index = jax.random.randint(key, (batch,), 0, pool.size)
+    state = jax.tree.map(lambda x: x[..., index], pool.states)
+    return jax.tree.map(lambda x: x[index], pool.observations), state
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _step(benv: BatchEnv, key, state: BatchState, actions, params, pool: BatchPool):
+    state, reward, terminated, truncated, info = step_core(benv.spec, state, actions.T, params)
+    obs = benv.observe(state, params)
+    done = terminated | truncated
+    reset_obs, reset_state = _reset(benv, key, params, pool, state.batch_size)
+    info = {
+        "coverage": info["coverage"],
+        "new_cells": info["new_cells"].T,
+        "blocked": info["blocked"].T,
+        "waypoints_reached": info["waypoints_reached"].T,
+        "final_observation": obs,
+    }
+    return (
+        _where_done(done, reset_obs, obs, batch_last_axis=False),
+        _where_done(done, reset_state, state, batch_last_axis=True),
+        reward.T,
+        terminated,
+        truncated,
+        info,
+    )
