@@ -141,8 +141,8 @@ def test_observe_computes_only_the_parts_asked_for():
 
 
 def test_batch_env_auto_resets_as_autoreset_does():
-    """A one-entry pool makes the reset draw deterministic, so BatchEnv.step and the vmapped
-    AutoReset.step must agree bit for bit across episode ends (max_steps = 5)."""
+    """Given the same per-env keys, BatchEnv draws the same pool entries as the vmapped
+    AutoReset, so its reset and step agree bit for bit across episode ends (max_steps = 5)."""
     from jaxgen.env import AutoReset, BatchEnv
 
     env = GridCoverage(6, 7, 2, num_waypoints=2, max_steps=5)
@@ -151,11 +151,10 @@ def test_batch_env_auto_resets_as_autoreset_does():
     auto, benv = AutoReset(env, "window+hints"), BatchEnv(env, "hints+window")
     assert benv == BatchEnv(env, "window+hints") and benv.parts == ("window", "hints")
     key = jax.random.key(5)
-    pool, bpool = auto.make_pool(key, params, 1), benv.make_pool(key, params, 1)
-    old_obs, old = jax.vmap(auto.reset, in_axes=(0, None, None))(
-        jax.random.split(key, batch), params, pool
-    )
-    new_obs, new = benv.reset(key, params, bpool, batch)
+    pool, bpool = auto.make_pool(key, params, 6), benv.make_pool(key, params, 6)
+    keys = jax.random.split(key, batch)
+    old_obs, old = jax.vmap(auto.reset, in_axes=(0, None, None))(keys, params, pool)
+    new_obs, new = benv.reset(keys, params, bpool, batch)
     jax.tree.map(np.testing.assert_array_equal, new_obs, old_obs)
     actions = jax.random.randint(jax.random.key(6), (steps, batch, 2), 0, 4)
     step = jax.jit(jax.vmap(auto.step, in_axes=(0, 0, 0, None, None)))
@@ -163,9 +162,14 @@ def test_batch_env_auto_resets_as_autoreset_does():
     for t in range(steps):
         keys = jax.random.split(jax.random.fold_in(key, t), batch)
         old_obs, old, *old_out = step(keys, old, actions[t], params, pool)
-        new_obs, new, *new_out = benv.step(keys[0], new, actions[t], params, bpool)
+        new_obs, new, *new_out = benv.step(keys, new, actions[t], params, bpool)
         jax.tree.map(np.testing.assert_array_equal, new_obs, old_obs)
         jax.tree.map(np.testing.assert_array_equal, benv.from_batch(new), old)
         jax.tree.map(np.testing.assert_array_equal, new_out, old_out)
         ended += int(np.sum(np.asarray(old_out[1] | old_out[2])))
     assert ended >= batch  # every env ended at least once (truncation at 5 steps)
+    # One key draws all B entries at once (a different, cheaper stream); wrong key counts fail.
+    _, one = benv.reset(key, params, bpool, batch)
+    assert one.batch_size == batch
+    with pytest.raises(ValueError, match="got 3 keys for a batch of 8"):
+        benv.reset(jax.random.split(key, 3), params, bpool, batch)

@@ -24,12 +24,12 @@ from jaxgen.dqn.config import DQNConfig
 from jaxgen.dqn.losses import double_q_loss, masked_q
 from jaxgen.dqn.network import QNetwork, action_scores, apply_q, q_network
 from jaxgen.env import (
-    AutoReset,
+    BatchEnv,
+    BatchPool,
+    BatchState,
     EnvParams,
-    EnvState,
     GridCoverage,
     Observation,
-    ResetPool,
     constants,
     observation_parts,
 )
@@ -55,9 +55,9 @@ class RunnerState:
     target_params: object
     opt_state: object
     buffer: buffer.BufferState
-    env_state: EnvState  # (B, ...)
+    env_state: BatchState  # env v2's batch layout (batch axis last)
     obs: Observation  # (B, n, ...)
-    pool: ResetPool
+    pool: BatchPool
     episode_return: jax.Array  # (B,) team return of the running episodes
     key: jax.Array  # raw uint32 key
     env_steps: jax.Array  # () int32, env steps so far (of one env; B per iteration step)
@@ -152,7 +152,9 @@ def make_train(
     # The buffer and the reset pool store only what the network reads (and the hint features
     # when shaping reads the frontier distance from them).
     stored = set(observation_parts(config.observation)) | ({"hints"} if config.shaping else set())
-    auto = AutoReset(env, "+".join(sorted(stored)))
+    # Env v2's batch path: the batch-native step computes only these parts; per-env keys draw the
+    # reset entries as v1's vmapped AutoReset did, so training is the same bits as before.
+    benv = BatchEnv(env, "+".join(sorted(stored)))
     network = q_network(config, env.num_actions)
     b, n = config.num_envs, env.num_agents
     epsilon = epsilon_schedule(config)
@@ -171,9 +173,9 @@ def make_train(
     def env_step(runner: RunnerState, _) -> tuple[RunnerState, StepStats]:
         key, key_act, key_env = jax.random.split(runner.key, 3)
         actions = act(key_act, runner.params, runner.obs, runner.env_steps)
-        obs, env_state, reward, terminated, truncated, info = jax.vmap(
-            auto.step, in_axes=(0, 0, 0, None, None)
-        )(jax.random.split(key_env, b), runner.env_state, actions, params_env, runner.pool)
+        obs, env_state, reward, terminated, truncated, info = benv.step(
+            jax.random.split(key_env, b), runner.env_state, actions, params_env, runner.pool
+        )
         discount = config.gamma * (1.0 - terminated.astype(jnp.float32))  # (B,)
         final_obs = info["final_observation"]  # the true next state, also where it ended
         shaped = reward
@@ -223,10 +225,12 @@ def make_train(
         obs, state = jax.vmap(env.reset, in_axes=(0, None, None))(
             jax.random.split(key_pool, m), params_env, waypoints
         )
-        obs = auto.select(obs)
+        obs = obs.select(benv.observation)
         slots = (runner.env_steps + jnp.arange(m)) % config.pool_size
-        pool = ResetPool(
-            states=jax.tree.map(lambda p, x: p.at[slots].set(x), runner.pool.states, state),
+        pool = BatchPool(
+            states=jax.tree.map(
+                lambda p, x: p.at[..., slots].set(x), runner.pool.states, benv.to_batch(state)
+            ),
             observations=jax.tree.map(
                 lambda p, x: p.at[slots].set(x), runner.pool.observations, obs
             ),
@@ -306,10 +310,8 @@ def make_train(
     def init(key: jax.Array) -> RunnerState:
         key = _raw(key)
         key, key_net, key_pool, key_env = jax.random.split(key, 4)
-        pool = auto.make_pool(key_pool, params_env, config.pool_size, waypoints=waypoints)
-        obs, env_state = jax.vmap(auto.reset, in_axes=(0, None, None))(
-            jax.random.split(key_env, b), params_env, pool
-        )
+        pool = benv.make_pool(key_pool, params_env, config.pool_size, waypoints=waypoints)
+        obs, env_state = benv.reset(jax.random.split(key_env, b), params_env, pool, b)
         one_obs = jax.tree.map(lambda x: x[0, 0], obs)
         params = network.init(key_net, jax.tree.map(lambda x: x[None], one_obs))
         example = Transition(

@@ -94,7 +94,8 @@ class BatchEnv:
     def reset(
         self, key: jax.Array, params: EnvParams, pool: BatchPool, batch: int
     ) -> tuple[Observation, BatchState]:
-        """``batch`` episodes drawn uniformly from the pool."""
+        """``batch`` episodes drawn uniformly from the pool; ``key``: one key, or ``batch`` keys
+        to draw as the vmapped ``AutoReset.reset`` does (the same entries)."""
         return _reset(self, key, params, pool, batch)
 
     def step(
@@ -108,7 +109,9 @@ class BatchEnv:
         """One step of every env, finished ones restarted from ``pool``.
 
         Args:
-          key: draws the pool entries of the envs that finish.
+          key: draws the pool entries of the envs that finish: one key, or B keys to draw them
+            as the vmapped ``AutoReset.step`` with those keys does (the same entries, so the
+            same bits as v1).
           actions: int32[B, n] (batch first, as a policy emits them).
 
         Returns:
@@ -133,12 +136,34 @@ def _make_pool(benv: BatchEnv, key, params, size, maps, waypoints) -> BatchPool:
     return BatchPool(states=state, observations=benv.observe(state, params))
 
 
+def _per_env(key: jax.Array) -> bool:
+    """Whether ``key`` is a batch of keys (leading axis B) rather than one key."""
+    if jax.dtypes.issubdtype(key.dtype, jax.dtypes.prng_key):
+        return key.ndim == 1
+    return key.ndim == 2  # raw uint32 keys: (2,) one key, (B, 2) a batch
+
+
+def _pool_index(key: jax.Array, pool: BatchPool, batch: int, reset_key_of=None) -> jax.Array:
+    """int32[B]: the pool entry each env restarts from. One key draws all B at once; B keys
+    draw one each, ``randint(reset_key_of(key_b), (), 0, P)``, as the vmapped
+    ``AutoReset.reset`` / ``AutoReset.step`` do (the same bits as v1's per-env keys)."""
+    if not _per_env(key):
+        return jax.random.randint(key, (batch,), 0, pool.size)
+    if key.shape[0] != batch:
+        raise ValueError(f"got {key.shape[0]} keys for a batch of {batch} envs")
+    reset_key_of = reset_key_of or (lambda k: k)
+    return jax.vmap(lambda k: jax.random.randint(reset_key_of(k), (), 0, pool.size))(key)
+
+
+def _take(pool: BatchPool, index: jax.Array) -> tuple[Observation, BatchState]:
+    state = jax.tree.map(lambda x: x[..., index], pool.states)
+    return jax.tree.map(lambda x: x[index], pool.observations), state
+
+
 @functools.partial(jax.jit, static_argnums=(0, 4))
 def _reset(benv: BatchEnv, key, params, pool: BatchPool, batch: int):
     del params
-    index = jax.random.randint(key, (batch,), 0, pool.size)
-    state = jax.tree.map(lambda x: x[..., index], pool.states)
-    return jax.tree.map(lambda x: x[index], pool.observations), state
+    return _take(pool, _pool_index(key, pool, batch))
 
 
 @functools.partial(jax.jit, static_argnums=0)
@@ -146,7 +171,9 @@ def _step(benv: BatchEnv, key, state: BatchState, actions, params, pool: BatchPo
     state, reward, terminated, truncated, info = step_core(benv.spec, state, actions.T, params)
     obs = benv.observe(state, params)
     done = terminated | truncated
-    reset_obs, reset_state = _reset(benv, key, params, pool, state.batch_size)
+    # v1's AutoReset.step splits each env's key into (step, reset) keys and draws from the second.
+    index = _pool_index(key, pool, state.batch_size, lambda k: jax.random.split(k)[1])
+    reset_obs, reset_state = _take(pool, index)
     info = {
         "coverage": info["coverage"],
         "new_cells": info["new_cells"].T,
