@@ -173,3 +173,27 @@ def test_batch_env_auto_resets_as_autoreset_does():
     assert one.batch_size == batch
     with pytest.raises(ValueError, match="got 3 keys for a batch of 8"):
         benv.reset(jax.random.split(key, 3), params, bpool, batch)
+
+
+@pytest.mark.slow  # compiles two trainers (about a minute)
+def test_trainer_on_the_batch_path_trains_the_same_bits_as_on_v1():
+    from jaxgen.dqn import DQNConfig, make_train
+
+    env = GridCoverage(6, 6, 2, num_waypoints=2, max_steps=20)
+    config = DQNConfig(
+        num_envs=8, total_env_steps=8 * 30 * 2 * 2 + 16, chunk_iterations=30, buffer_size=256,
+        batch_size=16, learning_starts=16, pool_size=8, hidden=(16,), observation="hints+split",
+        train_every=2, epsilon_decay_steps=200,
+    )  # fmt: skip
+    runs = [
+        jax.jit(make_train(env, config, batch_env=flag).train)(jax.random.key(3))
+        for flag in (False, True)
+    ]
+    (old, old_metrics), (new, new_metrics) = runs
+    jax.tree.map(np.testing.assert_array_equal, new.params, old.params)
+    jax.tree.map(np.testing.assert_array_equal, new.buffer, old.buffer)
+    jax.tree.map(np.testing.assert_array_equal, new.obs, old.obs)
+    jax.tree.map(np.testing.assert_array_equal, core.batch_first(new.env_state, 6), old.env_state)
+    for field in ("loss", "episode_coverage", "episodes", "q_mean"):
+        np.testing.assert_array_equal(getattr(new_metrics, field), getattr(old_metrics, field))
+    assert int(old_metrics.episodes.sum()) > 0  # episodes ended (resets from the pool happened)

@@ -24,12 +24,14 @@ from jaxgen.dqn.config import DQNConfig
 from jaxgen.dqn.losses import double_q_loss, masked_q
 from jaxgen.dqn.network import QNetwork, action_scores, apply_q, q_network
 from jaxgen.env import (
+    AutoReset,
     BatchEnv,
     BatchPool,
     BatchState,
     EnvParams,
     GridCoverage,
     Observation,
+    ResetPool,
     constants,
     observation_parts,
 )
@@ -55,9 +57,9 @@ class RunnerState:
     target_params: object
     opt_state: object
     buffer: buffer.BufferState
-    env_state: BatchState  # env v2's batch layout (batch axis last)
+    env_state: BatchState  # env v2's batch layout (batch axis last; v1: EnvState, leading B)
     obs: Observation  # (B, n, ...)
-    pool: BatchPool
+    pool: BatchPool  # (v1: ResetPool)
     episode_return: jax.Array  # (B,) team return of the running episodes
     key: jax.Array  # raw uint32 key
     env_steps: jax.Array  # () int32, env steps so far (of one env; B per iteration step)
@@ -125,11 +127,53 @@ def _raw(key: jax.Array) -> jax.Array:
     return key
 
 
+class _VmappedEnv:
+    """v1's path behind ``BatchEnv``'s interface: the vmapped ``AutoReset`` step on a batch of
+    ``EnvState`` (leading B). Kept for ``make_train(batch_env=False)`` (the same-bits test and
+    ``bench/train_v2.py``) until the old core is deleted."""
+
+    def __init__(self, env: GridCoverage, observation: str):
+        self.auto = AutoReset(env, observation)
+        self.observation = self.auto.observation
+
+    def make_pool(self, key, params, size, waypoints=None):
+        return self.auto.make_pool(key, params, size, waypoints=waypoints)
+
+    def reset(self, keys, params, pool, batch):
+        return jax.vmap(self.auto.reset, in_axes=(0, None, None))(keys, params, pool)
+
+    def step(self, keys, state, actions, params, pool):
+        return jax.vmap(self.auto.step, in_axes=(0, 0, 0, None, None))(
+            keys, state, actions, params, pool
+        )
+
+    def to_batch(self, states):
+        return states
+
+    def pool_set(self, pool, slots, states, observations):
+        return ResetPool(
+            states=jax.tree.map(lambda p, x: p.at[slots].set(x), pool.states, states),
+            observations=jax.tree.map(
+                lambda p, x: p.at[slots].set(x), pool.observations, observations
+            ),
+        )
+
+
+def _pool_set(pool: BatchPool, slots, states, observations) -> BatchPool:
+    """``pool`` with entries ``slots`` replaced (states batch-last, observations batch-first)."""
+    return BatchPool(
+        states=jax.tree.map(lambda p, x: p.at[..., slots].set(x), pool.states, states),
+        observations=jax.tree.map(lambda p, x: p.at[slots].set(x), pool.observations, observations),
+    )
+
+
 def make_train(
     env: GridCoverage,
     config: DQNConfig,
     env_params: EnvParams | None = None,
     waypoints: jax.Array | None = None,
+    *,
+    batch_env: bool = True,
 ) -> Trainer:
     """Builds the trainer.
 
@@ -144,6 +188,9 @@ def make_train(
       env_params: environment parameters (rewards, density, T); ``env.default_params`` if None.
       waypoints: int32[k, 2] placed in every training episode (the GA's W* in the hybrid), or
         None: random waypoints per episode when the env has any (DDQN-only has none).
+      batch_env: step env v2's batch path (``jaxgen.env.BatchEnv``, the default); False: v1's
+        vmapped ``AutoReset`` (the same bits, slower; kept for the comparison until the old core
+        is deleted).
     """
     if not isinstance(config, DQNConfig):
         raise ValueError(f"config must be a DQNConfig, got {type(config).__name__}")
@@ -154,7 +201,9 @@ def make_train(
     stored = set(observation_parts(config.observation)) | ({"hints"} if config.shaping else set())
     # Env v2's batch path: the batch-native step computes only these parts; per-env keys draw the
     # reset entries as v1's vmapped AutoReset did, so training is the same bits as before.
-    benv = BatchEnv(env, "+".join(sorted(stored)))
+    observation = "+".join(sorted(stored))
+    benv = BatchEnv(env, observation) if batch_env else _VmappedEnv(env, observation)
+    pool_set = _pool_set if batch_env else benv.pool_set
     network = q_network(config, env.num_actions)
     b, n = config.num_envs, env.num_agents
     epsilon = epsilon_schedule(config)
@@ -227,14 +276,7 @@ def make_train(
         )
         obs = obs.select(benv.observation)
         slots = (runner.env_steps + jnp.arange(m)) % config.pool_size
-        pool = BatchPool(
-            states=jax.tree.map(
-                lambda p, x: p.at[..., slots].set(x), runner.pool.states, benv.to_batch(state)
-            ),
-            observations=jax.tree.map(
-                lambda p, x: p.at[slots].set(x), runner.pool.observations, obs
-            ),
-        )
+        pool = pool_set(runner.pool, slots, benv.to_batch(state), obs)
         return runner.replace(pool=pool, key=key)
 
     def loss_fn(params, target_params, batch: Transition):
