@@ -219,10 +219,13 @@ def _resolve_moves(spec: CoreSpec, obstacle_bits, rows, cols, actions):
     swap = enters & jnp.swapaxes(enters, 0, 1) & proposes[None]
     moving = proposes & ~vertex_lost & ~jnp.any(swap, axis=1)  # rule 3
 
-    def stay_blocks(_, moving):  # rule 4 to its fixed point, unrolled as in GridCoverage
+    def stay_blocks(_, moving):  # rule 4, to its fixed point (at most n rounds change anything)
         return moving & ~jnp.any(enters & ~moving[None], axis=1)
 
-    moving = jax.lax.fori_loop(0, n, stay_blocks, moving, unroll=True)
+    # Rolled, unlike GridCoverage's: in this layout a round is one B-wide pass, and unrolled
+    # XLA fused the rounds into every consumer of ``moving``, recomputing the chain (the step
+    # ran 1.7x faster rolled at 10 x 10, n = 3, B = 4096).
+    moving = jax.lax.fori_loop(0, n, stay_blocks, moving)
     return jnp.where(moving, tr, rows), jnp.where(moving, tc, cols), moving
 
 
