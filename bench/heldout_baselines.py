@@ -53,7 +53,7 @@ from jaxgen.ga import GAConfig
 DEFAULT_OUT = RESULTS_DIR / "heldout_baselines"
 QUICK_GA = GAConfig(population_size=8, generations=3, num_maps=2, rollout_steps=100)
 
-# The paper's Table 1 (GA-only, coverage % at T = 100, n = 1..5). PROTOCOL.md gives no per-n
+# The paper's Table 1 (GA-only, coverage % at T = 100, n = 1..5). the protocol gives no per-n
 # values; the brief of this study gives the range 63-72 over n = 1..5, shown as a range.
 PAPER_GA_RANGE = (63, 72)
 PAPER_LABEL = "ga — PAPER Table 1 (range over n=1..5)"
@@ -207,7 +207,7 @@ def table_markdown(study: BaselineStudy, command: str) -> str:
         "## Coverage @ T=100, % (mean [95% bootstrap CI over maps])\n",
         md_table(["method", *(f"n={n}" for n in study.num_agents)], coverage_rows(study)),
         f"\nThe last row is the PAPER's Table 1 GA-only coverage, {PAPER_GA_RANGE[0]}–"
-        f"{PAPER_GA_RANGE[1]}% over n = 1..5 (per-n values not given in PROTOCOL.md), not ours.\n",
+        f"{PAPER_GA_RANGE[1]}% over n = 1..5 (per-n values not given in the protocol), not ours.\n",
         "## Greedy makespan / LB, lower bound, GA cost\n",
         md_table(list(GREEDY_COLUMNS), greedy_rows(study)),
         "\nmakespan/LB is the mean over maps where greedy reached 100% within T = 100.\n",
@@ -346,7 +346,7 @@ def main(argv: list[str] | None = None) -> int:
         "command": command,
         "paper_table1": {
             "ga_only_coverage_T100_range": list(PAPER_GA_RANGE),
-            "note": "the paper's numbers, not ours; PROTOCOL.md gives no per-n values",
+            "note": "the paper's numbers, not ours; the protocol gives no per-n values",
         },
         "lower_bound_rows": LB_NOTE,
         "machine": machine_metadata(("jaxlib", "flax", "numpy")),

@@ -1,7 +1,7 @@
 """Named environments: ``make(name, **overrides) -> (env, params)``, as gymnax, xminigrid, navix
 and jumanji do it.
 
-Every name fixes a map family of ``PROTOCOL.md`` (generator, grid size, obstacle density) and the
+Every name fixes a map family of the protocol (``docs/protocol.md``) (generator, grid size, obstacle density) and the
 knowledge mode; the agent count, waypoints, sensing, budget and rewards are overrides::
 
     env, params = jaxgen.make("Coverage-Paper-v0", num_agents=5)

@@ -1,4 +1,4 @@
-"""The evaluation harness every jaxgen result goes through (see ``../shared/PROTOCOL.md``).
+"""The evaluation harness every jaxgen result goes through (the protocol: ``docs/protocol.md``).
 
     maps, meta, sha256 = cached_map_set(cache_dir)          # default held-out set, 1000 maps
     result = evaluate_policy(env, policy, maps, params, key, map_set_sha256=sha256)

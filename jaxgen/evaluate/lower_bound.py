@@ -1,4 +1,4 @@
-"""The makespan lower bound of PROTOCOL.md and the tight budget derived from it.
+"""The makespan lower bound of the protocol (docs/protocol.md) and the tight budget derived from it.
 
 For a map with F coverable cells (start cells included) and n agents,
 

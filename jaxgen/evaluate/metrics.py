@@ -1,6 +1,6 @@
 """Per-episode coverage metrics (pure jnp, vmappable) and their statistics (bootstrap CIs).
 
-Conventions (PROTOCOL.md, "Metrics"):
+Conventions (docs/protocol.md, "Metrics"):
 
   * Time is counted in steps per agent: ``covered[t]`` is the number of covered coverable cells
     after ``t`` synchronous steps, ``t = 0`` being the reset (start cells covered). A rollout
