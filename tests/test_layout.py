@@ -67,3 +67,23 @@ def test_every_import_in_the_readme_resolves() -> None:
         for name in (n.strip() for n in names.split(",") if n.strip()):
             if not hasattr(loaded, name):  # a submodule, e.g. `from jaxgen.env import render`
                 importlib.import_module(f"{module}.{name}")
+
+
+def test_nothing_points_outside_the_repository() -> None:
+    """A user's clone has no ``../shared``: the protocol lives in docs/protocol.md."""
+    import subprocess
+
+    root = PACKAGE.parent
+    tracked = subprocess.run(
+        ["git", "ls-files"], cwd=root, capture_output=True, text=True, check=True
+    ).stdout.split()
+    suffixes = (".py", ".md", ".toml", ".ipynb", ".txt", ".cfg", ".yml", ".yaml")
+    offenders = [
+        name
+        for name in tracked
+        if name.endswith(suffixes)
+        and name != "tests/test_layout.py"
+        and "../shared" in (root / name).read_text(errors="replace")
+    ]
+    assert not offenders, offenders
+    assert "## Seeds and statistics" in (root / "docs" / "protocol.md").read_text()
