@@ -134,16 +134,22 @@ def test_grid_peers_quick_measures_every_path_and_checks_both_targets(tmp_path):
     assert grid_peers.main(["--quick", "--batch", "8", "--repeats", "2", "--out", str(out)]) == 0
     doc = json.loads(out.read_text())
     paths = [r["path"] for r in doc["rows"]]
-    assert paths == ["jaxgen-window", "jaxgen-hints", "jaxgen-grid", "xminigrid", "navix"]
+    assert paths == [
+        "jaxgen-window", "jaxgen-hints", "jaxgen-grid", "v2-window", "v2-hints", "v2-grid",
+        "xminigrid", "navix",
+    ]  # fmt: skip
     assert all(r["env_steps_per_s"] > 0 for r in doc["rows"]), doc["rows"]
     assert all(len(r["repeat_s"]) == 2 for r in doc["rows"])  # every path timed in both rounds
     assert [t["comparison"] for t in doc["targets"]] == [
+        "v2-window / navix",
+        "v2-hints / xminigrid",
         "jaxgen-window / navix",
         "jaxgen-hints / xminigrid",
     ]
     assert all(t["ratio"] > 0 and t["met"] in (True, False) for t in doc["targets"])
     rows = {r["path"]: r for r in doc["rows"]}
-    pairs = [("jaxgen-window", "navix"), ("jaxgen-hints", "xminigrid")]
+    pairs = [("v2-window", "navix"), ("v2-hints", "xminigrid"),
+             ("jaxgen-window", "navix"), ("jaxgen-hints", "xminigrid")]  # fmt: skip
     for t, (top, bottom) in zip(doc["targets"], pairs, strict=True):
         # Round r's ratio is the two paths' rates in that round: (steps / s) over (steps / s).
         a, b = rows[top], rows[bottom]

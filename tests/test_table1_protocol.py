@@ -22,6 +22,7 @@ from jaxgen.env import (
     constants,
     from_ascii,
 )
+from jaxgen.env.batch import batch_first
 from jaxgen.evaluate import (
     combine_seeds,
     evaluate_policy,
@@ -62,7 +63,7 @@ def test_validation_heldout_and_training_maps_are_disjoint(tmp_path):
     sets["ga"] = set().union(*[_hashes(repair(jax.random.split(key, 8), m)) for m in ga_maps])
     trainer = make_train(env, tiny_config(pool_size=64), family.params)
     pool = jax.jit(trainer.init)(train_key(0)).pool
-    sets["pool"] = _hashes(pool.states.obstacles)
+    sets["pool"] = _hashes(batch_first(pool.states, env.width).obstacles)  # v2 batch layout
     assert len(sets["validation"]) > 190 and len(sets["heldout"]) > 950  # a few repeats by chance
     for a in sets:
         for b in sets:

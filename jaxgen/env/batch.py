@@ -158,7 +158,7 @@ def _read(spec: CoreSpec, bits: jax.Array, rows: jax.Array, cols: jax.Array) -> 
     return ((word >> (cols % WORD).astype(U32)) & 1).astype(bool)
 
 
-def _cells(spec: CoreSpec, rows: jax.Array, cols: jax.Array) -> jax.Array:
+def cell_bits(spec: CoreSpec, rows: jax.Array, cols: jax.Array) -> jax.Array:
     """uint32[m, R, B]: one packed grid per cell (rows[i, b], cols[i, b])."""
     at = jnp.arange(spec.height * spec.words, dtype=jnp.int32)[None, :, None]
     hit = at == _word_index(spec, rows, cols)[:, None, :]
@@ -187,11 +187,11 @@ def _boxes(spec: CoreSpec, rows: jax.Array, cols: jax.Array) -> jax.Array:
     return jnp.where(near, lo_bits & hi_bits, U32(0))
 
 
-def _any(x: jax.Array, axis: int = 0) -> jax.Array:
+def any_bits(x: jax.Array, axis: int = 0) -> jax.Array:
     return jax.lax.reduce(x, U32(0), jax.lax.bitwise_or, (axis,))
 
 
-def _count(bits: jax.Array) -> jax.Array:
+def count_bits(bits: jax.Array) -> jax.Array:
     """int32[..., B]: set cells of packed grids (..., R, B)."""
     return jnp.sum(jax.lax.population_count(bits).astype(jnp.int32), axis=-2)
 
@@ -237,7 +237,7 @@ def _sense(spec: CoreSpec, state: BatchState) -> BatchState:
     gap_c = jnp.abs(cols[:, None] - state.wp_cols[None])
     wp_in_view = (gap_r <= spec.view_radius) & (gap_c <= spec.view_radius)
     if spec.knowledge == "shared":
-        in_view = jnp.broadcast_to(_any(in_view)[None], in_view.shape)
+        in_view = jnp.broadcast_to(any_bits(in_view)[None], in_view.shape)
         wp_in_view = jnp.broadcast_to(jnp.any(wp_in_view, axis=0)[None], wp_in_view.shape)
     if spec.num_waypoints > 0:
         on_obstacle = _read(spec, state.obstacle_bits, state.wp_rows, state.wp_cols)
@@ -254,7 +254,7 @@ def _sense(spec: CoreSpec, state: BatchState) -> BatchState:
 
 def coverage(state: BatchState) -> jax.Array:
     """float32[B]: share of coverable cells covered."""
-    covered = _count(state.covered_bits & ~state.obstacle_bits)
+    covered = count_bits(state.covered_bits & ~state.obstacle_bits)
     return covered / jnp.maximum(state.num_coverable, 1)
 
 
@@ -277,7 +277,7 @@ def step_core(
     """
     rows, cols, moved = _resolve_moves(spec, state.obstacle_bits, state.rows, state.cols, actions)
     was_covered = _read(spec, state.covered_bits, rows, cols)  # (n, B)
-    cells = _cells(spec, rows, cols)  # (n, R, B)
+    cells = cell_bits(spec, rows, cols)  # (n, R, B)
     new_cell = ~was_covered
     # Agents stand on distinct cells, so "the first agent on a newly covered cell" is the agent
     # whose cell it is.
@@ -294,7 +294,7 @@ def step_core(
         - params.revisit_penalty * was_covered
     ).astype(jnp.float32)
     state = state.replace(
-        covered_bits=state.covered_bits | _any(cells),
+        covered_bits=state.covered_bits | any_bits(cells),
         first_cover_bits=first_cover,
         rows=rows,
         cols=cols,

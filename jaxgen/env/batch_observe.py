@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxgen.env import constants, grid
-from jaxgen.env.batch import WORD, BatchState, CoreSpec, _any, _cells, _count
+from jaxgen.env.batch import WORD, BatchState, CoreSpec, any_bits, cell_bits, count_bits
 from jaxgen.env.types import EnvParams, Observation, observation_parts
 
 U32 = jnp.uint32
@@ -65,7 +65,7 @@ def _read_lanes(spec: CoreSpec, bits: jax.Array, rows: jax.Array, cols: jax.Arra
     at = jnp.arange(bits.shape[1], dtype=jnp.int32)[None, None, :, None]
     index = rows * spec.words + cols // WORD if spec.words > 1 else rows
     hit = at == index[:, :, None, :]  # (n, m, R, B)
-    word = _any(jnp.where(hit, bits[:, None], U32(0)), 2)  # (n, m, B)
+    word = any_bits(jnp.where(hit, bits[:, None], U32(0)), 2)  # (n, m, B)
     return ((word >> (cols % WORD).astype(U32)) & 1).astype(bool)
 
 
@@ -121,7 +121,7 @@ def _first_nearest(spec, open_bits, source_bits, target_bits):
     at = jnp.arange(hit.shape[1], dtype=jnp.int32)[None, :, None]
     first = jnp.argmax(hit != 0, axis=1)  # (n, B): the first non-zero word, row-major
     on_first = at == first[:, None]
-    word = _any(jnp.where(on_first, hit, U32(0)), 1)  # (n, B)
+    word = any_bits(jnp.where(on_first, hit, U32(0)), 1)  # (n, B)
     lowest = word & (~word + U32(1))
     return jnp.where(on_first, lowest[:, None], U32(0))
 
@@ -132,8 +132,8 @@ def _first_nearest(spec, open_bits, source_bits, target_bits):
 def _marked(spec: CoreSpec, rows, cols, mark) -> jax.Array:
     """uint32[n, R, B]: per agent a, the packed grid of cells (rows[i], cols[i]) where
     mark[a, i] (rows, cols: (m, B); mark: (n, m, B))."""
-    cells = _cells(spec, rows, cols)  # (m, R, B)
-    return _any(jnp.where(mark[:, :, None, :], cells[None], U32(0)), 1)
+    cells = cell_bits(spec, rows, cols)  # (m, R, B)
+    return any_bits(jnp.where(mark[:, :, None, :], cells[None], U32(0)), 1)
 
 
 def _window(spec: CoreSpec, channels: jax.Array, rows, cols, radius: int) -> jax.Array:
@@ -145,14 +145,14 @@ def _window(spec: CoreSpec, channels: jax.Array, rows, cols, radius: int) -> jax
     x = _as_rows(spec, channels)  # (n, C, H, words, B)
     at = jnp.arange(spec.height, dtype=jnp.int32)[None, None, :, None]
     on_row = at == jnp.clip(wr, 0, spec.height - 1)[:, :, None, :]  # (n, S, H, B)
-    picked = _any(jnp.where(on_row[:, :, None, :, None, :], x[:, None], U32(0)), 3)
+    picked = any_bits(jnp.where(on_row[:, :, None, :, None, :], x[:, None], U32(0)), 3)
     # picked: (n, S, C, words, B), the window's rows
     safe_c = jnp.clip(wc, 0, spec.width - 1)  # (n, S, B)
     if spec.words == 1:
         word = picked[:, :, None, :, 0, :]  # (n, S, 1, C, B)
     else:
         which = (safe_c // WORD)[:, :, None, :] == jnp.arange(spec.words)[None, None, :, None]
-        word = _any(
+        word = any_bits(
             jnp.where(which[:, None, :, None, :, :], picked[:, :, None], U32(0)), 4
         )  # (n, S, S, C, B)
     shift = (safe_c % WORD).astype(U32)[:, None, :, None, :]
@@ -238,7 +238,7 @@ def observe(
             wp_step, wp_dist = towards(wp_bits & open_bits)
         else:
             wp_step, wp_dist = jnp.ones((n, 4, b)), jnp.ones((n, b), jnp.float32)
-        fraction = _count(known_cov) / jnp.maximum(_count(open_bits), 1)
+        fraction = count_bits(known_cov) / jnp.maximum(count_bits(open_bits), 1)
         features = jnp.concatenate(
             [
                 frontier_step,
