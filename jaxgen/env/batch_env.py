@@ -24,6 +24,7 @@ from jaxgen.env import batch_observe
 from jaxgen.env.batch import BatchState, CoreSpec, batch_first, batch_last, step_core
 from jaxgen.env.env import GridCoverage
 from jaxgen.env.types import EnvParams, EnvState, GridMap, Observation
+from jaxgen.env.wrappers import AutoReset
 
 
 @struct.dataclass
@@ -75,10 +76,10 @@ class BatchEnv:
         maps: GridMap | None = None,
         waypoints: jax.Array | None = None,
     ) -> BatchPool:
-        """``size`` start states from the env's generator, or from ``maps`` (leading axis = size)."""
-        if isinstance(size, bool) or not isinstance(size, int) or size < 1:
-            raise ValueError(f"pool size must be an integer >= 1, got {size!r}")
-        return _make_pool(self, key, params, size, maps, waypoints)
+        """``size`` start states from the env's generator, or from ``maps`` (leading axis = size):
+        ``AutoReset.make_pool``'s (same draws, same checks), the states in the batch layout."""
+        pool = AutoReset(self.env, self.observation).make_pool(key, params, size, maps, waypoints)
+        return BatchPool(states=batch_last(pool.states), observations=pool.observations)
 
     def to_batch(self, states: EnvState) -> BatchState:
         """A ``BatchState`` from a batch of ``EnvState`` (leading axis B)."""
@@ -120,20 +121,6 @@ class BatchEnv:
           ``blocked``, ``waypoints_reached`` ([B, n]) and ``final_observation``.
         """
         return _step(self, key, state, actions, params, pool)
-
-
-@functools.partial(jax.jit, static_argnums=(0, 3))
-def _make_pool(benv: BatchEnv, key, params, size, maps, waypoints) -> BatchPool:
-    keys = jax.random.split(key, size)
-    env = benv.env
-    if maps is None:
-        _, states = jax.vmap(env._reset, in_axes=(0, None, None))(keys, params, waypoints)
-    else:
-        _, states = jax.vmap(env._reset_to, in_axes=(0, 0, None, None))(
-            keys, maps, params, waypoints
-        )
-    state = batch_last(states)
-    return BatchPool(states=state, observations=benv.observe(state, params))
 
 
 def _per_env(key: jax.Array) -> bool:
