@@ -67,10 +67,12 @@ def batch_sharding(mesh: Mesh) -> NamedSharding:
 
 
 def replicated(mesh: Mesh) -> NamedSharding:
+    """The sharding that keeps a full copy on every device of ``mesh`` (parameters)."""
     return NamedSharding(mesh, PartitionSpec())
 
 
 def check_divisible(size: int, mesh: Mesh, what: str) -> None:
+    """Raises ValueError naming ``what`` unless ``size`` is a multiple of the mesh's device count."""
     devices = mesh.devices.size
     if size % devices:
         raise ValueError(f"{what} = {size} must be a multiple of the {devices} devices of the mesh")

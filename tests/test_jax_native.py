@@ -1,6 +1,6 @@
 """JAX-native entry points: ``jaxgen.make`` and its registry, the JaxMARL and gymnax adapters
 (run under JaxMARL's own ``LogWrapper`` and gymnax's auto-reset), a tiny IPPO written like
-JaxMARL's baselines, and the README's "Use from JAX" snippets."""
+JaxMARL's baselines, and the README's and docs/adapters.md's JAX snippets."""
 
 from __future__ import annotations
 
@@ -201,11 +201,23 @@ def test_tiny_ippo_trains_reproducibly_and_evaluates_as_a_policy():
 # ------------------------------------------------------------------------------ README
 
 
-def test_the_readme_use_from_jax_snippets_run(tmp_path, monkeypatch):
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+def test_the_readme_and_adapter_doc_snippets_run(tmp_path, monkeypatch):
+    """README's "Use from JAX" example and docs/adapters.md's JAX-native ones run as written."""
+    root = Path(__file__).resolve().parents[1]
+    readme = (root / "README.md").read_text()
     section = readme.split("## Use from JAX", 1)[1].split("\n## ", 1)[0]
-    blocks = re.findall(r"```python\n(.*?)```", section, flags=re.S)
-    assert len(blocks) >= 3, "make, JaxMARL and gymnax snippets"
+    readme_blocks = re.findall(r"```python\n(.*?)```", section, flags=re.S)
+    assert len(readme_blocks) == 1, "one make / reset / vmap-step example"
+    adapters = (root / "docs" / "adapters.md").read_text()
+    section = adapters.split("## JAX-native adapters", 1)[1]
+    doc_blocks = re.findall(r"```python\n(.*?)```", section, flags=re.S)
+    assert len(doc_blocks) == 2, "JaxMARL and gymnax snippets"
     monkeypatch.chdir(tmp_path)
-    for block in blocks:
-        exec(compile(block, "README.md (Use from JAX)", "exec"), {})
+    namespace: dict = {}
+    exec(compile(readme_blocks[0], "README.md (Use from JAX)", "exec"), namespace)
+    # What the example claims: a batch of 1024 envs of 3 agents, one step, coverage in [0, 1].
+    assert namespace["actions"].shape == (1024, 3)
+    coverage = np.asarray(namespace["info"]["coverage"])
+    assert coverage.shape == (1024,) and ((coverage > 0) & (coverage <= 1)).all()
+    for block in doc_blocks:
+        exec(compile(block, "docs/adapters.md (JAX-native adapters)", "exec"), {})

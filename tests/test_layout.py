@@ -44,13 +44,14 @@ def test_the_layers_contract_lists_every_subpackage() -> None:
     assert modules | packages == layers, (modules | packages) ^ layers
 
 
-def test_every_import_in_the_readme_resolves() -> None:
-    """The README's code blocks import names that exist (they moved with the layout)."""
+def test_every_import_in_the_readme_and_docs_resolves() -> None:
+    """The README's and docs/'s code blocks import names that exist (they moved with the layout)."""
     import importlib
     import re
 
-    readme = (PACKAGE.parent / "README.md").read_text()
-    blocks = re.findall(r"```python\n(.*?)```", readme, flags=re.S)
+    pages = [PACKAGE.parent / "README.md", *sorted((PACKAGE.parent / "docs").glob("*.md"))]
+    text = "\n".join(page.read_text() for page in pages)
+    blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
     imports = [
         line.split("#")[0].strip()
         for block in blocks
@@ -87,3 +88,53 @@ def test_nothing_points_outside_the_repository() -> None:
     ]
     assert not offenders, offenders
     assert "## Seeds and statistics" in (root / "docs" / "protocol.md").read_text()
+
+
+def _load_script(name: str):
+    import importlib.util
+
+    path = PACKAGE.parent / "scripts" / f"{name}.py"
+    loaded = importlib.util.spec_from_file_location(f"_script_{name}", path)
+    module = importlib.util.module_from_spec(loaded)
+    loaded.loader.exec_module(module)
+    return module
+
+
+def test_the_results_index_lists_every_result_and_is_current() -> None:
+    """bench/results/README.md describes every committed result and is what its script writes."""
+    index = _load_script("results_index")
+    listed = [entry for entry, _, _ in index.ENTRIES]
+    assert len(listed) == len(set(listed)), "an entry is described twice"
+    assert index.entries_on_disk() == set(listed)
+    assert (PACKAGE.parent / "bench" / "results" / "README.md").read_text() == index.render()
+    assert index.main(["results_index", "--check"]) == 0
+
+
+def test_every_results_path_the_readme_and_docs_cite_exists() -> None:
+    """A results file named in the README or docs/ is committed (none was removed under it)."""
+    import re
+
+    root = PACKAGE.parent
+    pages = [root / "README.md", *sorted((root / "docs").glob("*.md"))]
+    cited = {
+        (page.name, match.rstrip("."))
+        for page in pages
+        for match in re.findall(r"bench/results/[A-Za-z0-9_./-]+", page.read_text())
+    }
+    assert len(cited) >= 10, cited
+    missing = sorted((page, path) for page, path in cited if not (root / path).exists())
+    assert not missing, missing
+
+
+def test_the_readme_is_a_front_door() -> None:
+    """At most 250 lines, no commit-by-commit history: long material lives in docs/."""
+    import re
+
+    readme = (PACKAGE.parent / "README.md").read_text()
+    assert len(readme.splitlines()) <= 250
+    # Commit hashes appear only where a number names the commit that produced it (Table 1, the
+    # two commands' timings), not as history.
+    hashes = set(re.findall(r"\b[0-9a-f]{7}\b", readme))
+    assert len(hashes) <= 4, hashes
+    for page in ("usage", "api", "observations", "protocol", "results", "performance", "adapters"):
+        assert f"docs/{page}.md" in readme, page

@@ -56,12 +56,14 @@ class GridCoverage:
 
     Actions: ``int32[n]``, 0 up, 1 down, 2 left, 3 right (row 0 is the top). All agents move at once.
     A move is blocked (the agent stays and one collision is counted) when
+
       1. it leaves the grid or enters an obstacle;
       2. a lower-index agent proposes the same target cell (vertex conflict);
       3. two agents would swap cells (edge conflict; both are blocked);
       4. the target's current occupant does not leave it. Rule 4 is applied repeatedly until
          nothing changes, so a chain of agents moving in line all move, and a blocked agent at the
          head of a chain blocks the whole chain. Cycles of three or more agents rotate.
+
     Inside jit, an action outside 0..3 is a blocked move (the agent stays, a collision is counted);
     the non-jitted ``step`` raises ``ValueError`` for it.
 

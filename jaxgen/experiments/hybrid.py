@@ -249,9 +249,9 @@ def run_hybrid(
       seeds: training seeds (see the module docstring for their keys).
       ga_stage: a Stage 1 already run for these seeds (e.g. the GA-only search, which is the same
         computation); None runs it.
-      checkpoint_dir, resume, progress, stop_after_chunks, mesh, checkpoint_interval_s,
-        should_stop: as for ``jaxgen.dqn.run_training`` (``mesh`` splits the seeds across
-        devices; ``should_stop`` is read first after the GA stage).
+      checkpoint_dir: as for ``jaxgen.dqn.run_training``, and so are ``resume``, ``progress``,
+        ``stop_after_chunks``, ``mesh`` (it splits the seeds across devices),
+        ``checkpoint_interval_s`` and ``should_stop`` (read first after the GA stage).
 
     Raises:
       ValueError: mismatched env/GA/fitness, a ``ga_stage`` of other seeds or k, bad training

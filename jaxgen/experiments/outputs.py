@@ -320,6 +320,7 @@ def _md_makespan_common(result: ReproduceResult) -> list[str]:
 
 
 def table1_csv(result: ReproduceResult) -> str:
+    """table1.csv: one line per (method, num_agents, budget) row, the columns of results.json's rows."""
     fields = [
         "method", "num_agents", "budget", "observation", "coverage_mean", "coverage_ci_low",
         "coverage_ci_high", "ci_over", "ci_method", "steps_to_90", "steps_to_100", "reached_90", "reached_100", "overlap",
@@ -337,6 +338,7 @@ def table1_csv(result: ReproduceResult) -> str:
 
 
 def results_json(result: ReproduceResult) -> str:
+    """results.json (schema ``RESULTS_SCHEMA``): rows, comparisons, makespans, meta, per-seed values."""
     per_seed = {
         f"{r.method}-n{r.num_agents}": r.meta.get("per_seed")
         for r in result.results

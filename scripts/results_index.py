@@ -1,0 +1,363 @@
+#!/usr/bin/env python3
+"""Writes ``bench/results/README.md``: every committed result, what it measures, its command and
+the commit that produced it (read from the file; where a file does not record one, the commit that
+added it, marked as such).
+
+    .venv/bin/python scripts/results_index.py          # rewrite the index
+    .venv/bin/python scripts/results_index.py --check  # exit 1 if the index is out of date
+
+``tests/test_layout.py`` checks that every entry of ``bench/results/`` is described here and that
+the committed index is what this script writes.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "bench" / "results"
+
+# (entry, what it measures, command). An entry is a file or folder of bench/results/; files that
+# share a stem (x.json, x.md, x.png) are one entry, named by the stem.
+ENTRIES: tuple[tuple[str, str, str], ...] = (
+    # -- the study
+    (
+        "reproduce_full",
+        "Table 1, the full study: n = 1..5, 5 seeds, 1000 held-out maps (README's Table 1)",
+        "jaxgen reproduce --out DIR",
+    ),
+    (
+        "reproduce_quick",
+        "the quick study (`scripts/reproduce`), cold and warm compile cache",
+        "scripts/reproduce",
+    ),
+    (
+        "reproduce_plus",
+        "a partial study re-run of the `ddqn+` row (hints)",
+        "jaxgen reproduce --only ddqn+ --out DIR",
+    ),
+    (
+        "study_time_full",
+        "where the full study's time went, piece by piece",
+        "python -m bench.study_time --study bench/results/reproduce_full/results.json",
+    ),
+    (
+        "study_floor",
+        "the full study's training FLOPs and its least training time at the best GEMM rate",
+        "python -m bench.study_floor",
+    ),
+    ("study_floor_quick", "the same for the quick study", "python -m bench.study_floor --quick"),
+    (
+        "heldout_baselines",
+        "baselines on 1000 held-out maps (an earlier protocol: waypoints drawn on coverable cells)",
+        "python -m bench.heldout_baselines",
+    ),
+    (
+        "oracle_heldout",
+        "the map-knowing oracle beside greedy and greedy_split, held-out maps",
+        "python -m bench.oracle --stream heldout",
+    ),
+    (
+        "fresh_clone_f20e206",
+        "the README's two commands on a fresh clone in a new venv (times, results)",
+        "git clone ...; scripts/reproduce; scripts/test; scripts/test -m slow",
+    ),
+    # -- speed
+    (
+        "2026-12-12",
+        "the whole benchmark suite (env vs Cleaner over sizes, GA, training vs SB3, devices, NumPy peer)",
+        "python -m bench.suite --out bench/results",
+    ),
+    (
+        "2026-12-12-parts",
+        "the parts of that suite run, one file each",
+        "python -m bench.suite --out bench/results",
+    ),
+    (
+        "core_ceiling_v2",
+        "env v2 core step vs jumanji's Cleaner (10x10, n = 3, B = 4096), interleaved rounds",
+        "python -m bench.core_ceiling",
+    ),
+    (
+        "grid_peers_v2",
+        "full step (window / hints / grid) vs Navix and XLand-MiniGrid, B = 4096, v2 and v1",
+        "python -m bench.grid_peers",
+    ),
+    (
+        "grid_peers_noise",
+        "two back-to-back runs of the same grid-peers code (run-to-run spread)",
+        "python -m bench.grid_peers (twice)",
+    ),
+    (
+        "train_v2",
+        "training env-steps/s with env v2 vs v1 at the study's configs",
+        "python -m bench.train_v2 --agents 1 3 --repeats 3 --min-time 1.0",
+    ),
+    (
+        "env_throughput",
+        "env steps/s vs Cleaner over grid sizes, agents and batch sizes (suite part)",
+        "python -m bench.env_throughput",
+    ),
+    (
+        "env_throughput_10x10_n3",
+        "v1 env step vs Cleaner at 10x10, n = 3, B = 4096",
+        "python -m bench.env_throughput --grids 10 --agents 3 --batches 4096 --repeats 5",
+    ),
+    (
+        "env_memory_cliff",
+        "per-env rate from B = 1024 to 4096 at 32x32 and 64x64, n = 16",
+        "python -m bench.env_throughput --no-cleaner --grids 32 64 --agents 16 --batches 1024 4096 --repeats 5",
+    ),
+    (
+        "ga_throughput",
+        "GA individuals scored per second vs population",
+        "python -m bench.ga_throughput",
+    ),
+    (
+        "device_scaling",
+        "env and GA throughput on 1, 2, 4, 8 forced host devices",
+        "python -m bench.device_scaling",
+    ),
+    (
+        "train_throughput",
+        "DDQN training env-steps/s vs Stable-Baselines3 DQN on the Gymnasium adapter",
+        "python -m bench.train_throughput",
+    ),
+    (
+        "train_throughput_numpy_peer",
+        "the same with SB3 on the plain NumPy env",
+        "python -m bench.train_throughput --sb3-env numpy",
+    ),
+    (
+        "rejax_peer",
+        "DDQN training vs rejax's DQN on the gymnax adapter, equal work",
+        "python -m bench.rejax_peer",
+    ),
+    (
+        "observation_cost",
+        "the auto-reset step reading each observation, B = 256",
+        "python -m bench.observation_cost --repeats 5",
+    ),
+    (
+        "observation_cost_noise",
+        "back-to-back runs of the observation-cost bench (run-to-run spread)",
+        "python -m bench.observation_cost --agents 5 (repeated)",
+    ),
+    # -- research studies (validation maps)
+    (
+        "observation_choice",
+        "which observation the `+` rows read (validation maps, paired)",
+        "python -m bench.observation_choice",
+    ),
+    (
+        "paper_encoders",
+        "encoders of the paper state: validation coverage vs training seconds",
+        "python -m bench.paper_encoders",
+    ),
+    (
+        "paper_learning",
+        "the paper-state `ddqn` row's validation curve at the study's budget",
+        "python -m bench.paper_learning",
+    ),
+    (
+        "dqn_learning_n1",
+        "DDQN-only (hints), n = 1: coverage vs wall time (held-out maps, before the validation stream)",
+        "python -m bench.dqn_learning --agents 1",
+    ),
+    ("dqn_learning_n35", "the same at n = 3 and 5", "python -m bench.dqn_learning --agents 3 5"),
+    (
+        "dqn_variants_n1",
+        "DDQN variants at n = 1: longer training, more updates, gamma",
+        "python -m bench.dqn_variants --agents 1 ...",
+    ),
+    ("dqn_variants_n3", "the same at n = 3", "python -m bench.dqn_variants --agents 3 ..."),
+    (
+        "dqn_variants_updates_n3",
+        "more updates per env step vs more env steps, n = 3",
+        "python -m bench.dqn_variants --agents 3 ...",
+    ),
+    (
+        "dqn_variants_updates_n25",
+        "the same at n = 2 and 5",
+        "python -m bench.dqn_variants --agents 2 5 ...",
+    ),
+    (
+        "dqn_variants_sweep_n1",
+        "an n = 1 hyperparameter sweep",
+        "python -m bench.dqn_variants --agents 1 ...",
+    ),
+    (
+        "dqn_variants_prior_n1",
+        "a greedy-planner prior inside Q, n = 1",
+        "python -m bench.dqn_variants --agents 1 ...",
+    ),
+    (
+        "dqn_variants_target",
+        "greedy's target as input, prior or action bias, n = 1 and 3",
+        "python -m bench.dqn_variants --agents 1 3 ...",
+    ),
+    (
+        "dqn_variants_bias",
+        "smaller biases, the window, 3x steps",
+        "python -m bench.dqn_variants --agents 1 3 ...",
+    ),
+    (
+        "dqn_variants_bias_gamma",
+        "the bias with longer horizons, n = 1",
+        "python -m bench.dqn_variants --agents 1 ...",
+    ),
+    (
+        "dqn_variants_bias_gamma_n3",
+        "the same at n = 3",
+        "python -m bench.dqn_variants --agents 3 ...",
+    ),
+    (
+        "dqn_variants_plus",
+        "what each ingredient of the `+` rows buys, n = 1..5",
+        "python -m bench.dqn_variants --agents 1 2 3 4 5 ...",
+    ),
+    (
+        "dqn_variants_unstick",
+        "the unstick rule for the trained policy, n = 1..5",
+        "python -m bench.dqn_variants --agents 1 2 3 4 5 ...",
+    ),
+    (
+        "dqn_variants_split",
+        "greedy_split's target for the bias instead of greedy's, n = 2..5",
+        "python -m bench.dqn_variants --agents 2 3 4 5 ...",
+    ),
+    (
+        "ablation_plus",
+        "the `+` rows' ablation table (from dqn_variants_plus)",
+        "python -m bench.ablation_table bench/results/dqn_variants_plus.json --chain base tb1 tb1u",
+    ),
+    (
+        "ablation_plus_n13",
+        "the same with the `target` input alone as a middle step (n = 1, 3)",
+        "python -m bench.ablation_table bench/results/dqn_variants_target.json ...",
+    ),
+    (
+        "ablation_unstick",
+        "the unstick rule's ablation table (from dqn_variants_unstick)",
+        "python -m bench.ablation_table bench/results/dqn_variants_unstick.json --chain tb1 tb1s10",
+    ),
+    (
+        "hint_followers",
+        "what the hint features alone can express (no learning)",
+        "python -m bench.hint_followers",
+    ),
+    (
+        "generalisation",
+        "policies trained on the paper family, evaluated on six families",
+        "python -m bench.generalisation",
+    ),
+    (
+        "ga_horizon",
+        "the GA's rollout horizon per n (validation maps)",
+        "python -m bench.ga_horizon",
+    ),
+    ("ippo_jaxmarl", "IPPO on the JaxMARL adapter, n = 3", "python -m bench.ippo_jaxmarl"),
+    ("ippo_jaxmarl_n1", "the same at n = 1", "python -m bench.ippo_jaxmarl --agents 1"),
+    ("ippo_jaxmarl_n5", "the same at n = 5", "python -m bench.ippo_jaxmarl --agents 5"),
+    (
+        "train_default_split",
+        "`jaxgen train` on its defaults (hints+split): training record",
+        "jaxgen train --agents 3 --out DIR",
+    ),
+)
+
+_COMMIT_KEYS = ("git_commit", "study_commit", "commit")
+
+
+def _recorded_commit(doc: object, depth: int = 0) -> str | None:
+    if isinstance(doc, dict):
+        for key in _COMMIT_KEYS:
+            value = doc.get(key)
+            if isinstance(value, str) and re.fullmatch(r"[0-9a-f]{7,40}", value):
+                return value[:7]
+        if depth < 3:
+            for value in doc.values():
+                found = _recorded_commit(value, depth + 1)
+                if found:
+                    return found
+    return None
+
+
+def _paths(entry: str) -> list[Path]:
+    folder = RESULTS / entry
+    if folder.is_dir():
+        return sorted(p for p in folder.rglob("*") if p.is_file())
+    return sorted(p for p in RESULTS.glob(f"{entry}.*") if p.is_file())
+
+
+def commit_of(entry: str) -> str:
+    """The commit an entry records ("abc1234"), else "added in abc1234" from git."""
+    found = set()
+    for path in _paths(entry):
+        if path.suffix == ".json":
+            commit = _recorded_commit(json.loads(path.read_text()))
+            if commit:
+                found.add(commit)
+    if found:
+        return ", ".join(sorted(found))
+    added = subprocess.run(
+        ["git", "log", "--diff-filter=A", "--format=%h", "-1", "--", str(RESULTS / entry) + "*"],
+        cwd=ROOT, capture_output=True, text=True, check=False,
+    ).stdout.strip()  # fmt: skip
+    return f"not recorded; added in {added}" if added else "not recorded"
+
+
+def entries_on_disk() -> set[str]:
+    """Every entry of bench/results/ (folders, and file stems), the index itself excluded."""
+    return {p.name if p.is_dir() else p.name.split(".")[0] for p in RESULTS.iterdir()} - {"README"}
+
+
+def render() -> str:
+    lines = [
+        "# bench/results: every committed result",
+        "",
+        "Generated by `scripts/results_index.py` (do not edit by hand). Each entry is a file (its",
+        "`.json`, and the `.md` / `.png` beside it) or a folder; **commit** is the commit recorded in",
+        "the file (the code that produced it), or, where the file does not record one, the commit that",
+        "added it. Superseded results are removed; git history keeps them. Speed results are from",
+        "this project's 2-core CPU.",
+        "",
+        "| entry | what it measures | command | commit |",
+        "|---|---|---|---|",
+    ]
+    for entry, what, command in ENTRIES:
+        files = [
+            p.relative_to(RESULTS / entry if (RESULTS / entry).is_dir() else RESULTS)
+            for p in _paths(entry)
+        ]
+        name = f"`{entry}/`" if (RESULTS / entry).is_dir() else ", ".join(f"`{f}`" for f in files)
+        lines.append(f"| {name} | {what} | `{command}` | {commit_of(entry)} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str]) -> int:
+    listed = {entry for entry, _, _ in ENTRIES}
+    unlisted, missing = entries_on_disk() - listed, listed - entries_on_disk()
+    if unlisted or missing:
+        print(f"results_index: not described: {sorted(unlisted)}; described but absent: {sorted(missing)}",
+              file=sys.stderr)  # fmt: skip
+        return 1
+    text, target = render(), RESULTS / "README.md"
+    if argv[1:] == ["--check"]:
+        if not target.is_file() or target.read_text() != text:
+            print("results_index: bench/results/README.md is out of date; run scripts/results_index.py",
+                  file=sys.stderr)  # fmt: skip
+            return 1
+        return 0
+    tmp = target.with_suffix(".md.tmp")
+    tmp.write_text(text)
+    tmp.replace(target)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv))
