@@ -1,4 +1,4 @@
-"""Shared test set-up: strict broadcasting, small shared jit caches, helpers for ASCII maps."""
+"""Shared test set-up: strict broadcasting, compiled programs freed per module, helpers for ASCII maps."""
 
 import jax
 import jax.numpy as jnp
@@ -46,6 +46,22 @@ def start(text: str, num_agents: int, key=0, **kwargs):
 
 def act(env, state, params, actions, key=0):
     return env.step(jax.random.key(key), state, jnp.asarray(actions, jnp.int32), params)
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _free_compiled_programs():
+    """Drops JAX's compiled programs after each test module.
+
+    Every compiled XLA:CPU executable holds about 18 memory mappings (its code and data sections)
+    for as long as a jit cache keeps it, and the module-level jits with the env as a static
+    argument keep one per distinct env for the life of the process. One pytest process compiling
+    a few thousand programs reached the kernel's limit of 65530 mappings per process
+    (``vm.max_map_count``): LLVM then failed with "Cannot allocate memory" and the process
+    aborted (CI, in tests/test_experiments_hybrid.py). Programs a later module needs again come
+    back from the persistent compilation cache that scripts/test keeps.
+    """
+    yield
+    jax.clear_caches()
 
 
 @pytest.fixture
