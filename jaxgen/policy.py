@@ -21,8 +21,8 @@ from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
-from flax import struct
 
+from jaxgen._pytree import pytree_dataclass
 from jaxgen.env import EnvParams, EnvState, GridCoverage, GridMap, Knowledge, Observation, coverage
 
 PolicyState = Any  # any pytree
@@ -43,7 +43,7 @@ def masked_uniform(key: jax.Array, action_mask: jax.Array) -> jax.Array:
     return jax.random.categorical(key, logits, axis=-1).astype(jnp.int32)
 
 
-@struct.dataclass
+@pytree_dataclass
 class MoveHistory:
     """Where each agent was one and two moves ago: its own history, all an unstick rule reads."""
 
@@ -79,7 +79,7 @@ def stuck_or_oscillating(knowledge: Knowledge, history: MoveHistory) -> jax.Arra
     return stuck | oscillating
 
 
-@struct.dataclass
+@pytree_dataclass
 class RolloutCarry:
     key: jax.Array
     obs: Observation
@@ -87,7 +87,7 @@ class RolloutCarry:
     policy_state: PolicyState
 
 
-@struct.dataclass
+@pytree_dataclass
 class Trace:
     """Per-step team totals, stacked over T steps (index t = after step t + 1)."""
 

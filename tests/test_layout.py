@@ -138,3 +138,20 @@ def test_the_readme_is_a_front_door() -> None:
     assert len(hashes) <= 4, hashes
     for page in ("usage", "api", "observations", "protocol", "results", "performance", "adapters"):
         assert f"docs/{page}.md" in readme, page
+
+
+def test_import_jaxgen_stays_light() -> None:
+    """``import jaxgen`` (the env API) does not import flax, rich, matplotlib or the study."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, jaxgen; print(sorted({m.split('.')[0] for m in sys.modules"
+        " if m.split('.')[0] in ('flax', 'rich', 'matplotlib')}"
+        " | {m for m in sys.modules if m.startswith(('jaxgen.experiments', 'jaxgen.cli'))}))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True,
+        cwd=PACKAGE.parent,
+    ).stdout  # fmt: skip
+    assert out.strip().splitlines()[-1] == "[]", out

@@ -30,8 +30,8 @@ import functools
 import jax
 import jax.numpy as jnp
 import numpy as np
-from flax import struct
 
+from jaxgen._pytree import pytree_dataclass
 from jaxgen.env import constants, grid
 from jaxgen.env.types import EnvParams, EnvState
 
@@ -63,7 +63,7 @@ class CoreSpec:
         )
 
 
-@struct.dataclass
+@pytree_dataclass
 class BatchState:
     """A batch of episodes, batch axis last (see the module docstring for the layouts)."""
 

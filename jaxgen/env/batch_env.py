@@ -18,8 +18,8 @@ import functools
 
 import jax
 import jax.numpy as jnp
-from flax import struct
 
+from jaxgen._pytree import pytree_dataclass
 from jaxgen.env import batch_observe
 from jaxgen.env.batch import BatchState, CoreSpec, batch_first, batch_last, step_core
 from jaxgen.env.env import GridCoverage
@@ -27,7 +27,7 @@ from jaxgen.env.types import EnvParams, EnvState, GridMap, Observation
 from jaxgen.env.wrappers import AutoReset
 
 
-@struct.dataclass
+@pytree_dataclass
 class BatchPool:
     """P start states (batch axis last) and their observations (leading P)."""
 

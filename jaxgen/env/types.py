@@ -1,4 +1,4 @@
-"""Data types of the grid-coverage environment (all ``flax.struct`` dataclasses, i.e. pytrees)."""
+"""Data types of the grid-coverage environment: frozen dataclasses that are pytrees."""
 
 from __future__ import annotations
 
@@ -6,13 +6,13 @@ import dataclasses
 
 import jax
 import jax.numpy as jnp
-from flax import struct
 
+from jaxgen._pytree import pytree_dataclass
 from jaxgen.env import grid
 from jaxgen.env.constants import OBSERVATION_PARTS
 
 
-@struct.dataclass
+@pytree_dataclass
 class GridMap:
     """A map before agents are placed.
 
@@ -27,7 +27,7 @@ class GridMap:
     starts: jax.Array  # (H, W) bool
 
 
-@struct.dataclass
+@pytree_dataclass
 class EnvParams:
     """Tunable numbers of the environment. All fields are traced: a sweep is a ``vmap``.
 
@@ -50,7 +50,7 @@ class EnvParams:
     max_steps: int | jax.Array = 100
 
 
-@struct.dataclass
+@pytree_dataclass
 class EnvState:
     """Full state of one episode. n = num_agents, k = num_waypoints.
 
@@ -153,11 +153,11 @@ def split_bits(start_positions: jax.Array, height: int, width: int) -> jax.Array
     return grid.pack_bits(regions.reshape(-1, height, width))
 
 
-# flax.struct.dataclass installs its own ``replace``; this one also takes the boolean views.
+# ``pytree_dataclass`` installs ``dataclasses.replace``; this one also takes the boolean views.
 EnvState.replace = _replace_state
 
 
-@struct.dataclass
+@pytree_dataclass
 class Observation:
     """What each agent observes; every field has a leading agent axis (n).
 
@@ -230,7 +230,7 @@ def canonical_observation(observation: str) -> str:
     return "+".join(observation_parts(observation))
 
 
-@struct.dataclass
+@pytree_dataclass
 class Knowledge:
     """What the agents know (n = num_agents, k = num_waypoints): the only part of the state a
     policy may read. ``GridCoverage.agent_knowledge(state)`` builds it; nothing here reveals a cell an

@@ -11,13 +11,13 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
-from flax import struct
 
+from jaxgen._pytree import pytree_dataclass
 from jaxgen.env.env import GridCoverage
 from jaxgen.env.types import EnvParams, EnvState, GridMap, Observation, canonical_observation
 
 
-@struct.dataclass
+@pytree_dataclass
 class ResetPool:
     """Start states and their observations, leading axis P (pool size)."""
 
