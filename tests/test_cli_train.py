@@ -54,6 +54,17 @@ def test_bench_writes_into_the_folder_it_is_given(tmp_path: Path) -> None:
     ]
 
 
+def test_jaxgen_bench_knows_every_bench_script():
+    """Every script of bench/ is runnable as `jaxgen bench NAME`, except the three that read
+    another result (ablation_table, study_time) or are a library (numpy_grid_env)."""
+    from pathlib import Path
+
+    from jaxgen.cli.bench import BENCHES
+
+    scripts = {p.stem for p in (Path(__file__).resolve().parents[1] / "bench").glob("[!_]*.py")}
+    assert set(BENCHES) == scripts - {"ablation_table", "study_time", "numpy_grid_env"}
+
+
 # --------------------------------------------------------------------------- interruption
 
 # B = 16 envs: warm-up 10,000 env steps + 6 chunks of 500 x 2 x 16 = 16,000; a checkpoint after

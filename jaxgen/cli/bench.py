@@ -32,6 +32,10 @@ BENCHES = (
     "hint_followers",
     "generalisation",
     "study_floor",
+    "paper_encoders",
+    "paper_learning",
+    "observation_cost",
+    "train_v2",
 )
 
 
@@ -64,8 +68,14 @@ def source_root() -> Path:
 
 
 # Where each bench script writes when `jaxgen bench --out DIR` runs it: a folder (suite,
-# heldout_baselines, dqn_learning) or DIR/<name>.json.
-_BENCH_OUT = {"suite": "", "heldout_baselines": "heldout_baselines", "dqn_learning": "dqn_learning"}
+# heldout_baselines, dqn_learning, paper_encoders, paper_learning) or DIR/<name>.json.
+_BENCH_OUT = {
+    "suite": "",
+    "heldout_baselines": "heldout_baselines",
+    "dqn_learning": "dqn_learning",
+    "paper_encoders": "paper_encoders",
+    "paper_learning": "paper_learning",
+}
 
 
 def bench_out_args(name: str, out: Path) -> list[str]:
