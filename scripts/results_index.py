@@ -62,6 +62,11 @@ ENTRIES: tuple[tuple[str, str, str], ...] = (
         "python -m bench.oracle --stream heldout",
     ),
     (
+        "fresh_clone_b88ea44",
+        "`scripts/reproduce` on a fresh clone, cold and warm compile cache (times, results)",
+        "git clone ...; scripts/reproduce; scripts/reproduce",
+    ),
+    (
         "fresh_clone_f20e206",
         "the README's two commands on a fresh clone in a new venv (times, results)",
         "git clone ...; scripts/reproduce; scripts/test; scripts/test -m slow",
