@@ -6,7 +6,7 @@ profiles the chunk on the runner state that left, in place by difference: the en
 chunk with ``train_every`` doubled, i.e. twice the env steps for the same updates, minus the
 chunk) and the updates (``updates_per_train`` doubled minus the chunk), fastest of ``--repeats``
 interleaved calls each; the env-step side is then split into parts timed alone in jitted loops
-(the slope over the loop length, ``_per_step_s``): vmapped ``AutoReset.step``, acting (Q forward +
+(the slope over the loop length, ``_per_step_s``): the trainer's ``BatchEnv.step``, acting (Q forward +
 epsilon-greedy), the reset-pool refresh (one ``env.reset`` per env step) and the replay add.
 
 Usage (from the repository root): ``python -m bench.train_profile [--quick] [--out FILE.json]``.
@@ -37,7 +37,7 @@ from bench.train_throughput import (
 )
 from jaxgen.dqn import DQNConfig, Transition, make_train
 from jaxgen.dqn import buffer as replay
-from jaxgen.env import AutoReset, GridCoverage, constants
+from jaxgen.env import BatchEnv, GridCoverage, constants
 
 PACKAGES = ("flax", "optax", "numpy", "rich")
 
@@ -119,21 +119,21 @@ def _variant_times(
 
 # ---------------------------------------------------------------------- the parts timed alone
 # Acting and the pool refresh are the trainer's own pieces (``Trainer.act``,
-# ``Trainer.refresh_pool``), timed alone; the env step is ``AutoReset.step`` of B envs with
-# random actions (the trainer's ``env_step`` also acts and adds to the replay buffer, which are
-# timed as their own parts).
+# ``Trainer.refresh_pool``), timed alone; the env step is the trainer's env path, env v2's
+# ``BatchEnv.step`` of B envs, with random actions (the trainer's ``env_step`` also acts and adds
+# to the replay buffer, which are timed as their own parts).
 
 
 def _env_step_fn(env: GridCoverage, b: int, n: int, observation: str) -> Callable:
-    """``(key, state, checksum), pool -> same``: one vmapped ``AutoReset.step`` of B envs,
-    keeping the observation fields the trainer keeps (its pool holds only those)."""
-    auto, params_env = AutoReset(env, observation), env.default_params
+    """``(key, state, checksum), pool -> same``: one ``BatchEnv.step`` of B envs (the trainer's
+    batch-last state and pool), keeping the observation fields the trainer keeps."""
+    benv, params_env = BatchEnv(env, observation), env.default_params
 
     def env_step(carry, pool):
         key, state, checksum = carry
         key, key_act, key_env = jax.random.split(key, 3)
         actions = jax.random.randint(key_act, (b, n), 0, constants.NUM_ACTIONS, dtype=jnp.int32)
-        obs, state, reward, _, _, info = jax.vmap(auto.step, in_axes=(0, 0, 0, None, None))(
+        obs, state, reward, _, _, info = benv.step(
             jax.random.split(key_env, b), state, actions, params_env, pool
         )
         final = info["final_observation"]
@@ -177,7 +177,7 @@ def parts_alone(
     # Trainer.refresh_pool redraws train_every slots per iteration: per env step, divide by it.
     refresh_s = _per_step_s(trainer.refresh_pool, runner, min_time=t) / config.train_every
     return {
-        "env step (AutoReset.step x B, with obs)": _per_step_s(
+        "env step (BatchEnv.step of B, with obs)": _per_step_s(
             _env_step_fn(env, b, n, config.observation), (key, runner.env_state, jnp.float32(0)), runner.pool,
             min_time=t,
         ),
