@@ -67,9 +67,9 @@ ENTRIES: tuple[tuple[str, str, str], ...] = (
         "git clone ...; scripts/reproduce; scripts/reproduce",
     ),
     (
-        "fresh_clone_f20e206",
-        "the README's two commands on a fresh clone in a new venv (times, results)",
-        "git clone ...; scripts/reproduce; scripts/test; scripts/test -m slow",
+        "fresh_clone_ed941c5",
+        "CI's steps on a fresh clone: the fast and slow tests and the docs (times, slowest tests)",
+        "git clone ...; scripts/test; scripts/test -m slow; scripts/docs",
     ),
     # -- speed
     (
