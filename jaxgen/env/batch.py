@@ -286,13 +286,7 @@ def step_core(
     newly_reached = at_waypoint & ~state.waypoint_reached[None]
     reached_count = jnp.sum(newly_reached, axis=1)  # (n, B)
     blocked = ~moved
-    reward = (
-        params.waypoint_reward * reached_count
-        + params.coverage_reward * new_cell
-        - params.step_cost
-        - params.collision_penalty * blocked
-        - params.revisit_penalty * was_covered
-    ).astype(jnp.float32)
+    reward = params.step_reward(reached_count, new_cell, blocked, was_covered)
     state = state.replace(
         covered_bits=state.covered_bits | any_bits(cells),
         first_cover_bits=first_cover,

@@ -273,13 +273,8 @@ class GridCoverage:
         at_waypoint = jnp.all(positions[:, None, :] == state.waypoints[None, :, :], axis=-1)
         newly_reached = at_waypoint & ~state.waypoint_reached[None, :]  # (n, k)
         blocked = ~moved
-        reward = (
-            params.waypoint_reward * jnp.sum(newly_reached, axis=1)
-            + params.coverage_reward * new_cell
-            - params.step_cost
-            - params.collision_penalty * blocked
-            - params.revisit_penalty * was_covered
-        ).astype(jnp.float32)
+        reached_count = jnp.sum(newly_reached, axis=1)  # (n,)
+        reward = params.step_reward(reached_count, new_cell, blocked, was_covered)
         state = state.replace(
             covered_bits=covered,
             covered_by=covered_by,
@@ -296,7 +291,7 @@ class GridCoverage:
             "coverage": coverage(state),
             "new_cells": new_cell,
             "blocked": blocked,
-            "waypoints_reached": jnp.sum(newly_reached, axis=1),
+            "waypoints_reached": reached_count,
         }
         return state, reward, terminated, truncated, info
 

@@ -49,6 +49,24 @@ class EnvParams:
     revisit_penalty: float | jax.Array = 0.05
     max_steps: int | jax.Array = 100
 
+    def step_reward(
+        self,
+        waypoints_reached: jax.Array,
+        new_cell: jax.Array,
+        blocked: jax.Array,
+        was_covered: jax.Array,
+    ) -> jax.Array:
+        """float32 per agent: alpha * waypoints newly reached + beta * new cell, minus the step
+        cost, the collision penalty if blocked and the revisit penalty on a covered cell (the
+        reward of ``GridCoverage.step`` and of env v2's ``step_core``; any matching shapes)."""
+        return (
+            self.waypoint_reward * waypoints_reached
+            + self.coverage_reward * new_cell
+            - self.step_cost
+            - self.collision_penalty * blocked
+            - self.revisit_penalty * was_covered
+        ).astype(jnp.float32)
+
 
 @pytree_dataclass
 class EnvState:
