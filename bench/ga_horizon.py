@@ -51,7 +51,7 @@ def measure(n: int, factor: str, settings: Settings, ev: methods.Evaluation) -> 
     family = study.map_family
     base = study.ga_config(n)
     config = base.replace(rollout_steps=horizon(factor, n, family, study.ga.rollout_steps))
-    env_wp, _ = follower(family.height, family.width, n, config.num_waypoints, study.knowledge)
+    env_wp, _ = follower(family.height, family.width, n, config.num_waypoints, study.env.knowledge)
     fitness = rollout_fitness(env_wp, config, settings.seeds[0], family)
     seed_maps = family.seed_training_maps(settings.seeds, config.num_maps)
     stage = run_ga_stage(fitness, config, settings.seeds, n, seed_maps=seed_maps)

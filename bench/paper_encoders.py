@@ -71,7 +71,7 @@ def piece_seconds(study: ReproduceConfig, n: int, steps: int = 200) -> dict[str,
     """Measured seconds of one env step (all B envs, acting included) and of one update, one
     seed: each piece of the row's trainer in a ``lax.scan`` of ``steps`` on the state after a
     chunk of training (donated, as the training chunk does), the best of 5 interleaved calls."""
-    env, _, _ = controllers(study.height, study.width, n, study.knowledge)
+    env, _, _ = controllers(study.env.height, study.env.width, n, study.env.knowledge)
     trainer = make_train(env, study.dqn_config(n, "ddqn"), study.map_family.params)
     runner, _ = jax.jit(trainer.chunk)(jax.jit(trainer.init)(jax.random.key(0)))
     pieces = {}
@@ -106,7 +106,7 @@ def remeasure(path: Path, console) -> None:
 
 def run_variant(name, study, n, seeds, snapshots, maps, sha, console) -> dict[str, Any]:
     config = study.dqn_config(n, "ddqn")
-    env, _, _ = controllers(study.height, study.width, n, study.knowledge)
+    env, _, _ = controllers(study.env.height, study.env.width, n, study.env.knowledge)
     console.print(f"[bold]{name}[/], n = {n}: {config.env_steps:,} env steps per seed")
     result = run_training(
         env, config, seeds=tuple(seeds), env_params=study.map_family.params,

@@ -57,7 +57,7 @@ def add_curve_arguments(parser) -> None:
 
 def run_one(study: ReproduceConfig, num_agents: int, seeds, snapshots: int, maps, sha, console):
     config = study.dqn_config(num_agents, "ddqn")
-    env, _, _ = controllers(study.height, study.width, num_agents, study.knowledge)
+    env, _, _ = controllers(study.env.height, study.env.width, num_agents, study.env.knowledge)
     env_params = study.map_family.params
     console.print(
         f"[bold]n = {num_agents}[/]: {config.env_steps:,} env steps per seed, seeds {list(seeds)}, "
@@ -197,7 +197,7 @@ def main(argv=None) -> int:
         "map_stream": "validation",
         "map_set_sha256": sha,
         "num_maps": num_maps,
-        "knowledge": study.knowledge,
+        "knowledge": study.env.knowledge,
         "study_train_env_steps": study.train_env_steps,
         "interval": "paired differences to the same seed's last snapshot on the same maps, 95% "
         "bootstrap (jaxgen.evaluate.paired_difference), per seed and over all seed-map pairs",

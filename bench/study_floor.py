@@ -71,10 +71,13 @@ def row_flops(config: ReproduceConfig, method: str, n: int) -> dict[str, Any]:
     spec = Q_METHODS[method]
     if spec.waypoints:
         k = config.ga_config(n).num_waypoints
-        env = follower(config.height, config.width, n, k, config.knowledge)[0]
+        env = follower(config.env.height, config.env.width, n, k, config.env.knowledge)[0]
         waypoints = jnp.zeros((k, 2), jnp.int32)  # W*'s shape; its cells do not change FLOPs
     else:
-        env, waypoints = controllers(config.height, config.width, n, config.knowledge)[0], None
+        env, waypoints = (
+            controllers(config.env.height, config.env.width, n, config.env.knowledge)[0],
+            None,
+        )
     dqn = config.dqn_config(n, method)
     trainer = make_train(env, dqn, config.map_family.params, waypoints)
     runner = jax.eval_shape(trainer.init, jax.random.key(0))

@@ -59,8 +59,10 @@ def case(study: ReproduceConfig, n: int, method: str, batch_env: bool):
     The env is the study's for a GA row (k(n) waypoints, its knowledge mode); its waypoints are
     random per episode here (the study places each seed's W*: the same work per step)."""
     config = study.dqn_config(n, method)
-    k = waypoints_for(n, study.height, study.width)
-    env = GridCoverage(study.height, study.width, n, num_waypoints=k, knowledge=study.knowledge)
+    k = waypoints_for(n, study.env.height, study.env.width)
+    env = GridCoverage(
+        study.env.height, study.env.width, n, num_waypoints=k, knowledge=study.env.knowledge
+    )
     trainer = make_train(env, config, study.map_family.params, batch_env=batch_env)
     runner = jax.block_until_ready(jax.jit(trainer.init)(jax.random.key(0)))
     compiled, compile_s = compile_timed(iterations(trainer), runner, jnp.int32(1))

@@ -198,7 +198,7 @@ def test_quick_study_floor_counts_at_least_the_first_layer_and_divides_by_the_be
         if r["observation"] == "grid" and dqn.encoder == "multiscale":  # scales x S x S x 5
             assert k == dqn.num_scales * dqn.scale_size**2 * 5
         elif r["observation"] == "grid":  # the centred knowledge map: (2H - 1) x (2W - 1) x 7
-            assert k == (2 * config.height - 1) * (2 * config.width - 1) * 7
+            assert k == (2 * config.env.height - 1) * (2 * config.env.width - 1) * 7
         # Acting alone runs the first layer once per agent and env step; an update three times
         # (online and target Q of the batch) plus its gradient.
         assert r["flops_per_env_step"] >= 2 * k * width * r["num_agents"]

@@ -17,7 +17,14 @@ from jaxgen.evaluate import (
     make_map_set,
     train_key,
 )
-from jaxgen.experiments import ReproduceConfig, hybrid_keys, make_hybrid, run_ga_stage, run_hybrid
+from jaxgen.experiments import (
+    EnvConfig,
+    ReproduceConfig,
+    hybrid_keys,
+    make_hybrid,
+    run_ga_stage,
+    run_hybrid,
+)
 from jaxgen.ga import GAConfig, make_fitness
 
 SEEDS = (0, 1)
@@ -144,7 +151,10 @@ def test_evaluate_seeds_matches_one_seed_at_a_time_and_combines_over_seeds(setup
         ({"num_agents": (60,)}, "too many"),
         ({"seeds": ()}, "seeds"),
         ({"num_maps": 0}, "num_maps"),
-        ({"knowledge": "psychic"}, "knowledge"),
+        ({"env": lambda: EnvConfig(knowledge="psychic")}, "knowledge"),
+        ({"env": lambda: EnvConfig(height=1)}, "height"),
+        ({"env": lambda: EnvConfig(density=1.0)}, "density must be in"),
+        ({"env": (10, 10)}, "env must be an EnvConfig"),
         ({"budgets": ("T25",)}, "T100"),
         ({"train_env_steps": 0}, "train_env_steps"),
         ({"observation": "pixels"}, "observation must be one of"),
@@ -161,7 +171,7 @@ def test_evaluate_seeds_matches_one_seed_at_a_time_and_combines_over_seeds(setup
 )
 def test_reproduce_config_rejects_bad_values(kwargs, match):
     with pytest.raises(ValueError, match=match):
-        ReproduceConfig(**kwargs)
+        ReproduceConfig(**{k: v() if callable(v) else v for k, v in kwargs.items()})
 
 
 def test_reproduce_config_scales_training_with_agents():

@@ -8,6 +8,7 @@ Every user mistake raises ``UsageError``; ``jaxgen.cli.main`` prints it as one l
 from __future__ import annotations
 
 import argparse
+import json
 import shlex
 import sys
 import time
@@ -75,11 +76,17 @@ def prepare_out(out: Path, force: bool) -> None:
 # ---------------------------------------------------------------------------------------- demo
 
 
-def study_args(p: argparse.ArgumentParser, agents_default: Any = None, maps: bool = True) -> None:
+def study_args(
+    p: argparse.ArgumentParser, agents_default: Any = None, maps: bool = True,
+    env_defaults: bool = True,
+) -> None:  # fmt: skip
     """Options shared by reproduce / train / evaluate / ga (``agents_default`` None: several n,
     default from the study's config; an int: one n; ``maps``: the command evaluates on
-    held-out maps and takes ``--maps``)."""
+    held-out maps and takes ``--maps``; ``env_defaults`` False: the grid options default to
+    None, i.e. to the command's config, which fills them in)."""
     many = agents_default is None
+    env = (10, 10, 0.2, "private") if env_defaults else (None,) * 4
+    of_config = "" if env_defaults else " (default: the config's; the paper's: "
     p.add_argument(
         "--agents",
         type=int,
@@ -87,12 +94,20 @@ def study_args(p: argparse.ArgumentParser, agents_default: Any = None, maps: boo
         default=agents_default,
         help="agent counts n (default: 1..5; --quick: 1 3 5)" if many else "agent count n",
     )
-    p.add_argument("--height", type=int, default=10, help="grid rows")
-    p.add_argument("--width", type=int, default=10, help="grid columns")
-    p.add_argument("--density", type=float, default=0.2, help="obstacle density in [0, 1)")
     p.add_argument(
-        "--knowledge", choices=constants.KNOWLEDGE_MODES, default="private", help="map knowledge"
+        "--height", type=int, default=env[0], help="grid rows" + (of_config and of_config + "10)")
     )
+    p.add_argument(
+        "--width", type=int, default=env[1], help="grid columns" + (of_config and of_config + "10)")
+    )
+    p.add_argument(
+        "--density", type=float, default=env[2],
+        help="obstacle density in [0, 1)" + (of_config and of_config + "0.2)"),
+    )  # fmt: skip
+    p.add_argument(
+        "--knowledge", choices=constants.KNOWLEDGE_MODES, default=env[3],
+        help="map knowledge" + (of_config and of_config + "private)"),
+    )  # fmt: skip
     if maps:
         p.add_argument(
             "--maps",
@@ -106,6 +121,57 @@ def study_args(p: argparse.ArgumentParser, agents_default: Any = None, maps: boo
     )
     p.add_argument("--force", action="store_true", help="overwrite a non-empty output folder")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+
+
+def config_args(p: argparse.ArgumentParser, presets: str | None = None) -> None:
+    """The config-tree options every command with a config takes (``jaxgen.config``):
+    ``--set PATH=VALUE ...``, ``--config FILE`` and, with ``presets`` (their names for the help),
+    ``--preset NAME``."""
+    if presets is not None:
+        p.add_argument(
+            "--preset", default=None, metavar="NAME", help=f"the config to start from: {presets}"
+        )
+    p.add_argument(
+        "--config", default=None, metavar="FILE",
+        help="start from the config a results file records (results.json, training.json,"
+        " ga.json), e.g. to rerun it",
+    )  # fmt: skip
+    p.add_argument(
+        "--set", nargs="+", default=[], metavar="PATH=VALUE", dest="overrides",
+        help="set any setting of the config tree, applied after the other options, e.g."
+        " --set dqn.lr=3e-4 ga.population_size=32 env.knowledge=shared (true/false, numbers,"
+        " a,b,c for a list, none for an empty optional)",
+    )  # fmt: skip
+
+
+def config_of_file(path: str, reader: Any) -> Any:
+    """The config recorded in a results file (``meta.config`` of a study's results.json, or the
+    top-level ``config``), rebuilt by ``reader`` (e.g. ``ReproduceConfig.from_dict``); a file
+    that cannot be read or holds no such config is a UsageError naming it."""
+    try:
+        doc = json.loads(Path(path).read_text())
+    except (OSError, ValueError) as err:
+        raise UsageError(f"--config {path}: cannot read it as JSON ({err})") from None
+    data = doc.get("meta", {}).get("config") if isinstance(doc, dict) else None
+    if data is None and isinstance(doc, dict):
+        data = doc.get("config")
+    if not isinstance(data, dict):
+        raise UsageError(f"--config {path}: the file records no config (no meta.config or config)")
+    try:
+        return reader(data)
+    except (TypeError, ValueError) as err:
+        raise UsageError(f"--config {path}: {err}") from None
+
+
+def override_args(config: Any, args: argparse.Namespace) -> Any:
+    """``config`` with ``--set``'s items applied (``jaxgen.config.override``); a bad item is a
+    UsageError naming it."""
+    from jaxgen.config import override
+
+    try:
+        return override(config, args.overrides)
+    except ValueError as err:
+        raise UsageError(f"--set {err}") from None
 
 
 # ------------------------------------------------------------------------------------ checks

@@ -26,9 +26,12 @@ from jaxgen.cli._common import (
     UsageError,
     check_common,
     check_seeds,
+    config_args,
+    config_of_file,
     make_console,
     mesh_of,
     out_folder,
+    override_args,
     positive,
     prepare_out,
     read_map_file,
@@ -67,8 +70,9 @@ def add_commands(commands: Any) -> None:
         " study (5 seeds, 1000 maps); --quick: n = 1, 3, 5, 2 seeds, 100 maps, short training.",
         formatter_class=fmt,
     )
-    study_args(rep)
-    rep.add_argument("--quick", action="store_true", help="small first-look version")
+    study_args(rep, env_defaults=False)
+    config_args(rep, presets="full (the default), quick or tiny")
+    rep.add_argument("--quick", action="store_true", help="the same as --preset quick")
     rep.add_argument("--seeds", type=int, nargs="+", default=None, help="training seeds")
     rep.add_argument("--train-steps", type=int, default=None, help="env steps per seed at n=1")
     rep.add_argument("--ga-population", type=int, default=None, help="GA population P")
@@ -84,8 +88,8 @@ def add_commands(commands: Any) -> None:
     rep.add_argument(
         "--map-stream",
         choices=("heldout", "validation"),
-        default="heldout",
-        help="evaluation maps: the held-out set (final numbers) or the validation set (where"
+        default=None,
+        help="evaluation maps (default: heldout): the held-out set (final numbers) or the validation set (where"
         " every choice is made)",
     )
     rep.add_argument(
@@ -94,25 +98,8 @@ def add_commands(commands: Any) -> None:
         metavar="OBS",
         help="what the ddqn+ / ga_ddqn+ rows' network reads: grid, window, hints, target, split"
         " or a sum such as grid+hints (default: hints+split, chosen on validation maps; another"
-        " observation drops the + rows' planner bias unless --variant-dqn gives one)",
-    )
-    rep.add_argument(
-        "--variant-dqn",
-        nargs="+",
-        default=None,
-        metavar="FIELD=VALUE",
-        help="DQNConfig fields that the ddqn+ / ga_ddqn+ rows set on top of the study's (e.g."
-        " planner_bias=1 train_every=1; default: the ones chosen on validation maps; 'none' for"
-        " none)",
-    )
-    rep.add_argument(
-        "--paper-dqn",
-        nargs="+",
-        default=None,
-        metavar="FIELD=VALUE",
-        help="DQNConfig fields that the paper-state rows (ddqn, ga_ddqn) set on top of the"
-        " study's (default: encoder=multiscale train_every=1, chosen on validation maps;"
-        " 'encoder=dense train_every=2' is the earlier network; 'none' for none)",
+        " observation drops the + rows' planner bias unless --set variant_dqn.planner_bias=K"
+        " gives one)",
     )
     rep.add_argument(
         "--only",
@@ -241,80 +228,78 @@ def run_reproduce(args: argparse.Namespace) -> int:
 
 
 def _reproduce_config(args: argparse.Namespace) -> Any:
-    """The ``ReproduceConfig`` of the options (the full study, or ``--quick``, overridden)."""
-    from jaxgen.experiments import ReproduceConfig, quick_config
+    """The ``ReproduceConfig`` of the options: ``--config FILE``'s, else the preset's (``--quick``
+    is ``--preset quick``), then the named options, then ``--set`` (``jaxgen.config.override``)."""
+    from jaxgen.experiments import ReproduceConfig, preset
 
-    base = quick_config() if args.quick else ReproduceConfig()
+    if args.quick and args.preset not in (None, "quick"):
+        raise UsageError(f"--quick is --preset quick; got --preset {args.preset} too")
+    if args.config is not None and (args.quick or args.preset):
+        raise UsageError("--config reruns a results file's config; it excludes --preset/--quick")
+    if args.config is not None:
+        base = config_of_file(args.config, ReproduceConfig.from_dict)
+    else:
+        try:
+            base = preset(args.preset or ("quick" if args.quick else "full"))
+        except ValueError as err:
+            raise UsageError(f"--{err}") from None
     if args.agents is None:
         args.agents = list(base.num_agents)
+    for name in ("height", "width", "density", "knowledge"):
+        if getattr(args, name) is None:
+            setattr(args, name, getattr(base.env, name))
     agents = check_common(args)
     check_seeds(args.seeds)
     for name in ("train_steps", "ga_population", "ga_generations", "ga_maps", "num_envs"):
         positive("--" + name.replace("_", "-"), getattr(args, name))
-    if args.ga_generations is not None and args.ga_generations < 1:
-        raise UsageError(f"--ga-generations must be >= 1, got {args.ga_generations}")
     if args.resume and args.force:
         raise UsageError("--resume and --force exclude each other")
     if args.resume and not args.out:
         raise UsageError("--resume needs --out (the folder of the run to continue)")
-
     try:
-        ga = base.ga
-        if args.ga_population is not None:
-            ga = ga.replace(population_size=args.ga_population)
-        if args.ga_generations is not None:
-            ga = ga.replace(generations=args.ga_generations)
-        if args.ga_maps is not None:
-            ga = ga.replace(num_maps=args.ga_maps)
-        default_variant = base.variant_fields(args.variant_observation)
-        del default_variant["observation"]  # --variant-observation sets it
-        dqn = base.dqn
-        if args.num_envs is not None:
-            dqn = dataclasses.replace(dqn, num_envs=args.num_envs, pool_size=max(args.num_envs, 8))
         config = dataclasses.replace(
             base,
             num_agents=agents,
             seeds=tuple(args.seeds) if args.seeds else base.seeds,
             num_maps=args.maps or base.num_maps,
-            knowledge=args.knowledge,
-            height=args.height,
-            width=args.width,
-            density=args.density,
-            ga=ga,
-            dqn=dqn,
+            env=dataclasses.replace(
+                base.env,
+                height=args.height,
+                width=args.width,
+                density=args.density,
+                knowledge=args.knowledge,
+            ),  # fmt: skip
+            ga=_ga_options(base.ga, args),
+            dqn=_dqn_options(base.dqn, args),
             train_env_steps=args.train_steps or base.train_env_steps,
-            ablations=args.ablations,
-            stream=args.map_stream,
-            variant_observation=args.variant_observation or base.variant_observation,
-            variant_dqn=_variant_dqn(args.variant_dqn, default_variant),
-            paper_dqn=_variant_dqn(args.paper_dqn, base.paper_dqn, "--paper-dqn"),
-            only=tuple(args.only) if args.only else None,
+            ablations=args.ablations or base.ablations,
+            stream=args.map_stream or base.stream,
+            only=tuple(args.only) if args.only else base.only,
         )
+        if args.variant_observation is not None:
+            fields = config.variant_fields(args.variant_observation)
+            config = dataclasses.replace(
+                config, variant_observation=fields.pop("observation"), variant_dqn=fields
+            )
     except ValueError as err:
         raise UsageError(str(err)) from None
-    return config
+    return override_args(config, args)
 
 
-def _variant_dqn(items: list[str] | None, default: Any, flag: str = "--variant-dqn") -> Any:
-    """``--variant-dqn FIELD=VALUE ...`` (or ``flag``) -> {field: value} (``DQNConfig.parse_field``);
-    ``none`` -> {}; not given -> ``default``. Which fields a row may set is checked by
-    ``ReproduceConfig``."""
-    from jaxgen.dqn import DQNConfig
+def _ga_options(ga: Any, args: argparse.Namespace) -> Any:
+    """``ga`` with ``--ga-population`` / ``--ga-generations`` / ``--ga-maps`` applied."""
+    for flag, field in (("ga_population", "population_size"), ("ga_generations", "generations"),
+                        ("ga_maps", "num_maps")):  # fmt: skip
+        if getattr(args, flag) is not None:
+            ga = ga.replace(**{field: getattr(args, flag)})
+    return ga
 
-    if items is None:
-        return default
-    if items == ["none"]:
-        return {}
-    out: dict[str, Any] = {}
-    for item in items:
-        key, sep, text = item.partition("=")
-        if not sep or not key or not text:
-            raise ValueError(f"{flag} takes FIELD=VALUE items, got {item!r}")
-        try:
-            out[key] = DQNConfig.parse_field(key, text)
-        except ValueError as err:
-            raise ValueError(f"{flag}: {err}") from None
-    return out
+
+def _dqn_options(dqn: Any, args: argparse.Namespace) -> Any:
+    """``dqn`` with ``--num-envs`` applied (and the reset pool at least that large)."""
+    if args.num_envs is None:
+        return dqn
+    return dataclasses.replace(dqn, num_envs=args.num_envs, pool_size=max(args.num_envs, 8))
 
 
 def _clear_reproduce(out: Path) -> None:

@@ -1,7 +1,7 @@
-"""The Table 1 study on top of the library: map family and fixed choices (``family``), one
-function per method (``methods``), the GA+DDQN hybrid (``hybrid``), the baselines-only study
-(``baselines``), the full study with resumable pieces (``reproduce``) and what it writes
-(``outputs``).
+"""The Table 1 study on top of the library: its config tree and presets (``config``), map
+family and fixed choices (``family``), one function per method (``methods``), the GA+DDQN
+hybrid (``hybrid``), the baselines-only study (``baselines``), the full study (``reproduce``)
+over a resumable store of pieces (``store``), and what it writes (``outputs``).
 
     from jaxgen.experiments import quick_config, run_reproduce, write_outputs
     study = run_reproduce(quick_config(), "results/mine")   # the folder must exist
@@ -15,6 +15,7 @@ from jaxgen.experiments.baselines import (
     BaselineStudy,
     run_baselines,
 )
+from jaxgen.experiments.config import PRESETS, EnvConfig, preset, tiny_config
 from jaxgen.experiments.family import (
     CELLS_PER_WAYPOINT,
     FAMILIES,
@@ -65,6 +66,7 @@ from jaxgen.experiments.reproduce import (
     quick_config,
     run_reproduce,
 )
+from jaxgen.experiments.store import PieceStore
 from jaxgen.keys import eval_key, ga_key, hybrid_keys
 
 __all__ = [
@@ -78,6 +80,11 @@ __all__ = [
     "compare_methods",
     "CELLS_PER_WAYPOINT",
     "DEFAULT_GA_CONFIG",
+    "EnvConfig",
+    "PRESETS",
+    "PieceStore",
+    "preset",
+    "tiny_config",
     "FAMILIES",
     "LEARNED",
     "METHODS",

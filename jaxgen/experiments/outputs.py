@@ -136,12 +136,12 @@ def _md_header(result: ReproduceResult) -> list[str]:
     stream = "held-out" if config.stream == "heldout" else "VALIDATION (not final numbers)"
     return [
         "# Table 1 — coverage (%) of the coverable cells, 10x10 paper family"
-        if (config.height, config.width) == (10, 10)
-        else f"# Table 1 — coverage (%), {config.height}x{config.width}",
+        if (config.env.height, config.env.width) == (10, 10)
+        else f"# Table 1 — coverage (%), {config.env.height}x{config.env.width}",
         "",
         f"jaxgen {meta['jaxgen_version']}, {provenance}, jax {meta['jax_version']};"
         f" {config.num_maps} {stream} maps, SHA-256 `{meta['map_set_sha256']}`; knowledge"
-        f" {config.knowledge}; seeds {list(config.seeds)}; eval seed {config.eval_seed};"
+        f" {config.env.knowledge}; seeds {list(config.seeds)}; eval seed {config.eval_seed};"
         f" wall time {meta['wall_time_s']:.0f} s" + reused,
         "",
         "Intervals: learned rows (GA and every Q-learning row) show the mean over the"
@@ -397,8 +397,10 @@ class _Episode:
         self.grid_map = jax.tree.map(lambda x: x[0], maps)
         self.params = config.map_family.params
         self.n = n
-        self.k = waypoints_for(n, config.height, config.width)
-        self.env, self.follower = follower(config.height, config.width, n, self.k, config.knowledge)
+        self.k = waypoints_for(n, config.env.height, config.env.width)
+        self.env, self.follower = follower(
+            config.env.height, config.env.width, n, self.k, config.env.knowledge
+        )
         self.key = jax.random.fold_in(eval_key(config.eval_seed, n), 0)
 
     def __call__(self, policy, waypoints, record: bool = False):

@@ -52,15 +52,12 @@ from typing import Any
 import jax
 import numpy as np
 
-from jaxgen._checks import check_choice, check_int
-from jaxgen._io import atomic_write_text, git_provenance, json_safe, load_tree, save_tree
+from jaxgen._io import atomic_write_text, git_provenance, json_safe
 from jaxgen._signals import Interrupted
 from jaxgen._version import __version__ as jaxgen_version
-from jaxgen.dqn import DQNConfig, run_training, save_policy
-from jaxgen.env import canonical_observation, observation_parts
+from jaxgen.dqn import run_training, save_policy
 from jaxgen.evaluate import (
     BUDGETS,
-    DEFAULT_HELDOUT,
     BudgetSummary,
     EpisodeMetrics,
     EvalResult,
@@ -69,62 +66,34 @@ from jaxgen.evaluate import (
     result_rows,
 )
 from jaxgen.experiments import methods
+from jaxgen.experiments.config import (  # noqa: F401  (re-exported: the study's names)
+    ABLATIONS,
+    CLASSICAL,
+    LEARNED,
+    METHODS,
+    PAPER_DQN,
+    PRESETS,
+    Q_METHODS,
+    TRAIN_ENV_STEPS_EXPONENT,
+    EnvConfig,
+    LearnedMethod,
+    ReproduceConfig,
+    preset,
+    quick_config,
+    tiny_config,
+)
 from jaxgen.experiments.family import (
-    MapFamily,
     controllers,
     follower,
-    ga_horizon,
     rollout_fitness,
     waypoints_for,
 )
 from jaxgen.experiments.hybrid import WAYPOINT_PROTOCOL, GAStage, run_ga_stage, run_hybrid
 from jaxgen.experiments.progress import PieceProgress
-from jaxgen.ga import GAConfig, GAHistory
-from jaxgen.keys import STREAMS, eval_key
+from jaxgen.experiments.store import PieceStore
+from jaxgen.ga import GAHistory
+from jaxgen.keys import eval_key
 
-
-@dataclasses.dataclass(frozen=True)
-class LearnedMethod:
-    """A Q-learning row of the study.
-
-    Attributes:
-      name: the row's code name.
-      waypoints: trained and evaluated with each seed's GA W* (GA+...) or with none.
-      observation: ``"paper"`` (``ReproduceConfig.observation``, the paper's grid state),
-        ``"variant"`` (``ReproduceConfig.variant_observation``, the project's best, chosen on
-        validation maps) or a fixed observation name.
-      double: the Double DQN target (the paper's) or plain DQN (an ablation).
-    """
-
-    name: str
-    waypoints: bool
-    observation: str = "paper"
-    double: bool = True
-
-
-# The paper's rows (its grid state) and ours (the hybrid with the best observation), then the
-# ablations of ``--ablations``: DDQN-only with our observation, plain DQN vs Double DQN on the
-# paper's state, and the egocentric window.
-Q_METHODS = {
-    m.name: m
-    for m in (
-        LearnedMethod("ddqn", False),
-        LearnedMethod("ga_ddqn", True),
-        LearnedMethod("ddqn+", False, "variant"),
-        LearnedMethod("ga_ddqn+", True, "variant"),
-        LearnedMethod("dqn", False, double=False),
-        LearnedMethod("ga_dqn", True, double=False),
-        LearnedMethod("ddqn_window", False, "window"),
-        LearnedMethod("ga_ddqn_window", True, "window"),
-    )
-}
-ABLATIONS = ("ddqn+", "dqn", "ga_dqn", "ddqn_window", "ga_ddqn_window")
-METHODS = (
-    "random_walk", "random_waypoints", "ga", "ddqn", "ga_ddqn", "ga_ddqn+", "greedy",
-    "greedy_split", "lower_bound",
-)  # fmt: skip
-LEARNED = ("ga", *Q_METHODS)  # rows with an interval over training seeds
-CLASSICAL = ("greedy", "greedy_split")  # the tight-protocol claims are made against the stronger
 # Paired differences a - b that results.json and table1.md report at every n (and budget).
 COMPARISONS = (
     ("ga_ddqn", "ddqn"), ("ga_ddqn", "ga"), ("ga_ddqn", "greedy"), ("ga_ddqn", "greedy_split"),
@@ -179,7 +148,6 @@ SCHEMA_DOC = {
     "meta": "run metadata: config, seeds, map-set SHA-256 and stream, git commit, versions, wall"
     " times, waypoint protocol, observations",
 }
-TRAIN_ENV_STEPS_EXPONENT = 0.35
 OBSERVATION_DOC = {
     "grid": "the paper's DDQN state: the agent's whole knowledge map, allocentric H x W with 7 "
     "channels (unknown, known free not covered, known covered, known obstacle, own position, "
@@ -207,326 +175,12 @@ ENCODER_DOC = {
 }
 
 
-# The paper rows' encoder and update rate, chosen on validation maps (bench/paper_encoders.py):
-# the multiscale egocentric maps (490 inputs instead of the centred map's 2527) with one
-# update per 256 env steps (train_every 1) instead of per 512.
-PAPER_DQN = (("encoder", "multiscale"), ("train_every", 1))
-
-
-def _ga_default() -> GAConfig:
-    return GAConfig(population_size=16, generations=10, num_maps=4, rollout_steps=100)
-
-
-@dataclasses.dataclass(frozen=True)
-class ReproduceConfig:
-    """What ``jaxgen reproduce`` runs (defaults: the protocol's full study).
-
-    Attributes:
-      num_agents: agent counts n.
-      seeds: training seeds of every learned method (5 in the protocol).
-      num_maps: held-out maps (the first N of the protocol's held-out stream).
-      knowledge: "private" (the paper's) or "shared".
-      height, width, density, family: the map family (default: the paper family).
-      budgets: budget names (must include T100).
-      ga: Stage 1 settings; ``num_waypoints`` becomes k(n) and ``rollout_steps`` the GA horizon.
-      dqn: Stage 2 settings; ``total_env_steps`` becomes ``train_env_steps(n)``.
-      observation: what the paper's rows (``ddqn``, ``ga_ddqn``, the ablations on the paper's
-        state) feed the Q-network: ``"grid"``, the paper's state (the agent's whole knowledge
-        map). Kept as an option for experiments; Table 1 uses the default.
-      variant_observation: the observation of our row ``ga_ddqn+`` (and the ablation
-        ``ddqn+``), chosen on validation maps (``bench/observation_choice.py``).
-      variant_dqn: ``DQNConfig`` fields that our rows (``ga_ddqn+``, ``ddqn+``) set on top of
-        ``dqn`` (a mapping, kept as sorted (field, value) pairs), chosen on validation maps
-        (``bench/dqn_variants.py``); the paper's rows keep ``dqn`` as it is. Not
-        ``total_env_steps``, ``observation`` or ``double``, which every row sets itself.
-        Chosen with ``variant_observation`` ``hints+target`` first: ``planner_bias`` 1 (the
-        action choice is Q - 1 x the per-move cost towards greedy's target cell;
-        ``jaxgen.dqn.network.action_scores``). On validation maps (DDQN-only, 3 seeds,
-        paired; ``bench/results/dqn_variants_plus.json``, ``ablation_plus.md``) it is above
-        ``hints`` alone by +5.17 / +1.93 / +1.31 points at n = 1 / 2 / 3 (intervals above 0)
-        and +0.80 / +0.24 (n.s.) at n = 4 / 5; twice the updates per env step on top of it
-        (``train_every`` 1) changed nothing (-0.23 to +0.02, n.s.), so it is not kept.
-        ``unstick_prob`` 1 (the evaluated policy takes a random allowed move whenever it is
-        blocked or shuttling next to another agent; ``jaxgen.dqn.q_policy``), same protocol,
-        the same trained parameters evaluated both ways (``bench/results/
-        dqn_variants_unstick.json``, ``ablation_unstick.md``): +1.02 / +0.87 / +0.47 (n.s.) /
-        +0.22 at n = 2..5, nothing at n = 1 (one agent is never blocked by a known cell);
-        0.5, the greedy planners' value, gave +0.98 / +0.76 / +0.35 / +0.18.
-        ``variant_observation`` ``hints+split`` (before: ``hints+target``, the configuration of
-        ``bench/results/reproduce_plus/``): the
-        same bias 1 and unstick rule, towards greedy_split's target instead of greedy's (each
-        agent first finishes its own part of the split). On validation maps (3 seeds, paired;
-        ``bench/results/dqn_variants_split.json``): at T = 100 -0.03 / -0.25 / -0.28 / -0.03
-        at n = 2..5, all n.s.; on the tight budget +5.40 / +12.96 / +12.14 / +12.91, every
-        interval above 0 (n = 1: the split is the whole grid, the same target). The rule it
-        was kept by: not worse at T = 100 (no interval below 0) and better on the tight
-        budget (every interval above 0). Its observation costs one more BFS per agent and step.
-      only: run only these rows (a subset of ``methods``; None: all), and ``lower_bound``
-        (the tight budget's reference). The baselines piece is always computed (it is cheap
-        and gives the planners' rows), the GA search only when a row needs W*. Comparisons are
-        made among the rows that are there.
-      ablations: also run ``ABLATIONS`` (plain DQN, the window observation).
-      stream: ``"heldout"`` (final numbers) or ``"validation"`` (every choice is made there).
-      train_env_steps: env steps per seed at n = 1; n agents get
-        ``train_env_steps / n ** 0.35`` (rounded to whole chunks): each env step gives n
-        transitions to the shared network, but a larger team needs a policy that also handles
-        the other agents (measured: DDQN-only n = 3 needs ~2.8M env steps for 99%, n = 5 ~1M).
-      eval_seed: seed of the held-out rollout keys (shared by all methods at one n).
-    """
-
-    num_agents: tuple[int, ...] = (1, 2, 3, 4, 5)
-    seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
-    num_maps: int = 1000
-    knowledge: str = "private"
-    height: int = DEFAULT_HELDOUT["height"]
-    width: int = DEFAULT_HELDOUT["width"]
-    density: float = DEFAULT_HELDOUT["density"]
-    family: str = DEFAULT_HELDOUT["family"]
-    budgets: tuple[str, ...] = BUDGETS
-    ga: GAConfig = dataclasses.field(default_factory=_ga_default)
-    dqn: DQNConfig = dataclasses.field(default_factory=DQNConfig)
-    train_env_steps: int = 3_000_000
-    eval_seed: int = 0
-    observation: str = "grid"
-    variant_observation: str = "hints+split"
-    variant_dqn: Any = (("planner_bias", 1.0), ("unstick_prob", 1.0))
-    paper_dqn: Any = PAPER_DQN
-    only: tuple[str, ...] | None = None
-    ablations: bool = False
-    stream: str = "heldout"
-
-    def __post_init__(self) -> None:
-        agents = tuple(self.num_agents)
-        if not agents or any(
-            isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1 for n in agents
-        ):
-            raise ValueError(f"num_agents must be integers >= 1, got {self.num_agents!r}")
-        if len(set(agents)) != len(agents):
-            raise ValueError(f"num_agents must be distinct, got {self.num_agents!r}")
-        cells = self.height * self.width
-        if max(agents) > cells // 2:
-            raise ValueError(
-                f"num_agents={max(agents)} is too many for a {self.height}x{self.width} grid"
-                f" (at most {cells // 2}, half its cells)"
-            )
-        seeds = tuple(self.seeds)
-        if (
-            not seeds
-            or len(set(seeds)) != len(seeds)
-            or any(
-                isinstance(s, bool) or not isinstance(s, (int, np.integer)) or s < 0 for s in seeds
-            )
-        ):
-            raise ValueError(f"seeds must be distinct integers >= 0, got {self.seeds!r}")
-        for name in ("num_maps", "train_env_steps"):
-            check_int(name, getattr(self, name), low=1)
-        if self.knowledge not in ("private", "shared"):
-            raise ValueError(f"knowledge must be 'private' or 'shared', got {self.knowledge!r}")
-        if "T100" not in self.budgets or any(b not in BUDGETS for b in self.budgets):
-            raise ValueError(
-                f"budgets must be among {BUDGETS} and include 'T100', got {self.budgets}"
-            )
-        if not isinstance(self.ga, GAConfig) or self.ga.fitness != "rollout":
-            raise ValueError("ga must be a GAConfig with fitness='rollout'")
-        if not isinstance(self.dqn, DQNConfig):
-            raise ValueError(f"dqn must be a DQNConfig, got {type(self.dqn).__name__}")
-        for name in ("observation", "variant_observation"):
-            object.__setattr__(self, name, canonical_observation(getattr(self, name)))
-        check_choice("stream", self.stream, STREAMS)
-        if not isinstance(self.ablations, bool):
-            raise ValueError(f"ablations must be True or False, got {self.ablations!r}")
-        object.__setattr__(self, "num_agents", tuple(int(n) for n in agents))
-        object.__setattr__(self, "seeds", tuple(int(s) for s in seeds))
-        object.__setattr__(self, "budgets", tuple(self.budgets))
-        object.__setattr__(self, "variant_dqn", _variant_pairs(self.variant_dqn))
-        object.__setattr__(self, "paper_dqn", _variant_pairs(self.paper_dqn, "paper_dqn"))
-        if self.only is not None:
-            every = self._all_methods
-            only = tuple(self.only)
-            bad = [m for m in only if m not in every]
-            if not only or bad:
-                raise ValueError(
-                    f"only must name rows among {', '.join(every)}, got {list(only)!r}"
-                    + (" (ablation rows need ablations=True)" if set(bad) & set(ABLATIONS) else "")
-                )
-            object.__setattr__(self, "only", only)
-        for n in self.num_agents:
-            for method in self.q_methods:  # a budget too small for one chunk fails here
-                self.dqn_config(n, method)
-
-    @property
-    def map_family(self) -> MapFamily:
-        """The study's maps (family, H, W, density)."""
-        return MapFamily(self.family, self.height, self.width, self.density)
-
-    @property
-    def _all_methods(self) -> tuple[str, ...]:
-        if not self.ablations:
-            return METHODS
-        cut = METHODS.index("greedy")
-        return METHODS[:cut] + ABLATIONS + METHODS[cut:]
-
-    @property
-    def methods(self) -> tuple[str, ...]:
-        """The rows of this run: ``METHODS``, with ``ABLATIONS`` before the planners, or the
-        ones of ``only`` in that order."""
-        if self.only is None:
-            return self._all_methods
-        return tuple(m for m in self._all_methods if m in self.only or m == "lower_bound")
-
-    @property
-    def has_classical(self) -> bool:
-        """Whether both classical planners are rows (``only`` may leave one out): the
-        comparisons against the stronger of them need both."""
-        return all(m in self.methods for m in CLASSICAL)
-
-    @property
-    def needs_ga(self) -> bool:
-        """Whether a row of this run needs the GA's W* (GA-only or a row with waypoints)."""
-        return "ga" in self.methods or any(Q_METHODS[m].waypoints for m in self.q_methods)
-
-    @property
-    def q_methods(self) -> tuple[str, ...]:
-        """The Q-learning rows of this run, in row order."""
-        return tuple(m for m in self.methods if m in Q_METHODS)
-
-    def observation_of(self, method: str) -> str | None:
-        """What ``method``'s Q-network reads (None for rows without one)."""
-        if method not in Q_METHODS:
-            return None
-        spec = Q_METHODS[method].observation
-        if spec == "paper":
-            return self.observation
-        return self.variant_observation if spec == "variant" else spec
-
-    def encoder_of(self, method: str) -> str | None:
-        """How ``method``'s Q-network encodes the paper's ``grid`` state (None for rows whose
-        network does not read it, or that have none)."""
-        observation = self.observation_of(method)
-        if observation is None or "grid" not in observation_parts(observation):
-            return None
-        return self.dqn_config(self.num_agents[0], method).encoder
-
-    def variant_fields(self, observation: str | None = None) -> dict[str, Any]:
-        """Our rows' ``DQNConfig`` fields, ``observation`` and ``variant_dqn``, for a run that
-        may name another observation: with one other than ``variant_observation`` the planner
-        bias is dropped (it reads the variant observation's features). What ``jaxgen train``
-        defaults to, and ``jaxgen reproduce --variant-observation`` starts from."""
-        fields = {"observation": self.variant_observation, **dict(self.variant_dqn)}
-        if observation is not None and canonical_observation(observation) != fields["observation"]:
-            fields["observation"] = canonical_observation(observation)
-            fields.pop("planner_bias", None)
-        return fields
-
-    def dqn_config(self, num_agents: int, method: str = "ddqn") -> DQNConfig:
-        """Stage 2 config of a Q-learning row for n agents (``total_env_steps`` scaled, whole
-        chunks; its observation and target; our rows also ``variant_dqn``)."""
-        config = self.dqn
-        if Q_METHODS[method].observation == "variant" and self.variant_dqn:
-            config = dataclasses.replace(config, **dict(self.variant_dqn))
-        if Q_METHODS[method].observation == "paper" and self.paper_dqn:
-            config = dataclasses.replace(config, **dict(self.paper_dqn))
-        config = config.with_env_steps(self.train_env_steps / num_agents**TRAIN_ENV_STEPS_EXPONENT)
-        return dataclasses.replace(
-            config, observation=self.observation_of(method), double=Q_METHODS[method].double
-        )
-
-    def ga_config(self, num_agents: int) -> GAConfig:
-        """Stage 1 config for n agents (k(n), the GA horizon)."""
-        k = waypoints_for(num_agents, self.height, self.width)
-        horizon = ga_horizon(
-            num_agents, self.height, self.width, self.density, self.ga.rollout_steps
-        )
-        return self.ga.replace(num_waypoints=k, rollout_steps=horizon)
-
-    def to_dict(self) -> dict[str, Any]:
-        out = dataclasses.asdict(self)
-        out["ga"] = dataclasses.asdict(self.ga)
-        out["dqn"] = self.dqn.to_dict()
-        out["num_agents"] = list(self.num_agents)
-        out["seeds"] = list(self.seeds)
-        out["budgets"] = list(self.budgets)
-        out["variant_dqn"] = dict(self.variant_dqn)
-        out["paper_dqn"] = dict(self.paper_dqn)
-        out["only"] = None if self.only is None else list(self.only)
-        return out
-
-
-# Set by each row itself (its budget, observation and target), so not by ``variant_dqn``.
-_ROW_FIELDS = ("total_env_steps", "observation", "double")
-
-
-def _variant_pairs(value: Any, name: str = "variant_dqn") -> tuple[tuple[str, Any], ...]:
-    """``variant_dqn`` (or ``paper_dqn``, ``name``) as sorted (field, value) pairs (hashable, one
-    order in results.json); raises ValueError naming a field that is not a ``DQNConfig`` field
-    or is set per row."""
-    items = value.items() if isinstance(value, dict) else value
-    try:
-        pairs = dict(items)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a mapping of DQNConfig fields, got {value!r}") from None
-    fields = {f.name for f in dataclasses.fields(DQNConfig)} - set(_ROW_FIELDS)
-    bad = sorted(k for k in pairs if k not in fields)
-    if bad:
-        raise ValueError(
-            f"{name}: {', '.join(map(repr, bad))} is not a DQNConfig field that a row may"
-            f" set (not {', '.join(_ROW_FIELDS)})"
-        )
-    defaults = {f.name: f.default for f in dataclasses.fields(DQNConfig)}
-    for key, v in pairs.items():  # 1 for a float field is 1.0 (one spelling in results.json)
-        if isinstance(defaults[key], float) and isinstance(v, int) and not isinstance(v, bool):
-            pairs[key] = float(v)
-    return tuple(sorted(pairs.items()))
-
-
-def quick_config(**overrides: Any) -> ReproduceConfig:
-    """The ``--quick`` study: n = 1, 3, 5, 2 seeds, 100 maps, a small GA, short training.
-
-    A first look in a few minutes; its learned methods are far from converged (see the full run).
-    """
-    settings: dict[str, Any] = dict(
-        num_agents=(1, 3, 5),
-        seeds=(0, 1),
-        num_maps=100,
-        ga=GAConfig(population_size=8, generations=4, num_maps=2, rollout_steps=100),
-        dqn=DQNConfig(chunk_iterations=100, learning_starts=5_000, epsilon_decay_steps=100_000),
-        train_env_steps=600_000,
-    )
-    settings.update(overrides)
-    return ReproduceConfig(**settings)
-
-
 # ------------------------------------------------------------------------------------ pieces
-
 
 # The only types a stored piece may rebuild (``jaxgen._io.load_tree`` builds nothing else).
 PART_CLASSES = {
     cls.__qualname__: cls for cls in (EvalResult, BudgetSummary, EpisodeMetrics, GAStage, GAHistory)
 }
-
-
-class _Parts:
-    """One ``.npz`` per finished piece in ``out/parts`` (``jaxgen._io.save_tree``: arrays plus a
-    JSON structure, written atomically), for ``--resume``. Never a pickle: resuming a results
-    folder received from someone else must not run code. ``*.pkl`` pieces of older versions are
-    not read (those pieces are recomputed)."""
-
-    def __init__(self, out: Path):
-        self.dir = out / "parts"
-        self.dir.mkdir(parents=True, exist_ok=True)
-
-    def path(self, name: str) -> Path:
-        return self.dir / f"{name}.npz"
-
-    def get(self, name: str) -> Any:
-        path = self.path(name)
-        if not path.exists():
-            return None
-        return load_tree(path, PART_CLASSES)
-
-    def put(self, name: str, value: Any) -> Any:
-        save_tree(self.path(name), value)
-        return value
 
 
 @dataclasses.dataclass
@@ -703,7 +357,11 @@ def _check_saved_config(config: ReproduceConfig, out: Path, resume: bool) -> Non
     if config_path.exists():
         if not resume:
             raise ValueError(f"{out} holds pieces of an earlier run; pass resume to continue it")
-        if config_path.read_text() != config_json:
+        try:
+            saved = ReproduceConfig.from_dict(json.loads(config_path.read_text()))
+        except ValueError:
+            saved = None
+        if saved != config:
             raise ValueError(
                 f"{out} holds a run with another config; resume needs the same options"
                 f" (saved: {config_path})"
@@ -720,7 +378,7 @@ class _Run:
         self.config, self.out, self.maps, self.sha256 = config, out, maps, sha256
         self.resume, self.progress, self.log = resume, progress, log
         self.mesh, self.should_stop = mesh, should_stop
-        self.parts = _Parts(out)
+        self.parts = PieceStore(out / "parts", PART_CLASSES)
         self.bar: PieceProgress | None = None
         self.results: dict[tuple[str, int], EvalResult] = {}
         self.ga_stages: dict[int, GAStage] = {}
@@ -762,15 +420,15 @@ class _Run:
         config = self.config
         family = config.map_family
         ev = methods.Evaluation(
-            self.maps, self.sha256, family.params, n, config.knowledge, config.eval_seed,
+            self.maps, self.sha256, family.params, n, config.env.knowledge, config.eval_seed,
             config.budgets,
-            {"study": "reproduce", "family": config.family, "density": config.density},
+            {"study": "reproduce", "family": config.env.family, "density": config.env.density},
         )  # fmt: skip
         for method, result in self.piece("baselines", n, lambda: _baselines(ev)).items():
             self.results[method, n] = result
         ga_config = config.ga_config(n)
-        env_wp, _ = follower(config.height, config.width, n, ga_config.num_waypoints,
-                             config.knowledge)  # fmt: skip
+        env_wp, _ = follower(config.env.height, config.env.width, n, ga_config.num_waypoints,
+                             config.env.knowledge)  # fmt: skip
         fitness_fn, stage = None, None
         if config.needs_ga:
             # Each seed's GA scores its plans on that seed's own training maps.
@@ -783,7 +441,7 @@ class _Run:
             self.results["ga", n] = self.piece(
                 "ga", n, lambda: methods.ga(ev, stage.best, config.seeds)
             )
-        env, _, _ = controllers(config.height, config.width, n, config.knowledge)
+        env, _, _ = controllers(config.env.height, config.env.width, n, config.env.knowledge)
         for method in config.q_methods:
             spec = Q_METHODS[method]
             env_m = env_wp if spec.waypoints else env
@@ -880,9 +538,11 @@ def _meta(config: ReproduceConfig, run: _Run, sha256: str, map_meta: dict, resum
         "encoders": {m: config.encoder_of(m) for m in config.q_methods},
         "encoder_doc": ENCODER_DOC,
         "num_maps": config.num_maps,
-        "knowledge": config.knowledge,
+        "knowledge": config.env.knowledge,
         "waypoint_protocol": WAYPOINT_PROTOCOL,
-        "num_waypoints": {str(n): waypoints_for(n, config.height, config.width) for n in agents},
+        "num_waypoints": {
+            str(n): waypoints_for(n, config.env.height, config.env.width) for n in agents
+        },
         "ga_horizon": {str(n): config.ga_config(n).rollout_steps for n in agents},
         "train_env_steps_per_seed": {str(n): config.dqn_config(n).env_steps for n in agents},
         "greedy_split": "each agent first takes frontier cells of its own part of a balanced "
