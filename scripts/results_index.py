@@ -1,13 +1,14 @@
 #!/usr/bin/env python3
-"""Writes ``bench/results/README.md``: every committed result, what it measures, its command and
-the commit that produced it (read from the file; where a file does not record one, the commit that
-added it, marked as such).
+"""Writes ``bench/results/README.md`` and ``studies/results/README.md``: every committed result of
+the speed benchmarks (and the study runs) and of the research studies, what it measures, the
+command that makes it today and the commit that produced it (read from the file; where a file does
+not record one, the commit that added it, marked as such).
 
-    .venv/bin/python scripts/results_index.py          # rewrite the index
-    .venv/bin/python scripts/results_index.py --check  # exit 1 if the index is out of date
+    .venv/bin/python scripts/results_index.py          # rewrite both indexes
+    .venv/bin/python scripts/results_index.py --check  # exit 1 if an index is out of date
 
-``tests/test_layout.py`` checks that every entry of ``bench/results/`` is described here and that
-the committed index is what this script writes.
+``tests/test_layout.py`` checks that every entry of both folders is described here and that the
+committed indexes are what this script writes.
 """
 
 from __future__ import annotations
@@ -16,14 +17,14 @@ import json
 import re
 import subprocess
 import sys
+import textwrap
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "bench" / "results"
 
-# (entry, what it measures, command). An entry is a file or folder of bench/results/; files that
-# share a stem (x.json, x.md, x.png) are one entry, named by the stem.
-ENTRIES: tuple[tuple[str, str, str], ...] = (
+# (entry, what it measures, command). An entry is a file or folder of its results folder; files
+# that share a stem (x.json, x.md, x.png) are one entry, named by the stem.
+BENCH_ENTRIES: tuple[tuple[str, str, str], ...] = (
     # -- the study
     (
         "reproduce_full",
@@ -51,16 +52,6 @@ ENTRIES: tuple[tuple[str, str, str], ...] = (
         "python -m bench.study_floor",
     ),
     ("study_floor_quick", "the same for the quick study", "python -m bench.study_floor --quick"),
-    (
-        "heldout_baselines",
-        "baselines on 1000 held-out maps (an earlier protocol: waypoints drawn on coverable cells)",
-        "python -m bench.heldout_baselines",
-    ),
-    (
-        "oracle_heldout",
-        "the map-knowing oracle beside greedy and greedy_split, held-out maps",
-        "python -m bench.oracle --stream heldout",
-    ),
     (
         "fresh_clone_b88ea44",
         "`scripts/reproduce` on a fresh clone, cold and warm compile cache (times, results)",
@@ -152,127 +143,141 @@ ENTRIES: tuple[tuple[str, str, str], ...] = (
         "back-to-back runs of the observation-cost bench (run-to-run spread)",
         "python -m bench.observation_cost --agents 5 (repeated)",
     ),
-    # -- research studies (validation maps)
-    (
-        "observation_choice",
-        "which observation the `+` rows read (validation maps, paired)",
-        "python -m bench.observation_choice",
-    ),
-    (
-        "paper_encoders",
-        "encoders of the paper state: validation coverage vs training seconds",
-        "python -m bench.paper_encoders",
-    ),
-    (
-        "paper_learning",
-        "the paper-state `ddqn` row's validation curve at the study's budget",
-        "python -m bench.paper_learning",
-    ),
-    (
-        "dqn_learning_n1",
-        "DDQN-only (hints), n = 1: coverage vs wall time (held-out maps, before the validation stream)",
-        "python -m bench.dqn_learning --agents 1",
-    ),
-    ("dqn_learning_n35", "the same at n = 3 and 5", "python -m bench.dqn_learning --agents 3 5"),
-    (
-        "dqn_variants_n1",
-        "DDQN variants at n = 1: longer training, more updates, gamma",
-        "python -m bench.dqn_variants --agents 1 ...",
-    ),
-    ("dqn_variants_n3", "the same at n = 3", "python -m bench.dqn_variants --agents 3 ..."),
-    (
-        "dqn_variants_updates_n3",
-        "more updates per env step vs more env steps, n = 3",
-        "python -m bench.dqn_variants --agents 3 ...",
-    ),
-    (
-        "dqn_variants_updates_n25",
-        "the same at n = 2 and 5",
-        "python -m bench.dqn_variants --agents 2 5 ...",
-    ),
-    (
-        "dqn_variants_sweep_n1",
-        "an n = 1 hyperparameter sweep",
-        "python -m bench.dqn_variants --agents 1 ...",
-    ),
-    (
-        "dqn_variants_prior_n1",
-        "a greedy-planner prior inside Q, n = 1",
-        "python -m bench.dqn_variants --agents 1 ...",
-    ),
-    (
-        "dqn_variants_target",
-        "greedy's target as input, prior or action bias, n = 1 and 3",
-        "python -m bench.dqn_variants --agents 1 3 ...",
-    ),
-    (
-        "dqn_variants_bias",
-        "smaller biases, the window, 3x steps",
-        "python -m bench.dqn_variants --agents 1 3 ...",
-    ),
-    (
-        "dqn_variants_bias_gamma",
-        "the bias with longer horizons, n = 1",
-        "python -m bench.dqn_variants --agents 1 ...",
-    ),
-    (
-        "dqn_variants_bias_gamma_n3",
-        "the same at n = 3",
-        "python -m bench.dqn_variants --agents 3 ...",
-    ),
-    (
-        "dqn_variants_plus",
-        "what each ingredient of the `+` rows buys, n = 1..5",
-        "python -m bench.dqn_variants --agents 1 2 3 4 5 ...",
-    ),
-    (
-        "dqn_variants_unstick",
-        "the unstick rule for the trained policy, n = 1..5",
-        "python -m bench.dqn_variants --agents 1 2 3 4 5 ...",
-    ),
-    (
-        "dqn_variants_split",
-        "greedy_split's target for the bias instead of greedy's, n = 2..5",
-        "python -m bench.dqn_variants --agents 2 3 4 5 ...",
-    ),
-    (
-        "ablation_plus",
-        "the `+` rows' ablation table (from dqn_variants_plus)",
-        "python -m bench.ablation_table bench/results/dqn_variants_plus.json --chain base tb1 tb1u",
-    ),
-    (
-        "ablation_plus_n13",
-        "the same with the `target` input alone as a middle step (n = 1, 3)",
-        "python -m bench.ablation_table bench/results/dqn_variants_target.json ...",
-    ),
-    (
-        "ablation_unstick",
-        "the unstick rule's ablation table (from dqn_variants_unstick)",
-        "python -m bench.ablation_table bench/results/dqn_variants_unstick.json --chain tb1 tb1s10",
-    ),
-    (
-        "hint_followers",
-        "what the hint features alone can express (no learning)",
-        "python -m bench.hint_followers",
-    ),
-    (
-        "generalisation",
-        "policies trained on the paper family, evaluated on six families",
-        "python -m bench.generalisation",
-    ),
-    (
-        "ga_horizon",
-        "the GA's rollout horizon per n (validation maps)",
-        "python -m bench.ga_horizon",
-    ),
-    ("ippo_jaxmarl", "IPPO on the JaxMARL adapter, n = 3", "python -m bench.ippo_jaxmarl"),
-    ("ippo_jaxmarl_n1", "the same at n = 1", "python -m bench.ippo_jaxmarl --agents 1"),
-    ("ippo_jaxmarl_n5", "the same at n = 5", "python -m bench.ippo_jaxmarl --agents 5"),
     (
         "train_default_split",
         "`jaxgen train` on its defaults (hints+split): training record",
         "jaxgen train --agents 3 --out DIR",
     ),
+)
+
+# The research studies' results (studies/*.py). They lived in bench/results/ until the studies
+# moved out of bench/: a recorded command there reads `python -m bench.NAME`; today's is below.
+STUDY_ENTRIES: tuple[tuple[str, str, str], ...] = (
+    (
+        "heldout_baselines",
+        "baselines on 1000 held-out maps (an earlier protocol: waypoints drawn on coverable cells)",
+        "python -m studies.heldout_baselines",
+    ),
+    (
+        "oracle_heldout",
+        "the map-knowing oracle beside greedy and greedy_split, held-out maps",
+        "python -m studies.oracle --stream heldout",
+    ),
+    (
+        "observation_choice",
+        "which observation the `+` rows read (validation maps, paired)",
+        "python -m studies.observation_choice",
+    ),
+    (
+        "paper_encoders",
+        "encoders of the paper state: validation coverage vs training seconds",
+        "python -m studies.paper_encoders",
+    ),
+    (
+        "paper_learning",
+        "the paper-state `ddqn` row's validation curve at the study's budget",
+        "python -m studies.paper_learning",
+    ),
+    (
+        "dqn_learning_n1",
+        "DDQN-only (hints), n = 1: coverage vs wall time (held-out maps, before the validation stream)",
+        "python -m studies.dqn_learning --agents 1",
+    ),
+    ("dqn_learning_n35", "the same at n = 3 and 5", "python -m studies.dqn_learning --agents 3 5"),
+    (
+        "dqn_variants_n1",
+        "DDQN variants at n = 1: longer training, more updates, gamma",
+        "python -m studies.dqn_variants --agents 1 ...",
+    ),
+    ("dqn_variants_n3", "the same at n = 3", "python -m studies.dqn_variants --agents 3 ..."),
+    (
+        "dqn_variants_updates_n3",
+        "more updates per env step vs more env steps, n = 3",
+        "python -m studies.dqn_variants --agents 3 ...",
+    ),
+    (
+        "dqn_variants_updates_n25",
+        "the same at n = 2 and 5",
+        "python -m studies.dqn_variants --agents 2 5 ...",
+    ),
+    (
+        "dqn_variants_sweep_n1",
+        "an n = 1 hyperparameter sweep",
+        "python -m studies.dqn_variants --agents 1 ...",
+    ),
+    (
+        "dqn_variants_prior_n1",
+        "a greedy-planner prior inside Q, n = 1",
+        "python -m studies.dqn_variants --agents 1 ...",
+    ),
+    (
+        "dqn_variants_target",
+        "greedy's target as input, prior or action bias, n = 1 and 3",
+        "python -m studies.dqn_variants --agents 1 3 ...",
+    ),
+    (
+        "dqn_variants_bias",
+        "smaller biases, the window, 3x steps",
+        "python -m studies.dqn_variants --agents 1 3 ...",
+    ),
+    (
+        "dqn_variants_bias_gamma",
+        "the bias with longer horizons, n = 1",
+        "python -m studies.dqn_variants --agents 1 ...",
+    ),
+    (
+        "dqn_variants_bias_gamma_n3",
+        "the same at n = 3",
+        "python -m studies.dqn_variants --agents 3 ...",
+    ),
+    (
+        "dqn_variants_plus",
+        "what each ingredient of the `+` rows buys, n = 1..5",
+        "python -m studies.dqn_variants --agents 1 2 3 4 5 ...",
+    ),
+    (
+        "dqn_variants_unstick",
+        "the unstick rule for the trained policy, n = 1..5",
+        "python -m studies.dqn_variants --agents 1 2 3 4 5 ...",
+    ),
+    (
+        "dqn_variants_split",
+        "greedy_split's target for the bias instead of greedy's, n = 2..5",
+        "python -m studies.dqn_variants --agents 2 3 4 5 ...",
+    ),
+    (
+        "ablation_plus",
+        "the `+` rows' ablation table (from dqn_variants_plus)",
+        "python -m studies.ablation_table studies/results/dqn_variants_plus.json --chain base tb1 tb1u",
+    ),
+    (
+        "ablation_plus_n13",
+        "the same with the `target` input alone as a middle step (n = 1, 3)",
+        "python -m studies.ablation_table studies/results/dqn_variants_target.json ...",
+    ),
+    (
+        "ablation_unstick",
+        "the unstick rule's ablation table (from dqn_variants_unstick)",
+        "python -m studies.ablation_table studies/results/dqn_variants_unstick.json --chain tb1 tb1s10",
+    ),
+    (
+        "hint_followers",
+        "what the hint features alone can express (no learning)",
+        "python -m studies.hint_followers",
+    ),
+    (
+        "generalisation",
+        "policies trained on the paper family, evaluated on six families",
+        "python -m studies.generalisation",
+    ),
+    (
+        "ga_horizon",
+        "the GA's rollout horizon per n (validation maps)",
+        "python -m studies.ga_horizon",
+    ),
+    ("ippo_jaxmarl", "IPPO on the JaxMARL adapter, n = 3", "python -m studies.ippo_jaxmarl"),
+    ("ippo_jaxmarl_n1", "the same at n = 1", "python -m studies.ippo_jaxmarl --agents 1"),
+    ("ippo_jaxmarl_n5", "the same at n = 5", "python -m studies.ippo_jaxmarl --agents 5"),
 )
 
 _COMMIT_KEYS = ("git_commit", "study_commit", "commit")
@@ -292,75 +297,114 @@ def _recorded_commit(doc: object, depth: int = 0) -> str | None:
     return None
 
 
-def _paths(entry: str) -> list[Path]:
-    folder = RESULTS / entry
-    if folder.is_dir():
-        return sorted(p for p in folder.rglob("*") if p.is_file())
-    return sorted(p for p in RESULTS.glob(f"{entry}.*") if p.is_file())
+# Each indexed folder (relative to the repository root): its entries, the index's heading, the
+# sentences that end its preamble, and the folder its results lived in before (so that "added in"
+# names the commit that added a result, not the one that moved it).
+FOLDERS: dict[str, tuple[tuple[tuple[str, str, str], ...], str, str, str | None]] = {
+    "bench/results": (
+        BENCH_ENTRIES,
+        "every committed benchmark result and study run",
+        "Speed results are from this project's 2-core CPU. The research studies' results are in"
+        " `studies/results/`.",
+        None,
+    ),
+    "studies/results": (
+        STUDY_ENTRIES,
+        "every committed research-study result",
+        "A research study (`python -m studies.NAME`) measures quality: coverage on validation or"
+        " held-out maps. These results lived in `bench/results/` until the studies left `bench/`,"
+        " so the command recorded inside a file may read `python -m bench.NAME`; **command** is"
+        " today's. Benchmark (speed) results are in `bench/results/`.",
+        "bench/results",
+    ),
+}
 
 
-def commit_of(entry: str) -> str:
+def _paths(folder: str, entry: str) -> list[Path]:
+    results = ROOT / folder
+    if (results / entry).is_dir():
+        return sorted(p for p in (results / entry).rglob("*") if p.is_file())
+    return sorted(p for p in results.glob(f"{entry}.*") if p.is_file())
+
+
+def commit_of(folder: str, entry: str) -> str:
     """The commit an entry records ("abc1234"), else "added in abc1234" from git."""
     found = set()
-    for path in _paths(entry):
+    for path in _paths(folder, entry):
         if path.suffix == ".json":
             commit = _recorded_commit(json.loads(path.read_text()))
             if commit:
                 found.add(commit)
     if found:
         return ", ".join(sorted(found))
+    former = FOLDERS[folder][3]
+    # With the former folder in the pathspec, git sees the move as a rename (not an addition).
+    where = [f"{folder}/{entry}*"] + ([f"{former}/{entry}*"] if former else [])
     added = subprocess.run(
-        ["git", "log", "--diff-filter=A", "--format=%h", "-1", "--", str(RESULTS / entry) + "*"],
+        ["git", "log", "-M", "--diff-filter=A", "--format=%h", "-1", "--", *where],
         cwd=ROOT, capture_output=True, text=True, check=False,
     ).stdout.strip()  # fmt: skip
     return f"not recorded; added in {added}" if added else "not recorded"
 
 
-def entries_on_disk() -> set[str]:
-    """Every entry of bench/results/ (folders, and file stems), the index itself excluded."""
-    return {p.name if p.is_dir() else p.name.split(".")[0] for p in RESULTS.iterdir()} - {"README"}
+def entries_on_disk(folder: str) -> set[str]:
+    """Every entry of ``folder`` (its subfolders, and file stems), the index itself excluded."""
+    results = ROOT / folder
+    return {p.name if p.is_dir() else p.name.split(".")[0] for p in results.iterdir()} - {"README"}
 
 
-def render() -> str:
+def render(folder: str) -> str:
+    """The index ``folder/README.md`` of ``FOLDERS[folder]``."""
+    entries, heading, note, _ = FOLDERS[folder]
+    results = ROOT / folder
     lines = [
-        "# bench/results: every committed result",
+        f"# {folder}: {heading}",
         "",
-        "Generated by `scripts/results_index.py` (do not edit by hand). Each entry is a file (its",
-        "`.json`, and the `.md` / `.png` beside it) or a folder; **commit** is the commit recorded in",
-        "the file (the code that produced it), or, where the file does not record one, the commit that",
-        "added it. Superseded results are removed; git history keeps them. Speed results are from",
-        "this project's 2-core CPU.",
+        *textwrap.wrap(
+            "Generated by `scripts/results_index.py` (do not edit by hand). Each entry is a file"
+            " (its `.json`, and the `.md` / `.png` beside it) or a folder; **commit** is the commit"
+            " recorded in the file (the code that produced it), or, where the file does not record"
+            " one, the commit that added it. Superseded results are removed; git history keeps"
+            f" them. {note}",
+            width=100,
+            break_on_hyphens=False,
+        ),
         "",
         "| entry | what it measures | command | commit |",
         "|---|---|---|---|",
     ]
-    for entry, what, command in ENTRIES:
+    for entry, what, command in entries:
         files = [
-            p.relative_to(RESULTS / entry if (RESULTS / entry).is_dir() else RESULTS)
-            for p in _paths(entry)
+            p.relative_to(results / entry if (results / entry).is_dir() else results)
+            for p in _paths(folder, entry)
         ]
-        name = f"`{entry}/`" if (RESULTS / entry).is_dir() else ", ".join(f"`{f}`" for f in files)
-        lines.append(f"| {name} | {what} | `{command}` | {commit_of(entry)} |")
+        name = f"`{entry}/`" if (results / entry).is_dir() else ", ".join(f"`{f}`" for f in files)
+        lines.append(f"| {name} | {what} | `{command}` | {commit_of(folder, entry)} |")
     return "\n".join(lines) + "\n"
 
 
 def main(argv: list[str]) -> int:
-    listed = {entry for entry, _, _ in ENTRIES}
-    unlisted, missing = entries_on_disk() - listed, listed - entries_on_disk()
-    if unlisted or missing:
-        print(f"results_index: not described: {sorted(unlisted)}; described but absent: {sorted(missing)}",
-              file=sys.stderr)  # fmt: skip
-        return 1
-    text, target = render(), RESULTS / "README.md"
-    if argv[1:] == ["--check"]:
-        if not target.is_file() or target.read_text() != text:
-            print("results_index: bench/results/README.md is out of date; run scripts/results_index.py",
-                  file=sys.stderr)  # fmt: skip
+    check = argv[1:] == ["--check"]
+    texts = {}
+    for folder, (entries, *_) in FOLDERS.items():
+        listed = {entry for entry, _, _ in entries}
+        unlisted, missing = entries_on_disk(folder) - listed, listed - entries_on_disk(folder)
+        if unlisted or missing:
+            print(f"results_index: {folder}: not described: {sorted(unlisted)}; described but"
+                  f" absent: {sorted(missing)}", file=sys.stderr)  # fmt: skip
             return 1
-        return 0
-    tmp = target.with_suffix(".md.tmp")
-    tmp.write_text(text)
-    tmp.replace(target)
+        texts[folder] = render(folder)
+    for folder, text in texts.items():
+        target = ROOT / folder / "README.md"
+        if check:
+            if not target.is_file() or target.read_text() != text:
+                print(f"results_index: {folder}/README.md is out of date; run"
+                      " scripts/results_index.py", file=sys.stderr)  # fmt: skip
+                return 1
+            continue
+        tmp = target.with_suffix(".md.tmp")
+        tmp.write_text(text)
+        tmp.replace(target)
     return 0
 
 

@@ -131,52 +131,6 @@ def test_quick_sb3_peer_writes_json(tmp_path: Path) -> None:
     assert sb3["env_steps_per_s"] == pytest.approx(sb3["block_steps"] / sb3["median_s"])
 
 
-def test_dqn_variants_parse_names_fields_and_reject_unknown_ones():
-    import argparse
-
-    from bench.dqn_variants import parse_variant
-
-    assert parse_variant("base=") == ("base", {})
-    name, changes = parse_variant("big=hidden:256-128,train_every:1,gamma:0.97,steps_x:3")
-    assert name == "big"
-    assert changes == {"hidden": (256, 128), "train_every": 1, "gamma": 0.97, "steps_x": 3.0}
-    assert parse_variant("o=observation:grid+hints,double:false")[1] == {
-        "observation": "grid+hints",
-        "double": False,
-    }
-    for bad in ("nameless", "=gamma:0.9", "x=gamma", "x=no_such_field:1"):
-        with pytest.raises(argparse.ArgumentTypeError, match="variant|NAME=FIELD"):
-            parse_variant(bad)
-
-
-@pytest.mark.slow
-def test_quick_paper_learning_curve_ends_at_zero_and_pairs_every_snapshot(tmp_path: Path) -> None:
-    from bench import paper_learning
-
-    out = tmp_path / "pl"
-    assert paper_learning.main(["--quick", "--maps", "8", "--out", str(out)]) == 0
-    doc = json.loads((out / "results.json").read_text())
-    assert doc["map_stream"] == "validation" and doc["num_maps"] == 8
-    (row,) = doc["rows"]
-    assert row["num_agents"] == 1 and row["seeds"] == [0]
-    assert row["config"]["observation"] == "grid"  # the paper's state, as in Table 1's ddqn row
-    curve = row["curve"]
-    assert len(curve) >= 2
-    steps = [c["env_steps"] for c in curve]
-    assert steps == sorted(steps) and steps[-1] == row["env_steps_per_seed"]
-    for c in curve:
-        for b in paper_learning.BUDGETS:
-            assert 0.0 <= c[f"coverage_{b}"] <= 100.0
-            lo, hi = c[f"minus_final_{b}"]["ci95"]
-            assert lo <= c[f"minus_final_{b}"]["mean"] <= hi
-            # The paired difference is that of the per-seed means (one seed here).
-            assert c[f"minus_final_{b}"]["mean"] == pytest.approx(
-                c[f"coverage_{b}"] - curve[-1][f"coverage_{b}"], abs=1e-9
-            )
-    assert curve[-1]["minus_final_T100"]["mean"] == 0.0
-    assert (out / "curve.png").stat().st_size > 0
-
-
 @pytest.mark.slow
 def test_quick_study_floor_counts_at_least_the_first_layer_and_divides_by_the_best_gemm(
     tmp_path: Path,

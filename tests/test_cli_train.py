@@ -48,21 +48,15 @@ def test_bench_writes_into_the_folder_it_is_given(tmp_path: Path) -> None:
         "--out",
         str(tmp_path / "env_throughput.json"),
     ]
-    assert bench_out_args("heldout_baselines", tmp_path) == [
-        "--out",
-        str(tmp_path / "heldout_baselines"),
-    ]
 
 
 def test_jaxgen_bench_knows_every_bench_script():
-    """Every script of bench/ is runnable as `jaxgen bench NAME`, except the three that read
-    another result (ablation_table, study_time) or are a library (numpy_grid_env)."""
-    from pathlib import Path
-
+    """Every script of bench/ is runnable as `jaxgen bench NAME`, except the two that read
+    another result (study_time) or are a library (numpy_grid_env)."""
     from jaxgen.cli.bench import BENCHES
 
-    scripts = {p.stem for p in (Path(__file__).resolve().parents[1] / "bench").glob("[!_]*.py")}
-    assert set(BENCHES) == scripts - {"ablation_table", "study_time", "numpy_grid_env"}
+    scripts = {p.stem for p in (ROOT / "bench").glob("[!_]*.py")}
+    assert set(BENCHES) == scripts - {"study_time", "numpy_grid_env"}
 
 
 # --------------------------------------------------------------------------- interruption

@@ -138,7 +138,7 @@ def test_script_quick(tmp_path):
     out = tmp_path / "out"
     env = {**os.environ, "JAXGEN_CACHE_DIR": str(tmp_path / "cache")}
     done = subprocess.run(
-        [sys.executable, "-m", "bench.heldout_baselines", "--quick", "--out", str(out)],
+        [sys.executable, "-m", "studies.heldout_baselines", "--quick", "--out", str(out)],
         cwd=ROOT,
         env=env,
         capture_output=True,
@@ -155,7 +155,7 @@ def test_script_quick(tmp_path):
     assert "PAPER" in done.stdout
     # A second run into the same non-empty folder is refused without --force.
     again = subprocess.run(
-        [sys.executable, "-m", "bench.heldout_baselines", "--quick", "--out", str(out)],
+        [sys.executable, "-m", "studies.heldout_baselines", "--quick", "--out", str(out)],
         cwd=ROOT,
         env=env,
         capture_output=True,

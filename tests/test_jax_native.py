@@ -175,8 +175,8 @@ def test_gymnax_adapter_steps_and_auto_resets():
 
 
 def test_tiny_ippo_trains_reproducibly_and_evaluates_as_a_policy():
-    from bench import ippo_jaxmarl as ippo
     from jaxgen.evaluate import build_map_set, evaluate_policy
+    from studies import ippo_jaxmarl as ippo
 
     settings = dataclasses.replace(
         ippo.QUICK, total_timesteps=8 * 16 * 2, num_envs=8, num_steps=16, num_minibatches=2,

@@ -100,18 +100,33 @@ def _load_script(name: str):
     return module
 
 
-def test_the_results_index_lists_every_result_and_is_current() -> None:
-    """bench/results/README.md describes every committed result and is what its script writes."""
+def test_the_results_indexes_list_every_result_and_are_current() -> None:
+    """bench/results/README.md and studies/results/README.md describe every committed result and
+    are what their script writes."""
     index = _load_script("results_index")
-    listed = [entry for entry, _, _ in index.ENTRIES]
-    assert len(listed) == len(set(listed)), "an entry is described twice"
-    assert index.entries_on_disk() == set(listed)
-    assert (PACKAGE.parent / "bench" / "results" / "README.md").read_text() == index.render()
+    assert set(index.FOLDERS) == {"bench/results", "studies/results"}
+    every = [entry for entries, *_ in index.FOLDERS.values() for entry, _, _ in entries]
+    assert len(every) == len(set(every)), "an entry is described twice (or in both folders)"
+    for folder, (entries, *_) in index.FOLDERS.items():
+        assert index.entries_on_disk(folder) == {entry for entry, _, _ in entries}, folder
+        assert (PACKAGE.parent / folder / "README.md").read_text() == index.render(folder)
     assert index.main(["results_index", "--check"]) == 0
 
 
+def test_each_results_folder_indexes_its_own_scripts_commands() -> None:
+    """A studies/results entry is made by `python -m studies.NAME` and a bench/results entry by
+    no study (the research studies left bench/ with their results)."""
+    index = _load_script("results_index")
+    studies = {p.stem for p in (PACKAGE.parent / "studies").glob("[!_]*.py")}
+    for _, _, command in index.FOLDERS["studies/results"][0]:
+        assert command.split()[:3] in (["python", "-m", f"studies.{s}"] for s in studies), command
+    for _, _, command in index.FOLDERS["bench/results"][0]:
+        assert "studies" not in command and not any(f"bench.{s}" in command for s in studies)
+
+
 def test_every_results_path_the_readme_and_docs_cite_exists() -> None:
-    """A results file named in the README or docs/ is committed (none was removed under it)."""
+    """A results file named in the README or docs/ is committed (none was removed or moved under
+    it)."""
     import re
 
     root = PACKAGE.parent
@@ -119,9 +134,10 @@ def test_every_results_path_the_readme_and_docs_cite_exists() -> None:
     cited = {
         (page.name, match.rstrip("."))
         for page in pages
-        for match in re.findall(r"bench/results/[A-Za-z0-9_./-]+", page.read_text())
+        for match in re.findall(r"(?:bench|studies)/results/[A-Za-z0-9_./-]+", page.read_text())
     }
     assert len(cited) >= 10, cited
+    assert any(path.startswith("studies/") for _, path in cited), cited
     missing = sorted((page, path) for page, path in cited if not (root / path).exists())
     assert not missing, missing
 

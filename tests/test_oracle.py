@@ -156,13 +156,13 @@ def test_oracle_planner_refuses_an_online_env():
 
 
 @pytest.mark.slow
-def test_oracle_bench_quick_writes_its_table(tmp_path):
+def test_oracle_study_quick_writes_its_table(tmp_path):
     import json
 
-    from bench import oracle as oracle_bench
+    from studies import oracle as oracle_study
 
     out = tmp_path / "oracle.json"
-    assert oracle_bench.main(["--quick", "--agents", "2", "--maps", "4", "--out", str(out)]) == 0
+    assert oracle_study.main(["--quick", "--agents", "2", "--maps", "4", "--out", str(out)]) == 0
     doc = json.loads(out.read_text())
     assert doc["benchmark"] == "oracle" and doc["stream"] == "validation"
     assert "MORE INFORMATION" in doc["oracle_information"]
@@ -176,10 +176,10 @@ def test_oracle_bench_quick_writes_its_table(tmp_path):
 
 
 @pytest.mark.slow
-def test_hint_followers_bench_quick(tmp_path):
+def test_hint_followers_study_quick(tmp_path):
     import json
 
-    from bench import hint_followers
+    from studies import hint_followers
 
     out = tmp_path / "hf.json"
     assert hint_followers.main(["--quick", "--maps", "4", "--ddqn", "--out", str(out)]) == 0

@@ -19,21 +19,10 @@ BENCHES = (
     "device_scaling",
     "numpy_peer",
     "suite",
-    "heldout_baselines",
-    "dqn_learning",
-    "observation_choice",
     "core_ceiling",
-    "ippo_jaxmarl",
-    "ga_horizon",
     "grid_peers",
     "rejax_peer",
-    "dqn_variants",
-    "oracle",
-    "hint_followers",
-    "generalisation",
     "study_floor",
-    "paper_encoders",
-    "paper_learning",
     "observation_cost",
     "train_v2",
 )
@@ -67,15 +56,9 @@ def source_root() -> Path:
     return Path(__file__).resolve().parents[2]
 
 
-# Where each bench script writes when `jaxgen bench --out DIR` runs it: a folder (suite,
-# heldout_baselines, dqn_learning, paper_encoders, paper_learning) or DIR/<name>.json.
-_BENCH_OUT = {
-    "suite": "",
-    "heldout_baselines": "heldout_baselines",
-    "dqn_learning": "dqn_learning",
-    "paper_encoders": "paper_encoders",
-    "paper_learning": "paper_learning",
-}
+# Where each bench script writes when `jaxgen bench --out DIR` runs it: a folder (suite) or
+# DIR/<name>.json.
+_BENCH_OUT = {"suite": ""}
 
 
 def bench_out_args(name: str, out: Path) -> list[str]:

@@ -19,9 +19,9 @@ class DQNConfig:
 
     Defaults are for the paper family (10x10, density 0.2, T = 100) on a 2-core CPU.
 
-    Re-measured on VALIDATION maps (``bench/observation_choice.py``, 200 validation maps, 3 seeds,
+    Re-measured on VALIDATION maps (``studies/observation_choice.py``, 200 validation maps, 3 seeds,
     the study's budget: 3.08M env steps per seed at n = 1, 2.06M at n = 3; greedy policy,
-    coverage@T=100 with a Student-t 95% interval; ``bench/results/observation_choice.json``):
+    coverage@T=100 with a Student-t 95% interval; ``studies/results/observation_choice.json``):
     ``observation="hints"`` 92.8% [88.6, 97.1] / 97.8% [97.0, 98.5] (n = 1 / n = 3); the paper's
     state ``grid`` 82.8% [80.1, 85.4] / 95.1% [94.3, 95.9] through the centred network, 40.6% at
     n = 1 as the raw allocentric map (``centre_grid=False``); ``grid+hints`` 88.9% / 94.5%.

@@ -18,7 +18,7 @@ agent's own cell (read from the map's ``self`` channel): a parameter-free shift 
 obstacles. The input is still the whole map (nothing is cropped or added), but a move's
 neighbourhood is at the same input position wherever the agent stands, which an MLP on the raw
 allocentric map has to learn separately for every cell (measured on validation maps: 40.6% vs
-see ``bench/results/observation_choice.json``). ``conv_channels`` adds 3x3 'SAME' conv layers
+see ``studies/results/observation_choice.json``). ``conv_channels`` adds 3x3 'SAME' conv layers
 over each spatial part where that pays (larger grids).
 
 Encoders of the paper's state (``encoder``; the ``grid`` observation itself is the same):

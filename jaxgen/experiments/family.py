@@ -151,8 +151,8 @@ def ga_horizon(
     GA has nothing to select on (measured: best fitness flat from generation 0 for n = 2..5).
     Over a budget near the makespan lower bound, plans that spread the team score higher.
 
-    Re-measured on VALIDATION maps (``bench/ga_horizon.py``: GA-only, 5 seeds, 200 validation
-    maps, factors 1.0 / 1.3 / 2.0 / the full T; ``bench/results/ga_horizon.json``): the full T is
+    Re-measured on VALIDATION maps (``studies/ga_horizon.py``: GA-only, 5 seeds, 200 validation
+    maps, factors 1.0 / 1.3 / 2.0 / the full T; ``studies/results/ga_horizon.json``): the full T is
     below the rule on the tight budget at n = 3 (-3.5 [-6.7, -0.3]) and n = 4 (-6.3
     [-11.2, -1.5]) and a factor 2.0 at n = 4 (-2.5 [-4.9, -0.0]); 1.0 is not distinguishable
     from 1.3 at any n or budget. No factor beats the rule, so it stays.

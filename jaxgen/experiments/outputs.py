@@ -153,7 +153,7 @@ def _md_header(result: ReproduceResult) -> list[str]:
         f"Methods (code name in the CSV and JSON): {key}. The Q-network's input is in square"
         f" brackets, with its encoder of the grid state: {obs}; {encoders}. The paper's rows (`ddqn`, `ga_ddqn`) use the paper's state (`grid`);"
         f" ours (`ga_ddqn+`) uses `{config.variant_observation}`{_variant_text(config)},"
-        " chosen on validation maps (`bench/observation_choice.py`, `bench/dqn_variants.py`). `greedy_split`: each agent first takes frontier cells of its own part of a"
+        " chosen on validation maps (`studies/observation_choice.py`, `studies/dqn_variants.py`). `greedy_split`: each agent first takes frontier cells of its own part of a"
         " balanced split of the grid made at t = 0 from the start positions and the grid size"
         " only (what the follower gets). Random waypoints: uniform over all grid cells.",
     ]

@@ -207,7 +207,7 @@ ENCODER_DOC = {
 }
 
 
-# The paper rows' encoder and update rate, chosen on validation maps (bench/paper_encoders.py):
+# The paper rows' encoder and update rate, chosen on validation maps (studies/paper_encoders.py):
 # the multiscale egocentric maps (490 inputs instead of the centred map's 2527) with one
 # update per 256 env steps (train_every 1) instead of per 512.
 PAPER_DQN = (("encoder", "multiscale"), ("train_every", 1))
@@ -234,15 +234,15 @@ class ReproduceConfig:
         state) feed the Q-network: ``"grid"``, the paper's state (the agent's whole knowledge
         map). Kept as an option for experiments; Table 1 uses the default.
       variant_observation: the observation of our row ``ga_ddqn+`` (and the ablation
-        ``ddqn+``), chosen on validation maps (``bench/observation_choice.py``).
+        ``ddqn+``), chosen on validation maps (``studies/observation_choice.py``).
       variant_dqn: ``DQNConfig`` fields that our rows (``ga_ddqn+``, ``ddqn+``) set on top of
         ``dqn`` (a mapping, kept as sorted (field, value) pairs), chosen on validation maps
-        (``bench/dqn_variants.py``); the paper's rows keep ``dqn`` as it is. Not
+        (``studies/dqn_variants.py``); the paper's rows keep ``dqn`` as it is. Not
         ``total_env_steps``, ``observation`` or ``double``, which every row sets itself.
         Chosen with ``variant_observation`` ``hints+target`` first: ``planner_bias`` 1 (the
         action choice is Q - 1 x the per-move cost towards greedy's target cell;
         ``jaxgen.dqn.network.action_scores``). On validation maps (DDQN-only, 3 seeds,
-        paired; ``bench/results/dqn_variants_plus.json``, ``ablation_plus.md``) it is above
+        paired; ``studies/results/dqn_variants_plus.json``, ``ablation_plus.md``) it is above
         ``hints`` alone by +5.17 / +1.93 / +1.31 points at n = 1 / 2 / 3 (intervals above 0)
         and +0.80 / +0.24 (n.s.) at n = 4 / 5; twice the updates per env step on top of it
         (``train_every`` 1) changed nothing (-0.23 to +0.02, n.s.), so it is not kept.
@@ -256,7 +256,7 @@ class ReproduceConfig:
         ``bench/results/reproduce_plus/``): the
         same bias 1 and unstick rule, towards greedy_split's target instead of greedy's (each
         agent first finishes its own part of the split). On validation maps (3 seeds, paired;
-        ``bench/results/dqn_variants_split.json``): at T = 100 -0.03 / -0.25 / -0.28 / -0.03
+        ``studies/results/dqn_variants_split.json``): at T = 100 -0.03 / -0.25 / -0.28 / -0.03
         at n = 2..5, all n.s.; on the tight budget +5.40 / +12.96 / +12.14 / +12.91, every
         interval above 0 (n = 1: the split is the whole grid, the same target). The rule it
         was kept by: not worse at T = 100 (no interval below 0) and better on the tight

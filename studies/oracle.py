@@ -15,7 +15,7 @@ on its own knowledge; ``greedy_split``: the coordinated split). Per n:
 Validation maps by default (``--stream validation``); the committed numbers use the held-out
 set (``--stream heldout``, 1000 maps), as every reported row does.
 
-    python -m bench.oracle [--quick] [--stream heldout] [--maps 1000] [--agents 1 2 3 4 5]
+    python -m studies.oracle [--quick] [--stream heldout] [--maps 1000] [--agents 1 2 3 4 5]
 """
 
 from __future__ import annotations
@@ -25,9 +25,9 @@ from typing import Any
 
 import numpy as np
 
-from bench._common import BenchRun, at_least, bench_parser, print_table
 from jaxgen.evaluate import EvalResult
 from jaxgen.experiments import MapFamily, methods
+from studies._common import BenchRun, at_least, print_table, study_parser
 
 BUDGETS = ("T100", "tight", "T200")
 
@@ -57,7 +57,7 @@ def summarize_n(n: int, results: dict[str, EvalResult]) -> dict[str, Any]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = bench_parser(__doc__, "oracle", quick="n = 1 and 3, 20 validation maps")
+    parser = study_parser(__doc__, "oracle", quick="n = 1 and 3, 20 validation maps")
     parser.add_argument("--agents", type=at_least(1), nargs="+", default=None)
     parser.add_argument("--maps", type=at_least(1), default=None, help="maps of the stream")
     parser.add_argument("--stream", choices=("validation", "heldout"), default="validation")

@@ -4,7 +4,7 @@ The ``hints`` observation tells each agent, per move, whether the move lies on a
 path to its nearest cell not known to be covered (``frontier_step`` = 0). The greedy frontier
 planner always takes such a move too, but it also *commits*: it picks one target cell (the
 nearest, ties broken row-major) and walks to it, and it re-plans around agents. A policy that
-reads only the hints picks among several equally short moves step by step. This bench measures
+reads only the hints picks among several equally short moves step by step. This study measures
 what that choice costs, with no learning involved:
 
   greedy          ``jaxgen.baselines.greedy_frontier`` (the classical row of Table 1);
@@ -26,7 +26,7 @@ one seed, 0) and, along its own greedy rollouts on the first 50 maps, counts how
 one of the shortest-path moves the followers choose from, by the distance to the nearest
 uncovered cell (steps before full coverage with at least one such move allowed).
 
-    python -m bench.hint_followers [--quick] [--agents 1 3] [--maps 200] [--ddqn]
+    python -m studies.hint_followers [--quick] [--agents 1 3] [--maps 200] [--ddqn]
 """
 
 from __future__ import annotations
@@ -38,13 +38,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from bench._common import BenchRun, at_least, bench_parser, print_table
 from jaxgen.baselines import Policy, greedy_frontier, make_rollout
 from jaxgen.env import constants
 from jaxgen.evaluate import bootstrap_ci, evaluate_policy
 from jaxgen.experiments import MapFamily, ReproduceConfig, methods
 from jaxgen.experiments.family import controllers
 from jaxgen.keys import eval_key
+from studies._common import BenchRun, at_least, print_table, study_parser
 
 ORDER = jnp.arange(constants.NUM_ACTIONS, dtype=jnp.float32)
 
@@ -123,7 +123,7 @@ def ddqn_agreement(env, family, maps, sha, n, quick: bool) -> dict[str, Any]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = bench_parser(__doc__, "hint_followers", quick="n = 1, 20 validation maps")
+    parser = study_parser(__doc__, "hint_followers", quick="n = 1, 20 validation maps")
     parser.add_argument("--agents", type=at_least(1), nargs="+", default=None)
     parser.add_argument("--maps", type=at_least(1), default=None, help="validation maps")
     parser.add_argument("--ddqn", action="store_true", help="also train and trace a DDQN")

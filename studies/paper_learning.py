@@ -3,15 +3,15 @@
 Trains Table 1's ``ddqn`` row exactly as the full study does (``ReproduceConfig().dqn_config``:
 the paper's ``grid`` state, ``train_env_steps / n ** 0.35`` env steps per seed, the study's map
 family and knowledge), keeping a copy of the parameters at evenly spaced chunks, and evaluates
-every copy's greedy policy on VALIDATION maps (a tuning benchmark never reads the held-out set)
+every copy's greedy policy on VALIDATION maps (a tuning study never reads the held-out set)
 on the study's budgets (T = 100 and the tight budget). The question it answers: where is the
 learning curve flat, i.e. could the study train this row for fewer env steps at equal quality
 (the speed issue's "training sample efficiency" item)? Each snapshot is compared with the last
 one of the same seed on the same maps (per-map paired differences; per seed and over all
 seed-map pairs).
 
-    python -m bench.paper_learning                  # n = 1, 3, 5; seeds 0, 1; 300 maps
-    python -m bench.paper_learning --quick          # n = 1, 1 seed, 150k env steps, 50 maps
+    python -m studies.paper_learning                  # n = 1, 3, 5; seeds 0, 1; 300 maps
+    python -m studies.paper_learning --quick          # n = 1, 1 seed, 150k env steps, 50 maps
 
 (from the repository root; ``--out DIR``: ``results.json`` and ``curve.png`` in that folder).
 """
@@ -23,11 +23,11 @@ import dataclasses
 import jax
 import numpy as np
 
-from bench._common import RESULTS_DIR, BenchRun, at_least, bench_parser, print_table
 from jaxgen._io import atomic_path
 from jaxgen.dqn import run_training
 from jaxgen.evaluate import evaluate_seeds, paired_difference
 from jaxgen.experiments import ReproduceConfig, controllers, eval_key, methods
+from studies._common import RESULTS_DIR, BenchRun, at_least, print_table, study_parser
 
 BUDGETS = ("T100", "tight")
 
@@ -48,7 +48,7 @@ def snapshots_with_last(result) -> list[tuple]:
 
 
 def add_curve_arguments(parser) -> None:
-    """The options of a learning-curve benchmark: agent counts, seeds, maps, snapshots."""
+    """The options of a learning-curve study: agent counts, seeds, maps, snapshots."""
     parser.add_argument("--agents", type=at_least(1), nargs="+", default=None)
     parser.add_argument("--seeds", type=int, nargs="+", default=None)
     parser.add_argument("--maps", type=at_least(2), default=None, help="validation maps")
@@ -166,7 +166,7 @@ def print_rows(run: BenchRun, rows: list[dict]) -> None:
 
 
 def main(argv=None) -> int:
-    parser = bench_parser(
+    parser = study_parser(
         __doc__, "paper_learning", quick="n = 1, 1 seed, 150k env steps, 50 maps",
         out=RESULTS_DIR / "paper_learning", out_help="output folder (results.json, curve.png)",
     )  # fmt: skip

@@ -2,7 +2,7 @@
 
 Runs ``jaxgen.experiments.run_baselines`` on the protocol's held-out set (paper family, 10x10, density
 0.2, 1000 maps; n = 1..5; private knowledge by default) and writes to ``--out`` (default
-``bench/results/heldout_baselines/``):
+``studies/results/heldout_baselines/``):
 
   * ``results.json``: the rows of ``jaxgen.evaluate.report`` (method x n x budget) and every
     result's summary and metadata, plus the study's metadata: map-set SHA-256, seeds and key
@@ -15,7 +15,7 @@ Runs ``jaxgen.experiments.run_baselines`` on the protocol's held-out set (paper 
 It prints coverage@T100 mean [95% bootstrap CI] per method x n beside the paper's Table 1 GA
 numbers (labelled as the paper's), and greedy's makespan/LB and steps to 100% per n.
 
-Usage (from the repository root): ``python -m bench.heldout_baselines [--quick] [--out DIR]
+Usage (from the repository root): ``python -m studies.heldout_baselines [--quick] [--out DIR]
 [--force]``. ``--quick``: n in {1, 2}, 50 maps, a tiny GA. A non-empty ``--out`` is refused
 unless ``--force``.
 """
@@ -32,14 +32,6 @@ from typing import Any
 import numpy as np
 from rich.console import Console
 
-from bench._common import (
-    RESULTS_DIR,
-    at_least,
-    bench_parser,
-    machine_metadata,
-    md_table,
-    print_table,
-)
 from jaxgen._io import atomic_write_bytes
 from jaxgen.evaluate import budget_steps, markdown_table, write_json
 from jaxgen.experiments.baselines import (
@@ -49,6 +41,14 @@ from jaxgen.experiments.baselines import (
     run_baselines,
 )
 from jaxgen.ga import GAConfig
+from studies._common import (
+    RESULTS_DIR,
+    at_least,
+    machine_metadata,
+    md_table,
+    print_table,
+    study_parser,
+)
 
 DEFAULT_OUT = RESULTS_DIR / "heldout_baselines"
 QUICK_GA = GAConfig(population_size=8, generations=3, num_maps=2, rollout_steps=100)
@@ -65,7 +65,7 @@ LB_NOTE = (
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    parser = bench_parser(
+    parser = study_parser(
         __doc__, "heldout_baselines", quick="n in {1,2}, 50 maps, tiny GA", out=DEFAULT_OUT,
         out_help="output folder",
     )  # fmt: skip

@@ -1,14 +1,14 @@
-"""DDQN-only learning benchmark: validation coverage vs wall time and vs env steps.
+"""DDQN-only learning study: validation coverage vs wall time and vs env steps.
 
 Trains the Double DQN (no waypoints, private knowledge, paper family) for a fixed wall-clock
 budget, keeping a copy of the parameters every few chunks, then evaluates every snapshot's greedy
-policy on VALIDATION maps (coverage@T=100, the paper protocol; a tuning benchmark never reads
+policy on VALIDATION maps (coverage@T=100, the paper protocol; a tuning study never reads
 the held-out set). Training time excludes
 compilation, snapshot copies and evaluation. Target (issue): n = 1 reaches >= 90% within 5
 minutes of training on the 2-core CPU. Writes JSON and a PNG curve.
 
-    python -m bench.dqn_learning                  # n = 1, 3, 5, 5 minutes each, 1000 maps
-    python -m bench.dqn_learning --quick          # n = 1, 20 s, 100 maps
+    python -m studies.dqn_learning                  # n = 1, 3, 5, 5 minutes each, 1000 maps
+    python -m studies.dqn_learning --quick          # n = 1, 20 s, 100 maps
 
 (from the repository root; ``--out DIR``: ``results.json`` and ``curve.png`` in that folder).
 """
@@ -20,12 +20,12 @@ import dataclasses
 import jax
 import numpy as np
 
-from bench._common import RESULTS_DIR, BenchRun, at_least, bench_parser, print_table
 from jaxgen._io import atomic_path
 from jaxgen.dqn import DQNConfig, q_network, q_policy, run_training
 from jaxgen.env import GridCoverage
 from jaxgen.evaluate import evaluate_policy
 from jaxgen.experiments import MapFamily
+from studies._common import RESULTS_DIR, BenchRun, at_least, print_table, study_parser
 
 TARGET = 90.0
 
@@ -144,7 +144,7 @@ def print_rows(run: BenchRun, rows: list[dict], agents: list[int]) -> None:
 
 
 def main(argv=None) -> int:
-    parser = bench_parser(
+    parser = study_parser(
         __doc__, "dqn_learning", quick="n = 1, 20 s, 100 maps", out=RESULTS_DIR / "dqn_learning",
         out_help="output folder (results.json, curve.png)",
     )  # fmt: skip

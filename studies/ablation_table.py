@@ -1,11 +1,11 @@
 """What each ingredient of the learned row bought: a chain of paired differences on VALIDATION maps.
 
-Reads ``bench.dqn_variants`` results (one or more JSON files of the same protocol: the same
+Reads ``studies.dqn_variants`` results (one or more JSON files of the same protocol: the same
 validation maps, by SHA-256, and the same seeds; the script checks both) and, per n, takes the
 named variants in the order given, each one adding an ingredient to the one before::
 
-    python -m bench.ablation_table bench/results/dqn_variants_plus.json \\
-        --chain base tb1 tb1u --out bench/results/ablation_plus.json
+    python -m studies.ablation_table studies/results/dqn_variants_plus.json \\
+        --chain base tb1 tb1u --out studies/results/ablation_plus.json
 
 For each step it reports the fields it changes from the previous step, the variant's coverage at T = 100 and the paired difference to the
 previous step and to the first one (per seed the mean over maps of a - b, which equals the
@@ -24,9 +24,9 @@ from typing import Any
 
 import numpy as np
 
-from bench import dqn_variants
-from bench._common import BenchRun, md_table, print_table
 from jaxgen._io import atomic_write_text
+from studies import dqn_variants
+from studies._common import BenchRun, md_table, print_table
 
 
 def load_variants(paths: list[Path]) -> tuple[dict[tuple[int, str], dict[str, Any]], dict]:
@@ -37,7 +37,7 @@ def load_variants(paths: list[Path]) -> tuple[dict[tuple[int, str], dict[str, An
     for path in paths:
         doc = json.loads(Path(path).read_text())
         if doc.get("benchmark") != "dqn_variants":
-            raise ValueError(f"{path} is not a bench.dqn_variants result")
+            raise ValueError(f"{path} is not a studies.dqn_variants result")
         this = {"validation_sha256": doc["validation_sha256"], "seeds": doc["seeds"]}
         if protocol is None:
             protocol = {**this, "greedy_T100": dict(doc["greedy_T100"])}
@@ -56,7 +56,7 @@ def load_variants(paths: list[Path]) -> tuple[dict[tuple[int, str], dict[str, An
 
 
 def paired(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
-    """a - b, ``bench.dqn_variants.paired`` on the rows' per-seed means: the mean over maps of
+    """a - b, ``studies.dqn_variants.paired`` on the rows' per-seed means: the mean over maps of
     a - b is the difference of the seeds' means over the same maps."""
     return dqn_variants.paired(
         np.asarray(a["per_seed"])[:, None], np.asarray(b["per_seed"])[:, None]
@@ -94,14 +94,14 @@ def _fmt(p: dict[str, Any] | None) -> str:
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(prog="python -m bench.ablation_table",
+    parser = argparse.ArgumentParser(prog="python -m studies.ablation_table",
                                      description=__doc__.split("\n\n")[0])  # fmt: skip
-    parser.add_argument("files", type=Path, nargs="+", help="bench.dqn_variants JSON files")
+    parser.add_argument("files", type=Path, nargs="+", help="studies.dqn_variants JSON files")
     parser.add_argument("--chain", nargs="+", required=True, metavar="VARIANT",
                         help="variant names, each adding an ingredient to the one before")  # fmt: skip
     parser.add_argument("--agents", type=int, nargs="+", default=None,
                         help="agent counts (default: every n that has the whole chain)")  # fmt: skip
-    parser.add_argument("--out", type=Path, default=Path("bench/results/ablation_table.json"))
+    parser.add_argument("--out", type=Path, default=Path("studies/results/ablation_table.json"))
     args = parser.parse_args(argv)
     try:
         rows, protocol = load_variants(args.files)
@@ -112,7 +112,7 @@ def main(argv: list[str] | None = None) -> None:
             raise ValueError(f"no n has every variant of {args.chain}")
         table = chain_table(rows, args.chain, agents)
     except (OSError, ValueError, KeyError) as err:
-        parser.exit(2, f"python -m bench.ablation_table: error: {err}\n")
+        parser.exit(2, f"python -m studies.ablation_table: error: {err}\n")
     run = BenchRun("ablation_table", False)
     columns = ["n", "step", "adds", "coverage [95%]", "- previous", "- first", "- greedy"]
     cells = [[r["num_agents"], r["variant"],

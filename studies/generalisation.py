@@ -21,12 +21,12 @@ the paper's rows, ``ReproduceConfig().dqn_config(n, "ddqn")``, with the observat
 
   ddqn+          ``hints``, the ``+`` rows of the committed Table 1 run;
   ddqn+target    ``hints+target`` with ``planner_bias`` 5, the best config on validation maps
-                 (``bench/results/dqn_variants_target.json``, ``dqn_variants_bias.json``).
+                 (``studies/results/dqn_variants_target.json``, ``dqn_variants_bias.json``).
 
 Only the hint-style observations are trained here: their inputs do not depend on the grid size,
 so one network runs on every family (the paper's ``grid`` state does not transfer to 16x16).
 
-    python -m bench.generalisation [--quick] [--agents 1 3] [--seeds 5] [--maps 1000]
+    python -m studies.generalisation [--quick] [--agents 1 3] [--seeds 5] [--maps 1000]
 """
 
 from __future__ import annotations
@@ -37,12 +37,12 @@ from typing import Any
 
 import jax
 
-from bench._common import BenchRun, at_least, bench_parser, print_table
 from jaxgen.dqn import run_training
 from jaxgen.env import EnvParams
 from jaxgen.evaluate import combine_seeds, evaluate_policy, evaluate_seeds, paired_comparison
 from jaxgen.experiments import MapFamily, ReproduceConfig, controllers, methods
 from jaxgen.keys import eval_key
+from studies._common import BenchRun, at_least, print_table, study_parser
 
 FAMILIES = {
     "paper": MapFamily(),
@@ -64,7 +64,7 @@ def family_steps(family: MapFamily) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = bench_parser(__doc__, "generalisation", quick="n = 1, 2 seeds, 20 maps, 0.1x budget")
+    parser = study_parser(__doc__, "generalisation", quick="n = 1, 2 seeds, 20 maps, 0.1x budget")
     parser.add_argument("--agents", type=at_least(1), nargs="+", default=None)
     parser.add_argument("--seeds", type=at_least(1), default=None, help="training seeds")
     parser.add_argument("--maps", type=at_least(1), default=None, help="held-out maps per family")

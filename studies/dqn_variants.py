@@ -11,10 +11,10 @@ held-out set.
 Variants are ``NAME=FIELD:VALUE[,FIELD:VALUE...]`` (``DQNConfig`` fields; a tuple as
 ``hidden:256-128``), and ``steps_x:K`` scales the study's env-step budget by K::
 
-    python -m bench.dqn_variants --agents 1 --variant base= --variant long=steps_x:3 \\
+    python -m studies.dqn_variants --agents 1 --variant base= --variant long=steps_x:3 \\
         --variant more_updates=train_every:1
 
-(from the repository root; writes ``--out`` JSON, default bench/results/dqn_variants.json).
+(from the repository root; writes ``--out`` JSON, default studies/results/dqn_variants.json).
 """
 
 from __future__ import annotations
@@ -25,12 +25,12 @@ from typing import Any
 
 import numpy as np
 
-from bench._common import BenchRun, at_least, bench_parser, print_table
 from jaxgen.baselines import greedy_frontier, greedy_split
 from jaxgen.dqn import DQNConfig, run_training
 from jaxgen.evaluate import evaluate_policy, evaluate_seeds, student_t_ci
 from jaxgen.experiments import MapFamily, ReproduceConfig, controllers, methods
 from jaxgen.keys import eval_key
+from studies._common import BenchRun, at_least, print_table, study_parser
 
 DEFAULT_VARIANTS = ("base=",)
 # Coverage at the paper's T = 100 (where every choice is made) and at the tight budget
@@ -109,7 +109,7 @@ def paired(a: np.ndarray, b: np.ndarray) -> dict[str, Any]:
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = bench_parser(__doc__, "dqn_variants", quick="n = 1, 2 seeds, 50 maps, 0.1x budget")
+    parser = study_parser(__doc__, "dqn_variants", quick="n = 1, 2 seeds, 50 maps, 0.1x budget")
     parser.add_argument("--agents", type=at_least(1), nargs="+", default=None)
     parser.add_argument("--variant", type=parse_variant, action="append", default=None,
                         help="NAME=FIELD:VALUE[,...]; the first is the baseline")  # fmt: skip

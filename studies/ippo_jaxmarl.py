@@ -10,11 +10,11 @@ are masked with ``get_avail_actions``. Coverage is measured with jaxgen's evalua
 observation only), so the three rows are comparable. No hyperparameter here was tuned on the
 held-out set; the defaults are those of JaxMARL's MPE IPPO config except the budget.
 
-    python -m bench.ippo_jaxmarl            # 3M agent-env steps, 200 validation maps
-    python -m bench.ippo_jaxmarl --quick    # 300k steps, 50 maps
+    python -m studies.ippo_jaxmarl            # 3M agent-env steps, 200 validation maps
+    python -m studies.ippo_jaxmarl --quick    # 300k steps, 50 maps
 
 (from the repository root; needs ``pip install -e '.[jax]'``; writes ``--out`` JSON, default
-bench/results/ippo_jaxmarl.json).
+studies/results/ippo_jaxmarl.json).
 """
 
 from __future__ import annotations
@@ -32,7 +32,6 @@ from flax.linen.initializers import constant, orthogonal
 from flax.training.train_state import TrainState
 from jaxmarl.wrappers.baselines import LogWrapper
 
-from bench._common import BenchRun, at_least, bench_parser, print_table, settings_from
 from jaxgen.adapters._core import flatten_observation
 from jaxgen.adapters.jaxmarl_env import JaxMARLCoverage
 from jaxgen.baselines import greedy_frontier, random_walk
@@ -40,6 +39,7 @@ from jaxgen.evaluate import evaluate_policy
 from jaxgen.experiments import MapFamily
 from jaxgen.keys import eval_key
 from jaxgen.policy import Policy
+from studies._common import BenchRun, at_least, print_table, settings_from, study_parser
 
 
 @dataclasses.dataclass(frozen=True)
@@ -273,7 +273,7 @@ def ippo_policy(params, settings: Settings, num_actions: int = 4, greedy: bool =
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = bench_parser(__doc__, "ippo_jaxmarl", quick="100k env steps, 1 seed, 50 maps")
+    parser = study_parser(__doc__, "ippo_jaxmarl", quick="100k env steps, 1 seed, 50 maps")
     parser.add_argument(
         "--total-timesteps",
         dest="total_timesteps",

@@ -3,7 +3,7 @@
 Trains Table 1's ``ddqn`` row (the paper's ``grid`` state, the full study's budget
 ``ReproduceConfig().dqn_config(n, "ddqn")``) once per encoder variant, the same seeds and the
 same validation maps for every variant, keeping parameter snapshots along the way, and
-evaluates each snapshot's greedy policy on VALIDATION maps at T = 100 (a tuning benchmark
+evaluates each snapshot's greedy policy on VALIDATION maps at T = 100 (a tuning study
 never reads the held-out set). For each variant it reports:
 
   * the coverage-vs-training-seconds curve (``curve.png``);
@@ -12,8 +12,8 @@ never reads the held-out set). For each variant it reports:
   * the paired difference to the incumbent (``dense``) at the last snapshot: per seed the mean
     over maps of variant - incumbent, a Student-t 95% interval over seeds.
 
-    python -m bench.paper_encoders                  # n = 1, 3, 5; 3 seeds; 200 maps
-    python -m bench.paper_encoders --quick          # n = 1, 1 seed, 100k env steps, 30 maps
+    python -m studies.paper_encoders                  # n = 1, 3, 5; 3 seeds; 200 maps
+    python -m studies.paper_encoders --quick          # n = 1, 1 seed, 100k env steps, 30 maps
 
 (from the repository root; ``--out DIR``: ``results.json`` and ``curve.png`` in that folder).
 """
@@ -29,20 +29,20 @@ from typing import Any
 import jax
 import numpy as np
 
-from bench._common import (
-    RESULTS_DIR,
-    BenchRun,
-    at_least,
-    bench_parser,
-    print_table,
-    write_json_atomic,
-)
-from bench.paper_learning import add_curve_arguments, snapshots_with_last
 from bench.study_floor import row_flops
 from jaxgen._io import atomic_path
 from jaxgen.dqn import make_train, run_training
 from jaxgen.evaluate import evaluate_seeds, paired_difference, student_t_ci
 from jaxgen.experiments import ReproduceConfig, controllers, eval_key, methods
+from studies._common import (
+    RESULTS_DIR,
+    BenchRun,
+    at_least,
+    print_table,
+    study_parser,
+    write_json_atomic,
+)
+from studies.paper_learning import add_curve_arguments, snapshots_with_last
 
 # name -> DQNConfig fields on top of the study's (the incumbent first: the others pair with it).
 VARIANTS: dict[str, dict[str, Any]] = {
@@ -92,7 +92,7 @@ def piece_seconds(study: ReproduceConfig, n: int, steps: int = 200) -> dict[str,
 
 
 def remeasure(path: Path, console) -> None:
-    """Re-times every row of a results file of this bench (``piece_seconds``), in place."""
+    """Re-times every row of a results file of this study (``piece_seconds``), in place."""
     doc = json.loads(path.read_text())
     for r in doc["rows"]:
         study = _study(VARIANTS[r["variant"]], None, False)
@@ -225,14 +225,14 @@ def print_rows(run: BenchRun, rows: list[dict]) -> None:
 
 
 def main(argv=None) -> int:
-    parser = bench_parser(
+    parser = study_parser(
         __doc__, "paper_encoders", quick="n = 1, 1 seed, 100k env steps, 30 maps",
         out=RESULTS_DIR / "paper_encoders", out_help="output folder (results.json, curve.png)",
     )  # fmt: skip
     add_curve_arguments(parser)
     parser.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=None)
     parser.add_argument("--merge", type=Path, default=None,
-                        help="an earlier results.json of this bench (same maps and seeds): its rows"
+                        help="an earlier results.json of this study (same maps and seeds): its rows"
                         " join this run's (e.g. the incumbent, for pairing)")  # fmt: skip
     parser.add_argument("--train-env-steps", type=at_least(1), default=None,
                         help="env steps per seed at n = 1 (default: the full study's)")  # fmt: skip
@@ -287,7 +287,7 @@ def main(argv=None) -> int:
     fields = {
         "question": "which encoder of the paper's grid state buys the most validation coverage "
         "per second of training on this CPU (Table 1's ddqn row, the study's budget)",
-        "command": "python -m bench.paper_encoders" + (" --quick" if args.quick else ""),
+        "command": "python -m studies.paper_encoders" + (" --quick" if args.quick else ""),
         "map_stream": "validation",
         "map_set_sha256": sha,
         "num_maps": num_maps,

@@ -11,10 +11,10 @@ previous default), per seed the mean over maps, Student t over seeds. The study'
 says so (then the incumbent ``hints`` stays). The curve also shows whether the budget is still
 rising at the end.
 
-    python -m bench.observation_choice            # n = 1, 3; grid, hints, grid+hints; 3 seeds
-    python -m bench.observation_choice --quick    # n = 1; grid, hints; 2 seeds, short training
+    python -m studies.observation_choice            # n = 1, 3; grid, hints, grid+hints; 3 seeds
+    python -m studies.observation_choice --quick    # n = 1; grid, hints; 2 seeds, short training
 
-(from the repository root; writes ``--out`` JSON, default bench/results/observation_choice.json).
+(from the repository root; writes ``--out`` JSON, default studies/results/observation_choice.json).
 """
 
 from __future__ import annotations
@@ -23,11 +23,11 @@ import dataclasses
 
 import numpy as np
 
-from bench._common import BenchRun, bench_parser, print_table, settings_from
 from jaxgen.dqn import run_training
 from jaxgen.evaluate import evaluate_seeds, student_t_ci
 from jaxgen.experiments import MapFamily, ReproduceConfig, controllers, methods
 from jaxgen.keys import eval_key
+from studies._common import BenchRun, print_table, settings_from, study_parser
 
 
 @dataclasses.dataclass(frozen=True)
@@ -93,7 +93,7 @@ def measure(n: int, observation: str, settings: Settings, maps, sha, run: BenchR
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = bench_parser(__doc__, "observation_choice", quick="n = 1, 2 observations, short")
+    parser = study_parser(__doc__, "observation_choice", quick="n = 1, 2 observations, short")
     args = parser.parse_args(argv)
     settings = settings_from(args, QUICK, FULL)
     run = BenchRun("observation_choice", args.quick)

@@ -8,21 +8,21 @@ validation stream at T = 100 and the tight budget. Paired differences of every f
 the rule (Student t over seeds, per seed the mean over maps). The rule stays unless another
 factor is better at every n >= 2 with an interval above 0 on both budgets.
 
-    python -m bench.ga_horizon            # n = 2..5; f = 1.0, 1.3, 2.0, T; 5 seeds, 200 maps
-    python -m bench.ga_horizon --quick    # n = 3; f = 1.3, T; 2 seeds, 50 maps
+    python -m studies.ga_horizon            # n = 2..5; f = 1.0, 1.3, 2.0, T; 5 seeds, 200 maps
+    python -m studies.ga_horizon --quick    # n = 3; f = 1.3, T; 2 seeds, 50 maps
 
-(from the repository root; writes ``--out`` JSON, default bench/results/ga_horizon.json).
+(from the repository root; writes ``--out`` JSON, default studies/results/ga_horizon.json).
 """
 
 from __future__ import annotations
 
 import dataclasses
 
-from bench._common import BenchRun, bench_parser, print_table, settings_from
 from jaxgen.evaluate import paired_comparison
 from jaxgen.experiments import MapFamily, ReproduceConfig, follower, methods, rollout_fitness
 from jaxgen.experiments.family import GA_HORIZON_FACTOR, ga_horizon
 from jaxgen.experiments.hybrid import run_ga_stage
+from studies._common import BenchRun, print_table, settings_from, study_parser
 
 RULE = GA_HORIZON_FACTOR
 
@@ -63,7 +63,7 @@ def measure(n: int, factor: str, settings: Settings, ev: methods.Evaluation) -> 
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = bench_parser(__doc__, "ga_horizon", quick="n = 3, two horizons, 2 seeds, 50 maps")
+    parser = study_parser(__doc__, "ga_horizon", quick="n = 3, two horizons, 2 seeds, 50 maps")
     args = parser.parse_args(argv)
     settings = settings_from(args, QUICK, FULL)
     run = BenchRun("ga_horizon", args.quick)

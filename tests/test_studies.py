@@ -1,0 +1,130 @@
+"""The research studies (``python -m studies.NAME``): ablation_table's chain of paired differences
+from dqn_variants files, dqn_variants' variant parser, and the quick paper_learning and
+generalisation runs. (The oracle, hint_followers, heldout_baselines and ippo_jaxmarl studies are
+exercised beside what they measure: tests/test_oracle.py, test_experiments_baselines.py,
+test_jax_native.py.)"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from studies import ablation_table
+
+
+def _variants(path, rows, sha="abc", seeds=(0, 1, 2)):
+    doc = {
+        "benchmark": "dqn_variants", "validation_sha256": sha, "seeds": list(seeds),
+        "greedy_T100": {"1": 98.0},
+        "rows": [{"num_agents": 1, "variant": name, "changes": changes,
+                  "coverage_T100": float(np.mean(per_seed)), "ci": [0.0, 100.0],
+                  "train_s": 1.0, "per_seed": per_seed,
+                  "vs_greedy": {"mean": 0.0, "ci": [-1.0, 1.0], "excludes_zero": False}}
+                 for name, changes, per_seed in rows],
+    }  # fmt: skip
+    path.write_text(json.dumps(doc))
+    return path
+
+
+def test_the_chain_pairs_each_step_with_the_previous_and_the_first(tmp_path):
+    a = _variants(tmp_path / "a.json", [("base", {}, [90.0, 91.0, 92.0]),
+                                        ("bias", {"planner_bias": 1}, [95.0, 95.5, 96.5])])  # fmt: skip
+    b = _variants(tmp_path / "b.json", [("base", {}, [90.0, 91.0, 92.0]),
+                                        ("upd", {"planner_bias": 1, "train_every": 1},
+                                         [95.0, 96.0, 97.0])])  # fmt: skip
+    out = tmp_path / "chain.json"
+    ablation_table.main([str(a), str(b), "--chain", "base", "bias", "upd", "--out", str(out)])
+    rows = json.loads(out.read_text())["rows"]
+    assert [r["variant"] for r in rows] == ["base", "bias", "upd"]
+    assert rows[0]["vs_previous"] is None and rows[0]["adds"] == {}
+    assert rows[1]["vs_previous"]["mean"] == pytest.approx(np.mean([5.0, 4.5, 4.5]))
+    assert rows[1]["vs_previous"]["excludes_zero"]
+    # Each step names only what it adds to the step before.
+    assert rows[2]["adds"] == {"train_every": 1}
+    assert rows[2]["vs_previous"]["mean"] == pytest.approx(np.mean([0.0, 0.5, 0.5]))
+    assert not rows[2]["vs_previous"]["excludes_zero"]  # the interval includes 0
+    assert rows[2]["vs_first"]["mean"] == pytest.approx(5.0)
+    assert "| 1 | upd | train_every=1 |" in out.with_suffix(".md").read_text()
+
+
+def test_files_of_other_maps_or_a_missing_variant_exit_2(tmp_path, capsys):
+    a = _variants(tmp_path / "a.json", [("base", {}, [90.0, 91.0, 92.0])])
+    b = _variants(tmp_path / "b.json", [("x", {}, [90.0, 91.0, 92.0])], sha="other")
+    out = str(tmp_path / "o.json")
+    for args in ([str(a), str(b), "--chain", "base", "x"], [str(a), "--chain", "base", "y"]):
+        with pytest.raises(SystemExit) as exit_:
+            ablation_table.main([*args, "--out", out])
+        assert exit_.value.code == 2
+    err = capsys.readouterr().err
+    assert "other maps or seeds" in err and "no n has every variant" in err
+
+
+def test_dqn_variants_parse_names_fields_and_reject_unknown_ones():
+    import argparse
+
+    from studies.dqn_variants import parse_variant
+
+    assert parse_variant("base=") == ("base", {})
+    name, changes = parse_variant("big=hidden:256-128,train_every:1,gamma:0.97,steps_x:3")
+    assert name == "big"
+    assert changes == {"hidden": (256, 128), "train_every": 1, "gamma": 0.97, "steps_x": 3.0}
+    assert parse_variant("o=observation:grid+hints,double:false")[1] == {
+        "observation": "grid+hints",
+        "double": False,
+    }
+    for bad in ("nameless", "=gamma:0.9", "x=gamma", "x=no_such_field:1"):
+        with pytest.raises(argparse.ArgumentTypeError, match="variant|NAME=FIELD"):
+            parse_variant(bad)
+
+
+@pytest.mark.slow
+def test_quick_paper_learning_curve_ends_at_zero_and_pairs_every_snapshot(tmp_path: Path) -> None:
+    from studies import paper_learning
+
+    out = tmp_path / "pl"
+    assert paper_learning.main(["--quick", "--maps", "8", "--out", str(out)]) == 0
+    doc = json.loads((out / "results.json").read_text())
+    assert doc["map_stream"] == "validation" and doc["num_maps"] == 8
+    (row,) = doc["rows"]
+    assert row["num_agents"] == 1 and row["seeds"] == [0]
+    assert row["config"]["observation"] == "grid"  # the paper's state, as in Table 1's ddqn row
+    curve = row["curve"]
+    assert len(curve) >= 2
+    steps = [c["env_steps"] for c in curve]
+    assert steps == sorted(steps) and steps[-1] == row["env_steps_per_seed"]
+    for c in curve:
+        for b in paper_learning.BUDGETS:
+            assert 0.0 <= c[f"coverage_{b}"] <= 100.0
+            lo, hi = c[f"minus_final_{b}"]["ci95"]
+            assert lo <= c[f"minus_final_{b}"]["mean"] <= hi
+            # The paired difference is that of the per-seed means (one seed here).
+            assert c[f"minus_final_{b}"]["mean"] == pytest.approx(
+                c[f"coverage_{b}"] - curve[-1][f"coverage_{b}"], abs=1e-9
+            )
+    assert curve[-1]["minus_final_T100"]["mean"] == 0.0
+    assert (out / "curve.png").stat().st_size > 0
+
+
+@pytest.mark.slow  # trains two tiny configs, then evaluates on six map families (~2 min)
+def test_generalisation_study_quick_covers_every_family(tmp_path):
+    from studies import generalisation
+
+    out = tmp_path / "gen.json"
+    assert generalisation.main(["--quick", "--maps", "4", "--out", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    rows = doc["rows"]
+    families = set(generalisation.FAMILIES)
+    assert {r["family"] for r in rows} == families
+    assert len(rows) == len(families) * (1 + len(generalisation.CONFIGS))  # n = 1
+    for r in rows:
+        assert 0.0 < r["coverage_T"] <= 100.0 and 0.0 < r["coverage_tight"] <= 100.0
+        assert r["steps"] == generalisation.family_steps(generalisation.FAMILIES[r["family"]])
+        if r["method"] == "greedy":
+            assert "minus_greedy_T" not in r
+        else:
+            d = r["minus_greedy_T"]
+            assert d["ci"][0] <= d["mean"] <= d["ci"][1]
+    assert {r["steps"] for r in rows} == {100, 121, 196, 256}
