@@ -52,11 +52,46 @@ def test_bench_writes_into_the_folder_it_is_given(tmp_path: Path) -> None:
 
 def test_jaxgen_bench_knows_every_bench_script():
     """Every script of bench/ is runnable as `jaxgen bench NAME`, except the two that read
-    another result (study_time) or are a library (numpy_grid_env)."""
-    from jaxgen.cli.bench import BENCHES
+    another result (study_time) or are a library (numpy_grid_env); every script of studies/ is
+    named as a study (`python -m studies.NAME`), none as a benchmark."""
+    from jaxgen.cli.bench import BENCHES, STUDIES
 
-    scripts = {p.stem for p in (ROOT / "bench").glob("[!_]*.py")}
-    assert set(BENCHES) == scripts - {"study_time", "numpy_grid_env"}
+    def scripts(folder: str) -> set[str]:
+        return {p.stem for p in (ROOT / folder).glob("[!_]*.py")}
+
+    assert set(BENCHES) == scripts("bench") - {"study_time", "numpy_grid_env"}
+    assert set(STUDIES) == scripts("studies")
+    assert not set(BENCHES) & set(STUDIES)
+
+
+def test_jaxgen_bench_names_a_study_and_its_command(capsys) -> None:
+    from jaxgen.cli import main
+
+    assert main(["bench", "dqn_variants"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "`python -m studies.dqn_variants`" in err, err
+
+
+def test_jaxgen_bench_without_a_source_checkout_says_so_in_one_line(
+    tmp_path: Path, monkeypatch, capsys
+) -> None:
+    """Installed from a wheel (no bench/ beside the jaxgen package): exit 2, one line, no
+    traceback, before any output folder is made."""
+    from jaxgen.cli import bench as bench_cli
+    from jaxgen.cli import main
+
+    site = tmp_path / "site-packages"  # what parents[2] of jaxgen/cli/bench.py is for a wheel
+    site.mkdir()
+    monkeypatch.setattr(bench_cli, "source_root", lambda: site)
+    out = tmp_path / "o"
+    for argv in (["bench", "--out", str(out)], ["bench", "env_throughput", "--quick"]):
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "Traceback" not in err, err
+        assert err.startswith("jaxgen: error: jaxgen bench runs the bench/ scripts of a source"
+                              " checkout (git clone"), err  # fmt: skip
+        assert err.rstrip().endswith(f"none found next to {site}"), err
+    assert not out.exists()
 
 
 # --------------------------------------------------------------------------- interruption

@@ -1,4 +1,9 @@
-"""``jaxgen bench``: the benchmark suite or single bench/ scripts (from a source checkout)."""
+"""``jaxgen bench``: the benchmark suite or single bench/ scripts (from a source checkout).
+
+``bench/`` holds the speed benchmarks only; the research studies (questions about quality) are
+``studies/`` scripts, run as ``python -m studies.NAME``. Neither folder is in the wheel: from an
+installed package without a checkout beside it, ``jaxgen bench`` says so in one line (exit 2).
+"""
 
 from __future__ import annotations
 
@@ -27,6 +32,23 @@ BENCHES = (
     "train_v2",
 )
 
+# The research studies: `python -m studies.NAME` from a source checkout (named here so that
+# `jaxgen bench NAME` can point at them).
+STUDIES = (
+    "ablation_table",
+    "dqn_learning",
+    "dqn_variants",
+    "ga_horizon",
+    "generalisation",
+    "heldout_baselines",
+    "hint_followers",
+    "ippo_jaxmarl",
+    "observation_choice",
+    "oracle",
+    "paper_encoders",
+    "paper_learning",
+)
+
 
 def add_commands(commands: Any) -> None:
     fmt = HelpFormatter
@@ -34,9 +56,12 @@ def add_commands(commands: Any) -> None:
     bench = commands.add_parser(
         "bench",
         help="run the benchmark suite (bench/suite.py) or single bench/ scripts (source checkout)",
-        description="Without names: the whole suite (env, GA, training, device scaling, peers)"
+        description="Speed benchmarks, from a source checkout (git clone; bench/ is not in the"
+        " wheel). Without names: the whole suite (env, GA, training, device scaling, peers)"
         " -> <out>/<date>.json, <date>.md and a PNG. With names: those scripts only, each"
-        " writing into --out. Peers that are not installed are reported as 'not measured'.",
+        " writing into --out. Peers that are not installed are reported as 'not measured'."
+        " The research studies (quality, not speed) are not run here: `python -m studies.NAME"
+        " [--quick]` from the checkout's root, results in studies/results/.",
         formatter_class=fmt,
     )
     bench.add_argument("names", nargs="*", default=[], help=f"subset of {', '.join(BENCHES)}")
@@ -52,8 +77,20 @@ def add_commands(commands: Any) -> None:
 
 
 def source_root() -> Path:
-    """The checkout that holds ``bench/`` (jaxgen/cli/bench.py -> the repository root)."""
+    """Where a source checkout would hold ``bench/``: the folder above the jaxgen package
+    (jaxgen/cli/bench.py -> the repository root; site-packages for an installed wheel)."""
     return Path(__file__).resolve().parents[2]
+
+
+def checkout_or_error(root: Path) -> Path:
+    """``root`` if it holds the bench/ package, else a one-line ``UsageError`` (installed
+    without a source checkout: bench/ is not in the wheel)."""
+    if not (root / "bench" / "__init__.py").is_file():
+        raise UsageError(
+            "jaxgen bench runs the bench/ scripts of a source checkout (git clone the jaxgen"
+            f" repository and pip install -e it); none found next to {root}"
+        )
+    return root
 
 
 # Where each bench script writes when `jaxgen bench --out DIR` runs it: a folder (suite) or
@@ -67,12 +104,15 @@ def bench_out_args(name: str, out: Path) -> list[str]:
 
 
 def run_bench(args: argparse.Namespace) -> int:
-    unknown = [name for name in args.names if name not in BENCHES]
-    if unknown:
-        raise UsageError(f"unknown benchmark {unknown[0]!r}; allowed: {', '.join(BENCHES)}")
-    root = source_root()
-    if not (root / "bench" / "__init__.py").is_file():
-        raise UsageError(f"{root / 'bench'} not found: `jaxgen bench` runs from a source checkout")
+    for name in args.names:
+        if name in STUDIES:
+            raise UsageError(
+                f"{name} is a research study, not a benchmark: run `python -m studies.{name}`"
+                " from the root of a source checkout"
+            )
+        if name not in BENCHES:
+            raise UsageError(f"unknown benchmark {name!r}; allowed: {', '.join(BENCHES)}")
+    root = checkout_or_error(source_root())
     out = out_folder(args, "bench", "quick" if args.quick else "full")
     prepare_out(out, args.force)
     names = args.names or ["suite"]
