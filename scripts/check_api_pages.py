@@ -22,7 +22,7 @@ from sphinx.util.inventory import InventoryFile
 PUBLIC_MODULES = (
     "jaxgen", "jaxgen.env", "jaxgen.env.render", "jaxgen.policy", "jaxgen.keys",
     "jaxgen.baselines", "jaxgen.ga", "jaxgen.dqn", "jaxgen.evaluate", "jaxgen.experiments",
-    "jaxgen.distributed", "jaxgen.testing", "jaxgen.adapters.gymnasium_env",
+    "jaxgen.distributed", "jaxgen.testing", "jaxgen.config", "jaxgen.adapters.gymnasium_env",
     "jaxgen.adapters.pettingzoo_env", "jaxgen.adapters.jumanji_env",
     "jaxgen.adapters.jaxmarl_env", "jaxgen.adapters.gymnax_env",
 )  # fmt: skip
