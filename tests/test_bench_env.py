@@ -16,6 +16,7 @@ RATIOS = ("core/Cleaner-raw", "full/Cleaner-raw", "autoreset/Cleaner-autoreset")
 
 
 @pytest.mark.slow
+@pytest.mark.peers
 def test_quick_benchmark_writes_json(tmp_path: Path) -> None:
     out = tmp_path / "x.json"
     proc = subprocess.run(
@@ -100,6 +101,7 @@ def test_random_actions_uniform_and_keyed() -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.peers
 def test_core_ceiling_sketch_agrees_with_jaxgen_and_reports_four_rates(tmp_path: Path) -> None:
     out = tmp_path / "ceiling.json"
     proc = subprocess.run(
@@ -127,6 +129,7 @@ def test_core_ceiling_sketch_agrees_with_jaxgen_and_reports_four_rates(tmp_path:
 
 
 @pytest.mark.slow
+@pytest.mark.peers
 def test_grid_peers_quick_measures_every_path_and_checks_both_targets(tmp_path):
     from bench import grid_peers
 
@@ -163,6 +166,7 @@ def test_grid_peers_quick_measures_every_path_and_checks_both_targets(tmp_path):
 
 
 @pytest.mark.slow
+@pytest.mark.peers
 def test_rejax_peer_quick_trains_both_learners_at_equal_work(tmp_path):
     from bench import rejax_peer
 

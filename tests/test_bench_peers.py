@@ -15,6 +15,8 @@ import pytest
 
 from bench._common import PEER_MODULES, peer_unavailable
 
+pytestmark = pytest.mark.peers  # every test here imports a speed peer
+
 
 def _bench_extra() -> list[str]:
     """The distributions of the ``bench`` extra, from jaxgen's installed metadata."""

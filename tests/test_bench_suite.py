@@ -12,11 +12,13 @@ from bench import numpy_peer
 ROOT = Path(__file__).resolve().parent.parent
 
 
+@pytest.mark.peers
 def test_numpy_peer_follows_the_same_rules_as_jaxgen():
     assert numpy_peer.check_against_jaxgen(num_episodes=6, num_steps=25) == 0
 
 
 @pytest.mark.slow
+@pytest.mark.peers
 def test_suite_quick_end_to_end(tmp_path):
     proc = subprocess.run(
         [sys.executable, "-m", "bench.suite", "--quick", "--out", str(tmp_path)],

@@ -42,6 +42,7 @@ def _positive_finite(value: object) -> bool:
 
 
 @pytest.mark.slow
+@pytest.mark.peers
 def test_quick_benchmark_writes_json(tmp_path: Path) -> None:
     proc, result = _run(tmp_path, "train_throughput", timeout=600)
 
@@ -117,6 +118,7 @@ def test_quick_profile_splits_the_chunk(tmp_path: Path) -> None:
     assert len(alone) == 4 and all(c["per_chunk_s"] > 0 for c in alone)
 
 
+@pytest.mark.peers
 def test_quick_sb3_peer_writes_json(tmp_path: Path) -> None:
     proc, result = _run(tmp_path, "sb3_peer", timeout=300)
     assert result["benchmark"] == "sb3_peer" and result["mode"] == "quick"
