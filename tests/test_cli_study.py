@@ -272,6 +272,13 @@ def test_ga_train_evaluate_render_commands(tmp_path, capsys):
     doc = json.loads((ga_out / "ga.json").read_text())
     assert len(doc["best"]) == 2 and len(doc["best"][0]) == 8  # k(2) = 8 waypoints per seed
     assert (ga_out / "fitness.png").stat().st_size > 0
+    # ga.json records the whole config tree; --config reruns it to the same W*, --set on top
+    assert doc["config"]["ga"]["population_size"] == 4 and doc["config"]["seeds"] == [0, 1]
+    again = tmp_path / "ga-again"
+    assert main(["ga", "--config", str(ga_out / "ga.json"), "--out", str(again)]) == 0
+    assert json.loads((again / "ga.json").read_text())["best"] == doc["best"]
+    assert main(["ga", "--config", str(ga_out / "ga.json"), "--set", "ga.elite=9"]) == 2
+    assert "elite" in capsys.readouterr().err
 
     train_out = tmp_path / "train"
     train = ["--agents", "1", "--train-steps", "18000", "--num-envs", "8", "--no-progress"]

@@ -78,13 +78,14 @@ def prepare_out(out: Path, force: bool) -> None:
 
 def study_args(
     p: argparse.ArgumentParser, agents_default: Any = None, maps: bool = True,
-    env_defaults: bool = True,
+    env_defaults: bool = True, one_agent_count: bool = False,
 ) -> None:  # fmt: skip
     """Options shared by reproduce / train / evaluate / ga (``agents_default`` None: several n,
     default from the study's config; an int: one n; ``maps``: the command evaluates on
     held-out maps and takes ``--maps``; ``env_defaults`` False: the grid options default to
-    None, i.e. to the command's config, which fills them in)."""
-    many = agents_default is None
+    None, i.e. to the command's config, which fills them in; ``one_agent_count``: one n whose
+    default, None, the config fills in)."""
+    many = agents_default is None and not one_agent_count
     env = (10, 10, 0.2, "private") if env_defaults else (None,) * 4
     of_config = "" if env_defaults else " (default: the config's; the paper's: "
     p.add_argument(
@@ -92,7 +93,9 @@ def study_args(
         type=int,
         nargs="+" if many else None,
         default=agents_default,
-        help="agent counts n (default: 1..5; --quick: 1 3 5)" if many else "agent count n",
+        help="agent counts n (default: 1..5; --quick: 1 3 5)"
+        if many
+        else "agent count n" + (" (default: the config's, 1)" if one_agent_count else ""),
     )
     p.add_argument(
         "--height", type=int, default=env[0], help="grid rows" + (of_config and of_config + "10)")

@@ -158,11 +158,14 @@ def add_commands(commands: Any) -> None:
         " ga.json and fitness.png in --out.",
         formatter_class=fmt,
     )  # fmt: skip
-    study_args(ga, agents_default=1, maps=False)
-    ga.add_argument("--seeds", type=int, nargs="+", default=[0], help="GA seeds (vmapped)")
-    ga.add_argument("--population", type=int, default=32, help="population P")
-    ga.add_argument("--generations", type=int, default=20, help="generations G")
-    ga.add_argument("--ga-maps", type=int, default=8, help="training maps M")
+    study_args(ga, agents_default=None, maps=False, env_defaults=False, one_agent_count=True)
+    config_args(ga)
+    ga.add_argument(
+        "--seeds", type=int, nargs="+", default=None, help="GA seeds (vmapped; default 0)"
+    )
+    ga.add_argument("--population", type=int, default=None, help="population P (default 32)")
+    ga.add_argument("--generations", type=int, default=None, help="generations G (default 20)")
+    ga.add_argument("--ga-maps", type=int, default=None, help="training maps M (default 8)")
     ga.set_defaults(handler=run_ga)
 
 
@@ -404,51 +407,67 @@ def run_evaluate(args: argparse.Namespace) -> int:
 
 def run_ga(args: argparse.Namespace) -> int:
     start_hosts("ga")
+    run = _ga_run_config(args)
+    n, env = run.num_agents, run.env
+
+    from jaxgen.experiments import MapFamily, follower, rollout_fitness, run_ga_stage
+
+    config = run.ga_config()
+    out = out_folder(args, "ga", f"n{n}-seed{run.seeds[0]}")
+    prepare_out(out, args.force)
+    env_wp, _ = follower(env.height, env.width, n, config.num_waypoints, env.knowledge)
+    family = MapFamily(env.family, env.height, env.width, env.density)
+    fitness = rollout_fitness(env_wp, config, run.seeds[0], family)
+    console = make_console()
+    with console.status(
+        f"GA: P={config.population_size}, G={config.generations}, M={config.num_maps},"
+        f" k={config.num_waypoints}, {len(run.seeds)} seed(s) vmapped..."
+    ):
+        stage = run_ga_stage(fitness, config, run.seeds, n)
+    doc = {"command": "ga", "num_agents": n, "config": run.to_dict(), "ga_config": _ga_dict(config),
+           **stage.to_dict()}  # fmt: skip
+    atomic_write_text(out / "ga.json", json.dumps(doc, indent=1) + "\n")
+    _plot_history(stage, out / "fitness.png", n)
+    best = np.asarray(stage.best_fitness)
+    console.print(
+        f"W* fitness {best.mean():.3f} (seeds {list(run.seeds)}) in {stage.wall_time_s:.1f} s"
+        f" -> {out}/ga.json, fitness.png"
+    )
+    return 0
+
+
+def _ga_run_config(args: argparse.Namespace) -> Any:
+    """The ``GARunConfig`` of the options: ``--config FILE``'s or the defaults, then the named
+    options, then ``--set``."""
+    from jaxgen.experiments import GARunConfig
+
+    base = (
+        GARunConfig() if args.config is None else config_of_file(args.config, GARunConfig.from_dict)
+    )
+    if args.agents is None:
+        args.agents = base.num_agents
+    for name in ("height", "width", "density", "knowledge"):
+        if getattr(args, name) is None:
+            setattr(args, name, getattr(base.env, name))
     (n,) = check_common(args)
     check_seeds(args.seeds)
     positive("--population", args.population, 2)
     positive("--generations", args.generations)
     positive("--ga-maps", args.ga_maps)
-
-    from jaxgen.experiments import (
-        MapFamily,
-        follower,
-        ga_horizon,
-        rollout_fitness,
-        run_ga_stage,
-        waypoints_for,
-    )
-    from jaxgen.ga import GAConfig
-
+    ga = base.ga
+    for flag, field in (("population", "population_size"), ("generations", "generations"),
+                        ("ga_maps", "num_maps")):  # fmt: skip
+        if getattr(args, flag) is not None:
+            ga = ga.replace(**{field: getattr(args, flag)})
     try:
-        k = waypoints_for(n, args.height, args.width)
-        config = GAConfig(
-            population_size=args.population, generations=args.generations, num_maps=args.ga_maps,
-            num_waypoints=k, fitness="rollout",
-            rollout_steps=ga_horizon(n, args.height, args.width, args.density, 100),
+        run = dataclasses.replace(
+            base, num_agents=n, seeds=tuple(args.seeds) if args.seeds else base.seeds, ga=ga,
+            env=dataclasses.replace(base.env, height=args.height, width=args.width,
+                                    density=args.density, knowledge=args.knowledge),
         )  # fmt: skip
     except ValueError as err:
         raise UsageError(str(err)) from None
-    out = out_folder(args, "ga", f"n{n}-seed{args.seeds[0]}")
-    prepare_out(out, args.force)
-    env, _ = follower(args.height, args.width, n, k, args.knowledge)
-    family = MapFamily("random", args.height, args.width, float(args.density))
-    fitness = rollout_fitness(env, config, args.seeds[0], family)
-    console = make_console()
-    with console.status(
-        f"GA: P={args.population}, G={args.generations}, M={args.ga_maps}, k={k},"
-        f" {len(args.seeds)} seed(s) vmapped..."
-    ):
-        stage = run_ga_stage(fitness, config, args.seeds, n)
-    doc = {"command": "ga", "num_agents": n, "config": _ga_dict(config), **stage.to_dict()}
-    atomic_write_text(out / "ga.json", json.dumps(doc, indent=1) + "\n")
-    _plot_history(stage, out / "fitness.png", n)
-    best = np.asarray(stage.best_fitness)
-    console.print(
-        f"W* fitness {best.mean():.3f} (seeds {list(args.seeds)}) in {stage.wall_time_s:.1f} s"
-        f" -> {out}/ga.json, fitness.png"
-    )
-    return 0
+    return override_args(run, args)
 
 
 def _ga_dict(config: Any) -> dict[str, Any]:

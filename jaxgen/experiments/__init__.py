@@ -15,7 +15,7 @@ from jaxgen.experiments.baselines import (
     BaselineStudy,
     run_baselines,
 )
-from jaxgen.experiments.config import PRESETS, EnvConfig, preset, tiny_config
+from jaxgen.experiments.config import PRESETS, EnvConfig, GARunConfig, preset, tiny_config
 from jaxgen.experiments.family import (
     CELLS_PER_WAYPOINT,
     FAMILIES,
@@ -81,6 +81,7 @@ __all__ = [
     "CELLS_PER_WAYPOINT",
     "DEFAULT_GA_CONFIG",
     "EnvConfig",
+    "GARunConfig",
     "PRESETS",
     "PieceStore",
     "preset",

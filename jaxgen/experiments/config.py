@@ -413,6 +413,58 @@ def tiny_config(**overrides: Any) -> ReproduceConfig:
     return ReproduceConfig(**settings)
 
 
+@dataclasses.dataclass(frozen=True)
+class GARunConfig:
+    """What ``jaxgen ga`` runs: Stage 1 alone, S seeds vmapped, each on its own training maps.
+
+    Attributes:
+      num_agents: n.
+      seeds: GA seeds.
+      env: the maps and what the agents know.
+      ga: the GA; ``num_waypoints`` becomes k(n) and ``rollout_steps`` the GA horizon of n
+        (``ga_config``), as in the study.
+    """
+
+    num_agents: int = 1
+    seeds: tuple[int, ...] = (0,)
+    env: EnvConfig = dataclasses.field(default_factory=EnvConfig)
+    ga: GAConfig = dataclasses.field(
+        default_factory=lambda: GAConfig(
+            population_size=32, generations=20, num_maps=8, rollout_steps=100
+        )
+    )
+
+    def __post_init__(self) -> None:
+        check_int("num_agents", self.num_agents, low=1)
+        seeds = tuple(self.seeds)
+        if (
+            not seeds
+            or len(set(seeds)) != len(seeds)
+            or any(
+                isinstance(s, bool) or not isinstance(s, (int, np.integer)) or s < 0 for s in seeds
+            )
+        ):
+            raise ValueError(f"seeds must be distinct integers >= 0, got {self.seeds!r}")
+        object.__setattr__(self, "seeds", tuple(int(s) for s in seeds))
+        if not isinstance(self.ga, GAConfig) or self.ga.fitness != "rollout":
+            raise ValueError("ga must be a GAConfig with fitness='rollout'")
+        self.ga_config()  # k(n) must fit the grid
+
+    def ga_config(self) -> GAConfig:
+        """The GA as it runs: k(n) waypoints, the GA horizon of n."""
+        env, n = self.env, self.num_agents
+        k = waypoints_for(n, env.height, env.width)
+        horizon = ga_horizon(n, env.height, env.width, env.density, self.ga.rollout_steps)
+        return self.ga.replace(num_waypoints=k, rollout_steps=horizon)
+
+    def to_dict(self) -> dict[str, Any]:
+        return config_tree.to_dict(self)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> GARunConfig:
+        return config_tree.from_dict(cls, data)
+
+
 # The presets of ``jaxgen reproduce --preset`` (``full``: the protocol's study).
 PRESETS = {"full": ReproduceConfig, "quick": quick_config, "tiny": tiny_config}
 
