@@ -19,11 +19,9 @@ from jaxgen.evaluate import build_map_set, evaluate_policy
 from jaxgen.experiments import LEARNED, METHODS, ReproduceConfig
 
 # One agent count, 8 held-out maps, a 4 x 1 GA on 2 maps, B = 8 envs, ~18k env steps per seed.
-TINY = [
-    "--agents", "1", "--maps", "8", "--seeds", "0", "1", "--train-steps", "18000",
-    "--ga-population", "4", "--ga-generations", "1", "--ga-maps", "2", "--num-envs", "8",
-    "--no-progress",
-]  # fmt: skip
+TINY = ["--preset", "tiny", "--no-progress"]  # tests/test_config.py: the same as the flags
+# --agents 1 --maps 8 --seeds 0 1 --train-steps 18000 --ga-population 4 --ga-generations 1
+# --ga-maps 2 --num-envs 8
 
 
 @pytest.fixture(scope="module")
@@ -182,6 +180,17 @@ def test_force_reruns_from_scratch_with_the_same_numbers(reproduced, tmp_path):
     assert main(["reproduce", *TINY, "--out", str(out), "--force", "--no-figures"]) == 0
     assert _rows(out) == rows
     assert (out / "user-notes.txt").read_text() == "keep me"
+
+
+@pytest.mark.slow  # shares the tiny reproduce run (~3 min)
+def test_a_results_file_reruns_its_own_config_to_the_same_rows(reproduced, tmp_path):
+    results = reproduced / "results.json"
+    recorded = json.loads(results.read_text())["meta"]["config"]
+    assert ReproduceConfig.from_dict(recorded).to_dict() == recorded  # the whole tree is there
+    out = tmp_path / "rerun"
+    assert main(["reproduce", "--config", str(results), "--out", str(out), "--no-progress",
+                 "--no-figures"]) == 0  # fmt: skip
+    assert _rows(out) == _rows(reproduced)
 
 
 @pytest.mark.slow  # shares the tiny reproduce run (~3 min)
@@ -427,24 +436,37 @@ def test_the_console_script_turns_on_the_compile_cache_unless_told_off(tmp_path,
         jax.config.update("jax_compilation_cache_dir", before)
 
 
-def test_train_defaults_to_the_plus_rows_configuration():
-    import argparse
+def test_train_defaults_to_the_plus_rows_configuration(tmp_path):
+    from jaxgen.cli import build_parser
+    from jaxgen.cli.train import _train_config
+    from jaxgen.experiments import ReproduceConfig, TrainConfig
 
-    from jaxgen.cli.train import _ours
-    from jaxgen.experiments import ReproduceConfig
-
-    def fields(**given):
-        args = dict(observation=None, planner_bias=None, train_every=None, unstick_prob=None)
-        args |= given
-        return _ours(argparse.Namespace(**args))
+    def dqn(*argv):
+        return _train_config(build_parser().parse_args(["train", *argv])).dqn
 
     plus = ReproduceConfig().dqn_config(1, "ga_ddqn+")
-    for name, value in fields().items():
-        assert getattr(plus, name) == value, name
-    assert fields()["observation"] == plus.observation
+    for name, value in ReproduceConfig().variant_fields().items():
+        assert getattr(dqn(), name) == getattr(plus, name) == value, name
+    assert dqn().observation == plus.observation and dqn().num_envs == dqn().pool_size == 256
     # Another observation drops the + rows' planner bias (it reads their features) unless given.
-    assert fields(observation="grid").get("planner_bias", 0.0) == 0.0
-    assert fields(observation="grid", planner_bias=2.0)["planner_bias"] == 2.0
-    assert fields(train_every=4)["train_every"] == 4
-    assert fields()["unstick_prob"] == 1.0 and fields(unstick_prob=0.0)["unstick_prob"] == 0.0
-    assert fields(observation="grid")["unstick_prob"] == 1.0  # not tied to the observation
+    assert dqn("--observation", "grid").planner_bias == 0.0
+    assert dqn("--observation", "grid").encoder == "multiscale"  # the paper rows' encoder
+    assert dqn("--observation", "hints", "--planner-bias", "2").planner_bias == 2.0
+    assert dqn("--train-every", "4").train_every == 4
+    assert dqn().unstick_prob == 1.0 and dqn("--unstick-prob", "0").unstick_prob == 0.0
+    assert dqn("--observation", "grid").unstick_prob == 1.0  # not tied to the observation
+    assert (
+        dqn("--num-envs", "8").pool_size == 8
+        and dqn("--train-steps", "300000").total_env_steps == 300000
+    )
+    assert dqn("--set", "dqn.lr=3e-4", "--num-envs", "16").lr == 3e-4
+    # --config training.json: the tree it records, the named options and --set on top
+    run = TrainConfig(num_agents=2, seeds=(3, 4), waypoints="ga")
+    path = tmp_path / "training.json"
+    path.write_text(json.dumps({"config": run.to_dict()}))
+    parse = build_parser().parse_args
+    assert _train_config(parse(["train", "--config", str(path)])) == run
+    again = _train_config(
+        parse(["train", "--config", str(path), "--seeds", "5", "--set", "env.density=0.1"])
+    )
+    assert again.seeds == (5,) and again.env.density == 0.1 and again.num_agents == 2

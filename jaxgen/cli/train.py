@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import json
 import math
 import shutil
@@ -19,10 +20,13 @@ from jaxgen.cli._common import (
     UsageError,
     check_common,
     check_seeds,
+    config_args,
+    config_of_file,
     host_variables,
     make_console,
     mesh_of,
     out_folder,
+    override_args,
     positive,
     prepare_out,
     say_interrupted,
@@ -45,18 +49,25 @@ def add_commands(commands: Any) -> None:
         " at the start).",
         formatter_class=fmt,
     )
-    study_args(train, agents_default=1, maps=False)
-    train.add_argument("--seeds", type=int, nargs="+", default=[0], help="training seeds")
+    study_args(train, maps=False, env_defaults=False, one_agent_count=True)
+    config_args(train)
+    train.add_argument(
+        "--seeds", type=int, nargs="+", default=None, help="training seeds (default 0)"
+    )
     train.add_argument(
         "--train-steps",
         type=int,
-        default=1_000_000,
-        help="env steps per seed, rounded to the warm-up plus whole chunks",
+        default=None,
+        help="env steps per seed (dqn.total_env_steps, default 1000000), rounded to the warm-up"
+        " plus whole chunks",
     )
-    train.add_argument("--num-envs", type=int, default=256, help="parallel training envs B")
     train.add_argument(
-        "--waypoints", choices=("none", "ga"), default="none", help="none: DDQN; ga: GA+DDQN"
+        "--num-envs", type=int, default=None, help="parallel training envs B (default 256)"
     )
+    train.add_argument(
+        "--waypoints", choices=("none", "ga"), default=None,
+        help="none (the default): DDQN; ga: GA+DDQN",
+    )  # fmt: skip
     train.add_argument(
         "--observation",
         default=None,
@@ -115,24 +126,17 @@ def add_commands(commands: Any) -> None:
 
 
 def run_train(args: argparse.Namespace) -> int:
-    (n,) = _check_train_args(args)
+    run = _train_config(args)
+    n = run.num_agents
     hosts = start_hosts("train")  # before any other JAX call
 
     import jax
 
     from jaxgen.distributed import is_main_process
-    from jaxgen.dqn import DQNConfig, StopRequest, TrainingInterrupted
+    from jaxgen.dqn import StopRequest, TrainingInterrupted
     from jaxgen.env import EnvParams
 
-    try:
-        dqn = DQNConfig(
-            num_envs=args.num_envs, pool_size=max(args.num_envs, 8), **_ours(args)
-        ).with_env_steps(args.train_steps)
-    except ValueError as err:
-        raise UsageError(
-            f"--num-envs/--train-steps/--observation/--planner-bias/--train-every/--unstick-prob:"
-            f" {err}"
-        ) from None
+    dqn = run.dqn.with_env_steps(run.dqn.total_env_steps)
     if hosts and args.devices is None:  # several hosts: split the seeds over all devices
         args.devices = jax.device_count()
         if len(args.seeds) % args.devices:
@@ -166,7 +170,7 @@ def run_train(args: argparse.Namespace) -> int:
                     console.print(
                         f"training -> {out} (Ctrl-C: save at the next chunk boundary and stop)"
                     )
-            params = EnvParams(obstacle_density=float(args.density), max_steps=100)
+            params = EnvParams(obstacle_density=float(run.env.density), max_steps=100)
             started = time.perf_counter()
             extra: dict[str, Any] = {}
             training_options = dict(
@@ -174,13 +178,13 @@ def run_train(args: argparse.Namespace) -> int:
                 progress=not args.no_progress and main, mesh=mesh,
                 checkpoint_interval_s=args.checkpoint_every, should_stop=None if hosts else stop,
             )  # fmt: skip
-            trained = _train(args, n, dqn, tuple(args.seeds), params, extra, training_options)
+            trained = _train(run, dqn, params, extra, training_options)
     except TrainingInterrupted as err:
         say_interrupted(err, args, out)
         return 130
     if not main:
         return 0  # every process holds the same result; process 0 writes it
-    summary = _write(args, out, dqn, n, *trained, extra, started)
+    summary = _write(run, args, out, dqn, *trained, extra, started)
     console.print(
         f"trained {len(args.seeds)} seed(s), {summary['env_steps_per_seed']:,} env steps each,"
         f" {summary['env_steps_per_s']:,.0f} env-steps/s -> {out}",
@@ -189,23 +193,62 @@ def run_train(args: argparse.Namespace) -> int:
     return 0
 
 
-def _ours(args: argparse.Namespace) -> dict[str, Any]:
-    """The DQNConfig fields of the run: Table 1's + rows' observation and ``variant_dqn`` (the
-    configuration chosen on validation maps), with what the command line gives instead. A
-    planner bias is kept only with the + rows' observation (it reads that observation's
-    features), unless ``--planner-bias`` is given; an observation with the paper's grid state
-    also takes the paper rows' ``paper_dqn`` (its encoder and update rate)."""
+def _train_config(args: argparse.Namespace) -> Any:
+    """The ``TrainConfig`` of the options: ``--config FILE``'s (a ``training.json``) or the
+    defaults, then the named options, then ``--set``; the options' values are written back into
+    ``args`` for the rest of the command."""
+    from jaxgen.experiments import TrainConfig
+
+    base = (
+        TrainConfig() if args.config is None else config_of_file(args.config, TrainConfig.from_dict)
+    )
+    if args.agents is None:
+        args.agents = base.num_agents
+    for name in ("height", "width", "density", "knowledge"):
+        if getattr(args, name) is None:
+            setattr(args, name, getattr(base.env, name))
+    (n,) = _check_train_args(args)
+    try:
+        run = dataclasses.replace(
+            base, num_agents=n, seeds=tuple(args.seeds) if args.seeds else base.seeds,
+            waypoints=args.waypoints or base.waypoints, dqn=_dqn_options(base.dqn, args),
+            env=dataclasses.replace(base.env, height=args.height, width=args.width,
+                                    density=args.density, knowledge=args.knowledge),
+        )  # fmt: skip
+    except ValueError as err:
+        raise UsageError(
+            f"--num-envs/--train-steps/--observation/--planner-bias/--train-every/--unstick-prob:"
+            f" {err}"
+        ) from None
+    run = override_args(run, args)
+    args.seeds, args.train_steps = list(run.seeds), run.dqn.total_env_steps
+    return run
+
+
+def _dqn_options(dqn: Any, args: argparse.Namespace) -> Any:
+    """``dqn`` with the named options: ``--observation`` (Table 1's + rows' fields for it, see
+    ``ReproduceConfig.variant_fields``: a planner bias is kept only with the + rows' observation,
+    and an observation with the paper's grid state also takes the paper rows' ``paper_dqn``),
+    ``--planner-bias``, ``--train-every``, ``--unstick-prob``, ``--num-envs`` (the reset pool
+    as large) and ``--train-steps``."""
     from jaxgen.env import observation_parts
     from jaxgen.experiments import ReproduceConfig
 
-    study = ReproduceConfig()
-    fields = study.variant_fields(args.observation)
-    if "grid" in observation_parts(fields["observation"]):  # the paper rows' encoder and rate
-        fields.update(dict(study.paper_dqn))
+    fields: dict[str, Any] = {}
+    if args.observation is not None:
+        study = ReproduceConfig()
+        fields = study.variant_fields(args.observation)
+        if "grid" in observation_parts(fields["observation"]):  # the paper rows' encoder and rate
+            fields.update(dict(study.paper_dqn))
+        fields.setdefault("planner_bias", 0.0)
     for name in ("planner_bias", "train_every", "unstick_prob"):
         if getattr(args, name) is not None:
             fields[name] = getattr(args, name)
-    return fields
+    if args.num_envs is not None:
+        fields.update(num_envs=args.num_envs, pool_size=max(args.num_envs, 8))
+    if args.train_steps is not None:
+        fields["total_env_steps"] = args.train_steps
+    return dataclasses.replace(dqn, **fields)
 
 
 def _check_train_args(args: argparse.Namespace) -> tuple[int, ...]:
@@ -260,14 +303,14 @@ def _prepare_folder(args: argparse.Namespace, out: Path, main: bool, hosts: bool
     return None
 
 
-def _write(args, out, dqn, n, result, waypoints, env, extra, started) -> dict[str, Any]:
+def _write(run, args, out, dqn, result, waypoints, env, extra, started) -> dict[str, Any]:
     """The policy files and training.json; deletes the checkpoints unless --keep-checkpoints."""
     import jax
 
     from jaxgen._io import atomic_write_text
     from jaxgen.dqn import save_policy
 
-    seeds = tuple(args.seeds)
+    seeds, n = run.seeds, run.num_agents
     method = "ddqn" if waypoints is None else "ga_ddqn"
     files = []
     for i, seed in enumerate(seeds):
@@ -284,7 +327,8 @@ def _write(args, out, dqn, n, result, waypoints, env, extra, started) -> dict[st
         "method": method,
         "num_agents": n,
         "seeds": list(seeds),
-        "config": dqn.to_dict(),
+        "config": run.to_dict(),  # the whole tree: `jaxgen train --config training.json` reruns it
+        "dqn_config": dqn.to_dict(),  # the network and budget as trained (rounded to chunks)
         "env_steps_per_seed": result.env_steps,
         "requested_env_steps_per_seed": args.train_steps,
         "resumed_from_env_steps": None
@@ -305,11 +349,10 @@ def _write(args, out, dqn, n, result, waypoints, env, extra, started) -> dict[st
     return summary
 
 
-def _train(args, n, dqn, seeds, params, extra, options) -> tuple[Any, Any, Any]:
+def _train(run, dqn, params, extra, options) -> tuple[Any, Any, Any]:
     """DDQN (``--waypoints none``) or the GA stage then GA+DDQN: (TrainResult, W* or None, env)."""
     from jaxgen.dqn import run_training
     from jaxgen.experiments import (
-        MapFamily,
         ReproduceConfig,
         controllers,
         follower,
@@ -319,16 +362,16 @@ def _train(args, n, dqn, seeds, params, extra, options) -> tuple[Any, Any, Any]:
         waypoints_for,
     )
 
-    if args.waypoints == "none":
-        env, _, _ = controllers(args.height, args.width, n, args.knowledge)
+    n, seeds, grid = run.num_agents, run.seeds, run.env
+    if run.waypoints == "none":
+        env, _, _ = controllers(grid.height, grid.width, n, grid.knowledge)
         result = run_training(env, dqn, seeds, env_params=params, tag={"method": "ddqn"}, **options)
         return result, None, env
-    study = ReproduceConfig(num_agents=(n,), height=args.height, width=args.width,
-                            density=args.density, knowledge=args.knowledge)  # fmt: skip
-    k = waypoints_for(n, args.height, args.width)
-    env, _ = follower(args.height, args.width, n, k, args.knowledge)
+    study = ReproduceConfig(num_agents=(n,), env=run.env, ga=run.ga)
+    k = waypoints_for(n, grid.height, grid.width)
+    env, _ = follower(grid.height, grid.width, n, k, grid.knowledge)
     ga_config = study.ga_config(n)
-    family = MapFamily("random", args.height, args.width, float(args.density))
+    family = run.env.map_family
     fitness = rollout_fitness(env, ga_config, seeds[0], family)
     seed_maps = family.seed_training_maps(seeds, ga_config.num_maps)  # each seed its own maps
     stage = run_ga_stage(fitness, ga_config, seeds, n, seed_maps=seed_maps)

@@ -15,7 +15,14 @@ from jaxgen.experiments.baselines import (
     BaselineStudy,
     run_baselines,
 )
-from jaxgen.experiments.config import PRESETS, EnvConfig, GARunConfig, preset, tiny_config
+from jaxgen.experiments.config import (
+    PRESETS,
+    EnvConfig,
+    GARunConfig,
+    TrainConfig,
+    preset,
+    tiny_config,
+)
 from jaxgen.experiments.family import (
     CELLS_PER_WAYPOINT,
     FAMILIES,
@@ -82,6 +89,7 @@ __all__ = [
     "DEFAULT_GA_CONFIG",
     "EnvConfig",
     "GARunConfig",
+    "TrainConfig",
     "PRESETS",
     "PieceStore",
     "preset",

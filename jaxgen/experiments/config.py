@@ -465,6 +465,65 @@ class GARunConfig:
         return config_tree.from_dict(cls, data)
 
 
+def _train_dqn() -> DQNConfig:
+    """``jaxgen train``'s default network and budget: Table 1's ``+`` rows' configuration (their
+    observation and ``variant_dqn``), B = 256 envs and a reset pool of as many start states, 1M
+    env steps per seed."""
+    study = ReproduceConfig()
+    return DQNConfig(
+        total_env_steps=1_000_000, num_envs=256, pool_size=256, **study.variant_fields()
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    """What ``jaxgen train`` runs: the shared Double DQN for n agents, S seeds vmapped.
+
+    Attributes:
+      num_agents: n.
+      seeds: training seeds.
+      waypoints: ``"none"`` (DDQN) or ``"ga"`` (each seed's GA W* first, then GA+DDQN).
+      env: the maps and what the agents know.
+      ga: Stage 1 with ``waypoints="ga"`` (k(n) waypoints, the GA horizon of n; the study's).
+      dqn: the network and its training; ``total_env_steps`` is the budget per seed, rounded
+        to the warm-up plus whole chunks when the run starts (``DQNConfig.with_env_steps``).
+    """
+
+    num_agents: int = 1
+    seeds: tuple[int, ...] = (0,)
+    waypoints: str = "none"
+    env: EnvConfig = dataclasses.field(default_factory=EnvConfig)
+    ga: GAConfig = dataclasses.field(default_factory=_ga_default)
+    dqn: DQNConfig = dataclasses.field(default_factory=_train_dqn)
+
+    def __post_init__(self) -> None:
+        check_int("num_agents", self.num_agents, low=1)
+        seeds = tuple(self.seeds)
+        if (
+            not seeds
+            or len(set(seeds)) != len(seeds)
+            or any(
+                isinstance(s, bool) or not isinstance(s, (int, np.integer)) or s < 0 for s in seeds
+            )
+        ):
+            raise ValueError(f"seeds must be distinct integers >= 0, got {self.seeds!r}")
+        object.__setattr__(self, "seeds", tuple(int(s) for s in seeds))
+        check_choice("waypoints", self.waypoints, ("none", "ga"))
+        if not isinstance(self.dqn, DQNConfig):
+            raise ValueError(f"dqn must be a DQNConfig, got {type(self.dqn).__name__}")
+        self.dqn.with_env_steps(self.dqn.total_env_steps)  # a budget below one chunk fails here
+
+    def to_dict(self) -> dict[str, Any]:
+        return config_tree.to_dict(self)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> TrainConfig:
+        data = dict(data)
+        if isinstance(data.get("dqn"), Mapping):
+            data["dqn"] = DQNConfig.from_dict(data["dqn"])
+        return config_tree.from_dict(cls, data)
+
+
 # The presets of ``jaxgen reproduce --preset`` (``full``: the protocol's study).
 PRESETS = {"full": ReproduceConfig, "quick": quick_config, "tiny": tiny_config}
 
