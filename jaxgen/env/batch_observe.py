@@ -16,6 +16,7 @@ without vmap's per-lane bookkeeping).
 from __future__ import annotations
 
 import functools
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -170,6 +171,175 @@ def _to_batch_first(x: jax.Array) -> jax.Array:
     return jnp.moveaxis(x, -1, 0)
 
 
+class _Known(NamedTuple):
+    """What each agent knows, the packed grids (n, R, B) every observation part reads."""
+
+    seen: jax.Array
+    obstacle: jax.Array  # seen obstacles
+    open: jax.Array  # on the grid and not a known obstacle
+    covered: jax.Array  # seen and known covered
+    others: jax.Array  # the other agents the agent sees
+    waypoints: jax.Array  # the waypoints not known reached
+
+
+class _Moves(NamedTuple):
+    """The four neighbours of each agent (n, 4, B): clipped cells, and open ones."""
+
+    rows: jax.Array
+    cols: jax.Array
+    open: jax.Array  # on the grid and not a known obstacle
+
+
+def _known(spec: CoreSpec, state: BatchState) -> _Known:
+    """Each agent's knowledge of its env, packed per lane."""
+    n, b = spec.num_agents, state.batch_size
+    rows, cols = state.rows, state.cols
+    full = grid.full_bits(spec.height, spec.width).reshape(1, -1, 1)  # (1, R, 1)
+    seen = state.seen_bits  # (n, R, B)
+    known_obstacle = seen & state.obstacle_bits[None]
+    open_bits = ~known_obstacle & full
+    known_cov = state.known_covered_bits & seen
+    if spec.knowledge == "shared":
+        sees = ~jnp.eye(n, dtype=bool)[..., None] & jnp.ones((1, 1, b), bool)
+    else:
+        gap = jnp.maximum(
+            jnp.abs(rows[:, None] - rows[None]), jnp.abs(cols[:, None] - cols[None])
+        )  # (n, n, B)
+        sees = (gap <= spec.view_radius) & ~jnp.eye(n, dtype=bool)[..., None]
+    others = _marked(spec, rows, cols, sees)  # (n, R, B)
+    wp_open = ~state.known_reached  # (n, k, B)
+    wp_bits = _marked(spec, state.wp_rows, state.wp_cols, wp_open)
+    return _Known(seen, known_obstacle, open_bits, known_cov, others, wp_bits)
+
+
+def _moves(spec: CoreSpec, state: BatchState, known: _Known) -> tuple[_Moves, jax.Array]:
+    """The agents' neighbours and the action mask (n, 4, B): open and no other agent seen."""
+    h, w = spec.height, spec.width
+    moves = constants.MOVES
+    nr = state.rows[:, None, :] + jnp.asarray(moves[:, 0])[None, :, None]  # (n, 4, B)
+    nc = state.cols[:, None, :] + jnp.asarray(moves[:, 1])[None, :, None]
+    inside = (nr >= 0) & (nr < h) & (nc >= 0) & (nc < w)
+    safe_r, safe_c = jnp.clip(nr, 0, h - 1), jnp.clip(nc, 0, w - 1)
+    nbr_open = inside & ~_read_lanes(spec, known.obstacle, safe_r, safe_c)
+    action_mask = nbr_open & ~_read_lanes(spec, known.others, safe_r, safe_c)  # (n, 4, B)
+    return _Moves(safe_r, safe_c, nbr_open), action_mask
+
+
+def _towards(
+    spec: CoreSpec, known: _Known, moves: _Moves, targets: jax.Array
+) -> tuple[jax.Array, jax.Array]:
+    """``GridCoverage._observe_agent``'s ``towards`` per lane: the step (n, 4, B) and distance
+    (n, B) features towards the packed ``targets`` (n, R, B)."""
+    h, w = spec.height, spec.width
+    d = _distances_at(spec, known.open, targets, moves.rows, moves.cols, moves.open, slack=2)
+    best = jnp.min(d, axis=1)  # (n, B)
+    step = jnp.where(d >= UNREACHED, 1.0, jnp.clip(d - best[:, None], 0, 2) / 2.0)  # (n, 4, B)
+    distance = jnp.where(best >= UNREACHED, 1.0, (best + 1.0) / (h + w))
+    return step, jnp.minimum(distance, 1.0)
+
+
+def _frontier(known: _Known) -> jax.Array:
+    """The open cells not known covered, packed (n, R, B)."""
+    return ~known.covered & known.open
+
+
+def _window_part(spec: CoreSpec, state: BatchState, known: _Known, radius: int) -> jax.Array:
+    """The ``window`` part, bool (B, n, S, S, C)."""
+    channels = jnp.stack(
+        [
+            known.obstacle,
+            known.covered,
+            ~known.seen,
+            known.others,
+            known.waypoints & ~known.obstacle,
+        ],
+        axis=1,
+    )  # (n, C, R, B), constants.CHANNELS
+    return _to_batch_first(_window(spec, channels, state.rows, state.cols, radius))
+
+
+def _hints_part(spec: CoreSpec, state: BatchState, known: _Known, moves: _Moves) -> jax.Array:
+    """The ``hints`` part, float32 (B, n, 13): the steps and distances towards the frontier and
+    the waypoints, the position and the known covered fraction."""
+    h, w, n, b = spec.height, spec.width, spec.num_agents, state.batch_size
+    frontier_step, frontier_dist = _towards(spec, known, moves, _frontier(known))
+    if spec.num_waypoints > 0:
+        wp_step, wp_dist = _towards(spec, known, moves, known.waypoints & known.open)
+    else:
+        wp_step, wp_dist = jnp.ones((n, 4, b)), jnp.ones((n, b), jnp.float32)
+    fraction = count_bits(known.covered) / jnp.maximum(count_bits(known.open), 1)
+    features = jnp.concatenate(
+        [
+            frontier_step,
+            wp_step,
+            jnp.stack(
+                [frontier_dist, wp_dist, state.rows / (h - 1), state.cols / (w - 1), fraction],
+                axis=1,
+            ),
+        ],
+        axis=1,
+    ).astype(jnp.float32)  # (n, 13, B)
+    return _to_batch_first(features)
+
+
+def _target_parts(
+    spec: CoreSpec, state: BatchState, known: _Known, moves: _Moves, parts: tuple[str, ...]
+) -> dict[str, jax.Array]:
+    """The ``target`` and ``split`` parts asked for in ``parts``, float32 (B, n, 4) each: the
+    step towards the nearest frontier cell, and towards the nearest one of the agent's region
+    (the nearest frontier cell where its region has none)."""
+    n, b = spec.num_agents, state.batch_size
+    frontier = _frontier(known)
+    me = _marked(
+        spec, state.rows, state.cols, jnp.eye(n, dtype=bool)[..., None] & jnp.ones((1, 1, b), bool)
+    )
+    nearest = _first_nearest(spec, known.open, me, frontier)
+    out = {}
+    if "target" in parts:
+        out["target"] = _to_batch_first(
+            _towards(spec, known, moves, nearest)[0].astype(jnp.float32)
+        )
+    if "split" in parts:
+        own = _first_nearest(spec, known.open, me, frontier & state.region_bits)
+        has_own = jnp.any(own != 0, axis=1)[:, None]
+        split = _towards(spec, known, moves, jnp.where(has_own, own, nearest))[0]
+        out["split"] = _to_batch_first(split.astype(jnp.float32))
+    return out
+
+
+def _map_part(spec: CoreSpec, state: BatchState, known: _Known) -> jax.Array:
+    """The ``grid`` part (the paper's knowledge map), bool (B, n, H, W, 7).
+
+    Built batch-first from the packed words transposed (R words per lane): the H x W x 7
+    booleans then come out in the output's layout (unpacking batch-last and transposing the
+    booleans ran slower than the vmapped v1 map at B = 64).
+    """
+    h, w = spec.height, spec.width
+
+    def unpack(bits):  # (n, R, B) or (R, B) -> bool (B, n, H, W) or (B, H, W)
+        words = _to_batch_first(bits)
+        return grid.unpack_bits(words.reshape(*words.shape[:-1], h, spec.words), w)
+
+    seen_c, cov_c, obst_c = unpack(known.seen), unpack(known.covered), unpack(known.obstacle)
+    true_obstacle = unpack(state.obstacle_bits)[:, None]
+    rows_b, cols_b = _to_batch_first(state.rows), _to_batch_first(state.cols)  # (B, n)
+    me_map = (jnp.arange(h)[None, None, :, None] == rows_b[:, :, None, None]) & (
+        jnp.arange(w)[None, None, None, :] == cols_b[:, :, None, None]
+    )  # (B, n, H, W)
+    return jnp.stack(
+        [
+            ~seen_c,
+            seen_c & ~true_obstacle & ~cov_c,
+            cov_c,
+            obst_c,
+            me_map,
+            unpack(known.others),
+            unpack(known.waypoints) & ~obst_c,
+        ],
+        axis=-1,
+    )  # (B, n, H, W, 7), constants.MAP_CHANNELS
+
+
 @functools.partial(jax.jit, static_argnums=(0, 3, 4))
 def observe(
     spec: CoreSpec,
@@ -185,38 +355,8 @@ def observe(
     """
     del params  # the observation depends on the state only (kept for the step's signature)
     h, w, n, b = spec.height, spec.width, spec.num_agents, state.batch_size
-    rows, cols = state.rows, state.cols
-    full = grid.full_bits(h, w).reshape(1, -1, 1)  # (1, R, 1)
-    seen = state.seen_bits  # (n, R, B)
-    known_obstacle = seen & state.obstacle_bits[None]
-    open_bits = ~known_obstacle & full
-    known_cov = state.known_covered_bits & seen
-    if spec.knowledge == "shared":
-        sees = ~jnp.eye(n, dtype=bool)[..., None] & jnp.ones((1, 1, b), bool)
-    else:
-        gap = jnp.maximum(
-            jnp.abs(rows[:, None] - rows[None]), jnp.abs(cols[:, None] - cols[None])
-        )  # (n, n, B)
-        sees = (gap <= spec.view_radius) & ~jnp.eye(n, dtype=bool)[..., None]
-    others = _marked(spec, rows, cols, sees)  # (n, R, B)
-    wp_open = ~state.known_reached  # (n, k, B)
-    wp_bits = _marked(spec, state.wp_rows, state.wp_cols, wp_open)
-
-    moves = constants.MOVES
-    nr = rows[:, None, :] + jnp.asarray(moves[:, 0])[None, :, None]  # (n, 4, B)
-    nc = cols[:, None, :] + jnp.asarray(moves[:, 1])[None, :, None]
-    inside = (nr >= 0) & (nr < h) & (nc >= 0) & (nc < w)
-    safe_r, safe_c = jnp.clip(nr, 0, h - 1), jnp.clip(nc, 0, w - 1)
-    nbr_open = inside & ~_read_lanes(spec, known_obstacle, safe_r, safe_c)
-    action_mask = nbr_open & ~_read_lanes(spec, others, safe_r, safe_c)  # (n, 4, B)
-
-    def towards(targets):  # ``GridCoverage._observe_agent``'s, per lane
-        d = _distances_at(spec, open_bits, targets, safe_r, safe_c, nbr_open, slack=2)
-        best = jnp.min(d, axis=1)  # (n, B)
-        step = jnp.where(d >= UNREACHED, 1.0, jnp.clip(d - best[:, None], 0, 2) / 2.0)  # (n, 4, B)
-        distance = jnp.where(best >= UNREACHED, 1.0, (best + 1.0) / (h + w))
-        return step, jnp.minimum(distance, 1.0)
-
+    known = _known(spec, state)
+    moves, action_mask = _moves(spec, state, known)
     side = 2 * obs_radius + 1
     empty = {  # the shapes ``Observation.select`` gives the parts not asked for
         "grid": jnp.zeros((b, n, side, side, 0), bool),
@@ -226,66 +366,12 @@ def observe(
         "split": jnp.zeros((b, n, 0), jnp.float32),
     }
     out = dict(empty, action_mask=_to_batch_first(action_mask))
-    frontier = ~known_cov & open_bits
     if "window" in parts:
-        channels = jnp.stack(
-            [known_obstacle, known_cov, ~seen, others, wp_bits & ~known_obstacle], axis=1
-        )  # (n, C, R, B), constants.CHANNELS
-        out["grid"] = _to_batch_first(_window(spec, channels, rows, cols, obs_radius))
+        out["grid"] = _window_part(spec, state, known, obs_radius)
     if "hints" in parts:
-        frontier_step, frontier_dist = towards(frontier)
-        if spec.num_waypoints > 0:
-            wp_step, wp_dist = towards(wp_bits & open_bits)
-        else:
-            wp_step, wp_dist = jnp.ones((n, 4, b)), jnp.ones((n, b), jnp.float32)
-        fraction = count_bits(known_cov) / jnp.maximum(count_bits(open_bits), 1)
-        features = jnp.concatenate(
-            [
-                frontier_step,
-                wp_step,
-                jnp.stack(
-                    [frontier_dist, wp_dist, rows / (h - 1), cols / (w - 1), fraction], axis=1
-                ),
-            ],
-            axis=1,
-        ).astype(jnp.float32)  # (n, 13, B)
-        out["features"] = _to_batch_first(features)
+        out["features"] = _hints_part(spec, state, known, moves)
     if "target" in parts or "split" in parts:
-        me = _marked(
-            spec, rows, cols, jnp.eye(n, dtype=bool)[..., None] & jnp.ones((1, 1, b), bool)
-        )
-        nearest = _first_nearest(spec, open_bits, me, frontier)
-        if "target" in parts:
-            out["target"] = _to_batch_first(towards(nearest)[0].astype(jnp.float32))
-        if "split" in parts:
-            own = _first_nearest(spec, open_bits, me, frontier & state.region_bits)
-            has_own = jnp.any(own != 0, axis=1)[:, None]
-            split = towards(jnp.where(has_own, own, nearest))[0]
-            out["split"] = _to_batch_first(split.astype(jnp.float32))
+        out.update(_target_parts(spec, state, known, moves, parts))
     if "grid" in parts:
-        # Built batch-first from the packed words transposed (R words per lane): the H x W x 7
-        # booleans then come out in the output's layout (unpacking batch-last and transposing
-        # the booleans ran slower than the vmapped v1 map at B = 64).
-        def unpack(bits):  # (n, R, B) or (R, B) -> bool (B, n, H, W) or (B, H, W)
-            words = _to_batch_first(bits)
-            return grid.unpack_bits(words.reshape(*words.shape[:-1], h, spec.words), w)
-
-        seen_c, cov_c, obst_c = unpack(seen), unpack(known_cov), unpack(known_obstacle)
-        true_obstacle = unpack(state.obstacle_bits)[:, None]
-        rows_b, cols_b = _to_batch_first(rows), _to_batch_first(cols)  # (B, n)
-        me_map = (jnp.arange(h)[None, None, :, None] == rows_b[:, :, None, None]) & (
-            jnp.arange(w)[None, None, None, :] == cols_b[:, :, None, None]
-        )  # (B, n, H, W)
-        out["map"] = jnp.stack(
-            [
-                ~seen_c,
-                seen_c & ~true_obstacle & ~cov_c,
-                cov_c,
-                obst_c,
-                me_map,
-                unpack(others),
-                unpack(wp_bits) & ~obst_c,
-            ],
-            axis=-1,
-        )  # (B, n, H, W, 7), constants.MAP_CHANNELS
+        out["map"] = _map_part(spec, state, known)
     return Observation(**out)
