@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import functools
-from typing import Any
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -30,6 +30,24 @@ def _int_at_least(name: str, value: Any, low: int, high: int | None = None) -> i
         allowed = f">= {low}" if high is None else f"in [{low}, {high}]"
         raise ValueError(f"{name} must be {allowed}, got {value!r}")
     return int(value)
+
+
+class _KnownBits(NamedTuple):
+    """One agent's knowledge as packed (H, words) grids (``GridCoverage._known_bits``)."""
+
+    obstacle: jax.Array  # known obstacles
+    open: jax.Array  # on the grid and not a known obstacle
+    covered: jax.Array  # seen and known covered
+    others: jax.Array  # the other agents in view
+    waypoints: jax.Array  # the waypoints not known reached
+
+
+class _AgentMoves(NamedTuple):
+    """One agent's four neighbours (``GridCoverage._agent_moves``)."""
+
+    cells: jax.Array  # int32[4, 2], clipped to the grid
+    open: jax.Array  # bool[4]: on the grid and not a known obstacle
+    action_mask: jax.Array  # bool[4]: open and no agent in view there
 
 
 # Agent indices are stored as int16 in ``covered_by``.
@@ -468,72 +486,107 @@ class GridCoverage:
     ) -> Observation:
         """One agent's observation from its own knowledge (vmapped over agents by ``observe``).
 
-        Longer than 60 lines: the window, the BFS hints and the features are built in one traced
-        function because they share its intermediate arrays (the known-passable mask, the
-        frontier); the layout is documented in the class docstring.
+        The window, the action mask and the BFS hints read the agent's knowledge as packed grids
+        (``_known_bits``), the knowledge map as booleans (``_knowledge_map``); the layout is
+        documented in the class docstring.
         """
-        h, w, r = self.height, self.width, self.obs_radius
-        seen = grid.unpack_bits(seen_bits, w)
-        known_covered = grid.unpack_bits(known_covered_bits, w)
-        known_obstacle = seen & state.obstacles
-        # The BFS hints and the window run on the packed masks directly (no unpack / re-pack).
+        known = self._known_bits(state, seen_bits, known_covered_bits, known_reached, sees_agent)
+        moves = self._agent_moves(position, known)
+        target_step, split_step = self._agent_targets(position, known, moves, region_bits)
+        knowledge_map = self._knowledge_map(
+            state, position, seen_bits, known_covered_bits, known_reached, sees_agent
+        )
+        return Observation(
+            grid=self._agent_window(position, seen_bits, known),
+            features=self._agent_features(position, known, moves),
+            action_mask=moves.action_mask,
+            map=knowledge_map,
+            target=target_step.astype(jnp.float32),
+            split=split_step.astype(jnp.float32),
+        )
+
+    def _known_bits(
+        self,
+        state: EnvState,
+        seen_bits: jax.Array,
+        known_covered_bits: jax.Array,
+        known_reached: jax.Array,
+        sees_agent: jax.Array,
+    ) -> _KnownBits:
+        """One agent's knowledge as packed (H, words) grids (``_observe_agent``'s arguments).
+
+        The BFS hints and the window run on the packed masks directly (no unpack / re-pack).
+        Agents in view and unreached waypoints are ORs of one-cell grids here, for the window, the
+        action mask and the waypoint hints, which read words; the knowledge map builds them as
+        booleans (scatters), which XLA builds faster (the map path ran 1.7x slower from unpacked
+        words in an A/B at B = 256).
+        """
+        h, w = self.height, self.width
         obstacle_bits = seen_bits & state.obstacle_bits  # known obstacles
         open_bits = ~obstacle_bits & self._full_bits
         known_cov_bits = known_covered_bits & seen_bits
-        # Agents in view and unreached waypoints as packed grids (ORs of one-cell grids) for the
-        # window, the action mask and the waypoint hints, which read words; as booleans
-        # (scatters) for the knowledge map, which XLA builds faster from those (the map path ran
-        # 1.7x slower from unpacked words in an A/B at B = 256).
         rows, cols = state.positions[:, 0], state.positions[:, 1]
         others_bits = grid.marked_bits(rows, cols, sees_agent, h, w)
         wp_open = ~known_reached
         wp_bits = grid.marked_bits(state.waypoints[:, 0], state.waypoints[:, 1], wp_open, h, w)
-        others = jnp.zeros((h, w), bool).at[rows, cols].max(sees_agent)
-        wp_map = (
-            jnp.zeros((h, w), bool).at[state.waypoints[:, 0], state.waypoints[:, 1]].max(wp_open)
-        )
+        return _KnownBits(obstacle_bits, open_bits, known_cov_bits, others_bits, wp_bits)
+
+    def _agent_window(
+        self, position: jax.Array, seen_bits: jax.Array, known: _KnownBits
+    ) -> jax.Array:
+        """The agent's (S, S, C) window of ``constants.CHANNELS``."""
         channel_bits = jnp.stack(
             [
-                obstacle_bits,
-                known_cov_bits,
+                known.obstacle,
+                known.covered,
                 ~seen_bits,
-                others_bits,
-                wp_bits & ~obstacle_bits,
+                known.others,
+                known.waypoints & ~known.obstacle,
             ]
         )  # (C, H, words), constants.CHANNELS
         # Off-grid cells read as known obstacles, nothing else.
         pad_value = jnp.zeros((len(constants.CHANNELS),), bool).at[constants.CH_OBSTACLE].set(True)
-        window = grid.window_bits(channel_bits, position[0], position[1], r, w, pad_value)
+        return grid.window_bits(
+            channel_bits, position[0], position[1], self.obs_radius, self.width, pad_value
+        )
 
+    def _agent_moves(self, position: jax.Array, known: _KnownBits) -> _AgentMoves:
+        """The agent's four neighbours: clipped cells, open ones and the action mask."""
+        h, w = self.height, self.width
         nbr = position[None, :] + jnp.asarray(constants.MOVES)  # (4, 2)
         inside = (nbr[:, 0] >= 0) & (nbr[:, 0] < h) & (nbr[:, 1] >= 0) & (nbr[:, 1] < w)
         safe = jnp.clip(nbr, 0, jnp.array([[h - 1, w - 1]]))
-        nbr_open = inside & ~grid.read_bits(obstacle_bits, safe[:, 0], safe[:, 1])
-        action_mask = nbr_open & ~grid.read_bits(others_bits, safe[:, 0], safe[:, 1])
+        nbr_open = inside & ~grid.read_bits(known.obstacle, safe[:, 0], safe[:, 1])
+        action_mask = nbr_open & ~grid.read_bits(known.others, safe[:, 0], safe[:, 1])
+        return _AgentMoves(safe, nbr_open, action_mask)
 
-        def towards(targets):  # per move: 0 on a shortest path, 0.5 one longer, 1 otherwise
-            d = grid.distances_at_packed(open_bits, targets, safe, nbr_open, slack=2)  # clip is 2
-            best = jnp.min(d)
-            step = jnp.where(d >= grid.UNREACHED, 1.0, jnp.clip(d - best, 0, 2) / 2.0)
-            distance = jnp.where(best >= grid.UNREACHED, 1.0, (best + 1.0) / (h + w))
-            return step, jnp.minimum(distance, 1.0)
+    def _towards(
+        self, known: _KnownBits, moves: _AgentMoves, targets: jax.Array
+    ) -> tuple[jax.Array, jax.Array]:
+        """The step hint towards the packed ``targets`` (per move: 0 on a shortest path, 0.5 one
+        longer, 1 otherwise) and the distance hint ((nearest + 1) / (H + W), at most 1)."""
+        h, w = self.height, self.width
+        # slack 2: the step hint clips at 2 more than the nearest
+        d = grid.distances_at_packed(known.open, targets, moves.cells, moves.open, slack=2)
+        best = jnp.min(d)
+        step = jnp.where(d >= grid.UNREACHED, 1.0, jnp.clip(d - best, 0, 2) / 2.0)
+        distance = jnp.where(best >= grid.UNREACHED, 1.0, (best + 1.0) / (h + w))
+        return step, jnp.minimum(distance, 1.0)
 
-        frontier_bits = ~known_cov_bits & open_bits
-        frontier_step, frontier_dist = towards(frontier_bits)
-        me_bits = grid.cell_bits(position[:1], position[1:], h, w)[0]
-        nearest = grid.first_nearest_packed(open_bits, me_bits, frontier_bits)
-        target_step, _ = towards(nearest)
-        # greedy_split's target: the nearest such cell in the agent's own part, else ``nearest``.
-        own = grid.first_nearest_packed(open_bits, me_bits, frontier_bits & region_bits)
-        split_step, _ = towards(jnp.where(jnp.any(own != 0), own, nearest))
+    def _agent_features(
+        self, position: jax.Array, known: _KnownBits, moves: _AgentMoves
+    ) -> jax.Array:
+        """The agent's 13 features: the frontier and waypoint hints, position, known coverage."""
+        h, w = self.height, self.width
+        frontier_step, frontier_dist = self._towards(known, moves, ~known.covered & known.open)
         if self.num_waypoints > 0:
-            wp_step, wp_dist = towards(wp_bits & open_bits)
+            wp_step, wp_dist = self._towards(known, moves, known.waypoints & known.open)
         else:
             wp_step, wp_dist = jnp.ones((4,)), jnp.float32(1.0)
-        known_cov_fraction = grid.count_bits(known_cov_bits) / jnp.maximum(
-            grid.count_bits(open_bits), 1
+        known_cov_fraction = grid.count_bits(known.covered) / jnp.maximum(
+            grid.count_bits(known.open), 1
         )
-        features = jnp.concatenate(
+        return jnp.concatenate(
             [
                 frontier_step,
                 wp_step,
@@ -548,9 +601,44 @@ class GridCoverage:
                 ),
             ]
         ).astype(jnp.float32)
+
+    def _agent_targets(
+        self, position: jax.Array, known: _KnownBits, moves: _AgentMoves, region_bits: jax.Array
+    ) -> tuple[jax.Array, jax.Array]:
+        """The step hints towards the nearest frontier cell and towards greedy_split's target."""
+        frontier_bits = ~known.covered & known.open
+        me_bits = grid.cell_bits(position[:1], position[1:], self.height, self.width)[0]
+        nearest = grid.first_nearest_packed(known.open, me_bits, frontier_bits)
+        target_step, _ = self._towards(known, moves, nearest)
+        # greedy_split's target: the nearest such cell in the agent's own part, else ``nearest``.
+        own = grid.first_nearest_packed(known.open, me_bits, frontier_bits & region_bits)
+        split_step, _ = self._towards(known, moves, jnp.where(jnp.any(own != 0), own, nearest))
+        return target_step, split_step
+
+    def _knowledge_map(
+        self,
+        state: EnvState,
+        position: jax.Array,
+        seen_bits: jax.Array,
+        known_covered_bits: jax.Array,
+        known_reached: jax.Array,
+        sees_agent: jax.Array,
+    ) -> jax.Array:
+        """The agent's (H, W, 7) knowledge map of ``constants.MAP_CHANNELS``, from booleans."""
+        h, w = self.height, self.width
+        seen = grid.unpack_bits(seen_bits, w)
+        known_covered = grid.unpack_bits(known_covered_bits, w)
+        known_obstacle = seen & state.obstacles
+        rows, cols = state.positions[:, 0], state.positions[:, 1]
+        others = jnp.zeros((h, w), bool).at[rows, cols].max(sees_agent)
+        wp_map = (
+            jnp.zeros((h, w), bool)
+            .at[state.waypoints[:, 0], state.waypoints[:, 1]]
+            .max(~known_reached)
+        )
         me = jnp.zeros((h, w), bool).at[position[0], position[1]].set(True)
         known_cov = known_covered & seen
-        knowledge_map = jnp.stack(
+        return jnp.stack(
             [
                 ~seen,
                 seen & ~state.obstacles & ~known_cov,
@@ -562,14 +650,6 @@ class GridCoverage:
             ],
             axis=-1,
         )  # (H, W, 7), constants.MAP_CHANNELS
-        return Observation(
-            grid=window,
-            features=features,
-            action_mask=action_mask,
-            map=knowledge_map,
-            target=target_step.astype(jnp.float32),
-            split=split_step.astype(jnp.float32),
-        )
 
     # ------------------------------------------------------------------ validation
 
