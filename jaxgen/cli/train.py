@@ -36,6 +36,7 @@ from jaxgen.cli._common import (
 
 
 def add_commands(commands: Any) -> None:
+    """The parser of train (longer than 60 lines: one flat block of argparse declarations)."""
     fmt = HelpFormatter
 
     train = commands.add_parser(
