@@ -135,90 +135,16 @@ class DQNConfig:
     num_scales: int = 2
 
     def __post_init__(self) -> None:
-        """Checks every field (longer than 60 lines: one flat check per field)."""
-        for name in (
-            "num_envs",
-            "total_env_steps",
-            "chunk_iterations",
-            "buffer_size",
-            "batch_size",
-            "train_every",
-            "updates_per_train",
-            "epsilon_decay_steps",
-            "target_update_period",
-            "pool_size",
-            "num_scales",
-            "scale_size",
-        ):
-            check_int(name, getattr(self, name), low=1)
-        if self.learning_starts < 0:
-            raise ValueError(f"learning_starts must be >= 0, got {self.learning_starts!r}")
-        if not (self.lr > 0 and math.isfinite(self.lr)):
-            raise ValueError(f"lr must be > 0, got {self.lr!r}")
-        if not 0.0 <= self.gamma < 1.0:
-            raise ValueError(f"gamma must be in [0, 1), got {self.gamma!r}")
-        if not 0.0 < self.tau <= 1.0:
-            raise ValueError(f"tau must be in (0, 1], got {self.tau!r}")
-        if self.max_grad_norm <= 0:
-            raise ValueError(f"max_grad_norm must be > 0, got {self.max_grad_norm!r}")
-        if not (self.shaping >= 0 and math.isfinite(self.shaping)):
-            raise ValueError(f"shaping must be a finite number >= 0, got {self.shaping!r}")
-        for name in ("planner_prior", "planner_bias"):
-            value = getattr(self, name)
-            if not (value >= 0 and math.isfinite(value)):
-                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
-        if not 0.0 <= self.unstick_prob <= 1.0:
-            raise ValueError(f"unstick_prob must be in [0, 1], got {self.unstick_prob!r}")
-        if self.huber_delta <= 0:
-            raise ValueError(f"huber_delta must be > 0, got {self.huber_delta!r}")
-        for name in ("epsilon_start", "epsilon_end"):
-            value = getattr(self, name)
-            if not 0.0 <= value <= 1.0:
-                raise ValueError(f"{name} must be in [0, 1], got {value!r}")
-        if self.epsilon_end > self.epsilon_start:
-            raise ValueError(
-                f"epsilon schedule is inverted: epsilon_end={self.epsilon_end} > "
-                f"epsilon_start={self.epsilon_start}"
-            )
-        if self.batch_size > self.buffer_size:
-            raise ValueError(
-                f"batch_size={self.batch_size} must be <= buffer_size={self.buffer_size}"
-            )
-        if self.total_env_steps < self.learning_starts:
-            raise ValueError(
-                f"total_env_steps={self.total_env_steps} must be >= "
-                f"learning_starts={self.learning_starts}"
-            )
-        if self.total_env_steps < self.warmup_env_steps + self.chunk_env_steps:
-            raise ValueError(
-                f"total_env_steps={self.total_env_steps} must cover the warm-up "
-                f"({self.warmup_env_steps} env steps) and one chunk ({self.chunk_env_steps})"
-            )
-        if not self.hidden or any(int(h) < 1 for h in self.hidden):
-            raise ValueError(
-                f"hidden must be a non-empty tuple of widths >= 1, got {self.hidden!r}"
-            )
-        object.__setattr__(self, "observation", canonical_observation(self.observation))
-        parts = observation_parts(self.observation)
-        for name in ("planner_prior", "planner_bias"):
-            if getattr(self, name) and not set(constants.PLANNER_PARTS) & set(parts):
-                raise ValueError(
-                    f"{name}={getattr(self, name)} reads the 'split', the 'target' or the hints'"
-                    f" frontier features, but observation={self.observation!r} has none of them"
-                )
-        for name in ("double", "centre_grid"):
-            if not isinstance(getattr(self, name), bool):
-                raise ValueError(f"{name} must be True or False, got {getattr(self, name)!r}")
-        if self.encoder not in ENCODERS:
-            raise ValueError(f"encoder must be one of {ENCODERS}, got {self.encoder!r}")
-        if self.scale_size % 2 == 0:
-            raise ValueError(
-                f"scale_size must be odd (the agent is the centre), got {self.scale_size}"
-            )
-        if self.encoder == "multiscale" and not self.centre_grid:
-            raise ValueError("encoder='multiscale' is agent-centred: it needs centre_grid=True")
-        if any(int(c) < 1 for c in self.conv_channels):
-            raise ValueError(f"conv_channels must be widths >= 1, got {self.conv_channels!r}")
+        """Checks every field and canonicalises ``observation``.
+
+        Raises ValueError for the first bad field, in the order of the checks: the counts, the
+        rates and the epsilon schedule, the sizes against each other, then the network and
+        observation fields.
+        """
+        _check_counts(self)
+        _check_rates(self)
+        _check_sizes(self)
+        _check_network(self)
 
     @property
     def warmup_iterations(self) -> int:
@@ -297,3 +223,103 @@ class DQNConfig:
             if name in data:
                 data[name] = tuple(data[name])
         return cls(**data)
+
+
+def _check_counts(config: DQNConfig) -> None:
+    """The integer counts: each >= 1, ``learning_starts`` >= 0."""
+    for name in (
+        "num_envs",
+        "total_env_steps",
+        "chunk_iterations",
+        "buffer_size",
+        "batch_size",
+        "train_every",
+        "updates_per_train",
+        "epsilon_decay_steps",
+        "target_update_period",
+        "pool_size",
+        "num_scales",
+        "scale_size",
+    ):
+        check_int(name, getattr(config, name), low=1)
+    if config.learning_starts < 0:
+        raise ValueError(f"learning_starts must be >= 0, got {config.learning_starts!r}")
+
+
+def _check_rates(config: DQNConfig) -> None:
+    """The float fields: the optimiser's, the target's, the loss's, the weights and
+    probabilities, and the epsilon schedule (its end points, then their order)."""
+    if not (config.lr > 0 and math.isfinite(config.lr)):
+        raise ValueError(f"lr must be > 0, got {config.lr!r}")
+    if not 0.0 <= config.gamma < 1.0:
+        raise ValueError(f"gamma must be in [0, 1), got {config.gamma!r}")
+    if not 0.0 < config.tau <= 1.0:
+        raise ValueError(f"tau must be in (0, 1], got {config.tau!r}")
+    if config.max_grad_norm <= 0:
+        raise ValueError(f"max_grad_norm must be > 0, got {config.max_grad_norm!r}")
+    if not (config.shaping >= 0 and math.isfinite(config.shaping)):
+        raise ValueError(f"shaping must be a finite number >= 0, got {config.shaping!r}")
+    for name in ("planner_prior", "planner_bias"):
+        value = getattr(config, name)
+        if not (value >= 0 and math.isfinite(value)):
+            raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+    if not 0.0 <= config.unstick_prob <= 1.0:
+        raise ValueError(f"unstick_prob must be in [0, 1], got {config.unstick_prob!r}")
+    if config.huber_delta <= 0:
+        raise ValueError(f"huber_delta must be > 0, got {config.huber_delta!r}")
+    for name in ("epsilon_start", "epsilon_end"):
+        value = getattr(config, name)
+        if not 0.0 <= value <= 1.0:
+            raise ValueError(f"{name} must be in [0, 1], got {value!r}")
+    if config.epsilon_end > config.epsilon_start:
+        raise ValueError(
+            f"epsilon schedule is inverted: epsilon_end={config.epsilon_end} > "
+            f"epsilon_start={config.epsilon_start}"
+        )
+
+
+def _check_sizes(config: DQNConfig) -> None:
+    """The sizes against each other: the minibatch fits the buffer, the run covers the warm-up
+    and one chunk."""
+    if config.batch_size > config.buffer_size:
+        raise ValueError(
+            f"batch_size={config.batch_size} must be <= buffer_size={config.buffer_size}"
+        )
+    if config.total_env_steps < config.learning_starts:
+        raise ValueError(
+            f"total_env_steps={config.total_env_steps} must be >= "
+            f"learning_starts={config.learning_starts}"
+        )
+    if config.total_env_steps < config.warmup_env_steps + config.chunk_env_steps:
+        raise ValueError(
+            f"total_env_steps={config.total_env_steps} must cover the warm-up "
+            f"({config.warmup_env_steps} env steps) and one chunk ({config.chunk_env_steps})"
+        )
+
+
+def _check_network(config: DQNConfig) -> None:
+    """The network and observation fields; canonicalises ``config.observation`` (after the
+    ``hidden`` check, before the checks that read its parts)."""
+    if not config.hidden or any(int(h) < 1 for h in config.hidden):
+        raise ValueError(f"hidden must be a non-empty tuple of widths >= 1, got {config.hidden!r}")
+    object.__setattr__(config, "observation", canonical_observation(config.observation))
+    parts = observation_parts(config.observation)
+    for name in ("planner_prior", "planner_bias"):
+        if getattr(config, name) and not set(constants.PLANNER_PARTS) & set(parts):
+            raise ValueError(
+                f"{name}={getattr(config, name)} reads the 'split', the 'target' or the hints'"
+                f" frontier features, but observation={config.observation!r} has none of them"
+            )
+    for name in ("double", "centre_grid"):
+        if not isinstance(getattr(config, name), bool):
+            raise ValueError(f"{name} must be True or False, got {getattr(config, name)!r}")
+    if config.encoder not in ENCODERS:
+        raise ValueError(f"encoder must be one of {ENCODERS}, got {config.encoder!r}")
+    if config.scale_size % 2 == 0:
+        raise ValueError(
+            f"scale_size must be odd (the agent is the centre), got {config.scale_size}"
+        )
+    if config.encoder == "multiscale" and not config.centre_grid:
+        raise ValueError("encoder='multiscale' is agent-centred: it needs centre_grid=True")
+    if any(int(c) < 1 for c in config.conv_channels):
+        raise ValueError(f"conv_channels must be widths >= 1, got {config.conv_channels!r}")
