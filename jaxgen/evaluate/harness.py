@@ -452,6 +452,62 @@ def _check_tight(tight_pre, tight) -> None:
         )
 
 
+def _check_seed_axis(policy_params: Any, seeds: Sequence[int]) -> tuple[int, ...]:
+    """The seeds as ints; raises ValueError unless every leaf of ``policy_params`` has a leading
+    axis of size ``len(seeds)`` (and there is a seed)."""
+    seeds = tuple(int(s) for s in seeds)
+    leaves = jax.tree.leaves(policy_params)
+    sizes = {np.shape(x)[0] if np.ndim(x) else None for x in leaves}
+    if not seeds or sizes != {len(seeds)}:
+        raise ValueError(
+            f"policy_params needs a leading seed axis of size len(seeds)={len(seeds)} on every"
+            f" leaf; got leading sizes {sorted(map(str, sizes))}"
+        )
+    return seeds
+
+
+def _seed_waypoints(
+    env: GridCoverage, waypoints: Any, num_seeds: int, num_maps: int
+) -> tuple[Any, int | None]:
+    """``evaluate_seeds``' waypoints checked: (None or shared int32[k, 2], None) or per-seed
+    (int32[S, k, 2], 0); raises ValueError for a wrong shape, cells off the grid or per-map
+    waypoints."""
+    if waypoints is None:
+        return None, None
+    wp = np.asarray(waypoints)
+    if wp.ndim == 3:
+        if wp.shape[0] != num_seeds:
+            raise ValueError(
+                f"per-seed waypoints must have shape ({num_seeds}, {env.num_waypoints}, 2),"
+                f" got {wp.shape}"
+            )
+        for plan in wp:
+            validate_waypoints(env, plan, num_maps)
+        return jnp.asarray(wp, jnp.int32), 0
+    waypoints, axis = validate_waypoints(env, wp, num_maps)
+    if axis is not None:
+        raise ValueError("evaluate_seeds takes shared or per-seed waypoints, not per-map")
+    return waypoints, None
+
+
+def _run_seed_chunks(
+    fn, keys, maps, params, waypoints, policy_params, num_maps, chunk
+) -> _ChunkOutput:
+    """``_run_chunks`` for ``_seeds_chunk_fn``: every seed's outputs, (S, N, ...) per leaf."""
+    outputs = []
+    for start in range(0, num_maps, chunk):
+        stop = min(start + chunk, num_maps)
+        out = fn(
+            _take(keys, start, stop, chunk),
+            _take(maps, start, stop, chunk),
+            params,
+            waypoints,
+            policy_params,
+        )
+        outputs.append(jax.tree.map(lambda x, n=stop - start: np.asarray(x[:, :n]), out))
+    return jax.tree.map(lambda *xs: np.concatenate(xs, axis=1), *outputs)  # (S, N, ...)
+
+
 def evaluate_seeds(
     env: GridCoverage,
     policy_factory: Callable[[Any], Policy],
@@ -470,9 +526,6 @@ def evaluate_seeds(
     extra_meta: dict[str, Any] | None = None,
 ) -> list[EvalResult]:
     """``evaluate_policy`` for S trained seeds at once: one compiled call, vmapped over seeds.
-
-    (Longer than 60 lines: the checks of the seed axis of every argument come first, next to
-    the one compiled program they protect.)
 
     Every seed is evaluated on the same maps with the same per-map keys (common random numbers),
     so seed-to-seed differences come from training only. Combine the results with
@@ -493,49 +546,16 @@ def evaluate_seeds(
       One ``EvalResult`` per seed, in the order of ``seeds``.
     """
     wall_start = time.perf_counter()
-    seeds = tuple(int(s) for s in seeds)
-    leaves = jax.tree.leaves(policy_params)
-    sizes = {np.shape(x)[0] if np.ndim(x) else None for x in leaves}
-    if not seeds or sizes != {len(seeds)}:
-        raise ValueError(
-            f"policy_params needs a leading seed axis of size len(seeds)={len(seeds)} on every"
-            f" leaf; got leading sizes {sorted(map(str, sizes))}"
-        )
+    seeds = _check_seed_axis(policy_params, seeds)
     budgets = check_budgets(budgets)
     num_maps = validate_maps(env, maps)
-    wp_axis = None
-    if waypoints is not None:
-        wp = np.asarray(waypoints)
-        if wp.ndim == 3:
-            if wp.shape[0] != len(seeds):
-                raise ValueError(
-                    f"per-seed waypoints must have shape ({len(seeds)}, {env.num_waypoints}, 2),"
-                    f" got {wp.shape}"
-                )
-            for plan in wp:
-                validate_waypoints(env, plan, num_maps)
-            waypoints, wp_axis = jnp.asarray(wp, jnp.int32), 0
-        else:
-            waypoints, axis = validate_waypoints(env, wp, num_maps)
-            if axis is not None:
-                raise ValueError("evaluate_seeds takes shared or per-seed waypoints, not per-map")
+    waypoints, wp_axis = _seed_waypoints(env, waypoints, len(seeds), num_maps)
     env.validate_params(params)
     maps, keys, key_stats, chunk, tight_pre, num_steps = _prepare(
         env, maps, budgets, params, chunk_size, key, num_maps
     )
     fn = _seeds_chunk_fn(env, policy_factory, num_steps, budgets, wp_axis)
-    outputs = []
-    for start in range(0, num_maps, chunk):
-        stop = min(start + chunk, num_maps)
-        out = fn(
-            _take(keys, start, stop, chunk),
-            _take(maps, start, stop, chunk),
-            params,
-            waypoints,
-            policy_params,
-        )
-        outputs.append(jax.tree.map(lambda x, n=stop - start: np.asarray(x[:, :n]), out))
-    out = jax.tree.map(lambda *xs: np.concatenate(xs, axis=1), *outputs)  # (S, N, ...)
+    out = _run_seed_chunks(fn, keys, maps, params, waypoints, policy_params, num_maps, chunk)
     wall_time = time.perf_counter() - wall_start
     mode = _waypoint_mode(env, waypoints, wp_axis, "per_seed")
     results = []
