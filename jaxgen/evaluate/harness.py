@@ -589,9 +589,6 @@ def combine_seeds(
 ) -> EvalResult:
     """The protocol's view of S seeds: means over seeds and a 95% interval over seeds.
 
-    (Longer than 60 lines: it checks that the S results belong together, then builds every
-    field of the combined result in one place.)
-
     Each seed contributes its mean over maps; every summary field is the mean of those S numbers
     and ``coverage_ci`` (and ``ci[m]``) is the interval of that mean *over seeds*:
     ``interval="student_t"`` (the protocol's: Student t with S - 1 degrees of freedom, NaN for
@@ -605,6 +602,47 @@ def combine_seeds(
         ``interval``, or ``"bootstrap"`` without a key.
     """
     results = list(results)
+    _check_combinable(results, key, interval)
+    first = results[0]
+    summary = {}
+    for name in first.budgets:
+        summary[name] = _summary_over_seeds(
+            name,
+            [r.summary[name] for r in results],
+            None if key is None else jax.random.fold_in(key, zlib.crc32(name.encode())),
+            num_resamples,
+            interval,
+        )
+    per_map = {
+        name: jax.tree.map(
+            lambda *xs: np.mean(np.stack(xs).astype(np.float64), axis=0).astype(np.float32),
+            *[r.per_map[name] for r in results],
+        )
+        for name in first.budgets
+    }
+    return EvalResult(
+        method=first.method,
+        num_agents=first.num_agents,
+        knowledge=first.knowledge,
+        budgets=first.budgets,
+        per_map=per_map,
+        summary=summary,
+        lower_bound=first.lower_bound,
+        tight_budget=first.tight_budget,
+        coverage_curve=np.mean(np.stack([r.coverage_curve for r in results]), axis=0).astype(
+            np.float32
+        ),
+        meta=_combined_meta(results, interval),
+        seed_per_map={
+            name: jax.tree.map(lambda *xs: np.stack(xs), *[r.per_map[name] for r in results])
+            for name in first.budgets
+        },
+    )
+
+
+def _check_combinable(results: list[EvalResult], key: jax.Array | None, interval: str) -> None:
+    """Raises ``combine_seeds``' ValueErrors: no results, an unknown ``interval``, a bootstrap
+    without a key, results of different methods, n, budgets, map sets or start cells."""
     if not results:
         raise ValueError("combine_seeds needs at least one result")
     if interval not in ("student_t", "bootstrap"):
@@ -626,23 +664,12 @@ def combine_seeds(
             )
     if not np.array_equal(np.stack([r.lower_bound for r in results]).min(0), first.lower_bound):
         raise ValueError("the seeds' results were made on different maps or start cells")
-    summary = {}
-    for name in first.budgets:
-        summary[name] = _summary_over_seeds(
-            name,
-            [r.summary[name] for r in results],
-            None if key is None else jax.random.fold_in(key, zlib.crc32(name.encode())),
-            num_resamples,
-            interval,
-        )
-    per_map = {
-        name: jax.tree.map(
-            lambda *xs: np.mean(np.stack(xs).astype(np.float64), axis=0).astype(np.float32),
-            *[r.per_map[name] for r in results],
-        )
-        for name in first.budgets
-    }
-    meta = dict(first.meta)
+
+
+def _combined_meta(results: list[EvalResult], interval: str) -> dict[str, Any]:
+    """The first seed's ``meta`` made the combined result's: no single seed, every seed's own
+    summary under ``per_seed``, the CI's kind and the seeds' wall time summed."""
+    meta = dict(results[0].meta)
     meta.update(
         seed=None,
         seeds=[r.meta.get("seed") for r in results],
@@ -658,24 +685,7 @@ def combine_seeds(
         wall_time_s=float(sum(r.meta.get("wall_time_s", 0.0) for r in results)),
     )
     meta.pop("waypoints_of_seed", None)
-    return EvalResult(
-        method=first.method,
-        num_agents=first.num_agents,
-        knowledge=first.knowledge,
-        budgets=first.budgets,
-        per_map=per_map,
-        summary=summary,
-        lower_bound=first.lower_bound,
-        tight_budget=first.tight_budget,
-        coverage_curve=np.mean(np.stack([r.coverage_curve for r in results]), axis=0).astype(
-            np.float32
-        ),
-        meta=meta,
-        seed_per_map={
-            name: jax.tree.map(lambda *xs: np.stack(xs), *[r.per_map[name] for r in results])
-            for name in first.budgets
-        },
-    )
+    return meta
 
 
 def _summary_over_seeds(
