@@ -331,24 +331,8 @@ def _clear_reproduce(out: Path) -> None:
 
 def run_evaluate(args: argparse.Namespace) -> int:
     start_hosts("evaluate")
-    if args.method not in EVALUATE_METHODS:
-        raise UsageError(
-            f"--method must be one of {', '.join(EVALUATE_METHODS)}, got {args.method!r}"
-        )
-    (n,) = check_common(args)
-    if args.method == "policy" and not args.policy:
-        raise UsageError("--method policy needs --policy FILE")
-    if args.policy and args.method != "policy":
-        args.method = "policy"
-    if not 0 <= args.seed <= MAX_SEED:
-        raise UsageError(f"--seed must be in [0, 2**63 - 1], got {args.seed}")
-    policy_path = Path(args.policy) if args.policy else None
-    if policy_path is not None and not policy_path.is_file():
-        raise UsageError(f"--policy {policy_path} is not a file")
+    n, policy_path = _check_evaluate_args(args)
 
-    import jax
-
-    from jaxgen.env import GridCoverage
     from jaxgen.evaluate import plot_coverage, write_json, write_markdown
     from jaxgen.experiments import MapFamily, methods
 
@@ -358,42 +342,12 @@ def run_evaluate(args: argparse.Namespace) -> int:
         args.height, args.width = (int(x) for x in map_file[0].obstacles.shape[1:])
     waypoints = policy = env = None
     if policy_path is not None:
-        policy, env, meta, waypoints = read_policy_file(policy_path)
-        if (env.height, env.width) != (args.height, args.width):
-            where = "--map-file's maps are" if map_file else "pass --height/--width to match"
-            raise UsageError(
-                f"--policy was trained on {env.height}x{env.width};"
-                f" {where}{f' {args.height}x{args.width}' if map_file else ''}"
-            )
-        if env.num_agents != n:
-            raise UsageError(
-                f"--agents {n} does not match the policy, which was trained for"
-                f" {env.num_agents} agent(s); pass --agents {env.num_agents}"
-            )
-        method = meta.get("method", "policy")
+        policy, env, method, waypoints = _read_evaluate_policy(args, policy_path, n, map_file)
     else:
         method = args.method
     out = out_folder(args, "evaluate", f"{method}-n{n}")
     family = MapFamily("random", args.height, args.width, float(args.density))
-    if map_file is None:
-        num_maps = args.maps or 1000
-        maps, map_meta, sha = family.heldout(num_maps)
-        where = "held-out maps"
-    else:
-        maps, map_meta, sha = map_file
-        if args.maps is not None and args.maps > map_meta["num_maps"]:
-            raise UsageError(
-                f"--maps {args.maps} exceeds the {map_meta['num_maps']} map(s) of --map-file"
-            )
-        num_maps = args.maps or map_meta["num_maps"]
-        maps = jax.tree.map(lambda x: x[:num_maps], maps)
-        where = f"maps of {Path(args.map_file).name}"
-        from jaxgen.evaluate.harness import validate_maps
-
-        try:
-            validate_maps(env or GridCoverage(args.height, args.width, n), maps)
-        except ValueError as err:
-            raise UsageError(f"--map-file {args.map_file}: {err}") from None
+    maps, map_meta, sha, num_maps, where = _evaluate_maps(args, family, map_file, env, n)
     prepare_out(out, args.force)
     ev = methods.Evaluation(maps, sha, family.params, n, args.knowledge, args.seed,
                             extra_meta={"map_set": map_meta})  # fmt: skip
@@ -412,6 +366,78 @@ def run_evaluate(args: argparse.Namespace) -> int:
         f" {s.coverage_ci[1]:.1f}] on {num_maps} maps (sha256 {sha[:12]}...) -> {out}"
     )
     return 0
+
+
+def _check_evaluate_args(args: argparse.Namespace) -> tuple[int, Path | None]:
+    """``jaxgen evaluate``'s checks before any work: (n, the policy file or None). A
+    ``--policy`` makes the method ``policy``."""
+    if args.method not in EVALUATE_METHODS:
+        raise UsageError(
+            f"--method must be one of {', '.join(EVALUATE_METHODS)}, got {args.method!r}"
+        )
+    (n,) = check_common(args)
+    if args.method == "policy" and not args.policy:
+        raise UsageError("--method policy needs --policy FILE")
+    if args.policy and args.method != "policy":
+        args.method = "policy"
+    if not 0 <= args.seed <= MAX_SEED:
+        raise UsageError(f"--seed must be in [0, 2**63 - 1], got {args.seed}")
+    policy_path = Path(args.policy) if args.policy else None
+    if policy_path is not None and not policy_path.is_file():
+        raise UsageError(f"--policy {policy_path} is not a file")
+    return n, policy_path
+
+
+def _read_evaluate_policy(
+    args: argparse.Namespace, policy_path: Path, n: int, map_file: Any
+) -> tuple[Any, Any, str, Any]:
+    """The policy file's (policy, env, method, waypoints); raises UsageError unless its env has
+    the grid size of the run (``--map-file``'s or ``--height/--width``) and ``n`` agents."""
+    policy, env, meta, waypoints = read_policy_file(policy_path)
+    if (env.height, env.width) != (args.height, args.width):
+        where = "--map-file's maps are" if map_file else "pass --height/--width to match"
+        raise UsageError(
+            f"--policy was trained on {env.height}x{env.width};"
+            f" {where}{f' {args.height}x{args.width}' if map_file else ''}"
+        )
+    if env.num_agents != n:
+        raise UsageError(
+            f"--agents {n} does not match the policy, which was trained for"
+            f" {env.num_agents} agent(s); pass --agents {env.num_agents}"
+        )
+    return policy, env, meta.get("method", "policy"), waypoints
+
+
+def _evaluate_maps(
+    args: argparse.Namespace, family: Any, map_file: Any, env: Any, n: int
+) -> tuple[Any, dict[str, Any], str, int, str]:
+    """The maps to evaluate on: (maps, their meta, sha256, how many, what they are, in words).
+
+    Without ``--map-file``, the first ``--maps`` (default 1000) held-out maps of ``family``;
+    with it, its first ``--maps`` (default all), checked against ``env`` (the policy's, else a
+    ``GridCoverage`` of the run's size and ``n``). Raises UsageError naming the option.
+    """
+    if map_file is None:
+        num_maps = args.maps or 1000
+        maps, map_meta, sha = family.heldout(num_maps)
+        return maps, map_meta, sha, num_maps, "held-out maps"
+    import jax
+
+    from jaxgen.env import GridCoverage
+    from jaxgen.evaluate.harness import validate_maps
+
+    maps, map_meta, sha = map_file
+    if args.maps is not None and args.maps > map_meta["num_maps"]:
+        raise UsageError(
+            f"--maps {args.maps} exceeds the {map_meta['num_maps']} map(s) of --map-file"
+        )
+    num_maps = args.maps or map_meta["num_maps"]
+    maps = jax.tree.map(lambda x: x[:num_maps], maps)
+    try:
+        validate_maps(env or GridCoverage(args.height, args.width, n), maps)
+    except ValueError as err:
+        raise UsageError(f"--map-file {args.map_file}: {err}") from None
+    return maps, map_meta, sha, num_maps, f"maps of {Path(args.map_file).name}"
 
 
 # ------------------------------------------------------------------------------------ ga
