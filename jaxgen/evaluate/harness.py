@@ -452,6 +452,62 @@ def _check_tight(tight_pre, tight) -> None:
         )
 
 
+def _check_seed_axis(policy_params: Any, seeds: Sequence[int]) -> tuple[int, ...]:
+    """The seeds as ints; raises ValueError unless every leaf of ``policy_params`` has a leading
+    axis of size ``len(seeds)`` (and there is a seed)."""
+    seeds = tuple(int(s) for s in seeds)
+    leaves = jax.tree.leaves(policy_params)
+    sizes = {np.shape(x)[0] if np.ndim(x) else None for x in leaves}
+    if not seeds or sizes != {len(seeds)}:
+        raise ValueError(
+            f"policy_params needs a leading seed axis of size len(seeds)={len(seeds)} on every"
+            f" leaf; got leading sizes {sorted(map(str, sizes))}"
+        )
+    return seeds
+
+
+def _seed_waypoints(
+    env: GridCoverage, waypoints: Any, num_seeds: int, num_maps: int
+) -> tuple[Any, int | None]:
+    """``evaluate_seeds``' waypoints checked: (None or shared int32[k, 2], None) or per-seed
+    (int32[S, k, 2], 0); raises ValueError for a wrong shape, cells off the grid or per-map
+    waypoints."""
+    if waypoints is None:
+        return None, None
+    wp = np.asarray(waypoints)
+    if wp.ndim == 3:
+        if wp.shape[0] != num_seeds:
+            raise ValueError(
+                f"per-seed waypoints must have shape ({num_seeds}, {env.num_waypoints}, 2),"
+                f" got {wp.shape}"
+            )
+        for plan in wp:
+            validate_waypoints(env, plan, num_maps)
+        return jnp.asarray(wp, jnp.int32), 0
+    waypoints, axis = validate_waypoints(env, wp, num_maps)
+    if axis is not None:
+        raise ValueError("evaluate_seeds takes shared or per-seed waypoints, not per-map")
+    return waypoints, None
+
+
+def _run_seed_chunks(
+    fn, keys, maps, params, waypoints, policy_params, num_maps, chunk
+) -> _ChunkOutput:
+    """``_run_chunks`` for ``_seeds_chunk_fn``: every seed's outputs, (S, N, ...) per leaf."""
+    outputs = []
+    for start in range(0, num_maps, chunk):
+        stop = min(start + chunk, num_maps)
+        out = fn(
+            _take(keys, start, stop, chunk),
+            _take(maps, start, stop, chunk),
+            params,
+            waypoints,
+            policy_params,
+        )
+        outputs.append(jax.tree.map(lambda x, n=stop - start: np.asarray(x[:, :n]), out))
+    return jax.tree.map(lambda *xs: np.concatenate(xs, axis=1), *outputs)  # (S, N, ...)
+
+
 def evaluate_seeds(
     env: GridCoverage,
     policy_factory: Callable[[Any], Policy],
@@ -470,9 +526,6 @@ def evaluate_seeds(
     extra_meta: dict[str, Any] | None = None,
 ) -> list[EvalResult]:
     """``evaluate_policy`` for S trained seeds at once: one compiled call, vmapped over seeds.
-
-    (Longer than 60 lines: the checks of the seed axis of every argument come first, next to
-    the one compiled program they protect.)
 
     Every seed is evaluated on the same maps with the same per-map keys (common random numbers),
     so seed-to-seed differences come from training only. Combine the results with
@@ -493,49 +546,16 @@ def evaluate_seeds(
       One ``EvalResult`` per seed, in the order of ``seeds``.
     """
     wall_start = time.perf_counter()
-    seeds = tuple(int(s) for s in seeds)
-    leaves = jax.tree.leaves(policy_params)
-    sizes = {np.shape(x)[0] if np.ndim(x) else None for x in leaves}
-    if not seeds or sizes != {len(seeds)}:
-        raise ValueError(
-            f"policy_params needs a leading seed axis of size len(seeds)={len(seeds)} on every"
-            f" leaf; got leading sizes {sorted(map(str, sizes))}"
-        )
+    seeds = _check_seed_axis(policy_params, seeds)
     budgets = check_budgets(budgets)
     num_maps = validate_maps(env, maps)
-    wp_axis = None
-    if waypoints is not None:
-        wp = np.asarray(waypoints)
-        if wp.ndim == 3:
-            if wp.shape[0] != len(seeds):
-                raise ValueError(
-                    f"per-seed waypoints must have shape ({len(seeds)}, {env.num_waypoints}, 2),"
-                    f" got {wp.shape}"
-                )
-            for plan in wp:
-                validate_waypoints(env, plan, num_maps)
-            waypoints, wp_axis = jnp.asarray(wp, jnp.int32), 0
-        else:
-            waypoints, axis = validate_waypoints(env, wp, num_maps)
-            if axis is not None:
-                raise ValueError("evaluate_seeds takes shared or per-seed waypoints, not per-map")
+    waypoints, wp_axis = _seed_waypoints(env, waypoints, len(seeds), num_maps)
     env.validate_params(params)
     maps, keys, key_stats, chunk, tight_pre, num_steps = _prepare(
         env, maps, budgets, params, chunk_size, key, num_maps
     )
     fn = _seeds_chunk_fn(env, policy_factory, num_steps, budgets, wp_axis)
-    outputs = []
-    for start in range(0, num_maps, chunk):
-        stop = min(start + chunk, num_maps)
-        out = fn(
-            _take(keys, start, stop, chunk),
-            _take(maps, start, stop, chunk),
-            params,
-            waypoints,
-            policy_params,
-        )
-        outputs.append(jax.tree.map(lambda x, n=stop - start: np.asarray(x[:, :n]), out))
-    out = jax.tree.map(lambda *xs: np.concatenate(xs, axis=1), *outputs)  # (S, N, ...)
+    out = _run_seed_chunks(fn, keys, maps, params, waypoints, policy_params, num_maps, chunk)
     wall_time = time.perf_counter() - wall_start
     mode = _waypoint_mode(env, waypoints, wp_axis, "per_seed")
     results = []
@@ -569,9 +589,6 @@ def combine_seeds(
 ) -> EvalResult:
     """The protocol's view of S seeds: means over seeds and a 95% interval over seeds.
 
-    (Longer than 60 lines: it checks that the S results belong together, then builds every
-    field of the combined result in one place.)
-
     Each seed contributes its mean over maps; every summary field is the mean of those S numbers
     and ``coverage_ci`` (and ``ci[m]``) is the interval of that mean *over seeds*:
     ``interval="student_t"`` (the protocol's: Student t with S - 1 degrees of freedom, NaN for
@@ -585,6 +602,47 @@ def combine_seeds(
         ``interval``, or ``"bootstrap"`` without a key.
     """
     results = list(results)
+    _check_combinable(results, key, interval)
+    first = results[0]
+    summary = {}
+    for name in first.budgets:
+        summary[name] = _summary_over_seeds(
+            name,
+            [r.summary[name] for r in results],
+            None if key is None else jax.random.fold_in(key, zlib.crc32(name.encode())),
+            num_resamples,
+            interval,
+        )
+    per_map = {
+        name: jax.tree.map(
+            lambda *xs: np.mean(np.stack(xs).astype(np.float64), axis=0).astype(np.float32),
+            *[r.per_map[name] for r in results],
+        )
+        for name in first.budgets
+    }
+    return EvalResult(
+        method=first.method,
+        num_agents=first.num_agents,
+        knowledge=first.knowledge,
+        budgets=first.budgets,
+        per_map=per_map,
+        summary=summary,
+        lower_bound=first.lower_bound,
+        tight_budget=first.tight_budget,
+        coverage_curve=np.mean(np.stack([r.coverage_curve for r in results]), axis=0).astype(
+            np.float32
+        ),
+        meta=_combined_meta(results, interval),
+        seed_per_map={
+            name: jax.tree.map(lambda *xs: np.stack(xs), *[r.per_map[name] for r in results])
+            for name in first.budgets
+        },
+    )
+
+
+def _check_combinable(results: list[EvalResult], key: jax.Array | None, interval: str) -> None:
+    """Raises ``combine_seeds``' ValueErrors: no results, an unknown ``interval``, a bootstrap
+    without a key, results of different methods, n, budgets, map sets or start cells."""
     if not results:
         raise ValueError("combine_seeds needs at least one result")
     if interval not in ("student_t", "bootstrap"):
@@ -606,23 +664,12 @@ def combine_seeds(
             )
     if not np.array_equal(np.stack([r.lower_bound for r in results]).min(0), first.lower_bound):
         raise ValueError("the seeds' results were made on different maps or start cells")
-    summary = {}
-    for name in first.budgets:
-        summary[name] = _summary_over_seeds(
-            name,
-            [r.summary[name] for r in results],
-            None if key is None else jax.random.fold_in(key, zlib.crc32(name.encode())),
-            num_resamples,
-            interval,
-        )
-    per_map = {
-        name: jax.tree.map(
-            lambda *xs: np.mean(np.stack(xs).astype(np.float64), axis=0).astype(np.float32),
-            *[r.per_map[name] for r in results],
-        )
-        for name in first.budgets
-    }
-    meta = dict(first.meta)
+
+
+def _combined_meta(results: list[EvalResult], interval: str) -> dict[str, Any]:
+    """The first seed's ``meta`` made the combined result's: no single seed, every seed's own
+    summary under ``per_seed``, the CI's kind and the seeds' wall time summed."""
+    meta = dict(results[0].meta)
     meta.update(
         seed=None,
         seeds=[r.meta.get("seed") for r in results],
@@ -638,24 +685,7 @@ def combine_seeds(
         wall_time_s=float(sum(r.meta.get("wall_time_s", 0.0) for r in results)),
     )
     meta.pop("waypoints_of_seed", None)
-    return EvalResult(
-        method=first.method,
-        num_agents=first.num_agents,
-        knowledge=first.knowledge,
-        budgets=first.budgets,
-        per_map=per_map,
-        summary=summary,
-        lower_bound=first.lower_bound,
-        tight_budget=first.tight_budget,
-        coverage_curve=np.mean(np.stack([r.coverage_curve for r in results]), axis=0).astype(
-            np.float32
-        ),
-        meta=meta,
-        seed_per_map={
-            name: jax.tree.map(lambda *xs: np.stack(xs), *[r.per_map[name] for r in results])
-            for name in first.budgets
-        },
-    )
+    return meta
 
 
 def _summary_over_seeds(
