@@ -171,3 +171,17 @@ def test_import_jaxgen_stays_light() -> None:
         cwd=PACKAGE.parent,
     ).stdout  # fmt: skip
     assert out.strip().splitlines()[-1] == "[]", out
+
+
+def test_no_function_over_60_lines_without_a_reason() -> None:
+    """``scripts/long_functions.py --max 60``: every function of jaxgen/ with more than 60 lines
+    of its own code says why in its docstring ("longer than 60 lines: ...")."""
+    import subprocess
+    import sys
+
+    script = PACKAGE.parent / "scripts" / "long_functions.py"
+    run = subprocess.run(
+        [sys.executable, str(script), "--top", "3", "--max", "60"], capture_output=True, text=True
+    )
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert "no function over 60 lines lacks" in run.stdout

@@ -139,12 +139,7 @@ def run_train(args: argparse.Namespace) -> int:
 
     dqn = run.dqn.with_env_steps(run.dqn.total_env_steps)
     if hosts and args.devices is None:  # several hosts: split the seeds over all devices
-        args.devices = jax.device_count()
-        if len(args.seeds) % args.devices:
-            raise UsageError(
-                f"a multi-host run splits --seeds over all {args.devices} devices of its hosts;"
-                f" give a multiple of {args.devices} seeds (got {len(args.seeds)})"
-            )
+        args.devices = _all_devices(jax.device_count(), len(run.seeds))
     mesh = mesh_of(args, len(args.seeds))
     main = is_main_process()  # process 0 prepares the folder and writes the results
     out = out_folder(args, "train", f"n{n}-seed{args.seeds[0]}")
@@ -160,17 +155,7 @@ def run_train(args: argparse.Namespace) -> int:
         with contextlib.nullcontext() if hosts else stop:
             resumed = _prepare_folder(args, out, main, hosts)
             if main:
-                _say_budget(console, args.train_steps, dqn)
-                if resumed is not None:
-                    steps = dqn.warmup_env_steps + resumed * dqn.chunk_env_steps
-                    console.print(
-                        f"resuming from {steps:,} env steps per seed"
-                        f" (chunk {resumed} of {dqn.num_chunks})"
-                    )
-                if not hosts:
-                    console.print(
-                        f"training -> {out} (Ctrl-C: save at the next chunk boundary and stop)"
-                    )
+                _say_start(console, args.train_steps, dqn, resumed, None if hosts else out)
             params = EnvParams(obstacle_density=float(run.env.density), max_steps=100)
             started = time.perf_counter()
             extra: dict[str, Any] = {}
@@ -381,6 +366,29 @@ def _train(run, dqn, params, extra, options) -> tuple[Any, Any, Any]:
     )
     extra["ga"] = stage.to_dict()
     return hybrid.training, stage.best, env
+
+
+def _all_devices(devices: int, seeds: int) -> int:
+    """A multi-host run's device count: the seeds must split evenly over all of them."""
+    if seeds % devices:
+        raise UsageError(
+            f"a multi-host run splits --seeds over all {devices} devices of its hosts;"
+            f" give a multiple of {devices} seeds (got {seeds})"
+        )
+    return devices
+
+
+def _say_start(console: Any, requested: int, dqn: Any, resumed: int | None, out: Any) -> None:
+    """The budget's rounding (if any), where a resumed run starts, and (``out``, one host) where
+    the run goes and that Ctrl-C saves."""
+    _say_budget(console, requested, dqn)
+    if resumed is not None:
+        steps = dqn.warmup_env_steps + resumed * dqn.chunk_env_steps
+        console.print(
+            f"resuming from {steps:,} env steps per seed (chunk {resumed} of {dqn.num_chunks})"
+        )
+    if out is not None:
+        console.print(f"training -> {out} (Ctrl-C: save at the next chunk boundary and stop)")
 
 
 def _say_budget(console: Any, requested: int, dqn: Any) -> None:
