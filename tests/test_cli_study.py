@@ -416,6 +416,13 @@ def test_evaluate_command_equals_evaluate_policy(tmp_path):
         for field in ("coverage_mean", "steps_to_90", "collisions"):
             assert rows[name][field] == pytest.approx(getattr(summary, field), rel=1e-9), field
     assert rows["T100"]["steps_to_90"] > 1  # not a trivial episode
+    # results.json records the config tree; --config reruns it to the same rows, --set on top
+    doc = json.loads((out / "results.json").read_text())
+    assert doc["meta"]["config"]["env"]["width"] == 7 and doc["meta"]["config"]["num_maps"] == 8
+    again = tmp_path / "again"
+    assert main(["evaluate", "--config", str(out / "results.json"), "--out", str(again)]) == 0
+    assert json.loads((again / "results.json").read_text())["rows"] == doc["rows"]
+    assert main(["evaluate", "--config", str(out / "results.json"), "--set", "seed=-1"]) == 2
 
 
 def test_the_console_script_turns_on_the_compile_cache_unless_told_off(tmp_path, monkeypatch):

@@ -132,11 +132,12 @@ def add_commands(commands: Any) -> None:
         " was trained for (--agents must match it).",
         formatter_class=fmt,
     )
-    study_args(ev, agents_default=1)
+    study_args(ev, env_defaults=False, one_agent_count=True)
+    config_args(ev)
     ev.add_argument(
         "--method",
-        default="greedy",
-        help=f"one of {', '.join(EVALUATE_METHODS)} (policy: with --policy)",
+        default=None,
+        help=f"one of {', '.join(EVALUATE_METHODS)} (default greedy; policy: with --policy)",
     )
     ev.add_argument(
         "--policy", default=None,
@@ -148,7 +149,7 @@ def add_commands(commands: Any) -> None:
         " ('#' obstacle, '.' free, 'S' start cell) separated by blank lines; the grid size"
         " comes from the file",
     )  # fmt: skip
-    ev.add_argument("--seed", type=int, default=0, help="evaluation seed")
+    ev.add_argument("--seed", type=int, default=None, help="evaluation seed (default 0)")
     ev.set_defaults(handler=run_evaluate)
 
     ga = commands.add_parser(
@@ -319,7 +320,7 @@ def _clear_reproduce(out: Path) -> None:
 
 def run_evaluate(args: argparse.Namespace) -> int:
     start_hosts("evaluate")
-    n, policy_path = _check_evaluate_args(args)
+    run, n, policy_path = _evaluate_config(args)
 
     from jaxgen.evaluate import plot_coverage, write_json, write_markdown
     from jaxgen.experiments import MapFamily, methods
@@ -338,7 +339,7 @@ def run_evaluate(args: argparse.Namespace) -> int:
     maps, map_meta, sha, num_maps, where = _evaluate_maps(args, family, map_file, env, n)
     prepare_out(out, args.force)
     ev = methods.Evaluation(maps, sha, family.params, n, args.knowledge, args.seed,
-                            extra_meta={"map_set": map_meta})  # fmt: skip
+                            extra_meta={"map_set": map_meta, "config": run.to_dict()})  # fmt: skip
     console = make_console()
     with console.status(f"Evaluating {method} (n={n}) on {num_maps} {where}..."):
         if policy is not None:  # a policy file: its own env, agents and waypoints
@@ -354,6 +355,40 @@ def run_evaluate(args: argparse.Namespace) -> int:
         f" {s.coverage_ci[1]:.1f}] on {num_maps} maps (sha256 {sha[:12]}...) -> {out}"
     )
     return 0
+
+
+def _evaluate_config(args: argparse.Namespace) -> tuple[Any, int, Path | None]:
+    """(the ``EvaluateConfig``, n, the policy file or None) of the options: ``--config FILE``'s
+    or the defaults fill the options not given, the options are checked (``UsageError`` naming
+    the option), then ``--set`` applies; the result is written back into ``args`` for the rest
+    of the command."""
+    from jaxgen.experiments import EvaluateConfig
+
+    base = (EvaluateConfig() if args.config is None
+            else config_of_file(args.config, EvaluateConfig.from_dict))  # fmt: skip
+    fields = {"agents": "num_agents", "method": "method", "seed": "seed", "maps": "num_maps",
+              "policy": "policy", "map_file": "map_file"}  # fmt: skip
+    grid = ("height", "width", "density", "knowledge")
+    for flag, field in fields.items():
+        if getattr(args, flag) is None:
+            setattr(args, flag, getattr(base, field))
+    for name in grid:
+        if getattr(args, name) is None:
+            setattr(args, name, getattr(base.env, name))
+    _check_evaluate_args(args)
+    try:
+        run = dataclasses.replace(
+            base, **{field: getattr(args, flag) for flag, field in fields.items()},
+            env=dataclasses.replace(base.env, **{k: getattr(args, k) for k in grid}),
+        )  # fmt: skip
+    except ValueError as err:
+        raise UsageError(str(err)) from None
+    run = override_args(run, args)
+    for flag, field in fields.items():
+        setattr(args, flag, getattr(run, field))
+    for name in grid:
+        setattr(args, name, getattr(run.env, name))
+    return run, *_check_evaluate_args(args)
 
 
 def _check_evaluate_args(args: argparse.Namespace) -> tuple[int, Path | None]:

@@ -18,6 +18,7 @@ from jaxgen.experiments.baselines import (
 from jaxgen.experiments.config import (
     PRESETS,
     EnvConfig,
+    EvaluateConfig,
     GARunConfig,
     TrainConfig,
     preset,
@@ -88,6 +89,7 @@ __all__ = [
     "CELLS_PER_WAYPOINT",
     "DEFAULT_GA_CONFIG",
     "EnvConfig",
+    "EvaluateConfig",
     "GARunConfig",
     "TrainConfig",
     "PRESETS",

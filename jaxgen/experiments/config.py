@@ -465,6 +465,42 @@ class GARunConfig:
         return config_tree.from_dict(cls, data)
 
 
+@dataclasses.dataclass(frozen=True)
+class EvaluateConfig:
+    """What ``jaxgen evaluate`` runs: one method, or a policy file, on held-out (or your) maps.
+
+    Attributes:
+      num_agents: n (a policy file's own n).
+      method: a baseline (``jaxgen.cli.study.EVALUATE_METHODS``) or ``"policy"``.
+      seed: the evaluation seed (the rollout keys).
+      num_maps: the first M maps (None: 1000 held-out maps, or every map of ``map_file``).
+      policy: a policy file (``jaxgen train`` / ``jaxgen reproduce``), or None.
+      map_file: a map file to evaluate on instead of the held-out maps, or None.
+      env: the maps and what the agents know (a map file sets the grid size).
+    """
+
+    num_agents: int = 1
+    method: str = "greedy"
+    seed: int = 0
+    num_maps: int | None = None
+    policy: str | None = None
+    map_file: str | None = None
+    env: EnvConfig = dataclasses.field(default_factory=EnvConfig)
+
+    def __post_init__(self) -> None:
+        check_int("num_agents", self.num_agents, low=1)
+        check_int("seed", self.seed, low=0)
+        if self.num_maps is not None:
+            check_int("num_maps", self.num_maps, low=1)
+
+    def to_dict(self) -> dict[str, Any]:
+        return config_tree.to_dict(self)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> EvaluateConfig:
+        return config_tree.from_dict(cls, data)
+
+
 def _train_dqn() -> DQNConfig:
     """``jaxgen train``'s default network and budget: Table 1's ``+`` rows' configuration (their
     observation and ``variant_dqn``), B = 256 envs and a reset pool of as many start states, 1M
