@@ -62,6 +62,11 @@ BENCH_ENTRIES: tuple[tuple[str, str, str], ...] = (
         "CI's steps on a fresh clone: the fast and slow tests and the docs (times, slowest tests)",
         "git clone ...; scripts/test; scripts/test -m slow; scripts/docs",
     ),
+    (
+        "test_workers",
+        "four fast test files in one pytest process and on two pytest-xdist workers (cold cache)",
+        "pytest -m 'not slow' FILES; pytest -m 'not slow' -n 2 --dist loadfile FILES",
+    ),
     # -- speed
     (
         "2026-12-12",
