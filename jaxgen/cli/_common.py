@@ -147,6 +147,28 @@ def config_args(p: argparse.ArgumentParser, presets: str | None = None) -> None:
     )  # fmt: skip
 
 
+GRID_OPTIONS = ("height", "width", "density", "knowledge")  # the options of a config's env node
+
+
+def base_config(args: argparse.Namespace, default: Any, reader: Any) -> Any:
+    """The config a command starts from: ``--config FILE``'s (read by ``reader``) or
+    ``default()``; the grid options and ``--agents`` not given are filled from it."""
+    base = default() if args.config is None else config_of_file(args.config, reader)
+    if getattr(args, "agents", None) is None and hasattr(base, "num_agents"):
+        args.agents = base.num_agents if isinstance(base.num_agents, int) else list(base.num_agents)
+    for name in GRID_OPTIONS:
+        if getattr(args, name) is None:
+            setattr(args, name, getattr(base.env, name))
+    return base
+
+
+def env_of_args(env: Any, args: argparse.Namespace) -> Any:
+    """``env`` (an ``EnvConfig``) with the grid options' values."""
+    import dataclasses
+
+    return dataclasses.replace(env, **{name: getattr(args, name) for name in GRID_OPTIONS})
+
+
 def config_of_file(path: str, reader: Any) -> Any:
     """The config recorded in a results file (``meta.config`` of a study's results.json, or the
     top-level ``config``), rebuilt by ``reader`` (e.g. ``ReproduceConfig.from_dict``); a file

@@ -24,10 +24,12 @@ from jaxgen.cli._common import (
     MAX_SEED,
     HelpFormatter,
     UsageError,
+    base_config,
     check_common,
     check_seeds,
     config_args,
     config_of_file,
+    env_of_args,
     make_console,
     mesh_of,
     out_folder,
@@ -240,18 +242,11 @@ def _reproduce_config(args: argparse.Namespace) -> Any:
         raise UsageError(f"--quick is --preset quick; got --preset {args.preset} too")
     if args.config is not None and (args.quick or args.preset):
         raise UsageError("--config reruns a results file's config; it excludes --preset/--quick")
-    if args.config is not None:
-        base = config_of_file(args.config, ReproduceConfig.from_dict)
-    else:
-        try:
-            base = preset(args.preset or ("quick" if args.quick else "full"))
-        except ValueError as err:
-            raise UsageError(f"--{err}") from None
-    if args.agents is None:
-        args.agents = list(base.num_agents)
-    for name in ("height", "width", "density", "knowledge"):
-        if getattr(args, name) is None:
-            setattr(args, name, getattr(base.env, name))
+    try:
+        named = preset(args.preset or ("quick" if args.quick else "full"))
+    except ValueError as err:
+        raise UsageError(f"--{err}") from None
+    base = base_config(args, lambda: named, ReproduceConfig.from_dict)
     agents = check_common(args)
     check_seeds(args.seeds)
     for name in ("train_steps", "ga_population", "ga_generations", "ga_maps", "num_envs"):
@@ -339,14 +334,14 @@ def run_evaluate(args: argparse.Namespace) -> int:
     maps, map_meta, sha, num_maps, where = _evaluate_maps(args, family, map_file, env, n)
     prepare_out(out, args.force)
     ev = methods.Evaluation(maps, sha, family.params, n, args.knowledge, args.seed,
-                            extra_meta={"map_set": map_meta, "config": run.to_dict()})  # fmt: skip
+                            extra_meta={"map_set": map_meta})  # fmt: skip
     console = make_console()
     with console.status(f"Evaluating {method} (n={n}) on {num_maps} {where}..."):
         if policy is not None:  # a policy file: its own env, agents and waypoints
             result = ev.run(env, policy, method, waypoints)
         else:  # the same functions the Table 1 study calls
             result = getattr(methods, method)(ev)
-    write_json(out / "results.json", result)
+    write_json(out / "results.json", result, meta={"config": run.to_dict()})  # --config reruns it
     write_markdown(out / "results.md", result, title=f"{method}, n={n}")
     plot_coverage(out / "coverage.png", result)
     s = result.summary["T100"]
@@ -502,14 +497,7 @@ def _ga_run_config(args: argparse.Namespace) -> Any:
     options, then ``--set``."""
     from jaxgen.experiments import GARunConfig
 
-    base = (
-        GARunConfig() if args.config is None else config_of_file(args.config, GARunConfig.from_dict)
-    )
-    if args.agents is None:
-        args.agents = base.num_agents
-    for name in ("height", "width", "density", "knowledge"):
-        if getattr(args, name) is None:
-            setattr(args, name, getattr(base.env, name))
+    base = base_config(args, GARunConfig, GARunConfig.from_dict)
     (n,) = check_common(args)
     check_seeds(args.seeds)
     positive("--population", args.population, 2)
@@ -523,8 +511,7 @@ def _ga_run_config(args: argparse.Namespace) -> Any:
     try:
         run = dataclasses.replace(
             base, num_agents=n, seeds=tuple(args.seeds) if args.seeds else base.seeds, ga=ga,
-            env=dataclasses.replace(base.env, height=args.height, width=args.width,
-                                    density=args.density, knowledge=args.knowledge),
+            env=env_of_args(base.env, args),
         )  # fmt: skip
     except ValueError as err:
         raise UsageError(str(err)) from None

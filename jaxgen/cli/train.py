@@ -18,10 +18,11 @@ from jaxgen._version import __version__
 from jaxgen.cli._common import (
     HelpFormatter,
     UsageError,
+    base_config,
     check_common,
     check_seeds,
     config_args,
-    config_of_file,
+    env_of_args,
     host_variables,
     make_console,
     mesh_of,
@@ -185,21 +186,13 @@ def _train_config(args: argparse.Namespace) -> Any:
     ``args`` for the rest of the command."""
     from jaxgen.experiments import TrainConfig
 
-    base = (
-        TrainConfig() if args.config is None else config_of_file(args.config, TrainConfig.from_dict)
-    )
-    if args.agents is None:
-        args.agents = base.num_agents
-    for name in ("height", "width", "density", "knowledge"):
-        if getattr(args, name) is None:
-            setattr(args, name, getattr(base.env, name))
+    base = base_config(args, TrainConfig, TrainConfig.from_dict)
     (n,) = _check_train_args(args)
     try:
         run = dataclasses.replace(
             base, num_agents=n, seeds=tuple(args.seeds) if args.seeds else base.seeds,
             waypoints=args.waypoints or base.waypoints, dqn=_dqn_options(base.dqn, args),
-            env=dataclasses.replace(base.env, height=args.height, width=args.width,
-                                    density=args.density, knowledge=args.knowledge),
+            env=env_of_args(base.env, args),
         )  # fmt: skip
     except ValueError as err:
         raise UsageError(

@@ -29,6 +29,35 @@ from jaxgen.keys import STREAMS
 KNOWLEDGE = ("private", "shared")
 
 
+def check_seeds(seeds: Any) -> tuple[int, ...]:
+    """``seeds`` as a tuple of ints; ValueError unless they are distinct integers >= 0."""
+    items = tuple(seeds)
+    if (
+        not items
+        or len(set(items)) != len(items)
+        or any(isinstance(s, bool) or not isinstance(s, (int, np.integer)) or s < 0 for s in items)
+    ):
+        raise ValueError(f"seeds must be distinct integers >= 0, got {seeds!r}")
+    return tuple(int(s) for s in items)
+
+
+class _Tree:
+    """``to_dict`` / ``from_dict`` of a config tree (``jaxgen.config``) for its dataclasses."""
+
+    def to_dict(self) -> dict[str, Any]:
+        """The whole tree as JSON types (``jaxgen.config.to_dict``; ``from_dict`` reads it)."""
+        return config_tree.to_dict(self)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> Any:
+        """The tree ``to_dict`` wrote (a ``dqn`` node through ``DQNConfig.from_dict``, which
+        also reads older policy files' fields)."""
+        data = dict(data)
+        if isinstance(data.get("dqn"), Mapping):
+            data["dqn"] = DQNConfig.from_dict(data["dqn"])
+        return config_tree.from_dict(cls, data)
+
+
 @dataclasses.dataclass(frozen=True)
 class EnvConfig:
     """The study's environment: the map family and what the agents know.
@@ -208,15 +237,7 @@ class ReproduceConfig:
                 f"num_agents={max(agents)} is too many for a {self.env.height}x{self.env.width} grid"
                 f" (at most {cells // 2}, half its cells)"
             )
-        seeds = tuple(self.seeds)
-        if (
-            not seeds
-            or len(set(seeds)) != len(seeds)
-            or any(
-                isinstance(s, bool) or not isinstance(s, (int, np.integer)) or s < 0 for s in seeds
-            )
-        ):
-            raise ValueError(f"seeds must be distinct integers >= 0, got {self.seeds!r}")
+        seeds = check_seeds(self.seeds)
         for name in ("num_maps", "train_env_steps"):
             check_int(name, getattr(self, name), low=1)
         if "T100" not in self.budgets or any(b not in BUDGETS for b in self.budgets):
@@ -233,7 +254,7 @@ class ReproduceConfig:
         if not isinstance(self.ablations, bool):
             raise ValueError(f"ablations must be True or False, got {self.ablations!r}")
         object.__setattr__(self, "num_agents", tuple(int(n) for n in agents))
-        object.__setattr__(self, "seeds", tuple(int(s) for s in seeds))
+        object.__setattr__(self, "seeds", seeds)
         object.__setattr__(self, "budgets", tuple(self.budgets))
         object.__setattr__(self, "variant_dqn", _variant_pairs(self.variant_dqn))
         object.__setattr__(self, "paper_dqn", _variant_pairs(self.paper_dqn, "paper_dqn"))
@@ -414,7 +435,7 @@ def tiny_config(**overrides: Any) -> ReproduceConfig:
 
 
 @dataclasses.dataclass(frozen=True)
-class GARunConfig:
+class GARunConfig(_Tree):
     """What ``jaxgen ga`` runs: Stage 1 alone, S seeds vmapped, each on its own training maps.
 
     Attributes:
@@ -436,16 +457,7 @@ class GARunConfig:
 
     def __post_init__(self) -> None:
         check_int("num_agents", self.num_agents, low=1)
-        seeds = tuple(self.seeds)
-        if (
-            not seeds
-            or len(set(seeds)) != len(seeds)
-            or any(
-                isinstance(s, bool) or not isinstance(s, (int, np.integer)) or s < 0 for s in seeds
-            )
-        ):
-            raise ValueError(f"seeds must be distinct integers >= 0, got {self.seeds!r}")
-        object.__setattr__(self, "seeds", tuple(int(s) for s in seeds))
+        object.__setattr__(self, "seeds", check_seeds(self.seeds))
         if not isinstance(self.ga, GAConfig) or self.ga.fitness != "rollout":
             raise ValueError("ga must be a GAConfig with fitness='rollout'")
         self.ga_config()  # k(n) must fit the grid
@@ -457,16 +469,9 @@ class GARunConfig:
         horizon = ga_horizon(n, env.height, env.width, env.density, self.ga.rollout_steps)
         return self.ga.replace(num_waypoints=k, rollout_steps=horizon)
 
-    def to_dict(self) -> dict[str, Any]:
-        return config_tree.to_dict(self)
-
-    @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> GARunConfig:
-        return config_tree.from_dict(cls, data)
-
 
 @dataclasses.dataclass(frozen=True)
-class EvaluateConfig:
+class EvaluateConfig(_Tree):
     """What ``jaxgen evaluate`` runs: one method, or a policy file, on held-out (or your) maps.
 
     Attributes:
@@ -493,13 +498,6 @@ class EvaluateConfig:
         if self.num_maps is not None:
             check_int("num_maps", self.num_maps, low=1)
 
-    def to_dict(self) -> dict[str, Any]:
-        return config_tree.to_dict(self)
-
-    @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> EvaluateConfig:
-        return config_tree.from_dict(cls, data)
-
 
 def _train_dqn() -> DQNConfig:
     """``jaxgen train``'s default network and budget: Table 1's ``+`` rows' configuration (their
@@ -512,7 +510,7 @@ def _train_dqn() -> DQNConfig:
 
 
 @dataclasses.dataclass(frozen=True)
-class TrainConfig:
+class TrainConfig(_Tree):
     """What ``jaxgen train`` runs: the shared Double DQN for n agents, S seeds vmapped.
 
     Attributes:
@@ -534,30 +532,11 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         check_int("num_agents", self.num_agents, low=1)
-        seeds = tuple(self.seeds)
-        if (
-            not seeds
-            or len(set(seeds)) != len(seeds)
-            or any(
-                isinstance(s, bool) or not isinstance(s, (int, np.integer)) or s < 0 for s in seeds
-            )
-        ):
-            raise ValueError(f"seeds must be distinct integers >= 0, got {self.seeds!r}")
-        object.__setattr__(self, "seeds", tuple(int(s) for s in seeds))
+        object.__setattr__(self, "seeds", check_seeds(self.seeds))
         check_choice("waypoints", self.waypoints, ("none", "ga"))
         if not isinstance(self.dqn, DQNConfig):
             raise ValueError(f"dqn must be a DQNConfig, got {type(self.dqn).__name__}")
         self.dqn.with_env_steps(self.dqn.total_env_steps)  # a budget below one chunk fails here
-
-    def to_dict(self) -> dict[str, Any]:
-        return config_tree.to_dict(self)
-
-    @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> TrainConfig:
-        data = dict(data)
-        if isinstance(data.get("dqn"), Mapping):
-            data["dqn"] = DQNConfig.from_dict(data["dqn"])
-        return config_tree.from_dict(cls, data)
 
 
 # The presets of ``jaxgen reproduce --preset`` (``full``: the protocol's study).
