@@ -165,8 +165,7 @@ def test_reproduce_policy_files_evaluate_to_their_rows(reproduced, tmp_path):
 
 @pytest.mark.slow  # shares the tiny reproduce run (~3 min)
 def test_resume_with_other_options_is_refused(reproduced, capsys):
-    args = [*TINY, "--out", str(reproduced), "--resume"]
-    args[args.index("--maps") + 1] = "9"
+    args = [*TINY, "--maps", "9", "--out", str(reproduced), "--resume"]  # the run had 8
     assert main(["reproduce", *args]) == 2
     assert "another config" in capsys.readouterr().err
 
