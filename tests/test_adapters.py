@@ -96,8 +96,9 @@ def test_jumanji_wrapper_is_jittable_vmappable_and_matches_its_specs():
         state, ts = step(state, env.action_spec.generate_value())
         types.append(int(ts.step_type))
     assert types == [1, 1, 1, 1, 2]  # MID x 4, then LAST at T = 5
-    states, tss = jax.vmap(env.reset)(jax.random.split(jax.random.key(1), 8))
-    states, tss = jax.vmap(env.step)(states, jnp.zeros((8, 2), jnp.int32))
+    # Compiled: an un-jitted vmap runs the batched step op by op (about 10 minutes on 2 cores).
+    states, tss = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.key(1), 8))
+    states, tss = jax.jit(jax.vmap(env.step))(states, jnp.zeros((8, 2), jnp.int32))
     assert tss.reward.shape == (8,) and tss.observation.features.shape == (8, 2, 13)
 
 

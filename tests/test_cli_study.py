@@ -273,6 +273,7 @@ def test_unwritable_output_folder_exits_2(tmp_path, capsys):
     assert "--out" in capsys.readouterr().err
 
 
+@pytest.mark.slow  # ga, train, evaluate and render end to end: minutes
 def test_ga_train_evaluate_render_commands(tmp_path, capsys):
     ga_out = tmp_path / "ga"
     args = ["--agents", "2", "--population", "4", "--generations", "1", "--ga-maps", "2"]

@@ -262,6 +262,7 @@ def small_env():
     return GridCoverage(5, 7, 3, num_waypoints=2)
 
 
+@pytest.mark.slow  # op by op, the reset and step take minutes even on a 3 x 4 grid
 def test_jit_equals_eager():
     env = GridCoverage(3, 4, 2, num_waypoints=1)  # tiny: op-by-op execution is slow
     params = env.default_params
@@ -442,121 +443,126 @@ def _reference_distance_field(passable: np.ndarray, sources: np.ndarray) -> np.n
         reached |= grown
 
 
-# Widths around the 32-cell word: one word, exactly one, spilling into a second, a third.
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(
-    seed=st.integers(0, 2**31 - 1),
-    height=st.sampled_from([1, 2, 7]),
-    width=st.sampled_from([1, 5, 31, 32, 33, 64, 70]),
-    density=st.floats(0.0, 0.6),
-)
-def test_packed_bfs_equals_the_boolean_reference(seed, height, width, density):
+# Fixed shapes (one compile each) instead of hypothesis-drawn ones (one compile per draw): every
+# width around the 32-cell word (one cell, one word, exactly one, spilling into a second, two,
+# a third), every height and every radius appear; hypothesis draws the contents.
+PACKED_SHAPES = [(1, 1, 0), (7, 5, 3), (2, 31, 1), (1, 32, 2), (7, 33, 0), (3, 64, 3), (2, 70, 2)]
+
+
+@functools.partial(jax.jit, static_argnums=(4, 5))
+def _packed_bfs(passable, sources, mask, cells_valid, width, slack):
+    from jaxgen.env import grid
+
+    cells, valid = cells_valid
+    targets = mask[1]
+    one_hot = grid.first_nearest_packed(
+        grid.pack_bits(passable), grid.pack_bits(sources), grid.pack_bits(targets)
+    )
+    return (
+        grid.unpack_rows(grid.pack_rows(mask[0]), width),
+        grid.distance_field(passable, sources),
+        grid.reachable(passable, sources),
+        grid.distances_at(passable, sources, cells, valid, slack=slack),
+        grid.unpack_bits(one_hot, width),
+    )
+
+
+@pytest.mark.parametrize("height,width", [(h, w) for h, w, _ in PACKED_SHAPES])
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**31 - 1), density=st.floats(0.0, 0.6))
+def test_packed_bfs_equals_the_boolean_reference(height, width, seed, density):
     from jaxgen.env import grid
 
     rng = np.random.default_rng(seed)
     passable = rng.random((height, width)) >= density
     sources = rng.random((height, width)) < 0.05
     mask = rng.random((height, width)) < 0.5
-    assert (np.asarray(grid.unpack_rows(grid.pack_rows(jnp.asarray(mask)), width)) == mask).all()
-    expected = _reference_distance_field(passable, sources)
-    field = np.asarray(_distance_field(jnp.asarray(passable), jnp.asarray(sources)))
-    assert (field == expected).all()
-    reach = np.asarray(_reachable(jnp.asarray(passable), jnp.asarray(sources)))
-    assert (reach == (expected < grid.UNREACHED)).all()
-    cells = np.stack([rng.integers(0, height, 4), rng.integers(0, width, 4)], 1).astype(np.int32)
-    valid = rng.random(4) < 0.8
-    exact = np.where(valid, expected[cells[:, 0], cells[:, 1]], grid.UNREACHED)
-    fast = np.asarray(
-        _distances_at(jnp.asarray(passable), jnp.asarray(sources), cells, valid, None)
-    )
-    assert (fast == exact).all()
     # The greedy planner's target: the first row-major cell among the nearest reachable targets.
     targets = (rng.random((height, width)) < 0.2) & passable
+    cells = np.stack([rng.integers(0, height, 4), rng.integers(0, width, 4)], 1).astype(np.int32)
+    valid = rng.random(4) < 0.8
+    unpacked, field, reach, fast, got = jax.device_get(
+        _packed_bfs(passable, sources, np.stack([mask, targets]), (cells, valid), width, None)
+    )
+    assert (unpacked == mask).all()
+    expected = _reference_distance_field(passable, sources)
+    assert (field == expected).all()
+    assert (reach == (expected < grid.UNREACHED)).all()
+    exact = np.where(valid, expected[cells[:, 0], cells[:, 1]], grid.UNREACHED)
+    assert (fast == exact).all()
     cost = np.where(targets & (expected < grid.UNREACHED), expected, grid.UNREACHED).reshape(-1)
     first = np.zeros(height * width, bool)
     if cost.min() < grid.UNREACHED:
         first[np.argmin(cost)] = True
-    got = np.asarray(_first_nearest(jnp.asarray(passable), jnp.asarray(sources), targets))
     assert (got == first.reshape(height, width)).all()
 
 
-@jax.jit
-def _first_nearest(passable, sources, targets):
+@functools.partial(jax.jit, static_argnums=(5, 6, 7))
+def _packed_primitives(masks, rows, cols, mark, fill, height, width, radius):
+    """Every packed-state primitive on one draw, in one compiled program per shape."""
     from jaxgen.env import grid
 
-    one_hot = grid.first_nearest_packed(
-        grid.pack_bits(passable), grid.pack_bits(sources), grid.pack_bits(targets)
+    packed = grid.pack_bits(masks)
+    full = grid.full_bits(height, width)
+    window = jax.vmap(lambda r, c: grid.window_bits(packed[0], r, c, radius + 1, width, fill))
+    return dict(
+        packed=packed,
+        unpacked=grid.unpack_bits(packed, width),
+        counts=grid.count_bits(packed),
+        complement=grid.unpack_bits(~packed & full[None, None], width),
+        complement_count=grid.count_bits(~packed[0, 0] & full),
+        read=grid.read_bits(packed[0, 0], rows, cols),
+        cells=grid.unpack_bits(grid.cell_bits(rows, cols, height, width), width),
+        any=grid.unpack_bits(grid.any_bits(packed[0]), width),
+        box=grid.unpack_bits(grid.box_bits(rows, cols, radius, height, width), width),
+        marked=grid.unpack_bits(grid.marked_bits(rows, cols, mark, height, width), width),
+        windows=window(rows[:2], cols[:2]),
     )
-    return grid.unpack_bits(one_hot, passable.shape[1])
-
-
-@jax.jit
-def _distance_field(passable, sources):
-    from jaxgen.env import grid
-
-    return grid.distance_field(passable, sources)
-
-
-@jax.jit
-def _reachable(passable, sources):
-    from jaxgen.env import grid
-
-    return grid.reachable(passable, sources)
 
 
 # The packed-state primitives of EnvState against their boolean definitions, at widths around the
-# 32-cell word (one word, exactly one, spilling into a second, a third) and with leading axes.
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(
-    seed=st.integers(0, 2**31 - 1),
-    height=st.sampled_from([1, 3, 7]),
-    width=st.sampled_from([1, 5, 31, 32, 33, 64, 70]),
-    radius=st.integers(0, 3),
-)
-def test_packed_state_primitives_equal_their_boolean_definitions(seed, height, width, radius):
-    from jaxgen.env import grid
-
+# 32-cell word (PACKED_SHAPES) and with leading axes.
+@pytest.mark.parametrize("height,width,radius", PACKED_SHAPES)
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**31 - 1))
+def test_packed_state_primitives_equal_their_boolean_definitions(height, width, radius, seed):
     rng = np.random.default_rng(seed)
     masks = rng.random((2, 3, height, width)) < 0.5
-    packed = grid.pack_bits(jnp.asarray(masks))
-    assert packed.shape == (2, 3, height, -(-width // 32)) and packed.dtype == jnp.uint32
-    assert (np.asarray(grid.unpack_bits(packed, width)) == masks).all()
-    # Padding bits stay clear, so complements masked by full_bits and counts are exact.
-    assert (np.asarray(grid.count_bits(packed)) == masks.sum((-2, -1))).all()
-    full = grid.full_bits(height, width)
-    assert (np.asarray(grid.unpack_bits(~packed & full[None, None], width)) == ~masks).all()
-    assert np.asarray(grid.count_bits(~packed[0, 0] & full)) == (~masks[0, 0]).sum()
     rows = rng.integers(0, height, 5).astype(np.int32)
     cols = rng.integers(0, width, 5).astype(np.int32)
-    read = np.asarray(grid.read_bits(packed[0, 0], jnp.asarray(rows), jnp.asarray(cols)))
-    assert (read == masks[0, 0, rows, cols]).all()
+    mark = rng.random(5) < 0.5
+    fill = np.array([True, False, True])
+    out = jax.device_get(_packed_primitives(masks, rows, cols, mark, fill, height, width, radius))
+    packed = out["packed"]
+    assert packed.shape == (2, 3, height, -(-width // 32)) and packed.dtype == np.uint32
+    assert (out["unpacked"] == masks).all()
+    # Padding bits stay clear, so complements masked by full_bits and counts are exact.
+    assert (out["counts"] == masks.sum((-2, -1))).all()
+    assert (out["complement"] == ~masks).all()
+    assert out["complement_count"] == (~masks[0, 0]).sum()
+    assert (out["read"] == masks[0, 0, rows, cols]).all()
     one_hot = np.zeros((5, height, width), bool)
     one_hot[np.arange(5), rows, cols] = True
-    cells = np.asarray(grid.unpack_bits(grid.cell_bits(rows, cols, height, width), width))
-    assert (cells == one_hot).all()
-    assert (np.asarray(grid.unpack_bits(grid.any_bits(packed[0]), width)) == masks[0].any(0)).all()
-    box = np.asarray(grid.unpack_bits(grid.box_bits(rows, cols, radius, height, width), width))
+    assert (out["cells"] == one_hot).all()
+    assert (out["any"] == masks[0].any(0)).all()
     r_grid, c_grid = np.arange(height)[None, :, None], np.arange(width)[None, None, :]
     expected = (np.abs(r_grid - rows[:, None, None]) <= radius) & (
         np.abs(c_grid - cols[:, None, None]) <= radius
     )
-    assert (box == expected).all()
+    assert (out["box"] == expected).all()
     # marked_bits is zeros.at[rows, cols].max(mark): repeated cells (5 draws on small grids) OR.
-    mark = rng.random(5) < 0.5
     marked = np.zeros((height, width), bool)
     np.logical_or.at(marked, (rows, cols), mark)
-    got = grid.unpack_bits(grid.marked_bits(rows, cols, jnp.asarray(mark), height, width), width)
-    assert (np.asarray(got) == marked).all()
+    assert (out["marked"] == marked).all()
     # window_bits is padding the unpacked grids with each channel's fill value, then slicing
     # (radius + 1: a window at least as wide as three cells, up to wider than the grid).
-    size, fill = 2 * (radius + 1) + 1, np.array([True, False, True])
+    size = 2 * (radius + 1) + 1
     padded = np.pad(masks[0], ((0, 0), (radius + 1,) * 2, (radius + 1,) * 2))
     border = np.pad(np.zeros((height, width), bool), radius + 1, constant_values=True)
     padded = np.where(border[None], fill[:, None, None], padded)  # (C, H + 2R, W + 2R)
-    for row, col in zip(rows[:2], cols[:2], strict=True):
-        got = grid.window_bits(packed[0], row, col, radius + 1, width, jnp.asarray(fill))
+    for i, (row, col) in enumerate(zip(rows[:2], cols[:2], strict=True)):
         want = padded[:, row : row + size, col : col + size].transpose(1, 2, 0)
-        assert (np.asarray(got) == want).all()
+        assert (out["windows"][i] == want).all()
 
 
 def test_env_state_views_are_the_packed_masks_and_replace_packs_them():

@@ -116,7 +116,7 @@ def test_every_coverable_cell_is_in_exactly_one_tour(text, num_agents):
     _, state = env.reset_to(jax.random.key(0), grid_map, env.default_params)
     knowledge = env.agent_knowledge(state)
     assert bool(jnp.all(knowledge.seen))  # the oracle env: the whole map from t = 0
-    rank = np.asarray(plan_tours(knowledge))  # (n, H W)
+    rank = np.asarray(jax.jit(plan_tours)(knowledge))  # (n, H W); op by op it takes minutes
     in_tour = rank < INF
     free = ~np.asarray(grid_map.obstacles).reshape(-1)
     starts = np.asarray(state.positions[:, 0] * env.width + state.positions[:, 1])
