@@ -72,15 +72,16 @@ def test_multiscale_network_runs_on_grid_sizes_it_was_not_built_on():
     env_a, env_b = GridCoverage(10, 10, 2), GridCoverage(7, 13, 2)
     obs_a, _ = env_a.reset(jax.random.key(0), env_a.default_params)
     obs_b, _ = env_b.reset(jax.random.key(1), env_b.default_params)
-    params = net.init(jax.random.key(2), obs_a)
+    params = jax.jit(net.init)(jax.random.key(2), obs_a)  # compiled, not op by op
     kernel = params["params"]["Dense_0"]["kernel"]
     assert kernel.shape == (2 * 7 * 7 * 5, 16)
-    q_a, q_b = net.apply(params, obs_a), net.apply(params, obs_b)  # the same parameters
+    apply = jax.jit(net.apply)
+    q_a, q_b = apply(params, obs_a), apply(params, obs_b)  # the same parameters
     assert q_a.shape == q_b.shape == (2, constants.NUM_ACTIONS)
     assert np.isfinite(np.asarray(q_b)).all()
     dense = q_network(DQNConfig(observation="grid", hidden=(16,)))  # its width is the grid's
-    widths = [dense.init(jax.random.key(2), o)["params"]["Dense_0"]["kernel"].shape[0]
-              for o in (obs_a, obs_b)]  # fmt: skip
+    widths = [jax.eval_shape(dense.init, jax.random.key(2), o)["params"]["Dense_0"]["kernel"]
+              .shape[0] for o in (obs_a, obs_b)]  # fmt: skip
     assert widths == [19 * 19 * 7, 13 * 25 * 7]
 
 

@@ -96,11 +96,11 @@ def test_jaxmarl_adapter_spaces_obs_and_avail_actions(marl):
     pool_obstacles = np.asarray(marl.pool.states.obstacles)
     assert any(np.array_equal(o, state.env_state.obstacles) for o in pool_obstacles)
     avail = marl.get_avail_actions(state)
-    mask = marl.core._observe(state.env_state, marl.params).action_mask
+    core_obs = marl.core.observe(state.env_state, marl.params)  # compiled, not op by op
+    mask = core_obs.action_mask
     for i, a in enumerate(marl.agents):
         assert np.array_equal(avail[a], mask[i])
     # Each agent's vector is its own observation (window, then hints), as the core builds it.
-    core_obs = marl.core._observe(state.env_state, marl.params)
     expected = np.concatenate([np.asarray(core_obs.grid[1], np.float32).ravel(),
                                np.asarray(core_obs.features[1])])  # fmt: skip
     assert np.array_equal(obs["agent_1"], expected)

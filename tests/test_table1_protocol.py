@@ -54,13 +54,15 @@ def test_validation_heldout_and_training_maps_are_disjoint(tmp_path):
     # which is what the trainer's pool holds.
     env = GridCoverage(10, 10, 1)
     repair = jax.jit(jax.vmap(lambda k, m: env.reset_to(k, m, family.params)[1].obstacles))
-    key = jax.random.key(0)
-    sets = {
-        "validation": _hashes(repair(jax.random.split(key, 200), valid)),
-        "heldout": _hashes(repair(jax.random.split(key, 1000), held)),
-    }
     ga_maps = [family.training_maps(s, 8) for s in range(5)]
-    sets["ga"] = set().union(*[_hashes(repair(jax.random.split(key, 8), m)) for m in ga_maps])
+    # One compiled repair over every map at once (one batch size, one compile).
+    every = jax.tree.map(lambda *x: jnp.concatenate(x), valid, held, *ga_maps)
+    repaired = np.asarray(repair(jax.random.split(jax.random.key(0), 1240), every))
+    sets = {
+        "validation": _hashes(repaired[:200]),
+        "heldout": _hashes(repaired[200:1200]),
+        "ga": _hashes(repaired[1200:]),
+    }
     trainer = make_train(env, tiny_config(pool_size=64), family.params)
     pool = jax.jit(trainer.init)(train_key(0)).pool
     sets["pool"] = _hashes(batch_first(pool.states, env.width).obstacles)  # v2 batch layout

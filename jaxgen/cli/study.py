@@ -21,6 +21,7 @@ import numpy as np
 from jaxgen._io import atomic_write_bytes, atomic_write_text
 from jaxgen._signals import Interrupted, StopRequest
 from jaxgen.cli._common import (
+    GRID_OPTIONS,
     MAX_SEED,
     HelpFormatter,
     UsageError,
@@ -28,7 +29,6 @@ from jaxgen.cli._common import (
     check_common,
     check_seeds,
     config_args,
-    config_of_file,
     env_of_args,
     make_console,
     mesh_of,
@@ -359,29 +359,25 @@ def _evaluate_config(args: argparse.Namespace) -> tuple[Any, int, Path | None]:
     of the command."""
     from jaxgen.experiments import EvaluateConfig
 
-    base = (EvaluateConfig() if args.config is None
-            else config_of_file(args.config, EvaluateConfig.from_dict))  # fmt: skip
-    fields = {"agents": "num_agents", "method": "method", "seed": "seed", "maps": "num_maps",
-              "policy": "policy", "map_file": "map_file"}  # fmt: skip
-    grid = ("height", "width", "density", "knowledge")
+    base = base_config(args, EvaluateConfig, EvaluateConfig.from_dict)  # also --agents, grid
+    fields = {"method": "method", "seed": "seed", "maps": "num_maps", "policy": "policy",
+              "map_file": "map_file"}  # fmt: skip
     for flag, field in fields.items():
         if getattr(args, flag) is None:
             setattr(args, flag, getattr(base, field))
-    for name in grid:
-        if getattr(args, name) is None:
-            setattr(args, name, getattr(base.env, name))
+    fields["agents"] = "num_agents"
     _check_evaluate_args(args)
     try:
         run = dataclasses.replace(
             base, **{field: getattr(args, flag) for flag, field in fields.items()},
-            env=dataclasses.replace(base.env, **{k: getattr(args, k) for k in grid}),
+            env=env_of_args(base.env, args),
         )  # fmt: skip
     except ValueError as err:
         raise UsageError(str(err)) from None
     run = override_args(run, args)
     for flag, field in fields.items():
         setattr(args, flag, getattr(run, field))
-    for name in grid:
+    for name in GRID_OPTIONS:
         setattr(args, name, getattr(run.env, name))
     return run, *_check_evaluate_args(args)
 

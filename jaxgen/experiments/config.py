@@ -145,7 +145,7 @@ def _ga_default() -> GAConfig:
 
 
 @dataclasses.dataclass(frozen=True)
-class ReproduceConfig:
+class ReproduceConfig(_Tree):
     """What ``jaxgen reproduce`` runs (defaults: the protocol's full study).
 
     Attributes:
@@ -356,10 +356,6 @@ class ReproduceConfig:
         horizon = ga_horizon(num_agents, env.height, env.width, env.density, self.ga.rollout_steps)
         return self.ga.replace(num_waypoints=k, rollout_steps=horizon)
 
-    def to_dict(self) -> dict[str, Any]:
-        """The whole tree as JSON types (``jaxgen.config.to_dict``; ``from_dict`` reads it)."""
-        return config_tree.to_dict(self)
-
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> ReproduceConfig:
         """The config a ``results.json`` records (``meta.config``), also from before the ``env``
@@ -369,9 +365,7 @@ class ReproduceConfig:
                   if k in data}  # fmt: skip
         if legacy:
             data["env"] = {**legacy, **dict(data.get("env", {}))}
-        if isinstance(data.get("dqn"), Mapping):
-            data["dqn"] = DQNConfig.from_dict(data["dqn"])
-        return config_tree.from_dict(cls, data)
+        return super().from_dict(data)
 
 
 # Set by each row itself (its budget, observation and target), so not by ``variant_dqn``.
