@@ -58,7 +58,7 @@ BENCH_ENTRIES: tuple[tuple[str, str, str], ...] = (
         "git clone ...; scripts/reproduce; scripts/reproduce",
     ),
     (
-        "fresh_clone_ed941c5",
+        "fresh_clone_2c594c3",
         "CI's steps on a fresh clone: the fast and slow tests and the docs (times, slowest tests)",
         "git clone ...; scripts/test; scripts/test -m slow; scripts/docs",
     ),
