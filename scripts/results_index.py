@@ -33,7 +33,7 @@ BENCH_ENTRIES: tuple[tuple[str, str, str], ...] = (
     ),
     (
         "reproduce_quick",
-        "the quick study (`scripts/reproduce`), cold and warm compile cache",
+        "the quick study (`scripts/reproduce`) on a fresh clone, cold and warm compile cache",
         "scripts/reproduce",
     ),
     (
@@ -52,11 +52,6 @@ BENCH_ENTRIES: tuple[tuple[str, str, str], ...] = (
         "python -m bench.study_floor",
     ),
     ("study_floor_quick", "the same for the quick study", "python -m bench.study_floor --quick"),
-    (
-        "fresh_clone_b88ea44",
-        "`scripts/reproduce` on a fresh clone, cold and warm compile cache (times, results)",
-        "git clone ...; scripts/reproduce; scripts/reproduce",
-    ),
     (
         "fresh_clone_2c594c3",
         "CI's steps on a fresh clone: the fast and slow tests and the docs (times, slowest tests)",
