@@ -449,17 +449,16 @@ def _reference_distance_field(passable: np.ndarray, sources: np.ndarray) -> np.n
 PACKED_SHAPES = [(1, 1, 0), (7, 5, 3), (2, 31, 1), (1, 32, 2), (7, 33, 0), (3, 64, 3), (2, 70, 2)]
 
 
-@functools.partial(jax.jit, static_argnums=(4, 5))
-def _packed_bfs(passable, sources, mask, cells_valid, width, slack):
+@functools.partial(jax.jit, static_argnums=(6, 7))
+def _packed_bfs(passable, sources, mask, targets, cells, valid, width, slack):
+    """The packed BFS primitives on one draw, in one compiled program per shape."""
     from jaxgen.env import grid
 
-    cells, valid = cells_valid
-    targets = mask[1]
     one_hot = grid.first_nearest_packed(
         grid.pack_bits(passable), grid.pack_bits(sources), grid.pack_bits(targets)
     )
     return (
-        grid.unpack_rows(grid.pack_rows(mask[0]), width),
+        grid.unpack_rows(grid.pack_rows(mask), width),
         grid.distance_field(passable, sources),
         grid.reachable(passable, sources),
         grid.distances_at(passable, sources, cells, valid, slack=slack),
@@ -482,7 +481,7 @@ def test_packed_bfs_equals_the_boolean_reference(height, width, seed, density):
     cells = np.stack([rng.integers(0, height, 4), rng.integers(0, width, 4)], 1).astype(np.int32)
     valid = rng.random(4) < 0.8
     unpacked, field, reach, fast, got = jax.device_get(
-        _packed_bfs(passable, sources, np.stack([mask, targets]), (cells, valid), width, None)
+        _packed_bfs(passable, sources, mask, targets, cells, valid, width, None)
     )
     assert (unpacked == mask).all()
     expected = _reference_distance_field(passable, sources)

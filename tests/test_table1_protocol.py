@@ -3,6 +3,7 @@ paper's grid state, Student-t intervals and paired differences, map-blind random
 per-seed GA maps, the coordinated ``greedy_split`` baseline and the plain-DQN ablation."""
 
 import dataclasses
+import functools
 import hashlib
 
 import jax
@@ -54,15 +55,15 @@ def test_validation_heldout_and_training_maps_are_disjoint(tmp_path):
     # which is what the trainer's pool holds.
     env = GridCoverage(10, 10, 1)
     repair = jax.jit(jax.vmap(lambda k, m: env.reset_to(k, m, family.params)[1].obstacles))
-    ga_maps = [family.training_maps(s, 8) for s in range(5)]
+    concat = functools.partial(jax.tree.map, lambda *x: jnp.concatenate(x))
+    parts = {"validation": valid, "heldout": held,
+             "ga": concat(*[family.training_maps(s, 8) for s in range(5)])}  # fmt: skip
     # One compiled repair over every map at once (one batch size, one compile).
-    every = jax.tree.map(lambda *x: jnp.concatenate(x), valid, held, *ga_maps)
-    repaired = np.asarray(repair(jax.random.split(jax.random.key(0), 1240), every))
-    sets = {
-        "validation": _hashes(repaired[:200]),
-        "heldout": _hashes(repaired[200:1200]),
-        "ga": _hashes(repaired[1200:]),
-    }
+    sizes = [m.obstacles.shape[0] for m in parts.values()]
+    every = concat(*parts.values())
+    repaired = np.asarray(repair(jax.random.split(jax.random.key(0), sum(sizes)), every))
+    chunks = np.split(repaired, np.cumsum(sizes)[:-1])
+    sets = {name: _hashes(chunk) for name, chunk in zip(parts, chunks, strict=True)}
     trainer = make_train(env, tiny_config(pool_size=64), family.params)
     pool = jax.jit(trainer.init)(train_key(0)).pool
     sets["pool"] = _hashes(batch_first(pool.states, env.width).obstacles)  # v2 batch layout

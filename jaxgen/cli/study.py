@@ -359,13 +359,12 @@ def _evaluate_config(args: argparse.Namespace) -> tuple[Any, int, Path | None]:
     of the command."""
     from jaxgen.experiments import EvaluateConfig
 
-    base = base_config(args, EvaluateConfig, EvaluateConfig.from_dict)  # also --agents, grid
-    fields = {"method": "method", "seed": "seed", "maps": "num_maps", "policy": "policy",
-              "map_file": "map_file"}  # fmt: skip
+    base = base_config(args, EvaluateConfig, EvaluateConfig.from_dict)  # fills --agents, grid
+    fields = {"agents": "num_agents", "method": "method", "seed": "seed", "maps": "num_maps",
+              "policy": "policy", "map_file": "map_file"}  # fmt: skip
     for flag, field in fields.items():
         if getattr(args, flag) is None:
             setattr(args, flag, getattr(base, field))
-    fields["agents"] = "num_agents"
     _check_evaluate_args(args)
     try:
         run = dataclasses.replace(
