@@ -14,6 +14,7 @@ from jaxgen.baselines import (
     make_rollout,
     random_walk,
     waypoint_follower,
+    waypoints_only,
 )
 from jaxgen.env import FixedMaps, GridCoverage, constants, from_ascii
 from jaxgen.testing import check_policy
@@ -53,6 +54,7 @@ def _runner(text, num_agents, knowledge, steps, policy_name, num_waypoints=0):
     policy = {
         "greedy": greedy_frontier,
         "follower": waypoint_follower,
+        "waypoints_only": waypoints_only,
         "random": lambda env: random_walk(),
     }[policy_name](env)
     rollout = jax.jit(make_rollout(env, policy, steps))
@@ -62,7 +64,7 @@ def _runner(text, num_agents, knowledge, steps, policy_name, num_waypoints=0):
 def run(text, num_agents, policy="greedy", knowledge="private", steps=200, key=0, waypoints=None):
     k = 0 if waypoints is None else len(waypoints)
     env, grid_map, rollout = _runner(text, num_agents, knowledge, steps, policy, k)
-    wp = None if waypoints is None else jnp.asarray(waypoints, jnp.int32)
+    wp = None if waypoints is None else jnp.asarray(waypoints, jnp.int32).reshape(-1, 2)
     init, final, trace = rollout(jax.random.key(key), grid_map, env.default_params, wp)
     return env, init, final, jax.device_get(trace)
 
@@ -125,6 +127,28 @@ def test_follower_visits_its_waypoints_first_in_order():
     assert bool(final.waypoint_reached.all()) and float(trace.coverage[-1]) == 1.0
 
 
+def test_waypoints_only_stops_after_its_last_waypoint():
+    # The follower's tour of the test above, (0, 0) at t = 4 and (0, 6) at t = 10, then the
+    # agent stops: no cell is covered after its last waypoint, and it stays within one step of
+    # (0, 6) (a stopped agent bumps the wall above it: a blocked move every step).
+    env, init, final, trace = run(
+        ROOM_WITH_PILLAR, 1, "waypoints_only", steps=60, waypoints=[[0, 6], [0, 0]]
+    )
+    reached = np.flatnonzero(np.asarray(trace.waypoints_reached))
+    assert reached.tolist() == [4, 10]
+    coverage = np.asarray(trace.coverage)
+    assert np.all(coverage[10:] == coverage[10]) and coverage[10] < 1.0
+    assert int(init.num_coverable) * float(coverage[10]) == pytest.approx(12)  # 1 + 5 + 6 cells
+    assert np.asarray(final.positions).tolist() == [[0, 6]]
+    assert np.all(np.asarray(trace.collisions)[11:] == 1)
+
+
+def test_waypoints_only_without_waypoints_does_not_move_onto_new_cells():
+    # No waypoint at all: the agent stops at t = 0; in a corridor it bumps the wall.
+    env, init, final, trace = run(CORRIDOR, 1, "waypoints_only", steps=10, waypoints=[])
+    assert np.all(np.asarray(trace.coverage) == np.asarray(trace.coverage)[0])
+
+
 def test_follower_skips_a_waypoint_on_an_obstacle():
     env, init, final, trace = run(
         ROOM_WITH_PILLAR, 1, "follower", steps=100, waypoints=[[2, 3], [0, 6]]
@@ -174,14 +198,17 @@ SS.....
 
 @pytest.mark.parametrize(
     "policy_name, knowledge, view_radius",
-    [("random", "private", 1), ("greedy", "shared", 0)],
+    [("random", "private", 1), ("greedy", "shared", 0), ("waypoints_only", "private", 1)],
 )
 def test_baselines_pass_check_policy(policy_name, knowledge, view_radius):
     # int32[n] in [0, 4), jit/vmap, same key same actions, blind to unsensed cells, one trace.
     # (The waypoint follower is checked in test_ga, with a GA plan.)
     grid_map = from_ascii(CHECK_MAP)
+    k = 3 if policy_name == "waypoints_only" else 0
     env = GridCoverage(
-        6, 7, 2, knowledge=knowledge, view_radius=view_radius, map_generator=FixedMaps(grid_map)
-    )
-    policy = random_walk() if policy_name == "random" else greedy_frontier(env)
+        6, 7, 2, num_waypoints=k, knowledge=knowledge, view_radius=view_radius,
+        map_generator=FixedMaps(grid_map),
+    )  # fmt: skip
+    policy = {"random": lambda env: random_walk(), "greedy": greedy_frontier,
+              "waypoints_only": waypoints_only}[policy_name](env)  # fmt: skip
     check_policy(env, policy, grid_map)

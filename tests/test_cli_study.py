@@ -193,6 +193,20 @@ def test_a_results_file_reruns_its_own_config_to_the_same_rows(reproduced, tmp_p
 
 
 @pytest.mark.slow  # shares the tiny reproduce run (~3 min)
+def test_waypoints_only_rows_cover_less_than_the_rows_that_go_on_as_greedy(reproduced):
+    # n = 1: the same plan, key and moves until the last waypoint, then ga / random_waypoints
+    # go on covering while ga_waypoints / random_waypoints_only stop, on every map and budget.
+    rows = {(r["method"], r["budget"]): r for r in _rows(reproduced) if r["num_agents"] == 1}
+    for stops, goes_on in (("ga_waypoints", "ga"), ("random_waypoints_only", "random_waypoints")):
+        for budget in REPRODUCE_BUDGETS:
+            assert rows[stops, budget]["coverage_mean"] <= rows[goes_on, budget]["coverage_mean"]
+        assert rows[stops, "T100"]["coverage_mean"] < rows[goes_on, "T100"]["coverage_mean"] - 5
+    doc = json.loads((reproduced / "results.json").read_text())
+    pairs = {(c["a"], c["b"]) for c in doc["comparisons"]}
+    assert {("ga_waypoints", "random_waypoints_only"), ("ga", "ga_waypoints")} <= pairs
+
+
+@pytest.mark.slow  # shares the tiny reproduce run (~3 min)
 def test_only_some_rows_gives_the_full_run_s_numbers_for_them(reproduced, tmp_path):
     out = tmp_path / "some"
     assert main(["reproduce", *TINY, "--out", str(out), "--only", "ga_ddqn+", "greedy"]) == 0

@@ -13,6 +13,7 @@ from jaxgen.baselines.planning import (
     make_planner,
     split_regions,
     waypoint_follower,
+    waypoints_only,
 )
 from jaxgen.baselines.random_walk import random_walk
 from jaxgen.policy import (
@@ -44,4 +45,5 @@ __all__ = [
     "rollout_keys",
     "split_regions",
     "waypoint_follower",
+    "waypoints_only",
 ]

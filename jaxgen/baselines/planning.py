@@ -20,6 +20,13 @@ and the agents it currently senses are avoided. Per agent and step:
    targets flip every step, so they shuttle in step without ever being blocked) that a
    deterministic greedy falls into under the collision rules.
 An agent with no target left makes a random allowed move.
+
+``waypoints_only`` (the paper's GA column: agents visit W* in order and stop) is the follower
+without step 2's frontier: an agent with no waypoint left stops. The env has no stay action, so a
+stopped agent makes a move that covers nothing new: one it knows is blocked (a wall or a known
+obstacle: it stays, and the env counts a blocked move), else one onto a neighbour it knows is
+covered (so it steps back and forth between covered cells), else its first allowed move (only an
+agent that never moved, with no waypoint and no covered neighbour).
 """
 
 from __future__ import annotations
@@ -117,6 +124,19 @@ def _first_move(
     return jnp.argmin(d).astype(jnp.int32), jnp.min(d) < INF
 
 
+def _stop_move(position: jax.Array, known_covered: jax.Array, allowed: jax.Array) -> jax.Array:
+    """int32: the move of an agent that has stopped (module docstring, ``waypoints_only``): the
+    first move it knows is blocked, else the first allowed one onto a cell it knows is covered,
+    else its first allowed move."""
+    h, w = known_covered.shape
+    nbr, _ = _neighbours(position, h, w)
+    onto_covered = allowed & known_covered[nbr[:, 0], nbr[:, 1]]
+    pick = jnp.where(
+        jnp.any(~allowed), ~allowed, jnp.where(jnp.any(onto_covered), onto_covered, allowed)
+    )
+    return jnp.argmax(pick).astype(jnp.int32)
+
+
 class _Fields(struct.PyTreeNode):
     d_avoid: jax.Array  # (H, W) BFS distance avoiding the agents in view
     d_free: jax.Array  # (H, W) BFS distance ignoring agents
@@ -168,17 +188,22 @@ def make_planner(
     name: str | None = None,
     split: bool = False,
     plan: Callable[[Knowledge], jax.Array] | None = None,
+    then_frontier: bool = True,
 ) -> Policy:
     """Builds the greedy frontier (``follow_waypoints=False``) or the waypoint follower;
     ``split``: frontier cells of the agent's own part of ``split_regions`` come first (the
     coordinated ``greedy_split``); ``plan``: called once at t = 0 with the knowledge, gives
     int32[n, H * W] visiting ranks (``PlannerState.rank``); the uncovered cells of an agent's own
-    tour come first, lowest rank first (the oracle, ``jaxgen.baselines.oracle``).
+    tour come first, lowest rank first (the oracle, ``jaxgen.baselines.oracle``);
+    ``then_frontier=False`` (follower only): an agent with no waypoint left stops (the module
+    docstring, ``waypoints_only``) instead of going on as greedy frontier.
 
     (A factory of the nested pure ``init`` / ``act`` over the static env, hence longer than 60
     lines; the BFS helpers it calls are module-level functions.)"""
     if not 0.0 <= unstick_prob <= 1.0:
         raise ValueError(f"unstick_prob must be in [0, 1], got {unstick_prob!r}")
+    if not then_frontier and not follow_waypoints:
+        raise ValueError("then_frontier=False needs follow_waypoints=True (a follower that stops)")
     h, w, n = env.height, env.width, env.num_agents
     shared = env.knowledge == "shared"
 
@@ -236,6 +261,12 @@ def make_planner(
         )
         use_plan = has_target & found & ~unstick
         actions = jnp.where(use_plan, planned, random_moves)
+        if not then_frontier:  # no waypoint left: stop (module docstring)
+            actions = jnp.where(
+                has_wp,
+                actions,
+                jax.vmap(_stop_move)(positions, knowledge.known_covered, obs.action_mask),
+            )
         return actions, state.replace(history=state.history.advance(knowledge))
 
     default = "waypoint_follower" if follow_waypoints else "greedy_frontier"
@@ -257,3 +288,9 @@ def greedy_split(env: GridCoverage, unstick_prob: float = 0.5) -> Policy:
 def waypoint_follower(env: GridCoverage, unstick_prob: float = 0.5) -> Policy:
     """Visits the agent's assigned waypoints in order, then continues as greedy frontier."""
     return make_planner(env, follow_waypoints=True, unstick_prob=unstick_prob)
+
+
+def waypoints_only(env: GridCoverage, unstick_prob: float = 0.5) -> Policy:
+    """Visits the agent's assigned waypoints in order, then stops (the paper's GA column; see
+    the module docstring for what a stopped agent does in an env without a stay action)."""
+    return make_planner(env, True, unstick_prob, name="waypoints_only", then_frontier=False)

@@ -54,7 +54,9 @@ REPRODUCE_OUTPUTS = (
     "coverage_vs_steps.png",
     "hybrid_episode.gif",
 )
-EVALUATE_METHODS = ("random_walk", "random_waypoints", "greedy", "greedy_split", "policy")
+EVALUATE_METHODS = (
+    "random_walk", "random_waypoints_only", "random_waypoints", "greedy", "greedy_split", "policy",
+)  # fmt: skip
 
 
 def add_commands(commands: Any) -> None:

@@ -126,10 +126,13 @@ Q_METHODS = {
 }
 ABLATIONS = ("ddqn+", "dqn", "ga_dqn", "ddqn_window", "ga_ddqn_window")
 METHODS = (
-    "random_walk", "random_waypoints", "ga", "ddqn", "ga_ddqn", "ga_ddqn+", "greedy",
-    "greedy_split", "lower_bound",
+    "random_walk", "random_waypoints_only", "random_waypoints", "ga_waypoints", "ga", "ddqn",
+    "ga_ddqn", "ga_ddqn+", "greedy", "greedy_split", "lower_bound",
 )  # fmt: skip
-LEARNED = ("ga", *Q_METHODS)  # rows with an interval over training seeds
+# The paper's GA column and its random reference: the follower stops after its last waypoint
+# (``ga`` and ``random_waypoints`` go on as greedy frontier: our variants).
+WAYPOINTS_ONLY = ("random_waypoints_only", "ga_waypoints")
+LEARNED = ("ga_waypoints", "ga", *Q_METHODS)  # rows with an interval over training seeds
 CLASSICAL = ("greedy", "greedy_split")  # the tight-protocol claims are made against the stronger
 
 TRAIN_ENV_STEPS_EXPONENT = 0.35
@@ -301,7 +304,9 @@ class ReproduceConfig(_Tree):
     @property
     def needs_ga(self) -> bool:
         """Whether a row of this run needs the GA's W* (GA-only or a row with waypoints)."""
-        return "ga" in self.methods or any(Q_METHODS[m].waypoints for m in self.q_methods)
+        return any(m in self.methods for m in ("ga", "ga_waypoints")) or any(
+            Q_METHODS[m].waypoints for m in self.q_methods
+        )
 
     @property
     def q_methods(self) -> tuple[str, ...]:

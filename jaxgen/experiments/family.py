@@ -38,6 +38,7 @@ from jaxgen.baselines import (
     oracle_planner,
     random_walk,
     waypoint_follower,
+    waypoints_only,
 )
 from jaxgen.env import EnvParams, GridCoverage, GridMap
 from jaxgen.evaluate import DEFAULT_HELDOUT, cached_map_set, family_generator, make_map_set
@@ -208,11 +209,17 @@ def oracle(height: int, width: int, num_agents: int) -> tuple[GridCoverage, Poli
 
 @functools.lru_cache(maxsize=32)
 def follower(
-    height: int, width: int, num_agents: int, num_waypoints: int, knowledge: str
+    height: int,
+    width: int,
+    num_agents: int,
+    num_waypoints: int,
+    knowledge: str,
+    then_frontier: bool = True,
 ) -> tuple[GridCoverage, Policy]:
-    """(env with k waypoints, waypoint follower)."""
+    """(env with k waypoints, waypoint follower); ``then_frontier=False``: the follower that
+    stops after its last waypoint (``waypoints_only``, the paper's GA column)."""
     env = GridCoverage(height, width, num_agents, num_waypoints=num_waypoints, knowledge=knowledge)
-    return env, waypoint_follower(env)
+    return env, waypoint_follower(env) if then_frontier else waypoints_only(env)
 
 
 @functools.lru_cache(maxsize=32)

@@ -9,7 +9,11 @@ metadata every result carries); the study loops (``jaxgen.experiments.baselines`
   * ``random_walk``: uniform moves among those not known to be blocked.
   * ``random_waypoints``: k distinct random cells per map, uniform over all grid cells (no
     knowledge of the map), and the waypoint follower.
-  * ``ga``: the waypoint follower with each seed's W* on every map; seeds combined.
+  * ``ga``: the waypoint follower with each seed's W* on every map, going on as greedy
+    frontier after its last waypoint (our variant); seeds combined.
+  * ``ga_waypoints`` / ``random_waypoints_only``: the paper's GA column and its random
+    reference: the same plans as ``ga`` / ``random_waypoints``, the agents stop after their last
+    waypoint (``jaxgen.baselines.waypoints_only``).
   * ``learned``: a Q-policy per seed (``ddqn``: no waypoints; ``ga_ddqn``: each seed's W*).
   * ``greedy``: greedy nearest-frontier with the agents' own knowledge.
   * ``greedy_split``: the coordinated greedy: each agent prefers frontier cells of its own part
@@ -156,33 +160,70 @@ def oracle_row(ev: Evaluation) -> EvalResult:
     return ev.run(env, policy, "oracle", information=ORACLE_INFORMATION)
 
 
-def random_waypoints(ev: Evaluation, num_waypoints: int | None = None) -> EvalResult:
+def random_waypoints(
+    ev: Evaluation, num_waypoints: int | None = None, then_frontier: bool = True
+) -> EvalResult:
     """The follower with k random cells per map, uniform over all grid cells (no knowledge of
-    the map: ``uniform_waypoints``; k: ``waypoints_for`` by default)."""
+    the map: ``uniform_waypoints``; k: ``waypoints_for`` by default); ``then_frontier=False``:
+    the follower stops after its last waypoint (``random_waypoints_only``)."""
     k = num_waypoints or waypoints_for(ev.num_agents, *ev.shape)
-    env, policy = follower(*ev.shape, ev.num_agents, k, ev.knowledge)
+    env, policy = follower(*ev.shape, ev.num_agents, k, ev.knowledge, then_frontier)
     num_maps = int(np.shape(ev.maps.obstacles)[0])
     plans = uniform_waypoints(
         jax.random.fold_in(ev.key, RANDOM_WAYPOINTS_TAG), num_maps, k, *ev.shape
     )
+    method = "random_waypoints" if then_frontier else "random_waypoints_only"
     return ev.run(
-        env, policy, "random_waypoints", plans, num_waypoints=k,
+        env, policy, method, plans, num_waypoints=k,
         waypoint_draw="uniform over all H x W cells, independent of the map",
+        after_last_waypoint=AFTER_LAST_WAYPOINT[then_frontier],
     )  # fmt: skip
 
 
-def ga(ev: Evaluation, best: np.ndarray, seeds: Sequence[int], **meta: Any) -> EvalResult:
-    """GA-only: the follower with each seed's W* (``best``: int32[S, k, 2]); seeds combined."""
+def random_waypoints_only(ev: Evaluation, num_waypoints: int | None = None) -> EvalResult:
+    """The paper's random-waypoints reference: ``random_waypoints`` whose agents stop after
+    their last waypoint (the same plans, so the pair is paired map by map)."""
+    return random_waypoints(ev, num_waypoints, then_frontier=False)
+
+
+AFTER_LAST_WAYPOINT = {
+    True: "continues as greedy frontier (our variant)",
+    False: "stops (the paper's GA column): a move known to be blocked, or back and forth"
+    " between covered cells",
+}
+
+
+def ga(
+    ev: Evaluation, best: np.ndarray, seeds: Sequence[int], then_frontier: bool = True,
+    **meta: Any,
+) -> EvalResult:  # fmt: skip
+    """GA-only: the follower with each seed's W* (``best``: int32[S, k, 2]); seeds combined.
+    ``then_frontier=False``: the paper's GA column, ``ga_waypoints`` (the follower stops after
+    its last waypoint)."""
     best = np.asarray(best, np.int32)
     k = best.shape[1]
-    env, policy = follower(*ev.shape, ev.num_agents, k, ev.knowledge)
+    env, policy = follower(*ev.shape, ev.num_agents, k, ev.knowledge, then_frontier)
+    method = "ga" if then_frontier else "ga_waypoints"
     per_seed = [
         ev.run(
-            env, policy, "ga", best[i], seed=s, num_waypoints=k, ga_best=best[i].tolist(), **meta
-        )
+            env,
+            policy,
+            method,
+            best[i],
+            seed=s,
+            num_waypoints=k,
+            ga_best=best[i].tolist(),
+            after_last_waypoint=AFTER_LAST_WAYPOINT[then_frontier],
+            **meta,
+        )  # fmt: skip
         for i, s in enumerate(seeds)
     ]
     return combine_seeds(per_seed, ev.key)
+
+
+def ga_waypoints(ev: Evaluation, best: np.ndarray, seeds: Sequence[int], **meta: Any) -> EvalResult:
+    """The paper's GA column: each seed's W*, visited in order, then the agents stop."""
+    return ga(ev, best, seeds, then_frontier=False, **meta)
 
 
 def learned(

@@ -43,8 +43,10 @@ from jaxgen.policy import make_rollout
 # names. The Q-learning rows name what their network reads (``_label``).
 METHOD_LABELS = {
     "random_walk": "random walk",
-    "random_waypoints": "random waypoints",
-    "ga": "GA (W* + follower)",
+    "random_waypoints_only": "random waypoints only (the follower stops)",
+    "random_waypoints": "random waypoints, then greedy frontier (ours)",
+    "ga_waypoints": "GA waypoints only (the paper's GA)",
+    "ga": "GA waypoints, then greedy frontier (ours)",
     "ddqn": "DDQN (paper)",
     "ga_ddqn": "GA+DDQN (paper)",
     "ddqn+": "DDQN+ (ours)",
@@ -581,8 +583,10 @@ def _save_fig(fig: Any, path: Path) -> None:
 # Short names for the terminal table (80 columns); the key under it gives the full labels.
 SHORT_LABELS = {
     "random_walk": "walk",
-    "random_waypoints": "rand wp",
-    "ga": "GA",
+    "random_waypoints_only": "rand wp",
+    "random_waypoints": "rand wp+",
+    "ga_waypoints": "GA",
+    "ga": "GA+",
     "ddqn": "DDQN",
     "ga_ddqn": "GA+DDQN",
     "ddqn+": "DDQN+",

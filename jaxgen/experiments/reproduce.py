@@ -75,6 +75,7 @@ from jaxgen.experiments.config import (  # noqa: F401  (re-exported: the study's
     PRESETS,
     Q_METHODS,
     TRAIN_ENV_STEPS_EXPONENT,
+    WAYPOINTS_ONLY,
     EnvConfig,
     LearnedMethod,
     ReproduceConfig,
@@ -99,6 +100,7 @@ COMPARISONS = (
     ("ga_ddqn", "ddqn"), ("ga_ddqn", "ga"), ("ga_ddqn", "greedy"), ("ga_ddqn", "greedy_split"),
     ("ga_ddqn+", "ga_ddqn"), ("ga_ddqn+", "ga"), ("ga_ddqn+", "greedy"),
     ("ga_ddqn+", "greedy_split"), ("ga", "greedy"), ("greedy_split", "greedy"),
+    ("ga_waypoints", "random_waypoints_only"), ("ga", "ga_waypoints"),
 )  # fmt: skip
 ABLATION_COMPARISONS = (
     ("ga_ddqn+", "ddqn+"), ("ddqn+", "ddqn"), ("ddqn", "dqn"), ("ga_ddqn", "ga_dqn"),
@@ -109,7 +111,7 @@ COMPARE_BUDGETS = ("T100", "tight")
 RESULTS_SCHEMA = "jaxgen-reproduce-v2"
 # The paper's Table 1 (10x10, coverage % at T = 100): ranges over n = 1..5 as the brief gives
 # them.
-PAPER_TABLE1 = {"ga": (63.0, 72.0), "ddqn": (72.0, 83.0), "ga_ddqn": (86.3, 94.5)}
+PAPER_TABLE1 = {"ga_waypoints": (63.0, 72.0), "ddqn": (72.0, 83.0), "ga_ddqn": (86.3, 94.5)}
 # The paper's per-n GA+DDQN values (n = 1..5), as issue 12 quotes them; the target of the
 # paper-state ga_ddqn row.
 PAPER_GA_DDQN = {1: 86.3, 2: 89.4, 3: 88.6, 4: 92.1, 5: 94.5}
@@ -340,6 +342,7 @@ def run_reproduce(
     maps, map_meta, sha256 = config.map_family.maps(config.stream, config.num_maps, cache_dir)
     run = _Run(config, out, maps, sha256, resume, progress, log, mesh, should_stop)
     pieces = 1 + config.needs_ga + ("ga" in config.methods) + 2 * len(config.q_methods)
+    pieces += any(m in config.methods for m in WAYPOINTS_ONLY)
     with PieceProgress(progress, float(len(config.num_agents) * pieces)) as run.bar:
         for n in config.num_agents:
             run.agent_count(n, keep_checkpoints)
@@ -441,6 +444,10 @@ class _Run:
             self.results["ga", n] = self.piece(
                 "ga", n, lambda: methods.ga(ev, stage.best, config.seeds)
             )
+        if any(m in config.methods for m in WAYPOINTS_ONLY):
+            paper_ga = functools.partial(_waypoints_only, ev, config, stage)
+            for method, result in self.piece("waypoints_only", n, paper_ga).items():
+                self.results[method, n] = result
         env, _, _ = controllers(config.env.height, config.env.width, n, config.env.knowledge)
         for method in config.q_methods:
             spec = Q_METHODS[method]
@@ -504,6 +511,19 @@ class _Run:
             "final_train_coverage": np.asarray(tr.metrics["episode_coverage"][-1]),
             "wall_time_s": time.perf_counter() - t0,
         }
+
+
+def _waypoints_only(
+    ev: methods.Evaluation, config: ReproduceConfig, stage
+) -> dict[str, EvalResult]:
+    """The paper's GA column and its random reference (``WAYPOINTS_ONLY``): the rows of this run
+    among them."""
+    found = {}
+    if "random_waypoints_only" in config.methods:
+        found["random_waypoints_only"] = methods.random_waypoints_only(ev)
+    if "ga_waypoints" in config.methods:
+        found["ga_waypoints"] = methods.ga_waypoints(ev, stage.best, config.seeds)
+    return found
 
 
 def _baselines(ev: methods.Evaluation) -> dict[str, EvalResult]:
@@ -579,13 +599,13 @@ def _describe(name: str, n: int, value: Any, seconds: float) -> str:
             f"n={n} {name}: coverage@T100 {s.coverage_mean:.1f}% [{s.coverage_ci[0]:.1f},"
             f" {s.coverage_ci[1]:.1f}] ({seconds:.1f} s)"
         )
-    if isinstance(value, dict) and "random_walk" in value:
+    if isinstance(value, dict) and value and all(isinstance(r, EvalResult) for r in value.values()):
         text = ", ".join(
             f"{m} {r.summary['T100'].coverage_mean:.1f}%"
             for m, r in value.items()
             if m != "lower_bound"
         )
-        return f"n={n} baselines: {text} ({seconds:.1f} s)"
+        return f"n={n} {name}: {text} ({seconds:.1f} s)"
     if isinstance(value, GAStage):
         return f"n={n} GA: best training fitness {value.best_fitness.mean():.3f} ({seconds:.1f} s)"
     if isinstance(value, dict) and "env_steps" in value:
