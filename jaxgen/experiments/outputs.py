@@ -134,7 +134,7 @@ def _md_header(result: ReproduceResult) -> list[str]:
         f"git commit `{commit[:12]}`{' (uncommitted changes)' if meta.get('git_dirty') else ''}"
         if commit
         else "git commit unknown"
-    )
+    ) + reused_commits(meta)
     stream = "held-out" if config.stream == "heldout" else "VALIDATION (not final numbers)"
     return [
         "# Table 1 — coverage (%) of the coverable cells, 10x10 paper family"
@@ -666,6 +666,23 @@ README_TABLE_START = (
 README_TABLE_END = "<!-- /table1 -->"
 
 
+def reused_commits(meta: dict[str, Any]) -> str:
+    """`` (N pieces reused from commit `abc1234`)``-style text for the pieces of a resumed run
+    that an earlier commit computed (``meta["piece_commits"]``), or "" when every piece is of
+    the run's own commit (or the file predates the record)."""
+    own = (meta.get("git_commit"), meta.get("git_dirty"))
+    others: dict[str, int] = {}
+    for c in meta.get("piece_commits", {}).values():
+        if (c.get("git_commit"), c.get("git_dirty")) != own:
+            name = f"`{c['git_commit'][:7]}`" if c.get("git_commit") else "an unknown commit"
+            name += " (uncommitted changes)" if c.get("git_dirty") else ""
+            others[name] = others.get(name, 0) + 1
+    if not others:
+        return ""
+    parts = ", ".join(f"{k} pieces from {name}" for name, k in others.items())
+    return f" (reused: {parts}, `meta.piece_commits`)"
+
+
 def readme_table1(doc: dict[str, Any], path: str) -> str:
     """The README's Table 1, made from a study's ``results.json`` document ``doc`` (read from
     ``path``, which the table names): coverage at T = 100 of every row with its interval, the
@@ -680,7 +697,8 @@ def readme_table1(doc: dict[str, Any], path: str) -> str:
     lines = [
         README_TABLE_START.format(path=path),
         f"Coverage (%) at T = 100, {meta['num_maps']} {meta['map_stream']} maps of the paper "
-        f"family, knowledge {meta['knowledge']}, commit `{commit}`. Learned rows: mean over "
+        f"family, knowledge {meta['knowledge']}, commit `{commit}`{reused_commits(meta)}. "
+        "Learned rows: mean over "
         f"{seeds} training seeds [Student-t 95%, df = {seeds - 1}] (or {{the seeds' range}} "
         "where that interval would pass 0 or 100%); others: mean [bootstrap 95% over maps]. "
         "The network's input and encoder follow the method's name.",

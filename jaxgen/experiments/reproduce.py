@@ -394,6 +394,12 @@ class _Run:
         self.saved_timings = json.loads(self.timings_path.read_text()) if exists else {}
         self.timings: dict[str, float] = {}
         self.reused: list[str] = []
+        # The commit each piece was computed at (a resumed run may reuse pieces of an earlier
+        # commit): parts/commits.json, else the earlier run's results.json for its pieces.
+        self.provenance = git_provenance()
+        self.commits_path = out / "parts" / "commits.json"
+        self.saved_commits = _saved_commits(out, self.commits_path) if resume else {}
+        self.commits: dict[str, dict[str, Any]] = {}
 
     def piece(self, name: str, n: int, fn: Callable[[], Any]) -> Any:
         """``fn()``'s value, computed and stored, or (on resume) read back from ``parts``."""
@@ -407,9 +413,12 @@ class _Run:
             value = self.parts.put(tag, fn())
             self.timings[tag] = self.saved_timings[tag] = time.perf_counter() - t0
             atomic_write_text(self.timings_path, json.dumps(self.saved_timings, indent=1) + "\n")
+            self.commits[tag] = self.saved_commits[tag] = self.provenance
+            atomic_write_text(self.commits_path, json.dumps(self.saved_commits, indent=1) + "\n")
             text = _describe(name, n, value, self.timings[tag])
         else:
             self.timings[tag] = float(self.saved_timings.get(tag, 0.0))
+            self.commits[tag] = self.saved_commits.get(tag, {"git_commit": None, "git_dirty": None})
             self.reused.append(tag)
             text = f"n={n} {name}: reused from {self.parts.path(tag).name}"
         self.bar.done(1.0, text)
@@ -513,6 +522,22 @@ class _Run:
         }
 
 
+def _saved_commits(out: Path, path: Path) -> dict[str, dict[str, Any]]:
+    """Piece tag -> ``{"git_commit", "git_dirty"}`` of the run that computed it: ``path``
+    (``parts/commits.json``), completed from ``out/results.json`` of an earlier run that did not
+    keep it (its pieces not reused were computed at its own commit)."""
+    saved = json.loads(path.read_text()) if path.exists() else {}
+    earlier = out / "results.json"
+    if earlier.exists():
+        meta = json.loads(earlier.read_text()).get("meta", {})
+        reused = set(meta.get("pieces_reused", ()))
+        commit = {"git_commit": meta.get("git_commit"), "git_dirty": meta.get("git_dirty")}
+        for tag in meta.get("piece_wall_time_s", {}):
+            if tag not in reused:
+                saved.setdefault(tag, commit)
+    return saved
+
+
 def _waypoints_only(
     ev: methods.Evaluation, config: ReproduceConfig, stage
 ) -> dict[str, EvalResult]:
@@ -577,6 +602,7 @@ def _meta(config: ReproduceConfig, run: _Run, sha256: str, map_meta: dict, resum
         "policies": run.policies,
         "piece_wall_time_s": run.timings,  # reused pieces: the time they took when computed
         "pieces_reused": run.reused,
+        "piece_commits": run.commits,  # the commit each piece was computed at
         "study_time_s": sum(run.timings.values()),
         "resumed": resume,
         "ci": "95%; learned rows (ga and the Q-learning rows): Student t over seeds (df = S - 1);"
