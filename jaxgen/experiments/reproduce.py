@@ -75,6 +75,7 @@ from jaxgen.experiments.config import (  # noqa: F401  (re-exported: the study's
     PRESETS,
     Q_METHODS,
     TRAIN_ENV_STEPS_EXPONENT,
+    WAYPOINTS_ONLY,
     EnvConfig,
     LearnedMethod,
     ReproduceConfig,
@@ -99,6 +100,7 @@ COMPARISONS = (
     ("ga_ddqn", "ddqn"), ("ga_ddqn", "ga"), ("ga_ddqn", "greedy"), ("ga_ddqn", "greedy_split"),
     ("ga_ddqn+", "ga_ddqn"), ("ga_ddqn+", "ga"), ("ga_ddqn+", "greedy"),
     ("ga_ddqn+", "greedy_split"), ("ga", "greedy"), ("greedy_split", "greedy"),
+    ("ga_waypoints", "random_waypoints_only"), ("ga", "ga_waypoints"),
 )  # fmt: skip
 ABLATION_COMPARISONS = (
     ("ga_ddqn+", "ddqn+"), ("ddqn+", "ddqn"), ("ddqn", "dqn"), ("ga_ddqn", "ga_dqn"),
@@ -109,7 +111,7 @@ COMPARE_BUDGETS = ("T100", "tight")
 RESULTS_SCHEMA = "jaxgen-reproduce-v2"
 # The paper's Table 1 (10x10, coverage % at T = 100): ranges over n = 1..5 as the brief gives
 # them.
-PAPER_TABLE1 = {"ga": (63.0, 72.0), "ddqn": (72.0, 83.0), "ga_ddqn": (86.3, 94.5)}
+PAPER_TABLE1 = {"ga_waypoints": (63.0, 72.0), "ddqn": (72.0, 83.0), "ga_ddqn": (86.3, 94.5)}
 # The paper's per-n GA+DDQN values (n = 1..5), as issue 12 quotes them; the target of the
 # paper-state ga_ddqn row.
 PAPER_GA_DDQN = {1: 86.3, 2: 89.4, 3: 88.6, 4: 92.1, 5: 94.5}
@@ -340,6 +342,7 @@ def run_reproduce(
     maps, map_meta, sha256 = config.map_family.maps(config.stream, config.num_maps, cache_dir)
     run = _Run(config, out, maps, sha256, resume, progress, log, mesh, should_stop)
     pieces = 1 + config.needs_ga + ("ga" in config.methods) + 2 * len(config.q_methods)
+    pieces += any(m in config.methods for m in WAYPOINTS_ONLY)
     with PieceProgress(progress, float(len(config.num_agents) * pieces)) as run.bar:
         for n in config.num_agents:
             run.agent_count(n, keep_checkpoints)
@@ -391,6 +394,12 @@ class _Run:
         self.saved_timings = json.loads(self.timings_path.read_text()) if exists else {}
         self.timings: dict[str, float] = {}
         self.reused: list[str] = []
+        # The commit each piece was computed at (a resumed run may reuse pieces of an earlier
+        # commit): parts/commits.json, else the earlier run's results.json for its pieces.
+        self.provenance = git_provenance()
+        self.commits_path = out / "parts" / "commits.json"
+        self.saved_commits = _saved_commits(out, self.commits_path) if resume else {}
+        self.commits: dict[str, dict[str, Any]] = {}
 
     def piece(self, name: str, n: int, fn: Callable[[], Any]) -> Any:
         """``fn()``'s value, computed and stored, or (on resume) read back from ``parts``."""
@@ -404,9 +413,12 @@ class _Run:
             value = self.parts.put(tag, fn())
             self.timings[tag] = self.saved_timings[tag] = time.perf_counter() - t0
             atomic_write_text(self.timings_path, json.dumps(self.saved_timings, indent=1) + "\n")
+            self.commits[tag] = self.saved_commits[tag] = self.provenance
+            atomic_write_text(self.commits_path, json.dumps(self.saved_commits, indent=1) + "\n")
             text = _describe(name, n, value, self.timings[tag])
         else:
             self.timings[tag] = float(self.saved_timings.get(tag, 0.0))
+            self.commits[tag] = self.saved_commits.get(tag, {"git_commit": None, "git_dirty": None})
             self.reused.append(tag)
             text = f"n={n} {name}: reused from {self.parts.path(tag).name}"
         self.bar.done(1.0, text)
@@ -441,6 +453,10 @@ class _Run:
             self.results["ga", n] = self.piece(
                 "ga", n, lambda: methods.ga(ev, stage.best, config.seeds)
             )
+        if any(m in config.methods for m in WAYPOINTS_ONLY):
+            paper_ga = functools.partial(_waypoints_only, ev, config, stage)
+            for method, result in self.piece("waypoints_only", n, paper_ga).items():
+                self.results[method, n] = result
         env, _, _ = controllers(config.env.height, config.env.width, n, config.env.knowledge)
         for method in config.q_methods:
             spec = Q_METHODS[method]
@@ -506,6 +522,35 @@ class _Run:
         }
 
 
+def _saved_commits(out: Path, path: Path) -> dict[str, dict[str, Any]]:
+    """Piece tag -> ``{"git_commit", "git_dirty"}`` of the run that computed it: ``path``
+    (``parts/commits.json``), completed from ``out/results.json`` of an earlier run that did not
+    keep it (its pieces not reused were computed at its own commit)."""
+    saved = json.loads(path.read_text()) if path.exists() else {}
+    earlier = out / "results.json"
+    if earlier.exists():
+        meta = json.loads(earlier.read_text()).get("meta", {})
+        reused = set(meta.get("pieces_reused", ()))
+        commit = {"git_commit": meta.get("git_commit"), "git_dirty": meta.get("git_dirty")}
+        for tag in meta.get("piece_wall_time_s", {}):
+            if tag not in reused:
+                saved.setdefault(tag, commit)
+    return saved
+
+
+def _waypoints_only(
+    ev: methods.Evaluation, config: ReproduceConfig, stage
+) -> dict[str, EvalResult]:
+    """The paper's GA column and its random reference (``WAYPOINTS_ONLY``): the rows of this run
+    among them."""
+    found = {}
+    if "random_waypoints_only" in config.methods:
+        found["random_waypoints_only"] = methods.random_waypoints_only(ev)
+    if "ga_waypoints" in config.methods:
+        found["ga_waypoints"] = methods.ga_waypoints(ev, stage.best, config.seeds)
+    return found
+
+
 def _baselines(ev: methods.Evaluation) -> dict[str, EvalResult]:
     found = {
         "random_walk": methods.random_walk(ev),
@@ -557,6 +602,7 @@ def _meta(config: ReproduceConfig, run: _Run, sha256: str, map_meta: dict, resum
         "policies": run.policies,
         "piece_wall_time_s": run.timings,  # reused pieces: the time they took when computed
         "pieces_reused": run.reused,
+        "piece_commits": run.commits,  # the commit each piece was computed at
         "study_time_s": sum(run.timings.values()),
         "resumed": resume,
         "ci": "95%; learned rows (ga and the Q-learning rows): Student t over seeds (df = S - 1);"
@@ -579,13 +625,13 @@ def _describe(name: str, n: int, value: Any, seconds: float) -> str:
             f"n={n} {name}: coverage@T100 {s.coverage_mean:.1f}% [{s.coverage_ci[0]:.1f},"
             f" {s.coverage_ci[1]:.1f}] ({seconds:.1f} s)"
         )
-    if isinstance(value, dict) and "random_walk" in value:
+    if isinstance(value, dict) and value and all(isinstance(r, EvalResult) for r in value.values()):
         text = ", ".join(
             f"{m} {r.summary['T100'].coverage_mean:.1f}%"
             for m, r in value.items()
             if m != "lower_bound"
         )
-        return f"n={n} baselines: {text} ({seconds:.1f} s)"
+        return f"n={n} {name}: {text} ({seconds:.1f} s)"
     if isinstance(value, GAStage):
         return f"n={n} GA: best training fitness {value.best_fitness.mean():.3f} ({seconds:.1f} s)"
     if isinstance(value, dict) and "env_steps" in value:
