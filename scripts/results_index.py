@@ -53,6 +53,11 @@ BENCH_ENTRIES: tuple[tuple[str, str, str], ...] = (
     ),
     ("study_floor_quick", "the same for the quick study", "python -m bench.study_floor --quick"),
     (
+        "fresh_clone_581dde6",
+        "the README's two commands on a fresh clone: the fast tests, the quick study cold and warm",
+        "git clone ...; scripts/test; scripts/reproduce; scripts/reproduce",
+    ),
+    (
         "fresh_clone_2c594c3",
         "CI's steps on a fresh clone: the fast and slow tests and the docs (times, slowest tests)",
         "git clone ...; scripts/test; scripts/test -m slow; scripts/docs",
