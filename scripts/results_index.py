@@ -280,6 +280,12 @@ STUDY_ENTRIES: tuple[tuple[str, str, str], ...] = (
         "the GA's rollout horizon per n (validation maps)",
         "python -m studies.ga_horizon",
     ),
+    (
+        "ga_fitness",
+        "the GA's fitness for the paper's GA column: frontier or waypoints-only rollouts, or"
+        " geometric (validation maps)",
+        "python -m studies.ga_fitness",
+    ),
     ("ippo_jaxmarl", "IPPO on the JaxMARL adapter, n = 3", "python -m studies.ippo_jaxmarl"),
     ("ippo_jaxmarl_n1", "the same at n = 1", "python -m studies.ippo_jaxmarl --agents 1"),
     ("ippo_jaxmarl_n5", "the same at n = 5", "python -m studies.ippo_jaxmarl --agents 5"),

@@ -128,3 +128,30 @@ def test_generalisation_study_quick_covers_every_family(tmp_path):
             d = r["minus_greedy_T"]
             assert d["ci"][0] <= d["mean"] <= d["ci"][1]
     assert {r["steps"] for r in rows} == {100, 121, 196, 256}
+
+
+@pytest.mark.slow  # three GA searches per n, each W* scored twice on 50 maps (~2 min)
+def test_ga_fitness_study_quick_pairs_every_fitness_with_the_frontier_one(tmp_path):
+    from studies import ga_fitness
+
+    out = tmp_path / "gaf.json"
+    ga_fitness.main(["--quick", "--out", str(out)])
+    doc = json.loads(out.read_text())
+    rows = {(r["num_agents"], r["fitness"], r["row"]): r for r in doc["rows"]}
+    agents = ga_fitness.QUICK.agents
+    assert set(rows) == {(n, f, r) for n in agents for f in ga_fitness.FITNESSES
+                         for r in ga_fitness.ROWS}  # fmt: skip
+    for r in rows.values():
+        assert all(0.0 <= r[b] <= 100.0 for b in ga_fitness.BUDGETS)
+        assert len(r["best_fitness"]) == len(ga_fitness.QUICK.seeds)
+    # n = 1, the same W*: the follower that stops covers no more than the one that goes on.
+    for f in ga_fitness.FITNESSES:
+        assert rows[1, f, "ga_waypoints"]["T100"] <= rows[1, f, "ga"]["T100"]
+    diffs = doc["paired_vs_frontier"]
+    assert len(diffs) == len(agents) * 2 * len(ga_fitness.ROWS) * len(ga_fitness.BUDGETS)
+    for d in diffs:
+        assert d["ci"][0] <= d["mean"] <= d["ci"][1]
+        base = rows[d["num_agents"], "frontier", d["row"]][d["budget"]]
+        other = rows[d["num_agents"], d["fitness"], d["row"]][d["budget"]]
+        assert d["mean"] == pytest.approx(other - base, abs=1e-4)
+    assert set(doc["choice"]) == set(ga_fitness.ROWS)

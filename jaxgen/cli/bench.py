@@ -38,6 +38,7 @@ STUDIES = (
     "ablation_table",
     "dqn_learning",
     "dqn_variants",
+    "ga_fitness",
     "ga_horizon",
     "generalisation",
     "heldout_baselines",
