@@ -223,10 +223,16 @@ def follower(
 
 
 @functools.lru_cache(maxsize=32)
-def rollout_fitness(env: GridCoverage, config: GAConfig, seed: int, family: MapFamily) -> FitnessFn:
-    """Follower-rollout fitness on the M fixed training maps of ``seed``."""
+def rollout_fitness(
+    env: GridCoverage, config: GAConfig, seed: int, family: MapFamily, then_frontier: bool = True
+) -> FitnessFn:
+    """Follower-rollout fitness on the M fixed training maps of ``seed``; ``then_frontier=False``:
+    rollouts of the follower that stops after its last waypoint (``waypoints_only``: the fitness
+    of the ``ga_waypoints`` row, chosen on validation maps by ``studies/ga_fitness.py``)."""
     train_maps = family.training_maps(seed, config.num_maps)
-    return make_fitness(config, env=env, maps=train_maps, params=family.params)
+    policy = None if then_frontier else waypoints_only
+    return make_fitness(config, env=env, maps=train_maps, params=family.params,
+                        policy_factory=policy)  # fmt: skip
 
 
 def _rows(maps: GridMap) -> set[bytes]:

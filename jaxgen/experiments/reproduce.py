@@ -342,7 +342,7 @@ def run_reproduce(
     maps, map_meta, sha256 = config.map_family.maps(config.stream, config.num_maps, cache_dir)
     run = _Run(config, out, maps, sha256, resume, progress, log, mesh, should_stop)
     pieces = 1 + config.needs_ga + ("ga" in config.methods) + 2 * len(config.q_methods)
-    pieces += any(m in config.methods for m in WAYPOINTS_ONLY)
+    pieces += any(m in config.methods for m in WAYPOINTS_ONLY) + ("ga_waypoints" in config.methods)
     with PieceProgress(progress, float(len(config.num_agents) * pieces)) as run.bar:
         for n in config.num_agents:
             run.agent_count(n, keep_checkpoints)
@@ -385,6 +385,7 @@ class _Run:
         self.bar: PieceProgress | None = None
         self.results: dict[tuple[str, int], EvalResult] = {}
         self.ga_stages: dict[int, GAStage] = {}
+        self.ga_stages_waypoints_only: dict[int, GAStage] = {}
         self.trained: dict[tuple[str, int], Any] = {}
         self.policies: list[dict[str, Any]] = []
         # Seconds per piece, kept in parts/ so that a resumed run still reports what each
@@ -454,8 +455,15 @@ class _Run:
                 "ga", n, lambda: methods.ga(ev, stage.best, config.seeds)
             )
         if any(m in config.methods for m in WAYPOINTS_ONLY):
-            paper_ga = functools.partial(_waypoints_only, ev, config, stage)
-            for method, result in self.piece("waypoints_only", n, paper_ga).items():
+            stage_wo = None
+            if "ga_waypoints" in config.methods:  # its own W*: the waypoints-only rollouts
+                fitness_wo = rollout_fitness(env_wp, ga_config, config.seeds[0], family, False)
+                seed_maps = family.seed_training_maps(config.seeds, ga_config.num_maps)
+                stage_wo = self.piece("ga_search_waypoints_only", n, lambda: run_ga_stage(
+                    fitness_wo, ga_config, config.seeds, n, seed_maps=seed_maps))  # fmt: skip
+                self.ga_stages_waypoints_only[n] = stage_wo
+            paper_ga = functools.partial(_waypoints_only, ev, config, stage_wo)
+            for method, result in self.piece("paper_ga", n, paper_ga).items():
                 self.results[method, n] = result
         env, _, _ = controllers(config.env.height, config.env.width, n, config.env.knowledge)
         for method in config.q_methods:
@@ -542,12 +550,14 @@ def _waypoints_only(
     ev: methods.Evaluation, config: ReproduceConfig, stage
 ) -> dict[str, EvalResult]:
     """The paper's GA column and its random reference (``WAYPOINTS_ONLY``): the rows of this run
-    among them."""
+    among them; ``stage``: the GA search with the waypoints-only rollout fitness."""
     found = {}
     if "random_waypoints_only" in config.methods:
         found["random_waypoints_only"] = methods.random_waypoints_only(ev)
     if "ga_waypoints" in config.methods:
-        found["ga_waypoints"] = methods.ga_waypoints(ev, stage.best, config.seeds)
+        found["ga_waypoints"] = methods.ga_waypoints(
+            ev, stage.best, config.seeds, ga_fitness="rollouts of the follower that stops"
+        )
     return found
 
 
@@ -599,6 +609,10 @@ def _meta(config: ReproduceConfig, run: _Run, sha256: str, map_meta: dict, resum
             for (m, n), t in run.trained.items()
         },
         "ga": {str(n): s.to_dict() for n, s in run.ga_stages.items()},
+        "ga_waypoints_only": {str(n): s.to_dict() for n, s in run.ga_stages_waypoints_only.items()},
+        "ga_waypoints_fitness": "rollouts of the follower that stops after its last waypoint (the"
+        " ga row's W* comes from rollouts of the follower that goes on as greedy frontier); chosen"
+        " on validation maps, studies/results/ga_fitness.json",
         "policies": run.policies,
         "piece_wall_time_s": run.timings,  # reused pieces: the time they took when computed
         "pieces_reused": run.reused,
