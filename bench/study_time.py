@@ -42,7 +42,7 @@ def breakdown(doc: dict[str, Any]) -> dict[str, Any]:
                 f"train {row}: compile/trace": compile_s,
                 f"train {row}: run": seconds - compile_s,
             }
-        elif kind in ("baselines", "ga_search"):
+        elif kind == "baselines" or kind.startswith("ga_search"):  # ga_search(_waypoints_only)
             parts = {kind.replace("_", " "): seconds}
         else:
             parts = {f"evaluate {kind}": seconds}
