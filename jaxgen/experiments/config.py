@@ -304,9 +304,7 @@ class ReproduceConfig(_Tree):
     @property
     def needs_ga(self) -> bool:
         """Whether a row of this run needs the GA's W* (GA-only or a row with waypoints)."""
-        return any(m in self.methods for m in ("ga", "ga_waypoints")) or any(
-            Q_METHODS[m].waypoints for m in self.q_methods
-        )
+        return "ga" in self.methods or any(Q_METHODS[m].waypoints for m in self.q_methods)
 
     @property
     def q_methods(self) -> tuple[str, ...]:

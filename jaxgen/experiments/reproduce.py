@@ -443,10 +443,12 @@ class _Run:
         env_wp, _ = follower(config.env.height, config.env.width, n, ga_config.num_waypoints,
                              config.env.knowledge)  # fmt: skip
         fitness_fn, stage = None, None
-        if config.needs_ga:
-            # Each seed's GA scores its plans on that seed's own training maps.
-            fitness_fn = rollout_fitness(env_wp, ga_config, config.seeds[0], family)
+        # Each seed's GA (either search) scores its plans on that seed's own training maps.
+        seed_maps = None
+        if config.needs_ga or "ga_waypoints" in config.methods:
             seed_maps = family.seed_training_maps(config.seeds, ga_config.num_maps)
+        if config.needs_ga:
+            fitness_fn = rollout_fitness(env_wp, ga_config, config.seeds[0], family)
             stage = self.piece("ga_search", n, lambda: run_ga_stage(
                 fitness_fn, ga_config, config.seeds, n, seed_maps=seed_maps))  # fmt: skip
             self.ga_stages[n] = stage
@@ -458,7 +460,6 @@ class _Run:
             stage_wo = None
             if "ga_waypoints" in config.methods:  # its own W*: the waypoints-only rollouts
                 fitness_wo = rollout_fitness(env_wp, ga_config, config.seeds[0], family, False)
-                seed_maps = family.seed_training_maps(config.seeds, ga_config.num_maps)
                 stage_wo = self.piece("ga_search_waypoints_only", n, lambda: run_ga_stage(
                     fitness_wo, ga_config, config.seeds, n, seed_maps=seed_maps))  # fmt: skip
                 self.ga_stages_waypoints_only[n] = stage_wo
