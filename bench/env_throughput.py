@@ -2,12 +2,17 @@
 
 Measures env-steps/s and agent-steps/s of a batch of B environments stepped with uniformly random
 actions (drawn inside the jitted loop by ``bench._common.random_actions``: one integer hash per
-action, the same source for every peer, so the loop times the env and not threefry), for three
-jaxgen paths and two Cleaner paths:
+action, the same source for every peer, so the loop times the env and not threefry), for six
+jaxgen paths (v1: the vmapped single-env step; v2: env v2's batch-native step, the batch axis
+last) and two Cleaner paths:
 
   core               vmapped ``GridCoverage.step_core`` (moves, collisions, coverage, sensing)
   full               vmapped ``GridCoverage.step`` (core + observation)
   autoreset          vmapped ``AutoReset.step`` with one ``ResetPool`` shared by the batch
+  v2-core            ``jaxgen.env.batch.step_core`` (the same rules, the same bits)
+  v2-full            v2's core + ``BatchEnv.observe`` of the parts ``full`` checksums
+                     (``window+hints``: the window, the hint features, the action mask)
+  v2-autoreset       ``BatchEnv.step`` (core, observation, auto-reset from a ``BatchPool``)
   cleaner-raw        vmapped ``Cleaner.step`` (finished episodes keep stepping; same cost)
   cleaner-autoreset  vmapped ``AutoResetWrapper(Cleaner).step``
 
@@ -51,22 +56,36 @@ from bench._common import (
     time_interleaved,
     time_steps,
 )
-from jaxgen.env import AutoReset, EnvParams, GridCoverage, constants
+from jaxgen.env import AutoReset, BatchEnv, EnvParams, GridCoverage, constants
+from jaxgen.env import batch as batch_core
 
-JAXGEN_PATHS = ("core", "full", "autoreset")
+V1_PATHS = ("core", "full", "autoreset")
+V2_PATHS = ("v2-core", "v2-full", "v2-autoreset")
+JAXGEN_PATHS = V1_PATHS + V2_PATHS
+# v2-full computes the parts v1's full path checksums (obs.grid, obs.features, obs.action_mask)
+V2_OBSERVATION = "window+hints"
 CLEANER_PATHS = ("cleaner-raw", "cleaner-autoreset")
 # (ratio name, jaxgen path, Cleaner path)
 RATIOS = (
     ("core/Cleaner-raw", "core", "cleaner-raw"),
     ("full/Cleaner-raw", "full", "cleaner-raw"),
     ("autoreset/Cleaner-autoreset", "autoreset", "cleaner-autoreset"),
+    ("v2-core/Cleaner-raw", "v2-core", "cleaner-raw"),
+    ("v2-full/Cleaner-raw", "v2-full", "cleaner-raw"),
+    ("v2-autoreset/Cleaner-autoreset", "v2-autoreset", "cleaner-autoreset"),
 )
 # (ratio name, minimum) checked at TARGET_CONFIG, on agent-steps/s.
 TARGETS = (
     ("core/Cleaner-raw", 4.0),  # the speed issue's target (the earlier one was 10x)
     ("full/Cleaner-raw", 2.0),
     ("autoreset/Cleaner-autoreset", 20.0),
+    ("v2-core/Cleaner-raw", 4.0),  # env v2's acceptance
+    ("v2-full/Cleaner-raw", 2.0),
+    ("v2-autoreset/Cleaner-autoreset", 20.0),
 )
+# Env v2's "no memory cliff": per env, B = 4096 at least 0.9x B = 1024 at 32x32 and 64x64, n = 16.
+CLIFF = {"grids": ("32x32", "64x64"), "num_agents": 16, "batch": 4096, "vs_batch": 1024,
+         "minimum": 0.9}  # fmt: skip
 TARGET_CONFIG = {"height": 10, "width": 10, "num_agents": 3, "batch": 4096}
 
 
@@ -136,7 +155,10 @@ def make_loop(batch_step: BatchStep) -> Callable[..., ScanCarry]:
 
 
 def jaxgen_batch_step(path: str, env: GridCoverage, batch: int) -> BatchStep:
-    """Random actions for the batch, then one vmapped step of the given path."""
+    """Random actions for the batch, then one step of the given path (v1: vmapped; v2: the
+    batch-native step on a ``BatchState``)."""
+    if path in V2_PATHS:
+        return v2_batch_step(path, env, batch)
     auto = AutoReset(env)
 
     def batch_step(key, state, params, pool):
@@ -161,8 +183,38 @@ def jaxgen_batch_step(path: str, env: GridCoverage, batch: int) -> BatchStep:
     return batch_step
 
 
+def v2_batch_step(path: str, env: GridCoverage, batch: int) -> BatchStep:
+    """Random actions for the batch, then one step of env v2's batch path (state batch-last)."""
+    benv = BatchEnv(env, V2_OBSERVATION)
+
+    def batch_step(key, state, params, pool):
+        key_actions, key_env = jax.random.split(key)
+        actions = random_actions(key_actions, (batch, env.num_agents), constants.NUM_ACTIONS)
+        if path == "v2-core":
+            state, reward, terminated, truncated, _ = batch_core.step_core(
+                benv.spec, state, actions.T, params
+            )
+            return state, total(reward, terminated, truncated)
+        if path == "v2-full":
+            state, reward, terminated, truncated, _ = batch_core.step_core(
+                benv.spec, state, actions.T, params
+            )
+            obs = benv.observe(state, params)
+        elif path == "v2-autoreset":
+            obs, state, reward, terminated, truncated, _ = benv.step(
+                key_env, state, actions, params, pool
+            )
+        else:
+            raise ValueError(f"unknown jaxgen path {path!r}, expected one of {JAXGEN_PATHS}")
+        checksum = total(reward, terminated, truncated, obs.grid, obs.features, obs.action_mask)
+        return state, checksum
+
+    return batch_step
+
+
 class JaxgenCase:
-    """One (grid, agents) configuration: env, params and a reset pool, built once per config."""
+    """One (grid, agents) configuration: env, params and reset pools (v1's ``ResetPool``, v2's
+    ``BatchPool`` of the same start states), built once per config."""
 
     def __init__(self, key: jax.Array, side: int, num_agents: int, pool_size: int):
         self.env = GridCoverage(side, side, num_agents)
@@ -170,16 +222,22 @@ class JaxgenCase:
         self.params = jax.tree.map(jnp.asarray, self.env.default_params)
         make_pool = jax.jit(AutoReset(self.env).make_pool, static_argnums=2)
         self.pool = jax.block_until_ready(make_pool(key, self.params, pool_size))
+        benv = BatchEnv(self.env, V2_OBSERVATION)
+        make_batch_pool = jax.jit(benv.make_pool, static_argnums=2)
+        self.batch_pool = jax.block_until_ready(make_batch_pool(key, self.params, pool_size))
 
-    def initial_carry(self, key: jax.Array, batch: int) -> ScanCarry:
-        """B start states drawn from the pool (the same draw for every path)."""
+    def initial_carry(self, key: jax.Array, batch: int, path: str = "core") -> ScanCarry:
+        """B start states drawn from the pool (the same draw for every path; batch-last for
+        the v2 paths)."""
         key_index, key_carry = jax.random.split(key)
         index = jax.random.randint(key_index, (batch,), 0, self.pool.size)
         state = jax.tree.map(lambda x: x[index], self.pool.states)
+        if path in V2_PATHS:
+            state = batch_core.batch_last(state)
         return ScanCarry(key=key_carry, state=state, checksum=jnp.float32(0))
 
-    def constants(self) -> tuple[EnvParams, Any]:
-        return self.params, self.pool
+    def constants(self, path: str = "core") -> tuple[EnvParams, Any]:
+        return self.params, (self.batch_pool if path in V2_PATHS else self.pool)
 
 
 # ---------------------------------------------------------------------- jumanji Cleaner
@@ -339,11 +397,12 @@ def run_matrix(settings: Settings, with_cleaner: bool, run: BenchRun) -> list[di
         case = cases[case_key]
         if env_name == "jaxgen":
             batch_step = jaxgen_batch_step(path, case.env, batch)
-            constants_ = case.constants()
+            constants_ = case.constants(path)
+            carry = case.initial_carry(key_carry, batch, path)
         else:
             batch_step = cleaner_batch_step(case.env(path), batch, n)
             constants_ = ()
-        carry = case.initial_carry(key_carry, batch)
+            carry = case.initial_carry(key_carry, batch)
         compiled, compile_s = compile_timed(make_loop(batch_step), carry, jnp.int32(1), *constants_)
         row = {
             "grid": f"{side}x{side}",
@@ -380,6 +439,18 @@ def batch_scaling(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
                 "per_env_ratio_per_round": ratio_per_round(r, base),
             })  # fmt: skip
     return out
+
+
+def cliff_checks(scaling: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The memory-cliff target (``CLIFF``) for every path measured at its configs."""
+    checks = []
+    for s in scaling:
+        if (s["grid"] in CLIFF["grids"] and s["num_agents"] == CLIFF["num_agents"]
+                and (s["batch"], s["vs_batch"]) == (CLIFF["batch"], CLIFF["vs_batch"])):  # fmt: skip
+            checks.append({**{k: s[k] for k in ("grid", "num_agents", "path", "batch", "vs_batch")},
+                           "per_env_ratio": s["per_env_ratio"], "minimum": CLIFF["minimum"],
+                           "met": bool(s["per_env_ratio"] >= CLIFF["minimum"])})  # fmt: skip
+    return checks
 
 
 def compute_ratios(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -542,6 +613,12 @@ def main(argv: list[str] | None = None) -> int:
              for s in scaling],
             numeric=("n", "B", "vs B", "ratio"),
         )  # fmt: skip
+    cliff = cliff_checks(scaling)
+    for c in cliff:
+        colour, status = ("green", "MET") if c["met"] else ("bold red", "NOT MET")
+        console.print(f"  no memory cliff, {c['path']} {c['grid']} n={c['num_agents']}: B={c['batch']}"
+                      f" per env >= {c['minimum']}x B={c['vs_batch']}: [{colour}]{status}[/{colour}]"
+                      f" ({c['per_env_ratio']:.2f}x)", soft_wrap=True)  # fmt: skip
     fields = {
         "cleaner_included": with_cleaner,
         "cleaner_skipped_reason": skipped,
@@ -549,6 +626,7 @@ def main(argv: list[str] | None = None) -> int:
         "ratios": ratios,
         "targets": checks,
         "batch_scaling": scaling,
+        "cliff_targets": cliff,
     }
     run.finish(args.out, fields, settings=settings, packages=PACKAGES, wall_s=wall)
     return 0

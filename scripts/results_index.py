@@ -54,13 +54,13 @@ BENCH_ENTRIES: tuple[tuple[str, str, str], ...] = (
     ("study_floor_quick", "the same for the quick study", "python -m bench.study_floor --quick"),
     (
         "fresh_clone_581dde6",
-        "the README's two commands on a fresh clone: the fast tests, the quick study cold and warm",
+        "the README's two commands on a fresh clone: the fast tests, the quick study cold and warm (superseded for the tests by fresh_clone_941aac6)",
         "git clone ...; scripts/test; scripts/reproduce; scripts/reproduce",
     ),
     (
-        "fresh_clone_2c594c3",
-        "CI's steps on a fresh clone: the fast and slow tests and the docs (times, slowest tests)",
-        "git clone ...; scripts/test; scripts/test -m slow; scripts/docs",
+        "fresh_clone_941aac6",
+        "the README's test command and CI's steps on fresh clones (times, slowest tests)",
+        "git clone ...; scripts/test; git clone ...; .ci/run",
     ),
     (
         "test_workers",

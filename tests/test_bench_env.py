@@ -11,8 +11,15 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-JAXGEN_PATHS = ("core", "full", "autoreset")
-RATIOS = ("core/Cleaner-raw", "full/Cleaner-raw", "autoreset/Cleaner-autoreset")
+JAXGEN_PATHS = ("core", "full", "autoreset", "v2-core", "v2-full", "v2-autoreset")
+RATIOS = (
+    "core/Cleaner-raw",
+    "full/Cleaner-raw",
+    "autoreset/Cleaner-autoreset",
+    "v2-core/Cleaner-raw",
+    "v2-full/Cleaner-raw",
+    "v2-autoreset/Cleaner-autoreset",
+)
 
 
 @pytest.mark.slow
@@ -71,7 +78,30 @@ def test_quick_benchmark_writes_json(tmp_path: Path) -> None:
         low, high = min(s["per_env_ratio_per_round"]), max(s["per_env_ratio_per_round"])
         assert low * (1 - 1e-9) <= s["per_env_ratio"] <= high * (1 + 1e-9), s
     # The target config (B=4096) is not part of --quick: reported, not hidden.
-    assert [t["status"] for t in result["targets"]] == ["NOT MEASURED"] * 3
+    assert [t["status"] for t in result["targets"]] == ["NOT MEASURED"] * len(RATIOS)
+    assert result["cliff_targets"] == []  # neither is the memory cliff's (32x32 / 64x64, n = 16)
+
+
+def test_cliff_checks_pick_the_cliff_configs_and_compare_with_the_minimum() -> None:
+    from bench.env_throughput import CLIFF, cliff_checks
+
+    def entry(grid, n, path, batch, vs, ratio):
+        return {"grid": grid, "num_agents": n, "path": path, "batch": batch, "vs_batch": vs,
+                "per_env_ratio": ratio, "per_env_ratio_per_round": [ratio]}  # fmt: skip
+
+    scaling = [
+        entry("32x32", 16, "v2-core", 4096, 1024, 0.95),
+        entry("64x64", 16, "v2-full", 4096, 1024, 0.5),
+        entry("10x10", 16, "v2-core", 4096, 1024, 0.1),  # not a cliff config
+        entry("32x32", 8, "v2-core", 4096, 1024, 0.1),  # not the cliff's agent count
+        entry("32x32", 16, "core", 1024, 64, 0.1),  # not the cliff's batches
+    ]
+    checks = cliff_checks(scaling)
+    assert [(c["grid"], c["path"], c["met"]) for c in checks] == [
+        ("32x32", "v2-core", True),
+        ("64x64", "v2-full", False),
+    ]
+    assert all(c["minimum"] == CLIFF["minimum"] == 0.9 for c in checks)
 
 
 def test_random_actions_uniform_and_keyed() -> None:
