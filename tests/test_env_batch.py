@@ -20,15 +20,18 @@ from jaxgen.env import batch as core
 _slow = pytest.mark.slow
 CASES = [
     (7, 13, 6, 3, 2, "private"),
-    (5, 40, 4, 2, 1, "shared"),
+    (9, 40, 4, 2, 1, "shared"),  # 18 packed words: batch_observe's gathers (GATHER_WORDS)
+    pytest.param((5, 40, 4, 2, 1, "shared"), marks=_slow),  # 10 words: its selects
     pytest.param((10, 10, 1, 0, 1, "private"), marks=_slow),
     pytest.param((10, 10, 3, 4, 1, "shared"), marks=_slow),
     pytest.param((6, 6, 5, 0, 0, "private"), marks=_slow),
+    # a window wider than a word (obs_radius 17: S = 35), the wide path of batch_observe._window
+    pytest.param((6, 40, 2, 1, 1, "private", 17), marks=_slow),
 ]
 BATCH, STEPS = 24, 30
 
 
-def _episodes(height, width, n, k, radius, knowledge):
+def _episodes(height, width, n, k, radius, knowledge, obs_radius=4):
     env = GridCoverage(
         height,
         width,
@@ -36,6 +39,7 @@ def _episodes(height, width, n, k, radius, knowledge):
         num_waypoints=k,
         view_radius=radius,
         knowledge=knowledge,
+        obs_radius=obs_radius,
         max_steps=12,  # truncation happens inside the 30 steps
         map_generator=RandomObstacles(height, width, min_reachable_cells=n),
     )
@@ -65,7 +69,11 @@ def _episodes(height, width, n, k, radius, knowledge):
     return states, run(states, actions)
 
 
-@pytest.mark.parametrize("case", CASES, ids=lambda c: "{}x{}-n{}-k{}-r{}-{}".format(*c))
+@pytest.mark.parametrize(
+    "case",
+    CASES,
+    ids=lambda c: "{}x{}-n{}-k{}-r{}-{}".format(*c) + "".join(f"-w{w}" for w in c[6:]),
+)
 def test_batch_core_equals_vmapped_step(case):
     states, (old, new, old_out, new_out) = _episodes(*case)
     # The conversion itself is exact.

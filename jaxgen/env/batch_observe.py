@@ -61,44 +61,24 @@ def _dilate(spec: CoreSpec, bits: jax.Array) -> jax.Array:
     return (x | below | above | from_left | from_right).reshape(bits.shape)
 
 
+# Picking one word per lane out of R (a row of a packed grid): a one-hot select-and-OR over the R
+# words is as fast as a gather at 10 x 10 and fuses with its neighbours; its cost grows with R, a
+# gather's does not (picking the 9 window rows of 5 channels, B lanes: 28-32 vs 31-33 ns per env
+# at 10 x 10, n = 1; 1.8-1.9 vs 0.36-0.38 us at 32 x 32, n = 16; 134 vs 1.1 us at 64 x 64): grids
+# of more than GATHER_WORDS words take the gather.
+GATHER_WORDS = 16
+
+
 def _read_lanes(spec: CoreSpec, bits: jax.Array, rows: jax.Array, cols: jax.Array) -> jax.Array:
     """bool[n, m, B]: per lane, cells (rows[a, i, b], cols[a, i, b]) of its own grid (n, R, B)."""
-    at = jnp.arange(bits.shape[1], dtype=jnp.int32)[None, None, :, None]
     index = rows * spec.words + cols // WORD if spec.words > 1 else rows
-    hit = at == index[:, :, None, :]  # (n, m, R, B)
-    word = any_bits(jnp.where(hit, bits[:, None], U32(0)), 2)  # (n, m, B)
+    if bits.shape[1] > GATHER_WORDS:
+        word = jnp.take_along_axis(bits, index, axis=1)  # (n, m, B)
+    else:
+        at = jnp.arange(bits.shape[1], dtype=jnp.int32)[None, None, :, None]
+        hit = at == index[:, :, None, :]  # (n, m, R, B)
+        word = any_bits(jnp.where(hit, bits[:, None], U32(0)), 2)  # (n, m, B)
     return ((word >> (cols % WORD).astype(U32)) & 1).astype(bool)
-
-
-def _distances_at(spec, open_bits, source_bits, rows, cols, valid, slack: int):
-    """``grid.distances_at_packed(..., slack)`` per lane: int32[n, m, B]."""
-
-    def read(bits):
-        return _read_lanes(spec, bits, rows, cols)
-
-    def pending(dist, changed, layer):
-        waiting = changed & jnp.any(valid & (dist >= UNREACHED), axis=1)  # (n, B)
-        nearest = jnp.min(jnp.where(valid, dist, UNREACHED), axis=1)
-        return waiting & ((nearest >= UNREACHED) | (layer < nearest + slack))
-
-    def cond(carry):
-        _, _, active, _ = carry
-        return jnp.any(active)
-
-    def body(carry):
-        reached, dist, active, layer = carry
-        grown = _dilate(spec, reached) & open_bits & ~reached
-        changed = jnp.any(grown != 0, axis=1)  # (n, B)
-        grown = jnp.where(active[:, None], grown, U32(0))  # finished lanes stay as they are
-        new_dist = jnp.where(read(grown) & (dist >= UNREACHED), layer + 1, dist)
-        dist = jnp.where(active[:, None], new_dist, dist)
-        layer = layer + 1
-        return reached | grown, dist, active & pending(dist, changed, layer), layer
-
-    dist0 = jnp.where(read(source_bits), 0, UNREACHED).astype(jnp.int32)
-    active0 = pending(dist0, jnp.ones(dist0.shape[::2], bool), jnp.int32(0))
-    _, dist, _, _ = jax.lax.while_loop(cond, body, (source_bits, dist0, active0, jnp.int32(0)))
-    return jnp.where(valid, dist, UNREACHED)
 
 
 def _first_nearest(spec, open_bits, source_bits, target_bits):
@@ -137,17 +117,72 @@ def _marked(spec: CoreSpec, rows, cols, mark) -> jax.Array:
     return any_bits(jnp.where(mark[:, :, None, :], cells[None], U32(0)), 1)
 
 
+def _window_rows(spec: CoreSpec, channels: jax.Array, rows, radius: int) -> jax.Array:
+    """uint32[n, S, C, words, B]: per lane, the packed rows ``rows - radius .. rows + radius``
+    (clipped to the grid) of its channels (n, C, R, B)."""
+    offsets = jnp.arange(2 * radius + 1, dtype=jnp.int32) - radius
+    wr = jnp.clip(rows[:, None, :] + offsets[None, :, None], 0, spec.height - 1)  # (n, S, B)
+    x = _as_rows(spec, channels)  # (n, C, H, words, B)
+    if spec.height * spec.words > GATHER_WORDS:  # see GATHER_WORDS
+        n, c, _, words, b = x.shape
+        index = jnp.broadcast_to(wr[:, :, None, None, None, :], (n, wr.shape[1], c, 1, words, b))
+        return jnp.take_along_axis(x[:, None], index, axis=3)[:, :, :, 0]
+    at = jnp.arange(spec.height, dtype=jnp.int32)[None, None, :, None]
+    on_row = at == wr[:, :, None, :]  # (n, S, H, B)
+    return any_bits(jnp.where(on_row[:, :, None, :, None, :], x[:, None], U32(0)), 3)
+
+
 def _window(spec: CoreSpec, channels: jax.Array, rows, cols, radius: int) -> jax.Array:
-    """bool[n, S, S, C, B]: ``grid.window_bits`` per lane; channels (n, C, R, B)."""
+    """bool (B, n, S, S, C): ``grid.window_bits`` per lane; channels (n, C, R, B).
+
+    The rows are picked batch-last; the S columns of each window row are then shifted into the
+    low S bits of one word, the words (S x C per agent) are moved to the batch-first layout and
+    unpacked there, so the S x S x C booleans are built in the output's layout (building them
+    batch-last and transposing the booleans took two thirds of the window's time at 10 x 10,
+    n = 1, B = 4096). Windows wider than a word (S > 32) take ``_window_wide``.
+    """
+    size = 2 * radius + 1
+    if size > WORD:
+        return _to_batch_first(_window_wide(spec, channels, rows, cols, radius))
+    picked = _window_rows(spec, channels, rows, radius)  # (n, S, C, words, B)
+    start = cols - radius  # (n, B): the window's first column, maybe < 0
+    first = jnp.floor_divide(start, WORD)  # the word holding it (-1 left of the grid)
+    shift = (start - first * WORD).astype(U32)[:, None, None, :]  # in [0, 32)
+
+    def word_at(index):  # (n, B) word index -> (n, S, C, B), zero off the grid's words
+        hit = jnp.arange(spec.words, dtype=jnp.int32)[None, :, None] == index[:, None, :]
+        return any_bits(jnp.where(hit[:, None, None], picked, U32(0)), 3)
+
+    low, high = word_at(first), word_at(first + 1)
+    # (low >> shift) | (high << (32 - shift)); shift = 0 takes low alone (a shift by 32 is not
+    # defined for every backend)
+    aligned = jnp.where(shift == 0, low, (low >> shift) | (high << (U32(WORD) - shift)))
+    words = _to_batch_first(aligned)  # (B, n, S, C)
+    j = jnp.arange(size, dtype=U32)[None, None, None, :, None]  # column j of the window: bit j
+    bits = ((words[:, :, :, None, :] >> j) & 1).astype(bool)  # (B, n, S, S, C)
+    offsets = jnp.arange(size, dtype=jnp.int32) - radius
+    wr = _to_batch_first(rows)[:, :, None] + offsets[None, None, :]  # (B, n, S)
+    wc = _to_batch_first(cols)[:, :, None] + offsets[None, None, :]
+    on_grid = ((wr >= 0) & (wr < spec.height))[..., :, None] & ((wc >= 0) & (wc < spec.width))[
+        ..., None, :
+    ]  # (B, n, S, S)
+    return jnp.where(on_grid[..., None], bits, _off_grid_fill()[None, None, None, None, :])
+
+
+def _off_grid_fill() -> jax.Array:
+    """bool[C]: what an off-grid cell reads in the window (a known obstacle)."""
+    fill = np.zeros(len(constants.CHANNELS), bool)
+    fill[constants.CH_OBSTACLE] = True
+    return jnp.asarray(fill)
+
+
+def _window_wide(spec: CoreSpec, channels: jax.Array, rows, cols, radius: int) -> jax.Array:
+    """bool[n, S, S, C, B]: ``_window`` for windows wider than a word, built batch-last."""
     size = 2 * radius + 1
     offsets = jnp.arange(size, dtype=jnp.int32) - radius
     wr = rows[:, None, :] + offsets[None, :, None]  # (n, S, B)
     wc = cols[:, None, :] + offsets[None, :, None]
-    x = _as_rows(spec, channels)  # (n, C, H, words, B)
-    at = jnp.arange(spec.height, dtype=jnp.int32)[None, None, :, None]
-    on_row = at == jnp.clip(wr, 0, spec.height - 1)[:, :, None, :]  # (n, S, H, B)
-    picked = any_bits(jnp.where(on_row[:, :, None, :, None, :], x[:, None], U32(0)), 3)
-    # picked: (n, S, C, words, B), the window's rows
+    picked = _window_rows(spec, channels, rows, radius)  # (n, S, C, words, B)
     safe_c = jnp.clip(wc, 0, spec.width - 1)  # (n, S, B)
     if spec.words == 1:
         word = picked[:, :, None, :, 0, :]  # (n, S, 1, C, B)
@@ -161,9 +196,8 @@ def _window(spec: CoreSpec, channels: jax.Array, rows, cols, radius: int) -> jax
     on_grid = ((wr >= 0) & (wr < spec.height))[:, :, None, :] & ((wc >= 0) & (wc < spec.width))[
         :, None, :, :
     ]  # (n, S, S, B)
-    fill = np.zeros(len(constants.CHANNELS), bool)
-    fill[constants.CH_OBSTACLE] = True  # off-grid cells read as known obstacles
-    return jnp.where(on_grid[:, :, :, None, :], bits, jnp.asarray(fill)[None, None, None, :, None])
+    fill = _off_grid_fill()[None, None, None, :, None]
+    return jnp.where(on_grid[:, :, :, None, :], bits, fill)
 
 
 def _to_batch_first(x: jax.Array) -> jax.Array:
@@ -225,13 +259,50 @@ def _moves(spec: CoreSpec, state: BatchState, known: _Known) -> tuple[_Moves, ja
     return _Moves(safe_r, safe_c, nbr_open), action_mask
 
 
+def _neighbour_distances(spec: CoreSpec, known: _Known, moves: _Moves, rows, cols, targets):
+    """int32[n, 4, B]: ``grid.distances_at_packed(open, targets, moves, slack=2)`` per lane, as
+    v1's observation computes it (the BFS distance from
+    the ``targets`` to each of the agent's four neighbours, ``UNREACHED`` where a move is not
+    open or the targets cannot be reached), from one BFS that stops at the agent's own cell.
+
+    A neighbour N and the agent's cell A are adjacent open cells, so their distances from the
+    targets differ by at most one: d(N) is d(A) - 1 if N was reached before A's layer, d(A) if
+    in it, d(A) + 1 otherwise, and no N is reachable if A is not (slack 2 gives exact distances
+    for all four, so the values are v1's). The BFS thus needs no per-layer read of
+    the four neighbours and each lane stops one layer earlier (the hints took 1.6x less time at
+    10 x 10, n = 1, B = 4096; the same bits, ``tests/test_env_batch.py``).
+    """
+    me = cell_bits(spec, rows, cols)  # (n, R, B): the agent's own cell
+
+    def cond(carry):
+        return jnp.any(carry[2])
+
+    def body(carry):
+        reached, last, active, layer = carry
+        grown = jnp.where(active[:, None], _dilate(spec, reached) & known.open & ~reached, U32(0))
+        hit = jnp.any((grown & me) != 0, axis=1)  # (n, B)
+        changed = jnp.any(grown != 0, axis=1)
+        last = jnp.where(active[:, None], grown, last)  # the layer of A once it is reached
+        return reached | grown, last, active & changed & ~hit, layer + active
+
+    at_target = jnp.any((targets & me) != 0, axis=1)
+    init = (targets, targets, ~at_target, jnp.zeros(at_target.shape, jnp.int32))
+    reached, last, _, d_a = jax.lax.while_loop(cond, body, init)
+    a_reached = jnp.any((reached & me) != 0, axis=1)[:, None]  # (n, 1, B)
+    in_last = _read_lanes(spec, last, moves.rows, moves.cols)  # (n, 4, B)
+    before = _read_lanes(spec, reached, moves.rows, moves.cols) & ~in_last
+    d_a = d_a[:, None]
+    d = jnp.where(in_last, d_a, jnp.where(before, d_a - 1, d_a + 1))
+    return jnp.where(moves.open & a_reached, d, UNREACHED)
+
+
 def _towards(
-    spec: CoreSpec, known: _Known, moves: _Moves, targets: jax.Array
+    spec: CoreSpec, state: BatchState, known: _Known, moves: _Moves, targets: jax.Array
 ) -> tuple[jax.Array, jax.Array]:
     """``GridCoverage._observe_agent``'s ``towards`` per lane: the step (n, 4, B) and distance
     (n, B) features towards the packed ``targets`` (n, R, B)."""
     h, w = spec.height, spec.width
-    d = _distances_at(spec, known.open, targets, moves.rows, moves.cols, moves.open, slack=2)
+    d = _neighbour_distances(spec, known, moves, state.rows, state.cols, targets)
     best = jnp.min(d, axis=1)  # (n, B)
     step = jnp.where(d >= UNREACHED, 1.0, jnp.clip(d - best[:, None], 0, 2) / 2.0)  # (n, 4, B)
     distance = jnp.where(best >= UNREACHED, 1.0, (best + 1.0) / (h + w))
@@ -255,16 +326,16 @@ def _window_part(spec: CoreSpec, state: BatchState, known: _Known, radius: int) 
         ],
         axis=1,
     )  # (n, C, R, B), constants.CHANNELS
-    return _to_batch_first(_window(spec, channels, state.rows, state.cols, radius))
+    return _window(spec, channels, state.rows, state.cols, radius)
 
 
 def _hints_part(spec: CoreSpec, state: BatchState, known: _Known, moves: _Moves) -> jax.Array:
     """The ``hints`` part, float32 (B, n, 13): the steps and distances towards the frontier and
     the waypoints, the position and the known covered fraction."""
     h, w, n, b = spec.height, spec.width, spec.num_agents, state.batch_size
-    frontier_step, frontier_dist = _towards(spec, known, moves, _frontier(known))
+    frontier_step, frontier_dist = _towards(spec, state, known, moves, _frontier(known))
     if spec.num_waypoints > 0:
-        wp_step, wp_dist = _towards(spec, known, moves, known.waypoints & known.open)
+        wp_step, wp_dist = _towards(spec, state, known, moves, known.waypoints & known.open)
     else:
         wp_step, wp_dist = jnp.ones((n, 4, b)), jnp.ones((n, b), jnp.float32)
     fraction = count_bits(known.covered) / jnp.maximum(count_bits(known.open), 1)
@@ -297,12 +368,12 @@ def _target_parts(
     out = {}
     if "target" in parts:
         out["target"] = _to_batch_first(
-            _towards(spec, known, moves, nearest)[0].astype(jnp.float32)
+            _towards(spec, state, known, moves, nearest)[0].astype(jnp.float32)
         )
     if "split" in parts:
         own = _first_nearest(spec, known.open, me, frontier & state.region_bits)
         has_own = jnp.any(own != 0, axis=1)[:, None]
-        split = _towards(spec, known, moves, jnp.where(has_own, own, nearest))[0]
+        split = _towards(spec, state, known, moves, jnp.where(has_own, own, nearest))[0]
         out["split"] = _to_batch_first(split.astype(jnp.float32))
     return out
 
