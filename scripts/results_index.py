@@ -110,7 +110,7 @@ BENCH_ENTRIES: tuple[tuple[str, str, str], ...] = (
     ),
     (
         "env_memory_cliff",
-        "per-env rate from B = 1024 to 4096 at 32x32 and 64x64, n = 16",
+        "per-env rate from B = 1024 to 4096 at 32x32 and 64x64, n = 16, v1 and v2 paths",
         "python -m bench.env_throughput --no-cleaner --grids 32 64 --agents 16 --batches 1024 4096 --repeats 5",
     ),
     (
