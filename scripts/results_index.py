@@ -53,8 +53,8 @@ BENCH_ENTRIES: tuple[tuple[str, str, str], ...] = (
     ),
     ("study_floor_quick", "the same for the quick study", "python -m bench.study_floor --quick"),
     (
-        "fresh_clone_581dde6",
-        "the README's two commands on a fresh clone: the fast tests, the quick study cold and warm (superseded for the tests by fresh_clone_941aac6)",
+        "fresh_clone_6bb7d8b",
+        "the README's two commands on a fresh clone: the fast tests, the quick study cold and warm",
         "git clone ...; scripts/test; scripts/reproduce; scripts/reproduce",
     ),
     (
