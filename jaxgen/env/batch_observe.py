@@ -270,9 +270,13 @@ def _neighbour_distances(spec: CoreSpec, known: _Known, moves: _Moves, rows, col
     in it, d(A) + 1 otherwise, and no N is reachable if A is not (slack 2 gives exact distances
     for all four, so the values are v1's). The BFS thus needs no per-layer read of
     the four neighbours and each lane stops one layer earlier (the hints took 1.6x less time at
-    10 x 10, n = 1, B = 4096; the same bits, ``tests/test_env_batch.py``).
+    10 x 10, n = 1, B = 4096; the same bits, ``tests/test_env_batch.py``). Grids of more than
+    ``GATHER_WORDS`` words take ``_neighbour_distances_read``.
     """
     me = cell_bits(spec, rows, cols)  # (n, R, B): the agent's own cell
+    at_target = jnp.any((targets & me) != 0, axis=1)
+    if spec.height * spec.words > GATHER_WORDS:
+        return _neighbour_distances_read(spec, known, moves, me, targets, at_target)
 
     def cond(carry):
         return jnp.any(carry[2])
@@ -285,7 +289,6 @@ def _neighbour_distances(spec: CoreSpec, known: _Known, moves: _Moves, rows, col
         last = jnp.where(active[:, None], grown, last)  # the layer of A once it is reached
         return reached | grown, last, active & changed & ~hit, layer + active
 
-    at_target = jnp.any((targets & me) != 0, axis=1)
     init = (targets, targets, ~at_target, jnp.zeros(at_target.shape, jnp.int32))
     reached, last, _, d_a = jax.lax.while_loop(cond, body, init)
     a_reached = jnp.any((reached & me) != 0, axis=1)[:, None]  # (n, 1, B)
@@ -294,6 +297,35 @@ def _neighbour_distances(spec: CoreSpec, known: _Known, moves: _Moves, rows, col
     d_a = d_a[:, None]
     d = jnp.where(in_last, d_a, jnp.where(before, d_a - 1, d_a + 1))
     return jnp.where(moves.open & a_reached, d, UNREACHED)
+
+
+def _neighbour_distances_read(spec: CoreSpec, known: _Known, moves: _Moves, me, targets, at_target):
+    """``_neighbour_distances`` for grids of more than ``GATHER_WORDS`` words: the neighbours are
+    read (gathered) at every layer and coded when the BFS reaches A (0: before A's layer, 1: in
+    it, 2: after), instead of carrying A's layer as a packed grid. With gathers the reads are
+    cheap and the carry is the cost: 1.7x faster at 32 x 32, n = 16, B = 1024; with the
+    selects of small grids 2x slower at 10 x 10, which keep ``_neighbour_distances``'s loop."""
+
+    def read(bits):
+        return _read_lanes(spec, bits, moves.rows, moves.cols)  # (n, 4, B)
+
+    def cond(carry):
+        return jnp.any(carry[2])
+
+    def body(carry):
+        reached, code, active, layer = carry
+        grown = jnp.where(active[:, None], _dilate(spec, reached) & known.open & ~reached, U32(0))
+        hit = jnp.any((grown & me) != 0, axis=1)  # (n, B)
+        changed = jnp.any(grown != 0, axis=1)
+        now = jnp.where(read(reached), 0, jnp.where(read(grown), 1, 2))
+        code = jnp.where((active & hit)[:, None], now, code)
+        return reached | grown, code, active & changed & ~hit, layer + active
+
+    code0 = jnp.where(read(targets), 1, 2)  # A a target: d(A) = 0, N at 0 or 1
+    init = (targets, code0, ~at_target, jnp.zeros(at_target.shape, jnp.int32))
+    reached, code, _, d_a = jax.lax.while_loop(cond, body, init)
+    a_reached = jnp.any((reached & me) != 0, axis=1)[:, None]  # (n, 1, B)
+    return jnp.where(moves.open & a_reached, d_a[:, None] - 1 + code, UNREACHED)
 
 
 def _towards(
