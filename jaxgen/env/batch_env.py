@@ -6,6 +6,10 @@ The batch-native counterpart of ``AutoReset(GridCoverage)`` under ``vmap``: the 
 from a pool of start states (as ``jaxgen.env.AutoReset``: a pool entry is copied where an episode
 ended; the observation that ended it is ``info["final_observation"]``).
 
+Speed: at the study's sizes (10 x 10, n <= 5) this path is the faster one (training on hints
+1.7-2.5x the vmapped v1 step); with many agents on large grids it is not yet (32 x 32, n = 16:
+the full step 2.5x slower than ``jax.vmap(GridCoverage.step)``; ``docs/performance.md``).
+
 ``BatchEnv`` is a frozen, hashable value (its env compares by value and the observation name is
 parsed once into a static parts tuple), and its methods are jitted with it static, so equal
 ``BatchEnv`` share compiled programs.
