@@ -56,7 +56,7 @@ from bench._common import (
     time_interleaved,
     time_steps,
 )
-from jaxgen.env import AutoReset, BatchEnv, EnvParams, GridCoverage, constants
+from jaxgen.env import AutoReset, BatchEnv, BatchPool, EnvParams, GridCoverage, constants
 from jaxgen.env import batch as batch_core
 
 V1_PATHS = ("core", "full", "autoreset")
@@ -190,20 +190,17 @@ def v2_batch_step(path: str, env: GridCoverage, batch: int) -> BatchStep:
     def batch_step(key, state, params, pool):
         key_actions, key_env = jax.random.split(key)
         actions = random_actions(key_actions, (batch, env.num_agents), constants.NUM_ACTIONS)
-        if path == "v2-core":
-            state, reward, terminated, truncated, _ = batch_core.step_core(
-                benv.spec, state, actions.T, params
-            )
-            return state, total(reward, terminated, truncated)
-        if path == "v2-full":
-            state, reward, terminated, truncated, _ = batch_core.step_core(
-                benv.spec, state, actions.T, params
-            )
-            obs = benv.observe(state, params)
-        elif path == "v2-autoreset":
+        if path == "v2-autoreset":
             obs, state, reward, terminated, truncated, _ = benv.step(
                 key_env, state, actions, params, pool
             )
+        elif path in ("v2-core", "v2-full"):
+            state, reward, terminated, truncated, _ = batch_core.step_core(
+                benv.spec, state, actions.T, params
+            )
+            if path == "v2-core":
+                return state, total(reward, terminated, truncated)
+            obs = benv.observe(state, params)
         else:
             raise ValueError(f"unknown jaxgen path {path!r}, expected one of {JAXGEN_PATHS}")
         checksum = total(reward, terminated, truncated, obs.grid, obs.features, obs.action_mask)
@@ -222,9 +219,12 @@ class JaxgenCase:
         self.params = jax.tree.map(jnp.asarray, self.env.default_params)
         make_pool = jax.jit(AutoReset(self.env).make_pool, static_argnums=2)
         self.pool = jax.block_until_ready(make_pool(key, self.params, pool_size))
-        benv = BatchEnv(self.env, V2_OBSERVATION)
-        make_batch_pool = jax.jit(benv.make_pool, static_argnums=2)
-        self.batch_pool = jax.block_until_ready(make_batch_pool(key, self.params, pool_size))
+        # The same start states in v2's layout, with the observation parts v2's paths compute
+        # (what ``BatchEnv.make_pool`` would draw again from the same key).
+        self.batch_pool = BatchPool(
+            states=batch_core.batch_last(self.pool.states),
+            observations=self.pool.observations.select(V2_OBSERVATION),
+        )
 
     def initial_carry(self, key: jax.Array, batch: int, path: str = "core") -> ScanCarry:
         """B start states drawn from the pool (the same draw for every path; batch-last for

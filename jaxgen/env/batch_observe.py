@@ -259,73 +259,82 @@ def _moves(spec: CoreSpec, state: BatchState, known: _Known) -> tuple[_Moves, ja
     return _Moves(safe_r, safe_c, nbr_open), action_mask
 
 
+def _bfs_to_agent(spec: CoreSpec, known: _Known, me, targets, record, record0):
+    """The BFS from ``targets`` (n, R, B) through the open cells, each lane stopping at the layer
+    that reaches its agent's cell ``me`` (or once it stops growing).
+
+    ``record(reached, grown, active, hit, rec) -> rec`` keeps what the caller needs of each layer
+    (``reached``: the cells before it, ``grown``: the layer, frozen to zeros in finished lanes);
+    ``record0`` is its value for the targets alone. Returns ``(reached, rec, d_a, a_reached)``:
+    the cells reached when each lane stopped, d(A) per lane (n, B) and whether A was reached at
+    all (n, 1, B).
+    """
+
+    def cond(carry):
+        return jnp.any(carry[2])
+
+    def body(carry):
+        reached, rec, active, layer = carry
+        grown = jnp.where(active[:, None], _dilate(spec, reached) & known.open & ~reached, U32(0))
+        hit = jnp.any((grown & me) != 0, axis=1)  # (n, B)
+        changed = jnp.any(grown != 0, axis=1)
+        rec = record(reached, grown, active, hit, rec)
+        return reached | grown, rec, active & changed & ~hit, layer + active
+
+    at_target = jnp.any((targets & me) != 0, axis=1)
+    init = (targets, record0, ~at_target, jnp.zeros(at_target.shape, jnp.int32))
+    reached, rec, _, d_a = jax.lax.while_loop(cond, body, init)
+    return reached, rec, d_a, jnp.any((reached & me) != 0, axis=1)[:, None]
+
+
 def _neighbour_distances(spec: CoreSpec, known: _Known, moves: _Moves, rows, cols, targets):
     """int32[n, 4, B]: ``grid.distances_at_packed(open, targets, moves, slack=2)`` per lane, as
-    v1's observation computes it (the BFS distance from
-    the ``targets`` to each of the agent's four neighbours, ``UNREACHED`` where a move is not
-    open or the targets cannot be reached), from one BFS that stops at the agent's own cell.
+    v1's observation computes it (the BFS distance from the ``targets`` to each of the agent's
+    four neighbours, ``UNREACHED`` where a move is not open or the targets cannot be reached),
+    from one BFS that stops at the agent's own cell (``_bfs_to_agent``).
 
     A neighbour N and the agent's cell A are adjacent open cells, so their distances from the
     targets differ by at most one: d(N) is d(A) - 1 if N was reached before A's layer, d(A) if
     in it, d(A) + 1 otherwise, and no N is reachable if A is not (slack 2 gives exact distances
-    for all four, so the values are v1's). The BFS thus needs no per-layer read of
-    the four neighbours and each lane stops one layer earlier (the hints took 1.6x less time at
-    10 x 10, n = 1, B = 4096; the same bits, ``tests/test_env_batch.py``). Grids of more than
-    ``GATHER_WORDS`` words take ``_neighbour_distances_read``.
+    for all four, so the values are v1's). Each lane thus stops one layer earlier, and what the
+    BFS keeps of the neighbours depends on how cheaply they are read:
+
+    - up to ``GATHER_WORDS`` words (reads are selects over the words): A's layer, carried as a
+      packed grid, and the neighbours read once at the end (the hints took 1.6x less time than
+      reading them at every layer, 10 x 10, n = 1, B = 4096);
+    - larger grids (reads are gathers): the neighbours read at every layer and coded when the
+      BFS reaches A (0: before A's layer, 1: in it, 2: after); the carried grid was the cost
+      there (1.7x faster at 32 x 32, n = 16, B = 1024; 2x slower at 10 x 10).
+
+    The same bits either way (``tests/test_env_batch.py`` has grids of both kinds).
     """
     me = cell_bits(spec, rows, cols)  # (n, R, B): the agent's own cell
-    at_target = jnp.any((targets & me) != 0, axis=1)
-    if spec.height * spec.words > GATHER_WORDS:
-        return _neighbour_distances_read(spec, known, moves, me, targets, at_target)
-
-    def cond(carry):
-        return jnp.any(carry[2])
-
-    def body(carry):
-        reached, last, active, layer = carry
-        grown = jnp.where(active[:, None], _dilate(spec, reached) & known.open & ~reached, U32(0))
-        hit = jnp.any((grown & me) != 0, axis=1)  # (n, B)
-        changed = jnp.any(grown != 0, axis=1)
-        last = jnp.where(active[:, None], grown, last)  # the layer of A once it is reached
-        return reached | grown, last, active & changed & ~hit, layer + active
-
-    init = (targets, targets, ~at_target, jnp.zeros(at_target.shape, jnp.int32))
-    reached, last, _, d_a = jax.lax.while_loop(cond, body, init)
-    a_reached = jnp.any((reached & me) != 0, axis=1)[:, None]  # (n, 1, B)
-    in_last = _read_lanes(spec, last, moves.rows, moves.cols)  # (n, 4, B)
-    before = _read_lanes(spec, reached, moves.rows, moves.cols) & ~in_last
-    d_a = d_a[:, None]
-    d = jnp.where(in_last, d_a, jnp.where(before, d_a - 1, d_a + 1))
-    return jnp.where(moves.open & a_reached, d, UNREACHED)
-
-
-def _neighbour_distances_read(spec: CoreSpec, known: _Known, moves: _Moves, me, targets, at_target):
-    """``_neighbour_distances`` for grids of more than ``GATHER_WORDS`` words: the neighbours are
-    read (gathered) at every layer and coded when the BFS reaches A (0: before A's layer, 1: in
-    it, 2: after), instead of carrying A's layer as a packed grid. With gathers the reads are
-    cheap and the carry is the cost: 1.7x faster at 32 x 32, n = 16, B = 1024; with the
-    selects of small grids 2x slower at 10 x 10, which keep ``_neighbour_distances``'s loop."""
 
     def read(bits):
         return _read_lanes(spec, bits, moves.rows, moves.cols)  # (n, 4, B)
 
-    def cond(carry):
-        return jnp.any(carry[2])
+    if spec.height * spec.words > GATHER_WORDS:
 
-    def body(carry):
-        reached, code, active, layer = carry
-        grown = jnp.where(active[:, None], _dilate(spec, reached) & known.open & ~reached, U32(0))
-        hit = jnp.any((grown & me) != 0, axis=1)  # (n, B)
-        changed = jnp.any(grown != 0, axis=1)
-        now = jnp.where(read(reached), 0, jnp.where(read(grown), 1, 2))
-        code = jnp.where((active & hit)[:, None], now, code)
-        return reached | grown, code, active & changed & ~hit, layer + active
+        def code_at_a(reached, grown, active, hit, code):
+            now = jnp.where(read(reached), 0, jnp.where(read(grown), 1, 2))
+            return jnp.where((active & hit)[:, None], now, code)
 
-    code0 = jnp.where(read(targets), 1, 2)  # A a target: d(A) = 0, N at 0 or 1
-    init = (targets, code0, ~at_target, jnp.zeros(at_target.shape, jnp.int32))
-    reached, code, _, d_a = jax.lax.while_loop(cond, body, init)
-    a_reached = jnp.any((reached & me) != 0, axis=1)[:, None]  # (n, 1, B)
-    return jnp.where(moves.open & a_reached, d_a[:, None] - 1 + code, UNREACHED)
+        # A a target: d(A) = 0, each N at 0 (a target) or 1
+        _, code, d_a, a_reached = _bfs_to_agent(
+            spec, known, me, targets, code_at_a, jnp.where(read(targets), 1, 2)
+        )
+        d = d_a[:, None] - 1 + code
+    else:
+
+        def layer_of_a(reached, grown, active, hit, last):
+            return jnp.where(active[:, None], grown, last)
+
+        reached, last, d_a, a_reached = _bfs_to_agent(spec, known, me, targets, layer_of_a, targets)
+        in_last = read(last)  # N in A's layer; before it: reached, less that layer
+        before = read(reached) & ~in_last
+        d_a = d_a[:, None]
+        d = jnp.where(in_last, d_a, jnp.where(before, d_a - 1, d_a + 1))
+    return jnp.where(moves.open & a_reached, d, UNREACHED)
 
 
 def _towards(
