@@ -58,6 +58,11 @@ BENCH_ENTRIES: tuple[tuple[str, str, str], ...] = (
         "git clone ...; scripts/test; scripts/reproduce; scripts/reproduce",
     ),
     (
+        "fresh_clone_608feb6",
+        "the README's test command on a fresh clone at the end of the day (665 s, target missed)",
+        "git clone ...; scripts/test",
+    ),
+    (
         "fresh_clone_941aac6",
         "the README's test command and CI's steps on fresh clones (times, slowest tests)",
         "git clone ...; scripts/test; git clone ...; .ci/run",
