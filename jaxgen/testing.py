@@ -33,6 +33,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from jaxgen._jit import one_program_when_eager
 from jaxgen.baselines import Policy, rollout_keys
 from jaxgen.env import EnvParams, EnvState, GridCoverage, GridMap, Observation, constants
 
@@ -102,8 +103,11 @@ def _recorded_episode(env: GridCoverage, policy: Policy, num_steps: int, probe: 
     return episode
 
 
-def _index(tree: Any, *index: int) -> Any:
-    return jax.tree.map(lambda x: x[index], tree)
+def _index(tree: Any, i: int, t: int) -> Any:
+    return jax.tree.map(lambda x: x[i, t], tree)
+
+
+_index = one_program_when_eager(_index, static_argnums=(1, 2))
 
 
 def check_policy(

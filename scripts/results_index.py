@@ -63,6 +63,21 @@ BENCH_ENTRIES: tuple[tuple[str, str, str], ...] = (
         "git clone ...; scripts/test",
     ),
     (
+        "fresh_clone_a9a7317",
+        "CI's steps on a fresh clone: the fast pass 476 s, the slow pass 1283 s, 1850 s in all",
+        "git clone ...; .ci/run",
+    ),
+    (
+        "fresh_clone_ab2d66f",
+        "the README's test command on a fresh clone with the faster test compiler flags (516 s)",
+        "git clone ...; scripts/test --durations=15",
+    ),
+    (
+        "test_compile_flags",
+        "XLA:CPU's default emitters against --xla_cpu_use_fusion_emitters=false on compile-heavy tests",
+        "JAXGEN_TEST_XLA_FLAGS=<flags> JAXGEN_TEST_WORKERS=0 scripts/test TESTS (cold cache, A B A B)",
+    ),
+    (
         "fresh_clone_941aac6",
         "the README's test command and CI's steps on fresh clones (times, slowest tests)",
         "git clone ...; scripts/test; git clone ...; .ci/run",

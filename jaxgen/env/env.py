@@ -10,6 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxgen._checks import is_concrete
+from jaxgen._jit import one_program_when_eager
 from jaxgen.env import constants, grid
 from jaxgen.env.maps import MapGenerator, RandomObstacles, corner_mask, start_candidates
 from jaxgen.env.types import (
@@ -313,8 +314,9 @@ class GridCoverage:
         }
         return state, reward, terminated, truncated, info
 
-    def agent_knowledge(self, state: EnvState) -> Knowledge:
-        """The agents' knowledge: what a policy may read (pure; use it inside jit)."""
+    def _agent_knowledge(self, state: EnvState) -> Knowledge:
+        """The agents' knowledge: what a policy may read (pure; use it inside jit; called on a
+        concrete state it runs as one compiled program)."""
         seen = state.seen
         return Knowledge(
             positions=state.positions,
@@ -326,6 +328,8 @@ class GridCoverage:
             sees_agent=self._sees_agent(state.positions),
             time=state.time,
         )
+
+    agent_knowledge = one_program_when_eager(_agent_knowledge, static_argnums=(0,))
 
     def _sees_agent(self, positions: jax.Array) -> jax.Array:
         """bool[n, n]: agent i senses agent j now (never itself).

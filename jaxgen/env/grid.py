@@ -14,10 +14,10 @@ the reference.
 
 from __future__ import annotations
 
-import functools
-
 import jax
 import jax.numpy as jnp
+
+from jaxgen._jit import one_program_when_eager
 
 # Larger than any distance on a grid that fits in memory, small enough that `UNREACHED + 1`
 # does not overflow int32.
@@ -45,25 +45,6 @@ def num_words(width: int) -> int:
     return -(-width // WORD)
 
 
-def _eager_as_one_program(fn):
-    """Runs ``fn`` as one jitted program when called outside a trace (``EnvState``'s views, a
-    notebook inspecting a state), as is inside one: eagerly, each of its half-dozen ``jnp`` ops is
-    its own compiled program (one compile per op and shape; the fast test pass compiled about
-    1400 such programs). Under a trace ``fn`` is inlined as before, so the env's programs are
-    unchanged."""
-    static = fn.__code__.co_varnames[1 : fn.__code__.co_argcount]  # e.g. the width
-    jitted = jax.jit(fn, static_argnames=static)
-
-    @functools.wraps(fn)
-    def wrapper(x, *args, **kwargs):
-        if isinstance(x, jax.core.Tracer):
-            return fn(x, *args, **kwargs)
-        return jitted(x, *args, **kwargs)
-
-    return wrapper
-
-
-@_eager_as_one_program
 def pack_bits(mask: jax.Array) -> jax.Array:
     """bool[..., H, W] -> uint32[..., H, ceil(W / 32)]: bit j of word k of a row is column
     32 k + j. Bits past the width are 0 (the padding invariant every packed mask keeps)."""
@@ -78,13 +59,17 @@ def pack_bits(mask: jax.Array) -> jax.Array:
     return jnp.sum(bits, axis=-1, dtype=jnp.uint32)  # distinct bits: the sum is their OR
 
 
-@_eager_as_one_program
 def unpack_bits(packed: jax.Array, width: int) -> jax.Array:
     """The inverse of ``pack_bits``: uint32[..., H, ceil(W / 32)] -> bool[..., H, width]."""
     per_word = min(width, WORD)
     shifts = jnp.arange(per_word, dtype=jnp.uint32).reshape((1,) * packed.ndim + (per_word,))
     bits = (packed[..., None] >> shifts) & 1
     return bits.reshape(*packed.shape[:-1], -1)[..., :width].astype(bool)
+
+
+# Called eagerly (EnvState's views, a notebook), each is one compiled program per shape.
+pack_bits = one_program_when_eager(pack_bits)
+unpack_bits = one_program_when_eager(unpack_bits, static_argnums=(1,))
 
 
 def pack_rows(mask: jax.Array) -> jax.Array:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from jaxgen._jit import one_program_when_eager
 from jaxgen._pytree import pytree_dataclass
 from jaxgen.env.env import GridCoverage
 from jaxgen.env.types import EnvParams, EnvState, GridMap, Observation, canonical_observation
@@ -29,6 +30,7 @@ class ResetPool:
         return self.states.time.shape[0]
 
 
+@one_program_when_eager
 def _take(tree, index):
     return jax.tree.map(lambda x: x[index], tree)
 
