@@ -63,6 +63,11 @@ BENCH_ENTRIES: tuple[tuple[str, str, str], ...] = (
         "git clone ...; scripts/test",
     ),
     (
+        "fresh_clone_c1be04c",
+        "the README's two commands on a fresh clone, a slow hour: tests 559 s, quick study 812 s / 409 s",
+        "git clone ...; scripts/test --durations=15; scripts/reproduce; scripts/reproduce",
+    ),
+    (
         "fresh_clone_a9a7317",
         "CI's steps on a fresh clone: the fast pass 476 s, the slow pass 1283 s, 1850 s in all",
         "git clone ...; .ci/run",
