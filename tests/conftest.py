@@ -134,7 +134,6 @@ def _compile_log_plugin(folder: str):
 
 
 def pytest_configure(config):
-
     folder = os.environ.get("JAXGEN_COMPILE_LOG")
     if folder:
         config.pluginmanager.register(_compile_log_plugin(folder), "jaxgen-compile-log")
