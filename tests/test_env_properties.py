@@ -608,6 +608,34 @@ def test_region_bits_are_the_split_of_the_start_positions_for_the_whole_episode(
     assert not (regions(other) == regions(state)).all()
 
 
+def test_split_centre_is_the_rounded_mean_under_any_fusion():
+    """``split_regions``' centre is ``jnp.mean`` of the positions rounded to float32, for every
+    integer sum, and a split whose centre shares a row with cells (starts stacked in column 0,
+    centre (3, 0)) equals the NumPy definition there: with the mean's multiplication contracted
+    into ``row - centre`` (an FMA, XLA:CPU's older emitters) the centre's row moved off angle 0
+    and cell (3, 0) went to the top agent's part."""
+    from jaxgen.env import grid
+
+    size = 9
+    mean_position = jax.jit(grid._mean_position, static_argnums=1)
+    for n in (1, 2, 3, 5, 6, 7, 16):
+        for total in range(n * (size - 1) + 1):  # every sum of n coordinates in 0..size-1
+            positions = np.zeros((n, 2), np.int32)
+            positions[:, 0] = total // n
+            positions[: total % n, 0] += 1
+            mean = np.asarray(jnp.mean(jnp.asarray(positions, jnp.float32), axis=0))
+            assert np.asarray(mean_position(positions, size)).tobytes() == mean.tobytes()
+    starts = np.array([[4, 0], [3, 0], [2, 0]], np.int32)
+    rows, cols = np.meshgrid(np.arange(5), np.arange(7), indexing="ij")
+    angle = np.arctan2(-(rows.ravel() - 3.0), cols.ravel() - 0.0)  # the exact centre (3, 0)
+    part = np.argsort(np.argsort(angle, kind="stable"), kind="stable") * 3 // 35
+    agent_rank = np.argsort(np.argsort(np.arctan2(-(starts[:, 0] - 3.0), 0.0), kind="stable"))
+    expected = part[None, :] == agent_rank[:, None]
+    for split in (grid.split_regions, jax.jit(grid.split_regions, static_argnums=(1, 2))):
+        assert (np.asarray(split(jnp.asarray(starts), 5, 7)) == expected).all()
+    assert expected.reshape(3, 5, 7)[0, 3, 0]  # the centre's own cell: the lowest agent's part
+
+
 def test_the_step_and_its_observation_sort_nothing():
     """Nothing in a step (observation included) sorts: XLA's CPU sort cost ~47x the rest of a
     ``hints+split`` step at B = 256 when the split was rebuilt per step (``bench.observation_cost``).

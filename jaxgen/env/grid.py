@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from jaxgen._jit import one_program_when_eager
 
@@ -330,6 +331,23 @@ def first_nearest_packed(
     return jnp.zeros_like(flat).at[first].set(lowest).reshape(hit.shape)
 
 
+def _mean_position(positions: jax.Array, size: int) -> jax.Array:
+    """float32[2]: ``jnp.mean(positions.astype(jnp.float32), axis=0)`` with the same bits on
+    every compiler.
+
+    XLA computes that mean as ``sum * float32(1 / n)``; a compiler that contracts this
+    multiplication into a later subtraction (an FMA, as XLA:CPU's older loop emitters,
+    ``--xla_cpu_use_fusion_emitters=false``, do) computes ``row - centre`` without rounding the
+    centre and moves the cells of the centre's row off angle 0, which changes the split. Here the
+    rounded products are a constant table indexed by the integer sum (``optimization_barrier``
+    does not stop the contraction: XLA removes it), so every compiler gives the default one's
+    split.
+    """
+    n = positions.shape[0]
+    sums = np.arange(n * size, dtype=np.float32) * (np.float32(1) / np.float32(n))
+    return jnp.asarray(sums)[jnp.sum(positions.astype(jnp.int32), axis=0)]
+
+
 def split_regions(positions: jax.Array, height: int, width: int) -> jax.Array:
     """bool[n, H * W]: a balanced split of the grid into n fan-shaped parts, one per agent.
 
@@ -342,7 +360,7 @@ def split_regions(positions: jax.Array, height: int, width: int) -> jax.Array:
     n = positions.shape[0]
     cells = jnp.stack(jnp.meshgrid(jnp.arange(height), jnp.arange(width), indexing="ij"), -1)
     cells = cells.reshape(-1, 2).astype(jnp.float32)  # (H*W, 2)
-    centre = jnp.mean(positions.astype(jnp.float32), axis=0)
+    centre = _mean_position(positions, max(height, width))
 
     def angle(p):  # angle around the centre; rows grow downwards, so -row is "up"
         return jnp.arctan2(-(p[..., 0] - centre[0]), p[..., 1] - centre[1])
