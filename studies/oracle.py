@@ -15,11 +15,18 @@ on its own knowledge; ``greedy_split``: the coordinated split). Per n:
 Validation maps by default (``--stream validation``); the committed numbers use the held-out
 set (``--stream heldout``, 1000 maps), as every reported row does.
 
+``--v2 PLANS.npz`` adds ``oracle_v2`` (``jaxgen.baselines.routing_oracle``: the tours improved by
+OR-Tools, ``--time-limit`` seconds per map; needs the ``oracle`` extra): its plans are read from
+PLANS.npz where it has them and the file is written back with every new one, so a second run
+gives the same bits; per n the plans' longest route against ``plan_tours``' and the LB.
+
     python -m studies.oracle [--quick] [--stream heldout] [--maps 1000] [--agents 1 2 3 4 5]
+                             [--v2 PLANS.npz [--time-limit 1.0]]
 """
 
 from __future__ import annotations
 
+import os
 import sys
 from typing import Any
 
@@ -32,9 +39,30 @@ from studies._common import BenchRun, at_least, print_table, study_parser
 BUDGETS = ("T100", "tight", "T200")
 
 
-def evaluate_at(ev: methods.Evaluation) -> dict[str, EvalResult]:
-    return {"greedy": methods.greedy(ev), "greedy_split": methods.greedy_split(ev),
-            "oracle": methods.oracle_row(ev)}  # fmt: skip
+def evaluate_at(ev: methods.Evaluation, plans: Any = None) -> dict[str, EvalResult]:
+    out = {"greedy": methods.greedy(ev), "greedy_split": methods.greedy_split(ev),
+           "oracle": methods.oracle_row(ev)}  # fmt: skip
+    if plans is not None:
+        from jaxgen.baselines import routing_oracle
+        from jaxgen.experiments.family import oracle
+
+        env, _ = oracle(*ev.shape, ev.num_agents)
+        policy = routing_oracle(env, plans)
+        out["oracle_v2"] = ev.run(env, policy, "oracle_v2", information=methods.ORACLE_INFORMATION)
+    return out
+
+
+def plan_stats(plans: Any, n: int, results: dict[str, EvalResult]) -> dict[str, Any]:
+    """Every v2 plan of n agents in the plans file (this run's maps and any that an earlier run
+    with more maps solved): longest route (solver, plan_tours), the LB of this run's maps."""
+    stats = [s for k, s in plans.stats.items() if f"-n{n}-" in k]
+    lb = float(np.mean(next(iter(results.values())).lower_bound))
+    solver = float(np.mean([s["makespan"] for s in stats]))
+    heuristic = float(np.mean([s["heuristic_makespan"] for s in stats]))
+    return {"plans": len(stats), "planned_makespan_mean": solver,
+            "plan_tours_makespan_mean": heuristic, "lb_mean": lb,
+            "planned_gap_to_lb": solver / lb - 1 if lb else None,
+            "solve_s_mean": float(np.mean([s["solve_s"] for s in stats]))}  # fmt: skip
 
 
 def summarize_n(n: int, results: dict[str, EvalResult]) -> dict[str, Any]:
@@ -61,7 +89,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--agents", type=at_least(1), nargs="+", default=None)
     parser.add_argument("--maps", type=at_least(1), default=None, help="maps of the stream")
     parser.add_argument("--stream", choices=("validation", "heldout"), default="validation")
+    parser.add_argument(
+        "--v2",
+        default=None,
+        metavar="PLANS.npz",
+        help="add oracle_v2 (OR-Tools); its per-map plans are kept in this file",
+    )
+    parser.add_argument("--time-limit", type=float, default=1.0, help="oracle_v2: s per map")
     args = parser.parse_args(argv)
+    if args.time_limit <= 0:
+        parser.error(f"--time-limit must be > 0 seconds, got {args.time_limit}")
+    plans = None
+    if args.v2:
+        from jaxgen.baselines import RoutePlans
+
+        plans = (RoutePlans.load(args.v2) if os.path.exists(args.v2)
+                 else RoutePlans(time_limit_s=args.time_limit))  # fmt: skip
     agents = args.agents or ([1, 3] if args.quick else [1, 2, 3, 4, 5])
     num_maps = args.maps or (20 if args.quick else (200 if args.stream == "validation" else 1000))
     run = BenchRun("oracle", args.quick)
@@ -72,7 +115,11 @@ def main(argv: list[str] | None = None) -> int:
     for n in run.track(agents, lambda n: f"n={n}: greedy, greedy_split, oracle"):
         ev = methods.Evaluation(maps, sha, family.params, n, "private", 0, BUDGETS,
                                 {"study": "oracle", "stream": args.stream})  # fmt: skip
-        rows.append(summarize_n(n, evaluate_at(ev)))
+        results = evaluate_at(ev, plans)
+        rows.append(summarize_n(n, results))
+        if plans is not None:
+            rows[-1]["oracle_v2_plans"] = plan_stats(plans, n, results)
+            plans.save(args.v2)
 
     def fmt(v, spec):
         return "-" if v is None else format(v, spec)
@@ -89,7 +136,9 @@ def main(argv: list[str] | None = None) -> int:
     )  # fmt: skip
     run.finish(args.out, {"rows": rows, "budgets": list(BUDGETS), "stream": args.stream,
                           "map_set": meta, "map_set_sha256": sha,
-                          "oracle_information": methods.ORACLE_INFORMATION})  # fmt: skip
+                          "oracle_information": methods.ORACLE_INFORMATION,
+                          "oracle_v2_plans_file": args.v2,
+                          "oracle_v2_time_limit_s": plans.time_limit_s if plans else None})  # fmt: skip
     return 0
 
 

@@ -16,6 +16,7 @@ from jaxgen.baselines.planning import (
     waypoints_only,
 )
 from jaxgen.baselines.random_walk import random_walk
+from jaxgen.baselines.routing import RoutePlans, routing_oracle
 from jaxgen.policy import (
     Policy,
     PolicyState,
@@ -31,6 +32,7 @@ __all__ = [
     "Policy",
     "PolicyState",
     "RolloutCarry",
+    "RoutePlans",
     "Trace",
     "assign_waypoints",
     "greedy_frontier",
@@ -43,6 +45,7 @@ __all__ = [
     "plan_tours",
     "random_walk",
     "rollout_keys",
+    "routing_oracle",
     "split_regions",
     "waypoint_follower",
     "waypoints_only",

@@ -1,0 +1,216 @@
+"""Oracle v2: the oracle's tours from a routing solver (OR-Tools), an optional dependency.
+
+``oracle_planner``'s plan (``jaxgen.baselines.oracle.plan_tours``) is a hand-written mTSP
+heuristic. This module improves it with a solver made for the job: a min-max multi-vehicle
+routing problem over the BFS distances between cells (one open route per agent from its own
+start cell, every coverable cell visited once; the objective ``100 * longest route + total
+length``), solved by OR-Tools' routing solver with guided local search from ``plan_tours``' routes
+(so it is never longer than the heuristic's plan) under a time limit per map.
+
+A time-limited search depends on the machine's speed, so its plans are computed once per map
+and kept (``RoutePlans``, saved as ``.npz``): evaluating from a saved set of plans gives the same
+bits every time. The execution is the oracle's (``make_planner`` with the plan's ranks).
+
+Install the solver with ``pip install 'jaxgen[oracle]'`` (``ortools``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import os
+import tempfile
+import time
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxgen.baselines.oracle import distance_matrix, oracle_planner, plan_tours
+from jaxgen.baselines.planning import INF, make_planner
+from jaxgen.env import GridCoverage, Knowledge
+from jaxgen.policy import Policy
+
+SPAN_COST = 100  # weight of the longest route against the total length in the objective
+
+
+def _ortools():
+    try:
+        from ortools.constraint_solver import pywrapcp, routing_enums_pb2
+    except ImportError as error:  # an optional dependency
+        raise ImportError(
+            "oracle v2 needs OR-Tools: pip install 'jaxgen[oracle]' (or pip install ortools)"
+        ) from error
+    return pywrapcp, routing_enums_pb2
+
+
+def route_lengths(dist: np.ndarray, routes: list[list[int]], starts: list[int]) -> list[int]:
+    """Moves along each open route (cells, after its start cell) by the distances ``dist``."""
+    paths = [[s, *r] for s, r in zip(starts, routes, strict=True)]
+    return [int(sum(dist[a, b] for a, b in zip(p[:-1], p[1:], strict=True))) for p in paths]
+
+
+def ranks_to_routes(rank: np.ndarray, starts: list[int], valid: np.ndarray) -> list[list[int]]:
+    """Each agent's cells (start excluded) in rank order; every valid cell in one route (a cell
+    that no rank covers goes to the end of the route of the agent with the lowest rank row)."""
+    taken = np.zeros(valid.shape, bool)
+    taken[starts] = True
+    routes = []
+    for a in range(len(starts)):
+        order = [int(c) for c in np.argsort(rank[a], kind="stable") if rank[a, c] < INF]
+        route = [c for c in order if valid[c] and not taken[c]]
+        taken[route] = True
+        routes.append(route)
+    routes[0] += [int(c) for c in np.flatnonzero(valid & ~taken)]
+    return routes
+
+
+def routes_to_ranks(routes: list[list[int]], starts: list[int], num_cells: int) -> np.ndarray:
+    """int32[n, C]: the cell's position along its agent's route (the start cell 0), INF elsewhere."""
+    rank = np.full((len(starts), num_cells), INF, np.int32)
+    for a, (start, route) in enumerate(zip(starts, routes, strict=True)):
+        rank[a, start] = 0
+        rank[a, route] = np.arange(1, len(route) + 1)
+    return rank
+
+
+def solve_routes(
+    dist: np.ndarray,
+    starts: list[int],
+    valid: np.ndarray,
+    initial: list[list[int]],
+    time_limit_s: float,
+) -> list[list[int]]:
+    """Min-max open routes from ``starts`` through every ``valid`` cell (OR-Tools, guided local
+    search from ``initial`` for ``time_limit_s`` seconds); the better of it and ``initial``."""
+    pywrapcp, enums = _ortools()
+    n = len(starts)
+    cells = [int(c) for c in np.flatnonzero(valid) if c not in set(starts)]
+    nodes = list(starts) + cells  # node k is cell nodes[k]; node len(nodes) is the open end
+    node_of = {c: k for k, c in enumerate(nodes)}
+    size = len(nodes) + 1
+    matrix = np.zeros((size, size), np.int64)
+    matrix[:-1, :-1] = dist[np.ix_(nodes, nodes)]
+    matrix[-1, :] = 10 * matrix.max() + 1  # nothing leaves the end
+    matrix[:, -1] = 0  # open routes: ending anywhere is free
+    manager = pywrapcp.RoutingIndexManager(size, n, list(range(n)), [size - 1] * n)
+    model = pywrapcp.RoutingModel(manager)
+    transit = model.RegisterTransitMatrix(matrix.tolist())
+    model.SetArcCostEvaluatorOfAllVehicles(transit)
+    model.AddDimension(transit, 0, int(matrix[:-1, :-1].sum()) + 1, True, "moves")
+    moves = model.GetDimensionOrDie("moves")
+    moves.SetGlobalSpanCostCoefficient(SPAN_COST)
+    params = pywrapcp.DefaultRoutingSearchParameters()
+    params.local_search_metaheuristic = enums.LocalSearchMetaheuristic.GUIDED_LOCAL_SEARCH
+    params.time_limit.FromMilliseconds(max(int(1000 * time_limit_s), 1))
+    model.CloseModelWithParameters(params)
+    start_routes = [[node_of[c] for c in route] for route in initial]
+    assignment = model.ReadAssignmentFromRoutes(start_routes, True)
+    solution = model.SolveFromAssignmentWithParameters(assignment, params) if assignment else None
+    if solution is None:
+        return initial
+    routes = []
+    for v in range(n):
+        index, route = solution.Value(model.NextVar(model.Start(v))), []
+        while not model.IsEnd(index):
+            route.append(nodes[manager.IndexToNode(index)])
+            index = solution.Value(model.NextVar(index))
+        routes.append(route)
+    better = max(route_lengths(dist, routes, starts)) <= max(route_lengths(dist, initial, starts))
+    return routes if better else initial
+
+
+@dataclasses.dataclass
+class RoutePlans:
+    """Solved plans by map (the passable cells and the start cells), with per-map statistics.
+
+    ``plans[key]``: int32[n, H W] ranks (``plan_tours``' convention); ``stats[key]``: the solver's
+    longest route, the heuristic's, and the seconds it took. ``save`` / ``load`` keep them in one
+    ``.npz`` (written to a temporary file, then renamed)."""
+
+    time_limit_s: float = 1.0
+    plans: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
+    stats: dict[str, dict[str, float]] = dataclasses.field(default_factory=dict)
+    solves: int = 0  # plans solved by this object (not loaded)
+
+    @staticmethod
+    def key(passable: np.ndarray, starts: np.ndarray) -> str:
+        data = np.packbits(np.asarray(passable, bool)).tobytes() + np.asarray(starts).tobytes()
+        shape = np.asarray(passable).shape
+        return f"{shape[0]}x{shape[1]}-n{len(starts)}-" + hashlib.sha256(data).hexdigest()[:24]
+
+    def solve(self, dist, rank, starts, valid, passable) -> np.ndarray:
+        """Host side of ``routing_oracle``'s plan: the saved plan of this map, else a solve."""
+        starts = [int(s) for s in np.asarray(starts)]
+        key = self.key(passable, np.asarray(starts))
+        if key not in self.plans:
+            dist, valid = np.asarray(dist), np.asarray(valid, bool)
+            initial = ranks_to_routes(np.asarray(rank), starts, valid)
+            t0 = time.perf_counter()
+            routes = solve_routes(dist, starts, valid, initial, self.time_limit_s)
+            seconds = time.perf_counter() - t0
+            self.plans[key] = routes_to_ranks(routes, starts, dist.shape[0])
+            self.stats[key] = {
+                "makespan": max(route_lengths(dist, routes, starts)),
+                "heuristic_makespan": max(route_lengths(dist, initial, starts)),
+                "solve_s": round(seconds, 3),
+            }
+            self.solves += 1
+        return self.plans[key]
+
+    def save(self, path: str | os.PathLike) -> None:
+        keys = sorted(self.plans)
+        arrays: dict[str, Any] = {"keys": np.array(keys), "time_limit_s": self.time_limit_s}
+        for name in ("makespan", "heuristic_makespan", "solve_s"):
+            arrays[name] = np.array([self.stats[k][name] for k in keys], np.float64)
+        for i, k in enumerate(keys):
+            arrays[f"plan_{i}"] = self.plans[k].astype(np.int32)
+        folder = os.path.dirname(os.path.abspath(path))
+        with tempfile.NamedTemporaryFile(dir=folder, suffix=".npz", delete=False) as f:
+            np.savez_compressed(f, **arrays)
+        os.replace(f.name, path)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> RoutePlans:
+        with np.load(path) as data:
+            keys = [str(k) for k in data["keys"]]
+            plans = {k: data[f"plan_{i}"] for i, k in enumerate(keys)}
+            stats = {
+                k: {name: float(data[name][i]) for name in ("makespan", "heuristic_makespan",
+                                                            "solve_s")}
+                for i, k in enumerate(keys)
+            }  # fmt: skip
+            return cls(float(data["time_limit_s"]), plans, stats)
+
+
+def routing_plan(plans: RoutePlans):
+    """A ``make_planner`` plan: ``plan_tours`` in JAX, then OR-Tools on the host
+    (``jax.pure_callback``, one map at a time under ``vmap``), or the saved plan of the map."""
+
+    def plan(knowledge: Knowledge) -> jax.Array:
+        n, h, w = knowledge.seen.shape
+        passable = ~knowledge.known_obstacle[0]
+        dist = distance_matrix(passable)
+        starts = (knowledge.positions[:, 0] * w + knowledge.positions[:, 1]).astype(jnp.int32)
+        valid = (dist[starts[0]] < INF) & passable.reshape(-1)
+        rank = plan_tours(knowledge)
+        out = jax.ShapeDtypeStruct((n, h * w), jnp.int32)
+        return jax.pure_callback(
+            plans.solve, out, dist, rank, starts, valid, passable, vmap_method="sequential"
+        )
+
+    return plan
+
+
+def routing_oracle(env: GridCoverage, plans: RoutePlans, unstick_prob: float = 0.5) -> Policy:
+    """Oracle v2: ``oracle_planner`` with its tours improved by OR-Tools (module docstring), in
+    ``oracle_env(env)``; ``plans`` holds (and collects) the per-map plans.
+
+    Raises:
+      ValueError: ``env`` is not an oracle env (as ``oracle_planner``).
+      ImportError: OR-Tools is not installed.
+    """
+    oracle_planner(env, unstick_prob)  # the same checks of the env and unstick_prob
+    _ortools()
+    return make_planner(env, False, unstick_prob, name="oracle_v2", plan=routing_plan(plans))

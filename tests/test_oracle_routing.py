@@ -1,0 +1,126 @@
+"""Oracle v2 (``jaxgen.baselines.routing``): OR-Tools' min-max routes against an enumerated
+optimum, the rank <-> route conversions, the saved plans, and the policy in the env.
+
+Needs the ``oracle`` extra (OR-Tools): skipped without it; ``.ci/run`` installs it and runs these
+(``-m oracle``)."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from conftest import ROOM_WITH_PILLAR
+
+pytest.importorskip("ortools")
+
+from jaxgen.baselines import make_rollout, oracle_env  # noqa: E402
+from jaxgen.baselines.oracle import distance_matrix  # noqa: E402
+from jaxgen.baselines.planning import INF  # noqa: E402
+from jaxgen.baselines.routing import (  # noqa: E402
+    RoutePlans,
+    ranks_to_routes,
+    route_lengths,
+    routes_to_ranks,
+    routing_oracle,
+    solve_routes,
+)
+from jaxgen.env import FixedMaps, GridCoverage, from_ascii  # noqa: E402
+
+pytestmark = pytest.mark.oracle
+
+
+def enumerated_optimum(dist: np.ndarray, starts: list[int], cells: list[int]) -> int:
+    """The least longest route of two agents over every split of ``cells`` between them and
+    every order (Held-Karp: the shortest open path from a start through each subset)."""
+    k = len(cells)
+
+    def shortest(start):  # shortest[mask]: the shortest open path from start through mask
+        f = np.full((1 << k, k), INF, np.int64)
+        for i in range(k):
+            f[1 << i, i] = dist[start, cells[i]]
+        for mask in range(1, 1 << k):
+            for i in np.flatnonzero(f[mask] < INF):
+                for j in range(k):
+                    if not mask >> j & 1:
+                        grown = mask | 1 << j
+                        f[grown, j] = min(f[grown, j], f[mask, i] + dist[cells[i], cells[j]])
+        return np.concatenate([[0], f[1:].min(axis=1)])
+
+    first, second = shortest(starts[0]), shortest(starts[1])
+    full = (1 << k) - 1
+    return int(min(max(first[m], second[full ^ m]) for m in range(1 << k)))
+
+
+MAP = """
+....
+S#..
+S...
+"""
+
+
+def test_solver_finds_the_enumerated_optimum_from_a_bad_start():
+    """A 3 x 4 map, two agents, 9 cells to visit: from the worst-balanced start (every cell on
+    agent 0's route, in cell order) the solver reaches the optimum found by enumerating every
+    assignment and order."""
+    passable = ~np.asarray(from_ascii(MAP).obstacles)
+    dist = np.asarray(jax.jit(distance_matrix)(passable))
+    starts = [8, 4]  # (2, 0) and (1, 0)
+    valid = passable.reshape(-1).copy()
+    cells = [c for c in np.flatnonzero(valid) if c not in starts]
+    bad = [cells, []]
+    optimum = enumerated_optimum(dist, starts, cells)
+    assert max(route_lengths(dist, bad, starts)) > optimum  # the start is not already optimal
+    routes = solve_routes(dist, starts, valid, bad, time_limit_s=1.0)
+    assert sorted(c for r in routes for c in r) == sorted(cells)  # every cell once
+    assert max(route_lengths(dist, routes, starts)) == optimum
+
+
+def test_ranks_and_routes_convert_both_ways():
+    starts, num_cells = [0, 5], 9
+    valid = np.ones(num_cells, bool)
+    valid[4] = False
+    routes = [[1, 2, 3], [6, 8, 7]]
+    rank = routes_to_ranks(routes, starts, num_cells)
+    assert rank[0, 0] == 0 and rank[1, 5] == 0 and rank[0, 3] == 3 and rank[1, 7] == 3
+    assert rank[0, 6] == INF and rank[1, 4] == INF
+    assert ranks_to_routes(rank, starts, valid) == routes
+    # A valid cell no rank covers is appended to agent 0's route.
+    rank[1, 7] = INF
+    assert ranks_to_routes(rank, starts, valid) == [[1, 2, 3, 7], [6, 8]]
+
+
+def test_routing_oracle_covers_the_map_and_its_saved_plans_replay(tmp_path):
+    """In the env: the v2 oracle covers a 5 x 6 map with pillars; its plans are never longer
+    than ``plan_tours``' and, saved and loaded, give the same episode without a solve."""
+    grid_map = from_ascii(ROOM_WITH_PILLAR)
+    grid_map = grid_map.replace(starts=jnp.zeros_like(grid_map.starts))
+    h, w = grid_map.obstacles.shape
+    env = oracle_env(GridCoverage(h, w, 2, map_generator=FixedMaps(grid_map)))
+    plans = RoutePlans(time_limit_s=0.05)
+
+    def episode(plans):
+        rollout = jax.jit(make_rollout(env, routing_oracle(env, plans), 60))
+        _, final, trace = rollout(jax.random.key(0), grid_map, env.default_params)
+        return np.asarray(trace.coverage), np.asarray(final.positions)
+
+    coverage, positions = episode(plans)
+    assert coverage[-1] == 1.0 and plans.solves == 1 and len(plans.plans) == 1
+    (key,) = plans.plans
+    assert plans.stats[key]["makespan"] <= plans.stats[key]["heuristic_makespan"]
+    assert plans.plans[key].shape == (2, h * w)
+    path = tmp_path / "plans.npz"
+    plans.save(path)
+    loaded = RoutePlans.load(path)
+    assert loaded.time_limit_s == 0.05 and list(loaded.plans) == [key]
+    np.testing.assert_array_equal(loaded.plans[key], plans.plans[key])
+    assert loaded.stats[key] == plans.stats[key]
+    again, again_positions = episode(loaded)
+    assert loaded.solves == 0  # the plan came from the file
+    np.testing.assert_array_equal(again, coverage)
+    np.testing.assert_array_equal(again_positions, positions)
+
+
+def test_routing_oracle_refuses_an_env_that_does_not_know_the_map():
+    with pytest.raises(ValueError, match="oracle_env"):
+        routing_oracle(GridCoverage(5, 6, 2), RoutePlans())
