@@ -68,6 +68,12 @@ BENCH_ENTRIES: tuple[tuple[str, str, str], ...] = (
         "git clone ...; scripts/test --durations=15; scripts/reproduce; scripts/reproduce",
     ),
     (
+        "fresh_clone_fd8d513",
+        "CI's steps and the quick study on a fresh clone: tests 500 s (575 s with the install),"
+        " CI 2185 s, quick study 778 s cold",
+        "git clone ...; scripts/test; scripts/test -m slow; scripts/docs; scripts/reproduce",
+    ),
+    (
         "fresh_clone_a9a7317",
         "CI's steps on a fresh clone: the fast pass 476 s, the slow pass 1283 s, 1850 s in all",
         "git clone ...; .ci/run",
@@ -192,6 +198,31 @@ STUDY_ENTRIES: tuple[tuple[str, str, str], ...] = (
         "oracle_heldout",
         "the map-knowing oracle beside greedy and greedy_split, held-out maps",
         "python -m studies.oracle --stream heldout",
+    ),
+    (
+        "oracle_v2_validation",
+        "oracle v2 (OR-Tools tours, 0.5 s per map) beside the oracle and the online planners, 100"
+        " validation maps; its plans in oracle_v2_plans_validation100.npz",
+        "python -m studies.oracle --v2 studies/results/oracle_v2_plans_validation100.npz"
+        " --time-limit 0.5 --maps 100",
+    ),
+    (
+        "oracle_v2_plans_validation100",
+        "oracle v2's per-map plans (OR-Tools, 0.5 s per map) of oracle_v2_validation, reread by a"
+        " rerun",
+        "python -m studies.oracle --v2 studies/results/oracle_v2_plans_validation100.npz ...",
+    ),
+    (
+        "oracle_v2_heldout",
+        "oracle v2 beside the oracle and the online planners, the first 300 held-out maps, with"
+        " paired differences; its plans in oracle_v2_plans_heldout300.npz",
+        "python -m studies.oracle --stream heldout --v2"
+        " studies/results/oracle_v2_plans_heldout300.npz --time-limit 0.5 --maps 300",
+    ),
+    (
+        "oracle_v2_plans_heldout300",
+        "oracle v2's per-map plans (OR-Tools, 0.5 s per map) of oracle_v2_heldout, reread by a rerun",
+        "python -m studies.oracle --stream heldout --v2 studies/results/oracle_v2_plans_heldout300.npz ...",
     ),
     (
         "observation_choice",

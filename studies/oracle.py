@@ -30,9 +30,10 @@ import os
 import sys
 from typing import Any
 
+import jax
 import numpy as np
 
-from jaxgen.evaluate import EvalResult
+from jaxgen.evaluate import EvalResult, paired_comparison
 from jaxgen.experiments import MapFamily, methods
 from studies._common import BenchRun, at_least, print_table, study_parser
 
@@ -84,6 +85,19 @@ def summarize_n(n: int, results: dict[str, EvalResult]) -> dict[str, Any]:
     return out
 
 
+def paired_v2(n: int, results: dict[str, EvalResult]) -> list[dict[str, Any]]:
+    """oracle_v2 minus each other method, coverage at T100 and the tight budget, paired by map
+    (bootstrap over maps, 95% interval)."""
+    out = []
+    for other in ("greedy", "greedy_split", "oracle"):
+        for budget in ("T100", "tight"):
+            key = jax.random.fold_in(jax.random.key(0), 100 * n + len(out))
+            d = paired_comparison(results["oracle_v2"], results[other], key, budget)
+            out.append({"a": "oracle_v2", "b": other, "budget": budget, "mean": float(d.mean),
+                        "ci95": [float(c) for c in d.ci]})  # fmt: skip
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = study_parser(__doc__, "oracle", quick="n = 1 and 3, 20 validation maps")
     parser.add_argument("--agents", type=at_least(1), nargs="+", default=None)
@@ -119,6 +133,7 @@ def main(argv: list[str] | None = None) -> int:
         rows.append(summarize_n(n, results))
         if plans is not None:
             rows[-1]["oracle_v2_plans"] = plan_stats(plans, n, results)
+            rows[-1]["paired"] = paired_v2(n, results)
             plans.save(args.v2)
 
     def fmt(v, spec):
@@ -134,6 +149,16 @@ def main(argv: list[str] | None = None) -> int:
           fmt(v["makespan_over_lb_common"], ".3f") + f" ({r['common_maps']}/{r['of']})"]
          for r in rows for m, v in r["methods"].items()],
     )  # fmt: skip
+    if plans is not None:
+        print_table(
+            run.console,
+            "oracle_v2 minus each method, coverage points (paired by map, 95% interval)",
+            ["n", "minus", "T100", "tight"],
+            [[r["num_agents"], other,
+              *(f"{d['mean']:+.2f} [{d['ci95'][0]:+.2f}, {d['ci95'][1]:+.2f}]"
+                for d in r["paired"] if d["b"] == other)]
+             for r in rows for other in ("greedy", "greedy_split", "oracle")],
+        )  # fmt: skip
     run.finish(args.out, {"rows": rows, "budgets": list(BUDGETS), "stream": args.stream,
                           "map_set": meta, "map_set_sha256": sha,
                           "oracle_information": methods.ORACLE_INFORMATION,

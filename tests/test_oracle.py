@@ -198,3 +198,21 @@ def test_hint_followers_study_quick(tmp_path):
     assert ddqn["maps_traced"] == 4 and 0.0 <= ddqn["on_path_share"] <= 1.0
     steps = [b["steps"] for b in ddqn["by_distance"]]
     assert sum(steps) > 0 and all(s >= 0 for s in steps)
+
+
+def test_committed_oracle_v2_covers_at_least_as_much_as_every_planner_beside_it():
+    """Over the committed held-out run (``studies/results/oracle_v2_heldout.json``): at every n
+    and on both budgets, oracle v2's mean coverage is at least every other row's of that run
+    (greedy, greedy_split and the first oracle, on the same maps, starts and keys)."""
+    import json
+    from pathlib import Path
+
+    path = Path(__file__).parents[1] / "studies/results/oracle_v2_heldout.json"
+    doc = json.loads(path.read_text())
+    assert doc["stream"] == "heldout" and [r["num_agents"] for r in doc["rows"]] == [1, 2, 3, 4, 5]
+    for row in doc["rows"]:
+        methods = row["methods"]
+        assert set(methods) == {"greedy", "greedy_split", "oracle", "oracle_v2"}
+        for budget in ("coverage_T100", "coverage_tight"):
+            best_other = max(m[budget] for name, m in methods.items() if name != "oracle_v2")
+            assert methods["oracle_v2"][budget] >= best_other, (row["num_agents"], budget)

@@ -124,3 +124,34 @@ def test_routing_oracle_covers_the_map_and_its_saved_plans_replay(tmp_path):
 def test_routing_oracle_refuses_an_env_that_does_not_know_the_map():
     with pytest.raises(ValueError, match="oracle_env"):
         routing_oracle(GridCoverage(5, 6, 2), RoutePlans())
+
+
+@pytest.mark.slow
+def test_oracle_study_with_v2_reruns_from_its_plans_to_the_same_numbers(tmp_path):
+    """``studies.oracle --v2``: the oracle_v2 row, its paired differences and plan statistics;
+    a second run reads every plan from the file (no solve) and writes the same rows."""
+    import json
+
+    from studies import oracle as oracle_study
+
+    plans = tmp_path / "plans.npz"
+    args = ["--quick", "--agents", "2", "--maps", "3", "--v2", str(plans), "--time-limit", "0.05"]
+    docs = []
+    for name in ("first.json", "second.json"):
+        assert oracle_study.main([*args, "--out", str(tmp_path / name)]) == 0
+        docs.append(json.loads((tmp_path / name).read_text()))
+    (row,) = docs[0]["rows"]
+    assert set(row["methods"]) == {"greedy", "greedy_split", "oracle", "oracle_v2"}
+    stats = row["oracle_v2_plans"]
+    assert (
+        stats["plans"] == 3 and stats["planned_makespan_mean"] <= stats["plan_tours_makespan_mean"]
+    )
+    assert stats["planned_makespan_mean"] >= stats["lb_mean"]  # LB is a lower bound
+    pairs = {(d["b"], d["budget"]): d for d in row["paired"]}
+    assert set(pairs) == {(m, b) for m in ("greedy", "greedy_split", "oracle")
+                          for b in ("T100", "tight")}  # fmt: skip
+    for d in pairs.values():
+        assert d["ci95"][0] <= d["mean"] <= d["ci95"][1]
+    assert docs[1]["rows"][0]["methods"] == row["methods"]
+    assert docs[1]["rows"][0]["paired"] == row["paired"]
+    assert len(RoutePlans.load(plans).plans) == 3

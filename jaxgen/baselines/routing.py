@@ -169,6 +169,7 @@ class RoutePlans:
         folder = os.path.dirname(os.path.abspath(path))
         with tempfile.NamedTemporaryFile(dir=folder, suffix=".npz", delete=False) as f:
             np.savez_compressed(f, **arrays)
+        os.chmod(f.name, 0o644)  # (a temporary file is private to its owner)
         os.replace(f.name, path)
 
     @classmethod
