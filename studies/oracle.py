@@ -109,16 +109,25 @@ def main(argv: list[str] | None = None) -> int:
         metavar="PLANS.npz",
         help="add oracle_v2 (OR-Tools); its per-map plans are kept in this file",
     )
-    parser.add_argument("--time-limit", type=float, default=1.0, help="oracle_v2: s per map")
+    parser.add_argument("--time-limit", type=float, default=None,
+                        help="oracle_v2: s per map (default 1.0, or the plans file's)")  # fmt: skip
     args = parser.parse_args(argv)
-    if args.time_limit <= 0:
+    if args.time_limit is not None and args.time_limit <= 0:
         parser.error(f"--time-limit must be > 0 seconds, got {args.time_limit}")
     plans = None
     if args.v2:
         from jaxgen.baselines import RoutePlans
 
-        plans = (RoutePlans.load(args.v2) if os.path.exists(args.v2)
-                 else RoutePlans(time_limit_s=args.time_limit))  # fmt: skip
+        if os.path.exists(args.v2):
+            try:
+                plans = RoutePlans.load(args.v2)
+            except (ValueError, OSError) as error:
+                parser.error(f"--v2: {error}")
+            if args.time_limit is not None and args.time_limit != plans.time_limit_s:
+                parser.error(f"--time-limit {args.time_limit} differs from the"
+                             f" {plans.time_limit_s} s of the plans in {args.v2}")  # fmt: skip
+        else:
+            plans = RoutePlans(time_limit_s=1.0 if args.time_limit is None else args.time_limit)
     agents = args.agents or ([1, 3] if args.quick else [1, 2, 3, 4, 5])
     num_maps = args.maps or (20 if args.quick else (200 if args.stream == "validation" else 1000))
     run = BenchRun("oracle", args.quick)

@@ -155,3 +155,20 @@ def test_oracle_study_with_v2_reruns_from_its_plans_to_the_same_numbers(tmp_path
     assert docs[1]["rows"][0]["methods"] == row["methods"]
     assert docs[1]["rows"][0]["paired"] == row["paired"]
     assert len(RoutePlans.load(plans).plans) == 3
+
+
+def test_oracle_study_refuses_a_time_limit_other_than_its_plans_and_a_foreign_file(
+    tmp_path, capsys
+):
+    from studies import oracle as oracle_study
+
+    plans = tmp_path / "plans.npz"
+    RoutePlans(time_limit_s=0.5).save(plans)
+    with pytest.raises(SystemExit) as exit_info:
+        oracle_study.main(["--quick", "--v2", str(plans), "--time-limit", "1.0"])
+    assert exit_info.value.code == 2 and "differs from the 0.5 s" in capsys.readouterr().err
+    other = tmp_path / "other.npz"
+    np.savez(other, x=np.zeros(2))
+    with pytest.raises(SystemExit) as exit_info:
+        oracle_study.main(["--quick", "--v2", str(other)])
+    assert exit_info.value.code == 2 and "not a RoutePlans file" in capsys.readouterr().err

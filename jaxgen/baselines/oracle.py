@@ -30,6 +30,8 @@ with the nearest uncovered cells (team matching).
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import jax
 import jax.numpy as jnp
 
@@ -203,20 +205,39 @@ def _ranks(dist: jax.Array, own: jax.Array, starts: jax.Array, max_passes: int):
     return jax.vmap(route)(own, starts)
 
 
-def plan_tours(knowledge: Knowledge, max_passes: int = MAX_PASSES) -> jax.Array:
+class TourProblem(NamedTuple):
+    """What the tours are planned on (``tour_problem``): all over the flattened H W cells."""
+
+    passable: jax.Array  # bool[H, W]
+    dist: jax.Array  # int32[H W, H W], ``distance_matrix(passable)``
+    starts: jax.Array  # int32[n], the agents' cells
+    valid: jax.Array  # bool[H W], the passable cells reachable from agent 0's start
+
+
+def tour_problem(knowledge: Knowledge) -> TourProblem:
+    """The team's map at t = 0 (in ``oracle_env`` the whole map) as a ``TourProblem``."""
+    w = knowledge.seen.shape[2]
+    passable = ~knowledge.known_obstacle[0]
+    dist = distance_matrix(passable)
+    positions = knowledge.positions
+    starts = (positions[:, 0] * w + positions[:, 1]).astype(jnp.int32)
+    valid = (dist[starts[0]] < INF) & passable.reshape(-1)
+    return TourProblem(passable, dist, starts, valid)
+
+
+def plan_tours(
+    knowledge: Knowledge, max_passes: int = MAX_PASSES, problem: TourProblem | None = None
+) -> jax.Array:
     """int32[n, H W]: each cell's rank in its agent's tour (``INF`` outside it), from the team's
-    knowledge at t = 0 (in ``oracle_env`` that is the whole map).
+    knowledge at t = 0 (in ``oracle_env`` that is the whole map); ``problem``: its
+    ``tour_problem`` when the caller has it already.
 
     Two candidate plans, the one with the shorter longest route is kept: (a) one
     nearest-neighbour + 2-opt path from agent 0's start, cut by ``split_path``; (b) the parts of
     ``parallel_nearest_neighbour``. In both, each agent's part is then re-ordered from its own
     start (``_ranks``)."""
     n, h, w = knowledge.seen.shape
-    passable = ~knowledge.known_obstacle[0]
-    dist = distance_matrix(passable)
-    positions = knowledge.positions
-    starts = (positions[:, 0] * w + positions[:, 1]).astype(jnp.int32)
-    valid = (dist[starts[0]] < INF) & passable.reshape(-1)
+    _, dist, starts, valid = problem if problem is not None else tour_problem(knowledge)
     path = two_opt(dist, nearest_neighbour_path(dist, valid, starts[0]), max_passes)
     part = split_path(dist, path, n)
     agents = jnp.arange(n)[:, None]

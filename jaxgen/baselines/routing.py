@@ -27,7 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxgen.baselines.oracle import distance_matrix, oracle_planner, plan_tours
+from jaxgen.baselines.oracle import oracle_planner, plan_tours, tour_problem
 from jaxgen.baselines.planning import INF, make_planner
 from jaxgen.env import GridCoverage, Knowledge
 from jaxgen.policy import Policy
@@ -86,7 +86,8 @@ def solve_routes(
     search from ``initial`` for ``time_limit_s`` seconds); the better of it and ``initial``."""
     pywrapcp, enums = _ortools()
     n = len(starts)
-    cells = [int(c) for c in np.flatnonzero(valid) if c not in set(starts)]
+    start_set = set(starts)
+    cells = [int(c) for c in np.flatnonzero(valid) if c not in start_set]
     nodes = list(starts) + cells  # node k is cell nodes[k]; node len(nodes) is the open end
     node_of = {c: k for k, c in enumerate(nodes)}
     size = len(nodes) + 1
@@ -174,7 +175,10 @@ class RoutePlans:
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> RoutePlans:
+        """Raises ValueError: ``path`` is not a file that ``save`` wrote."""
         with np.load(path) as data:
+            if "keys" not in data or "time_limit_s" not in data:
+                raise ValueError(f"{os.fspath(path)!r} is not a RoutePlans file (RoutePlans.save)")
             keys = [str(k) for k in data["keys"]]
             plans = {k: data[f"plan_{i}"] for i, k in enumerate(keys)}
             stats = {
@@ -191,15 +195,13 @@ def routing_plan(plans: RoutePlans):
 
     def plan(knowledge: Knowledge) -> jax.Array:
         n, h, w = knowledge.seen.shape
-        passable = ~knowledge.known_obstacle[0]
-        dist = distance_matrix(passable)
-        starts = (knowledge.positions[:, 0] * w + knowledge.positions[:, 1]).astype(jnp.int32)
-        valid = (dist[starts[0]] < INF) & passable.reshape(-1)
-        rank = plan_tours(knowledge)
+        problem = tour_problem(knowledge)  # one distance matrix for plan_tours and the solver
+        rank = plan_tours(knowledge, problem=problem)
         out = jax.ShapeDtypeStruct((n, h * w), jnp.int32)
         return jax.pure_callback(
-            plans.solve, out, dist, rank, starts, valid, passable, vmap_method="sequential"
-        )
+            plans.solve, out, problem.dist, rank, problem.starts, problem.valid,
+            problem.passable, vmap_method="sequential",
+        )  # fmt: skip
 
     return plan
 
