@@ -6,7 +6,8 @@ any online method, and is an upper reference, not a competitor. It runs on the s
 cells, per-map keys and collision rule as the online planners beside it (``greedy``: each agent
 on its own knowledge; ``greedy_split``: the coordinated split). Per n:
 
-  * coverage at T = 100 (the paper's budget) and at the tight budget ceil(1.3 LB);
+  * coverage at T = 25, 50, 100 (the paper's budget) and at the tight budget ceil(1.3 LB),
+    the study's budgets;
   * the share of maps each method covers completely within T = 200;
   * makespan / LB (steps to 100% over the map's lower bound) on the maps that EVERY method
     here finishes within T = 200, the speed issue's and the learned-hybrid issue's ratio
@@ -16,9 +17,11 @@ Validation maps by default (``--stream validation``); the committed numbers use 
 set (``--stream heldout``, 1000 maps), as every reported row does.
 
 ``--v2 PLANS.npz`` adds ``oracle_v2`` (``jaxgen.baselines.routing_oracle``: the tours improved by
-OR-Tools, ``--time-limit`` seconds per map; needs the ``oracle`` extra): its plans are read from
-PLANS.npz where it has them and the file is written back with every new one, so a second run
-gives the same bits; per n the plans' longest route against ``plan_tours``' and the LB.
+OR-Tools, ``--time-limit`` seconds per map and plan; needs the ``oracle`` extra; on each map and
+budget the best of three plans by simulation: the plan that visits the most cells within the
+budget, the makespan plan, the first oracle's plan; ``evaluate_v2``): its plans are read from PLANS.npz where it has them and the file is written back with every new one, so a
+second run gives the same bits; per n the plans' longest route against ``plan_tours``' and the
+LB, and the budget plans' cells against the makespan plan's cut at the budget.
 
     python -m studies.oracle [--quick] [--stream heldout] [--maps 1000] [--agents 1 2 3 4 5]
                              [--v2 PLANS.npz [--time-limit 1.0]]
@@ -26,8 +29,10 @@ gives the same bits; per n the plans' longest route against ``plan_tours``' and 
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import sys
+import zlib
 from typing import Any
 
 import jax
@@ -37,33 +42,73 @@ from jaxgen.evaluate import EvalResult, paired_comparison
 from jaxgen.experiments import MapFamily, methods
 from studies._common import BenchRun, at_least, print_table, study_parser
 
-BUDGETS = ("T100", "tight", "T200")
+BUDGETS = ("T25", "T50", "T100", "tight", "T200")
+COVERAGE_BUDGETS = BUDGETS[:-1]  # the study's budgets; T200 is for the finished share
 
 
 def evaluate_at(ev: methods.Evaluation, plans: Any = None) -> dict[str, EvalResult]:
     out = {"greedy": methods.greedy(ev), "greedy_split": methods.greedy_split(ev),
            "oracle": methods.oracle_row(ev)}  # fmt: skip
     if plans is not None:
-        from jaxgen.baselines import routing_oracle
-        from jaxgen.experiments.family import oracle
-
-        env, _ = oracle(*ev.shape, ev.num_agents)
-        policy = routing_oracle(env, plans)
-        out["oracle_v2"] = ev.run(env, policy, "oracle_v2", information=methods.ORACLE_INFORMATION)
+        out["oracle_v2"] = evaluate_v2(ev, plans, out["oracle"])
     return out
+
+
+def evaluate_v2(ev: methods.Evaluation, plans: Any, first: EvalResult) -> EvalResult:
+    """oracle_v2: on each map and budget, the best of three map-knowing plans, chosen by
+    simulating each from t = 0 with the episode's own key (the env and every plan are
+    deterministic given it, so its episodes are those of the candidates run with the same key):
+    the plan for that budget (``routing_oracle(budget=...)``: the most cells within it), the
+    makespan plan, and the first oracle's plan (``first``); at T200 the last two. Coverage
+    highest, then the earliest finish, then that order; the curve is the makespan plan's. ``meta["oracle_v2_choice"]``
+    counts the picks."""
+    from jaxgen.baselines import routing_oracle
+    from jaxgen.evaluate import TIGHT, budget_steps, summarize
+    from jaxgen.experiments.family import oracle
+
+    env, _ = oracle(*ev.shape, ev.num_agents)
+    info = methods.ORACLE_INFORMATION
+    base = ev.run(env, routing_oracle(env, plans), "oracle_v2", information=info)
+    per_map, summary, choice = dict(base.per_map), dict(base.summary), {}
+    for b in BUDGETS:
+        candidates = {"makespan_plan": base.per_map[b], "oracle_plan": first.per_map[b]}
+        if b != "T200":  # the longest budget: the makespan plan is its plan
+            budget = "tight" if b == TIGHT else budget_steps(b)
+            own = ev.run(env, routing_oracle(env, plans, budget=budget), "oracle_v2",
+                         information=info)  # fmt: skip
+            candidates = {"budget_plan": own.per_map[b], **candidates}
+        score = np.stack([1000.0 * np.asarray(m.coverage, np.float64)
+                          - np.asarray(m.steps_to_100) for m in candidates.values()])  # fmt: skip
+        pick = np.argmax(score, axis=0)  # the first of equal scores
+
+        def chosen(*xs, pick=pick):
+            return np.choose(pick, [np.asarray(x) for x in xs])
+
+        per_map[b] = jax.tree.map(chosen, *candidates.values())
+        key = jax.random.fold_in(jax.random.key(0), zlib.crc32(b.encode()))
+        summary[b] = summarize(b, per_map[b], key)
+        choice[b] = {c: int(np.sum(pick == i)) for i, c in enumerate(candidates)}
+    meta = {**base.meta, "oracle_v2_choice": choice}
+    return dataclasses.replace(base, per_map=per_map, summary=summary, meta=meta)
 
 
 def plan_stats(plans: Any, n: int, results: dict[str, EvalResult]) -> dict[str, Any]:
     """Every v2 plan of n agents in the plans file (this run's maps and any that an earlier run
     with more maps solved): longest route (solver, plan_tours), the LB of this run's maps."""
-    stats = [s for k, s in plans.stats.items() if f"-n{n}-" in k]
+    stats = [s for k, s in plans.stats.items() if f"-n{n}-" in k and "-T" not in k]
+    budget = [s for k, s in plans.stats.items() if f"-n{n}-" in k and "-T" in k]
     lb = float(np.mean(next(iter(results.values())).lower_bound))
     solver = float(np.mean([s["makespan"] for s in stats]))
     heuristic = float(np.mean([s["heuristic_makespan"] for s in stats]))
     return {"plans": len(stats), "planned_makespan_mean": solver,
             "plan_tours_makespan_mean": heuristic, "lb_mean": lb,
             "planned_gap_to_lb": solver / lb - 1 if lb else None,
-            "solve_s_mean": float(np.mean([s["solve_s"] for s in stats]))}  # fmt: skip
+            "solve_s_mean": float(np.mean([s["solve_s"] for s in stats])),
+            "budget_plans": len(budget),
+            "budget_plan_cells_gained_mean": float(np.mean(
+                [s["planned_cells"] - s["heuristic_cells"] for s in budget])) if budget else None,
+            "budget_solve_s_mean": float(np.mean([s["solve_s"] for s in budget]))
+            if budget else None}  # fmt: skip
 
 
 def summarize_n(n: int, results: dict[str, EvalResult]) -> dict[str, Any]:
@@ -75,8 +120,7 @@ def summarize_n(n: int, results: dict[str, EvalResult]) -> dict[str, Any]:
                            "of": int(common.size), "methods": {}}  # fmt: skip
     for m, r in results.items():
         out["methods"][m] = {
-            "coverage_T100": float(r.summary["T100"].coverage_mean),
-            "coverage_tight": float(r.summary["tight"].coverage_mean),
+            **{f"coverage_{b}": float(r.summary[b].coverage_mean) for b in COVERAGE_BUDGETS},
             "finished_T200": float(np.isfinite(ratios[m]).mean()),
             "makespan_over_lb_common": float(ratios[m][common].mean()) if common.any() else None,
         }
@@ -86,11 +130,11 @@ def summarize_n(n: int, results: dict[str, EvalResult]) -> dict[str, Any]:
 
 
 def paired_v2(n: int, results: dict[str, EvalResult]) -> list[dict[str, Any]]:
-    """oracle_v2 minus each other method, coverage at T100 and the tight budget, paired by map
+    """oracle_v2 minus each other method, coverage at each budget of the study, paired by map
     (bootstrap over maps, 95% interval)."""
     out = []
     for other in ("greedy", "greedy_split", "oracle"):
-        for budget in ("T100", "tight"):
+        for budget in COVERAGE_BUDGETS:
             key = jax.random.fold_in(jax.random.key(0), 100 * n + len(out))
             d = paired_comparison(results["oracle_v2"], results[other], key, budget)
             out.append({"a": "oracle_v2", "b": other, "budget": budget, "mean": float(d.mean),
@@ -142,6 +186,7 @@ def main(argv: list[str] | None = None) -> int:
         rows.append(summarize_n(n, results))
         if plans is not None:
             rows[-1]["oracle_v2_plans"] = plan_stats(plans, n, results)
+            rows[-1]["oracle_v2_choice"] = results["oracle_v2"].meta["oracle_v2_choice"]
             rows[-1]["paired"] = paired_v2(n, results)
             plans.save(args.v2)
 
@@ -152,8 +197,9 @@ def main(argv: list[str] | None = None) -> int:
         run.console,
         f"Oracle (knows the whole map: more information) beside the online planners,"
         f" {num_maps} {args.stream} maps",
-        ["n", "method", "cov T100 %", "cov tight %", "done <= T200", "makespan/LB (common)"],
-        [[r["num_agents"], m, f"{v['coverage_T100']:.2f}", f"{v['coverage_tight']:.2f}",
+        ["n", "method", *(f"cov {b} %" for b in COVERAGE_BUDGETS), "done <= T200",
+         "makespan/LB (common)"],
+        [[r["num_agents"], m, *(f"{v[f'coverage_{b}']:.2f}" for b in COVERAGE_BUDGETS),
           f"{100 * v['finished_T200']:.1f}%",
           fmt(v["makespan_over_lb_common"], ".3f") + f" ({r['common_maps']}/{r['of']})"]
          for r in rows for m, v in r["methods"].items()],
@@ -162,7 +208,7 @@ def main(argv: list[str] | None = None) -> int:
         print_table(
             run.console,
             "oracle_v2 minus each method, coverage points (paired by map, 95% interval)",
-            ["n", "minus", "T100", "tight"],
+            ["n", "minus", *COVERAGE_BUDGETS],
             [[r["num_agents"], other,
               *(f"{d['mean']:+.2f} [{d['ci95'][0]:+.2f}, {d['ci95'][1]:+.2f}]"
                 for d in r["paired"] if d["b"] == other)]

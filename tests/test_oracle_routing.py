@@ -1,5 +1,6 @@
 """Oracle v2 (``jaxgen.baselines.routing``): OR-Tools' min-max routes against an enumerated
-optimum, the rank <-> route conversions, the saved plans, and the policy in the env.
+optimum, the budget plans against the enumerated most cells, the rank <-> route conversions,
+the saved plans, and the policy in the env.
 
 Needs the ``oracle`` extra (OR-Tools): skipped without it; ``.ci/run`` installs it and runs these
 (``-m oracle``)."""
@@ -19,10 +20,15 @@ from jaxgen.baselines.oracle import distance_matrix  # noqa: E402
 from jaxgen.baselines.planning import INF  # noqa: E402
 from jaxgen.baselines.routing import (  # noqa: E402
     RoutePlans,
+    budget_steps,
+    cut_routes,
+    lower_bound,
+    nearest_routes,
     ranks_to_routes,
     route_lengths,
     routes_to_ranks,
     routing_oracle,
+    solve_budget_routes,
     solve_routes,
 )
 from jaxgen.env import FixedMaps, GridCoverage, from_ascii  # noqa: E402
@@ -76,6 +82,94 @@ def test_solver_finds_the_enumerated_optimum_from_a_bad_start():
     assert max(route_lengths(dist, routes, starts)) == optimum
 
 
+def enumerated_budget_optimum(passable: np.ndarray, starts: list[int], budget: int) -> int:
+    """The most cells that walks of ``budget`` moves from ``starts`` visit together (start
+    cells included), by enumerating every walk of every agent (4 moves a step, off-map and
+    obstacle moves dropped; staying never helps)."""
+    h, w = passable.shape
+
+    def walks(cell, moves):
+        if moves == 0:
+            return [frozenset([cell])]
+        r, c = divmod(cell, w)
+        out = [frozenset([cell])]
+        for dr, dc in ((-1, 0), (1, 0), (0, -1), (0, 1)):
+            rr, cc = r + dr, c + dc
+            if 0 <= rr < h and 0 <= cc < w and passable[rr, cc]:
+                out += [frozenset([cell]) | rest for rest in walks(rr * w + cc, moves - 1)]
+        return list(set(out))
+
+    best = [frozenset()]
+    for start in starts:
+        best = list({a | b for a in best for b in walks(start, budget)})
+    return max(map(len, best))
+
+
+@pytest.mark.parametrize(("starts", "budget"), [([8], 4), ([8], 7), ([8, 4], 3), ([0, 11], 4)])
+def test_budget_solver_visits_the_enumerated_most_cells(starts, budget):
+    """The 3 x 4 map: within ``budget`` moves per agent the budget solver's routes visit as many
+    cells as the best walks found by enumeration (its model ignores collisions, as the
+    enumeration does), and no route is longer than the budget."""
+    passable = ~np.asarray(from_ascii(MAP).obstacles)
+    dist = np.asarray(jax.jit(distance_matrix)(passable))
+    valid = passable.reshape(-1).copy()
+    cells = [c for c in np.flatnonzero(valid) if c not in starts]
+    makespan = solve_routes(dist, starts, valid, [cells] + [[]] * (len(starts) - 1), 0.5)
+    routes = solve_budget_routes(dist, starts, valid, makespan, budget, time_limit_s=0.5)
+    assert max(route_lengths(dist, routes, starts)) <= budget
+    visited = {c for r in routes for c in r} | set(starts)
+    assert sum(map(len, routes)) == len(visited) - len(starts)  # no cell twice
+    assert len(visited) == enumerated_budget_optimum(passable, starts, budget)
+
+
+def test_budget_warm_starts_cut_and_nearest_routes_keep_the_budget():
+    """``cut_routes`` keeps each route's longest prefix within the budget; ``nearest_routes``
+    walks to the nearest unvisited cell (the agent with fewer moves first) within it."""
+    passable = ~np.asarray(from_ascii(MAP).obstacles)
+    dist = np.asarray(jax.jit(distance_matrix)(passable))
+    valid = passable.reshape(-1).copy()
+    starts = [8, 4]
+    assert cut_routes(dist, [[9, 10, 11, 7], [0, 3]], starts, 3) == [[9, 10, 11], [0]]
+    routes = nearest_routes(dist, starts, valid, 2)
+    assert max(route_lengths(dist, routes, starts)) <= 2
+    assert routes == [[9, 10], [0, 1]]  # agent 0 (8 -> 9 -> 10), agent 1 (4 -> 0 -> 1)
+
+
+def test_host_lower_bound_and_tight_budget_match_the_protocol():
+    """The plan's own LB (``routing.lower_bound``, numpy) equals the protocol's
+    ``makespan_lower_bound`` on random maps; ``budget_steps("tight")`` is ceil(1.3 LB)."""
+    from jaxgen.evaluate import makespan_lower_bound, tight_budget
+    from jaxgen.experiments import MapFamily
+
+    maps, _, _ = MapFamily().validation(6)
+    rng = np.random.default_rng(0)
+    for i in range(6):
+        obstacles = np.asarray(maps.obstacles[i])
+        passable = ~obstacles
+        dist = np.asarray(jax.jit(distance_matrix)(passable))
+        for n in (1, 3):
+            first = int(rng.choice(np.flatnonzero(passable.reshape(-1))))
+            valid = (dist[first] < INF) & passable.reshape(-1)
+            others = rng.choice(np.flatnonzero(valid & (np.arange(valid.size) != first)), n - 1)
+            starts = [first, *map(int, others)] if n > 1 else [first]
+            if len(set(starts)) < n:
+                continue
+            starts_rc = np.stack(np.divmod(np.asarray(starts), obstacles.shape[1]), axis=1)
+            lb = makespan_lower_bound(
+                jnp.asarray(~valid.reshape(obstacles.shape)), jnp.asarray(starts_rc), valid.sum()
+            )
+            assert lower_bound(dist, starts, valid) == int(lb)
+            assert budget_steps("tight", dist, starts, valid) == int(tight_budget(lb))
+            assert budget_steps(25, dist, starts, valid) == 25
+
+
+@pytest.mark.parametrize("budget", [0, -3, True, 2.5, "T25", "loose"])
+def test_routing_oracle_refuses_a_bad_budget(budget):
+    env = oracle_env(GridCoverage(5, 6, 2))
+    with pytest.raises(ValueError, match="budget must be None, 'tight' or moves >= 1"):
+        routing_oracle(env, RoutePlans(), budget=budget)
+
+
 def test_ranks_and_routes_convert_both_ways():
     starts, num_cells = [0, 5], 9
     valid = np.ones(num_cells, bool)
@@ -121,6 +215,41 @@ def test_routing_oracle_covers_the_map_and_its_saved_plans_replay(tmp_path):
     np.testing.assert_array_equal(again_positions, positions)
 
 
+def test_budget_plans_fit_their_budget_beat_the_cut_plan_and_replay(tmp_path):
+    """In the env, with a budget too small for the makespan plan: the budget plan's routes fit
+    in it, visit at least as many cells as the makespan plan cut at the budget, and the episode
+    covers at least the planned cells by then; saved and loaded (also from a file of the three
+    stats of before budget plans), the same episode without a solve."""
+    grid_map = from_ascii(ROOM_WITH_PILLAR)
+    grid_map = grid_map.replace(starts=jnp.zeros_like(grid_map.starts))
+    h, w = grid_map.obstacles.shape
+    env = oracle_env(GridCoverage(h, w, 2, map_generator=FixedMaps(grid_map)))
+    plans, budget = RoutePlans(time_limit_s=0.05), 6
+
+    def episode(plans):
+        rollout = jax.jit(make_rollout(env, routing_oracle(env, plans, budget=budget), budget))
+        _, _, trace = rollout(jax.random.key(0), grid_map, env.default_params)
+        return np.asarray(trace.coverage)
+
+    coverage = episode(plans)
+    (key,) = [k for k in plans.plans if "-T" not in k]
+    assert plans.stats[key]["makespan"] > budget  # the budget plan is needed
+    stats = plans.stats[f"{key}-T{budget}"]
+    assert stats["makespan"] <= budget and stats["planned_cells"] >= stats["heuristic_cells"]
+    coverable = int(np.sum(~np.asarray(grid_map.obstacles)))
+    assert coverage[-1] * coverable >= stats["planned_cells"] - 1e-6
+    path = tmp_path / "plans.npz"
+    plans.save(path)
+    loaded = RoutePlans.load(path)
+    assert loaded.stats == plans.stats
+    np.testing.assert_array_equal(episode(loaded), coverage)
+    assert loaded.solves == 0
+    with np.load(path) as data:  # the format before budget plans: three stats, no NaN
+        old = {k: data[k] for k in data.files if k not in ("planned_cells", "heuristic_cells")}
+    np.savez(tmp_path / "old.npz", **old)
+    assert RoutePlans.load(tmp_path / "old.npz").stats[key] == plans.stats[key]
+
+
 def test_routing_oracle_refuses_an_env_that_does_not_know_the_map():
     with pytest.raises(ValueError, match="oracle_env"):
         routing_oracle(GridCoverage(5, 6, 2), RoutePlans())
@@ -149,12 +278,21 @@ def test_oracle_study_with_v2_reruns_from_its_plans_to_the_same_numbers(tmp_path
     assert stats["planned_makespan_mean"] >= stats["lb_mean"]  # LB is a lower bound
     pairs = {(d["b"], d["budget"]): d for d in row["paired"]}
     assert set(pairs) == {(m, b) for m in ("greedy", "greedy_split", "oracle")
-                          for b in ("T100", "tight")}  # fmt: skip
+                          for b in ("T25", "T50", "T100", "tight")}  # fmt: skip
     for d in pairs.values():
         assert d["ci95"][0] <= d["mean"] <= d["ci95"][1]
     assert docs[1]["rows"][0]["methods"] == row["methods"]
     assert docs[1]["rows"][0]["paired"] == row["paired"]
-    assert len(RoutePlans.load(plans).plans) == 3
+    methods = row["methods"]
+    for budget in ("T25", "T50", "T100", "tight"):  # the first oracle's plan is a candidate
+        assert methods["oracle_v2"][f"coverage_{budget}"] >= methods["oracle"][f"coverage_{budget}"]
+    choice = row["oracle_v2_choice"]
+    assert set(choice["T25"]) == {"budget_plan", "makespan_plan", "oracle_plan"}
+    assert set(choice["T200"]) == {"makespan_plan", "oracle_plan"}
+    assert all(sum(c.values()) == 3 for c in choice.values())
+    keys = RoutePlans.load(plans).plans
+    assert len([k for k in keys if "-T" not in k]) == 3  # a makespan plan per map
+    assert {k.rsplit("-T", 1)[0] for k in keys} == {k for k in keys if "-T" not in k}
 
 
 def test_oracle_study_refuses_a_time_limit_other_than_its_plans_and_a_foreign_file(

@@ -7,6 +7,13 @@ start cell, every coverable cell visited once; the objective ``100 * longest rou
 length``), solved by OR-Tools' routing solver with guided local search from ``plan_tours``' routes
 (so it is never longer than the heuristic's plan) under a time limit per map.
 
+A makespan plan is not the best plan for every budget: it may give up early coverage for a
+shorter longest route (at T = 25 a nearest-frontier walk covers more than it at n = 1). With
+``budget`` (steps, or ``"tight"``: the map's ceil(1.3 LB)) the plan maximises the cells visited
+within that many moves instead (a prize-collecting routing problem: every cell a disjunction whose
+penalty outweighs any route length, each route at most ``budget`` moves), warm-started from the
+makespan plan's routes cut at the budget; where the makespan plan fits in the budget it is kept.
+
 A time-limited search depends on the machine's speed, so its plans are computed once per map
 and kept (``RoutePlans``, saved as ``.npz``): evaluating from a saved set of plans gives the same
 bits every time. The execution is the oracle's (``make_planner`` with the plan's ranks).
@@ -17,6 +24,7 @@ Install the solver with ``pip install 'jaxgen[oracle]'`` (``ortools``).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import os
 import tempfile
@@ -33,6 +41,7 @@ from jaxgen.env import GridCoverage, Knowledge
 from jaxgen.policy import Policy
 
 SPAN_COST = 100  # weight of the longest route against the total length in the objective
+STATS = ("makespan", "heuristic_makespan", "solve_s", "planned_cells", "heuristic_cells")
 
 
 def _ortools():
@@ -122,13 +131,129 @@ def solve_routes(
     return routes if better else initial
 
 
+def cut_routes(
+    dist: np.ndarray, routes: list[list[int]], starts: list[int], budget: int
+) -> list[list[int]]:
+    """Each route's longest prefix of at most ``budget`` moves."""
+    out = []
+    for start, route in zip(starts, routes, strict=True):
+        moves, prev, kept = 0, start, []
+        for c in route:
+            moves += int(dist[prev, c])
+            if moves > budget:
+                break
+            kept.append(c)
+            prev = c
+        out.append(kept)
+    return out
+
+
+def nearest_routes(
+    dist: np.ndarray, starts: list[int], valid: np.ndarray, budget: int
+) -> list[list[int]]:
+    """Greedy routes of at most ``budget`` moves: the agent with the fewest moves so far goes to
+    its nearest unvisited cell (lowest index first on ties) while that fits in its budget: the
+    nearest-frontier walk with the whole map known, a second warm start of the budget plan."""
+    n = len(starts)
+    left = np.asarray(valid, bool).copy()
+    left[starts] = False
+    moves, at, routes, active = [0] * n, list(starts), [[] for _ in starts], list(range(n))
+    while active and left.any():
+        a = min(active, key=lambda i: (moves[i], i))
+        d = np.where(left, dist[at[a]], INF)  # (INF: unreachable, never within the budget)
+        c = int(np.argmin(d))
+        if moves[a] + int(d[c]) > budget:
+            active.remove(a)
+            continue
+        moves[a] += int(d[c])
+        at[a] = c
+        routes[a].append(c)
+        left[c] = False
+    return routes
+
+
+def lower_bound(dist: np.ndarray, starts: list[int], valid: np.ndarray) -> int:
+    """The protocol's makespan lower bound from the plan's inputs (as
+    ``jaxgen.evaluate.makespan_lower_bound``): max(ceil((F - n) / n), the farthest cell's distance
+    to its nearest start)."""
+    n, f = len(starts), int(valid.sum())
+    farthest = int(dist[np.ix_(starts, np.flatnonzero(valid))].min(axis=0).max())
+    return max(-(-(f - n) // n), farthest)
+
+
+def budget_steps(budget: int | str, dist: np.ndarray, starts: list[int], valid: np.ndarray) -> int:
+    """``budget`` in moves: an int as it is, ``"tight"`` the map's ceil(1.3 LB) (at least 1)."""
+    if budget == "tight":
+        return max((13 * lower_bound(dist, starts, valid) + 9) // 10, 1)
+    return int(budget)
+
+
+def solve_budget_routes(
+    dist: np.ndarray,
+    starts: list[int],
+    valid: np.ndarray,
+    initial: list[list[int]],
+    budget: int,
+    time_limit_s: float,
+) -> list[list[int]]:
+    """Open routes from ``starts`` of at most ``budget`` moves each that visit as many ``valid``
+    cells as they can (then the shortest; OR-Tools, guided local search for ``time_limit_s``
+    seconds from the better of ``initial`` cut at the budget and ``nearest_routes``); the better
+    of it and that start."""
+    pywrapcp, enums = _ortools()
+    n = len(starts)
+    cut, nearest = (
+        cut_routes(dist, initial, starts, budget),
+        nearest_routes(dist, starts, valid, budget),
+    )
+    initial = nearest if sum(map(len, nearest)) > sum(map(len, cut)) else cut
+    start_set = set(starts)
+    cells = [int(c) for c in np.flatnonzero(valid) if c not in start_set]
+    nodes = list(starts) + cells  # node k is cell nodes[k]; node len(nodes) is the open end
+    node_of = {c: k for k, c in enumerate(nodes)}
+    size = len(nodes) + 1
+    matrix = np.zeros((size, size), np.int64)
+    matrix[:-1, :-1] = dist[np.ix_(nodes, nodes)]
+    matrix[-1, :] = 10 * matrix.max() + 1  # nothing leaves the end
+    matrix[:, -1] = 0  # open routes: ending anywhere is free
+    manager = pywrapcp.RoutingIndexManager(size, n, list(range(n)), [size - 1] * n)
+    model = pywrapcp.RoutingModel(manager)
+    transit = model.RegisterTransitMatrix(matrix.tolist())
+    model.SetArcCostEvaluatorOfAllVehicles(transit)
+    model.AddDimension(transit, 0, int(budget), True, "moves")  # each route <= budget moves
+    penalty = n * int(budget) + 1  # one more cell outweighs any total length
+    for k in range(n, len(nodes)):
+        model.AddDisjunction([manager.NodeToIndex(k)], penalty)
+    params = pywrapcp.DefaultRoutingSearchParameters()
+    params.local_search_metaheuristic = enums.LocalSearchMetaheuristic.GUIDED_LOCAL_SEARCH
+    params.time_limit.FromMilliseconds(max(int(1000 * time_limit_s), 1))
+    model.CloseModelWithParameters(params)
+    start_routes = [[node_of[c] for c in route] for route in initial]
+    assignment = model.ReadAssignmentFromRoutes(start_routes, True)
+    solution = model.SolveFromAssignmentWithParameters(assignment, params) if assignment else None
+    if solution is None:
+        return initial
+    routes = []
+    for v in range(n):
+        index, route = solution.Value(model.NextVar(model.Start(v))), []
+        while not model.IsEnd(index):
+            route.append(nodes[manager.IndexToNode(index)])
+            index = solution.Value(model.NextVar(index))
+        routes.append(route)
+    ok = max(route_lengths(dist, routes, starts)) <= budget
+    better = ok and sum(map(len, routes)) >= sum(map(len, initial))
+    return routes if better else initial
+
+
 @dataclasses.dataclass
 class RoutePlans:
     """Solved plans by map (the passable cells and the start cells), with per-map statistics.
 
     ``plans[key]``: int32[n, H W] ranks (``plan_tours``' convention); ``stats[key]``: the solver's
-    longest route, the heuristic's, and the seconds it took. ``save`` / ``load`` keep them in one
-    ``.npz`` (written to a temporary file, then renamed)."""
+    longest route, the heuristic's, and the seconds it took (``STATS``; a budget plan, key
+    ``<map key>-T<moves>``, has no heuristic longest route but the cells its routes visit and
+    those of the makespan plan cut at the budget; the file holds NaN for a missing field). ``save`` / ``load`` keep them in one ``.npz``
+    (written to a temporary file, then renamed)."""
 
     time_limit_s: float = 1.0
     plans: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
@@ -141,12 +266,13 @@ class RoutePlans:
         shape = np.asarray(passable).shape
         return f"{shape[0]}x{shape[1]}-n{len(starts)}-" + hashlib.sha256(data).hexdigest()[:24]
 
-    def solve(self, dist, rank, starts, valid, passable) -> np.ndarray:
-        """Host side of ``routing_oracle``'s plan: the saved plan of this map, else a solve."""
+    def solve(self, dist, rank, starts, valid, passable, budget=None) -> np.ndarray:
+        """Host side of ``routing_oracle``'s plan: the saved plan of this map (and budget), else
+        a solve (the makespan plan first: a budget plan starts from it)."""
         starts = [int(s) for s in np.asarray(starts)]
         key = self.key(passable, np.asarray(starts))
+        dist, valid = np.asarray(dist), np.asarray(valid, bool)
         if key not in self.plans:
-            dist, valid = np.asarray(dist), np.asarray(valid, bool)
             initial = ranks_to_routes(np.asarray(rank), starts, valid)
             t0 = time.perf_counter()
             routes = solve_routes(dist, starts, valid, initial, self.time_limit_s)
@@ -158,13 +284,33 @@ class RoutePlans:
                 "solve_s": round(seconds, 3),
             }
             self.solves += 1
-        return self.plans[key]
+        if budget is None:
+            return self.plans[key]
+        moves = budget_steps(budget, dist, starts, valid)
+        if self.stats[key]["makespan"] <= moves:  # the makespan plan fits in the budget
+            return self.plans[key]
+        budget_key = f"{key}-T{moves}"
+        if budget_key not in self.plans:
+            full = ranks_to_routes(self.plans[key], starts, valid)
+            t0 = time.perf_counter()
+            routes = solve_budget_routes(dist, starts, valid, full, moves, self.time_limit_s)
+            seconds = time.perf_counter() - t0
+            self.plans[budget_key] = routes_to_ranks(routes, starts, dist.shape[0])
+            self.stats[budget_key] = {
+                "makespan": max(route_lengths(dist, routes, starts)),
+                "solve_s": round(seconds, 3),
+                "planned_cells": sum(map(len, routes)) + len(starts),
+                "heuristic_cells": sum(map(len, cut_routes(dist, full, starts, moves)))
+                + len(starts),
+            }
+            self.solves += 1
+        return self.plans[budget_key]
 
     def save(self, path: str | os.PathLike) -> None:
         keys = sorted(self.plans)
         arrays: dict[str, Any] = {"keys": np.array(keys), "time_limit_s": self.time_limit_s}
-        for name in ("makespan", "heuristic_makespan", "solve_s"):
-            arrays[name] = np.array([self.stats[k][name] for k in keys], np.float64)
+        for name in STATS:
+            arrays[name] = np.array([self.stats[k].get(name, np.nan) for k in keys], np.float64)
         for i, k in enumerate(keys):
             arrays[f"plan_{i}"] = self.plans[k].astype(np.int32)
         folder = os.path.dirname(os.path.abspath(path))
@@ -181,17 +327,19 @@ class RoutePlans:
                 raise ValueError(f"{os.fspath(path)!r} is not a RoutePlans file (RoutePlans.save)")
             keys = [str(k) for k in data["keys"]]
             plans = {k: data[f"plan_{i}"] for i, k in enumerate(keys)}
+            names = [name for name in STATS if name in data]  # files before budget plans: 3
             stats = {
-                k: {name: float(data[name][i]) for name in ("makespan", "heuristic_makespan",
-                                                            "solve_s")}
+                k: {name: float(data[name][i]) for name in names if np.isfinite(data[name][i])}
                 for i, k in enumerate(keys)
-            }  # fmt: skip
+            }
             return cls(float(data["time_limit_s"]), plans, stats)
 
 
-def routing_plan(plans: RoutePlans):
+def routing_plan(plans: RoutePlans, budget: int | str | None = None):
     """A ``make_planner`` plan: ``plan_tours`` in JAX, then OR-Tools on the host
-    (``jax.pure_callback``, one map at a time under ``vmap``), or the saved plan of the map."""
+    (``jax.pure_callback``, one map at a time under ``vmap``), or the saved plan of the map;
+    ``budget``: the plan for that budget (``RoutePlans.solve``)."""
+    solve = functools.partial(plans.solve, budget=budget)
 
     def plan(knowledge: Knowledge) -> jax.Array:
         n, h, w = knowledge.seen.shape
@@ -199,21 +347,36 @@ def routing_plan(plans: RoutePlans):
         rank = plan_tours(knowledge, problem=problem)
         out = jax.ShapeDtypeStruct((n, h * w), jnp.int32)
         return jax.pure_callback(
-            plans.solve, out, problem.dist, rank, problem.starts, problem.valid,
+            solve, out, problem.dist, rank, problem.starts, problem.valid,
             problem.passable, vmap_method="sequential",
         )  # fmt: skip
 
     return plan
 
 
-def routing_oracle(env: GridCoverage, plans: RoutePlans, unstick_prob: float = 0.5) -> Policy:
+def routing_oracle(
+    env: GridCoverage,
+    plans: RoutePlans,
+    unstick_prob: float = 0.5,
+    budget: int | str | None = None,
+) -> Policy:
     """Oracle v2: ``oracle_planner`` with its tours improved by OR-Tools (module docstring), in
-    ``oracle_env(env)``; ``plans`` holds (and collects) the per-map plans.
+    ``oracle_env(env)``; ``plans`` holds (and collects) the per-map plans. ``budget``: None (the
+    makespan plan), moves (an int >= 1) or ``"tight"`` (each map's ceil(1.3 LB)): the plan that
+    visits the most cells within that budget.
 
     Raises:
-      ValueError: ``env`` is not an oracle env (as ``oracle_planner``).
+      ValueError: ``env`` is not an oracle env (as ``oracle_planner``), or ``budget`` is none
+        of the above.
       ImportError: OR-Tools is not installed.
     """
     oracle_planner(env, unstick_prob)  # the same checks of the env and unstick_prob
+    ok = budget is None or budget == "tight"
+    ok = ok or (
+        isinstance(budget, int | np.integer) and not isinstance(budget, bool) and budget >= 1
+    )
+    if not ok:
+        raise ValueError(f"budget must be None, 'tight' or moves >= 1, got {budget!r}")
     _ortools()
-    return make_planner(env, False, unstick_prob, name="oracle_v2", plan=routing_plan(plans))
+    plan = routing_plan(plans, budget)
+    return make_planner(env, False, unstick_prob, name="oracle_v2", plan=plan)
