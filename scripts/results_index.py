@@ -42,6 +42,12 @@ BENCH_ENTRIES: tuple[tuple[str, str, str], ...] = (
         "jaxgen reproduce --only ddqn+ --out DIR",
     ),
     (
+        "reproduce_ablations",
+        "the full-size ablation of the paper's Double DQN claim: plain DQN (`dqn`) beside Double"
+        " DQN (`ddqn`) on the paper's state, n = 1..5, 5 seeds, 1000 held-out maps, paired by seed",
+        "jaxgen reproduce --ablations --only ddqn dqn --out bench/results/reproduce_ablations",
+    ),
+    (
         "study_time_full",
         "where the full study's time went, piece by piece",
         "python -m bench.study_time --study bench/results/reproduce_full/results.json",
@@ -221,14 +227,16 @@ STUDY_ENTRIES: tuple[tuple[str, str, str], ...] = (
     ),
     (
         "oracle_v2_heldout",
-        "oracle v2 beside the oracle and the online planners, the first 300 held-out maps, with"
-        " paired differences; its plans in oracle_v2_plans_heldout300.npz",
+        "oracle v2 (per map and budget the best of its budget plan, makespan plan and the first"
+        " oracle's plan) beside the oracle and the online planners at T25/T50/T100/tight, the first"
+        " 300 held-out maps, with paired differences; its plans in oracle_v2_plans_heldout300.npz",
         "python -m studies.oracle --stream heldout --v2"
         " studies/results/oracle_v2_plans_heldout300.npz --time-limit 0.5 --maps 300",
     ),
     (
         "oracle_v2_plans_heldout300",
-        "oracle v2's per-map plans (OR-Tools, 0.5 s per map) of oracle_v2_heldout, reread by a rerun",
+        "oracle v2's per-map plans (OR-Tools, 0.5 s per map and plan: makespan and budget plans) of"
+        " oracle_v2_heldout, reread by a rerun",
         "python -m studies.oracle --stream heldout --v2 studies/results/oracle_v2_plans_heldout300.npz ...",
     ),
     (

@@ -202,8 +202,9 @@ def test_hint_followers_study_quick(tmp_path):
 
 def test_committed_oracle_v2_covers_at_least_as_much_as_every_planner_beside_it():
     """Over the committed held-out run (``studies/results/oracle_v2_heldout.json``): at every n
-    and on both budgets, oracle v2's mean coverage is at least every other row's of that run
-    (greedy, greedy_split and the first oracle, on the same maps, starts and keys)."""
+    and on every budget of the study (T25, T50, T100, tight), oracle v2's mean coverage is at
+    least every other row's of that run (greedy, greedy_split and the first oracle, on the same
+    maps, starts and keys)."""
     import json
     from pathlib import Path
 
@@ -213,6 +214,6 @@ def test_committed_oracle_v2_covers_at_least_as_much_as_every_planner_beside_it(
     for row in doc["rows"]:
         methods = row["methods"]
         assert set(methods) == {"greedy", "greedy_split", "oracle", "oracle_v2"}
-        for budget in ("coverage_T100", "coverage_tight"):
+        for budget in ("coverage_T25", "coverage_T50", "coverage_T100", "coverage_tight"):
             best_other = max(m[budget] for name, m in methods.items() if name != "oracle_v2")
             assert methods["oracle_v2"][budget] >= best_other, (row["num_agents"], budget)

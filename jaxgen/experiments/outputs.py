@@ -431,7 +431,9 @@ def _fig_waypoints(result: ReproduceResult, episode: _Episode, out: Path) -> lis
 
 def _fig_ga_fitness(result: ReproduceResult, path: Path) -> Path:
     """fig5: GA fitness per generation (best so far solid, population mean dashed), mean over
-    seeds, one colour per n."""
+    seeds, one colour per n. The rollouts of n agents last ``ga_horizon`` (about 1.3 F / n
+    steps): the same agent-steps of the team at every n, so the curves compare how well n agents
+    spend equal effort (the paper's Fig. 5, at a horizon it does not state, rises with n)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
     from matplotlib.lines import Line2D
@@ -459,7 +461,12 @@ def _fig_ga_fitness(result: ReproduceResult, path: Path) -> Path:
     ax.set_ylabel(
         f"fitness = {config.ga.alpha:g} coverage − {config.ga.beta:g} overlap (training maps)"
     )
-    ax.set_title(f"GA fitness vs generation (mean over {len(config.seeds)} seeds)")
+    horizons = ", ".join(str(config.ga_config(n).rollout_steps) for n in config.num_agents)
+    ax.set_title(
+        f"GA fitness vs generation (mean over {len(config.seeds)} seeds); rollouts of"
+        f" {horizons} steps:\nthe same agent-steps (about 1.3 x free cells) at every n",
+        fontsize=9,
+    )
     ax.legend(handles=handles, fontsize=8, loc="lower right")
     _save_fig(fig, path)
     return path
