@@ -8,7 +8,9 @@ planner on the same maps with the same keys:
   paper          random 10x10, density 0.2 (the training family)
   random_p0.1    random 10x10, density 0.1
   random_p0.3    random 10x10, density 0.3
+  random_7x13    random 7x13, density 0.2 (not square)
   random_16x16   random 16x16, density 0.2
+  random_32x32   random 32x32, density 0.2
   maze_11x11     a perfect maze, 11x11
   rooms_14x14    rooms joined by doors, 14x14
 
@@ -19,14 +21,18 @@ paired difference (per training seed the mean over maps, Student t over seeds).
 The learned configs (``DQNConfig`` fields over the study's DDQN-only config for n, that of
 the paper's rows, ``ReproduceConfig().dqn_config(n, "ddqn")``, with the observation replaced):
 
+  ddqn           the paper's rows' own config: the paper's ``grid`` state through the
+                 ``multiscale`` encoder (a fixed-size input on any grid size);
   ddqn+          ``hints``, the ``+`` rows of the committed Table 1 run;
   ddqn+target    ``hints+target`` with ``planner_bias`` 5, the best config on validation maps
                  (``studies/results/dqn_variants_target.json``, ``dqn_variants_bias.json``).
 
-Only the hint-style observations are trained here: their inputs do not depend on the grid size,
-so one network runs on every family (the paper's ``grid`` state does not transfer to 16x16).
+Each of these inputs has the same size on every grid, so one network runs on every family
+(the ``dense`` encoder of the paper's state would not: its input is the H x W map).
+``--configs`` trains and evaluates only the named ones.
 
     python -m studies.generalisation [--quick] [--agents 1 3] [--seeds 5] [--maps 1000]
+                                     [--configs ddqn ddqn+ ddqn+target]
 """
 
 from __future__ import annotations
@@ -48,11 +54,14 @@ FAMILIES = {
     "paper": MapFamily(),
     "random_p0.1": MapFamily(density=0.1),
     "random_p0.3": MapFamily(density=0.3),
+    "random_7x13": MapFamily(height=7, width=13),
     "random_16x16": MapFamily(height=16, width=16),
+    "random_32x32": MapFamily(height=32, width=32),
     "maze_11x11": MapFamily("maze", 11, 11),
     "rooms_14x14": MapFamily("rooms", 14, 14),
 }
 CONFIGS = {
+    "ddqn": {},  # the paper's rows: grid state, multiscale encoder (ReproduceConfig.paper_dqn)
     "ddqn+": {"observation": "hints"},
     "ddqn+target": {"observation": "hints+target", "planner_bias": 5.0},
 }
@@ -68,7 +77,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--agents", type=at_least(1), nargs="+", default=None)
     parser.add_argument("--seeds", type=at_least(1), default=None, help="training seeds")
     parser.add_argument("--maps", type=at_least(1), default=None, help="held-out maps per family")
+    parser.add_argument("--configs", nargs="+", choices=list(CONFIGS), default=list(CONFIGS),
+                        help="the learned configs to train and evaluate (default: all)")  # fmt: skip
     args = parser.parse_args(argv)
+    configs = {name: CONFIGS[name] for name in CONFIGS if name in args.configs}
     agents = args.agents or ([1] if args.quick else [1, 3])
     seeds = tuple(range(args.seeds or (2 if args.quick else 5)))
     num_maps = args.maps or (20 if args.quick else 1000)
@@ -79,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
     trained: dict[tuple[int, str], Any] = {}
     for n in agents:
         train_env, _, _ = controllers(paper.height, paper.width, n, "private")
-        for name, changes in CONFIGS.items():
+        for name, changes in configs.items():
             base = ReproduceConfig().dqn_config(n, "ddqn")  # not the + rows' variant_dqn
             config = dataclasses.replace(base, **changes)
             config = config.with_env_steps(int(config.env_steps * scale))
@@ -98,7 +110,7 @@ def main(argv: list[str] | None = None) -> int:
             greedy = evaluate_policy(env, greedy_policy, maps, params, key, budgets=budgets,
                                      method="greedy", map_set_sha256=sha)  # fmt: skip
             results = {"greedy": greedy}
-            for name in CONFIGS:
+            for name in configs:
                 config, trained_params = trained[n, name]
                 factory = methods.q_factory(methods.network(env, config), config.mask_actions)
                 per_seed = evaluate_seeds(env, factory, trained_params, maps, params, key,
@@ -132,7 +144,7 @@ def main(argv: list[str] | None = None) -> int:
           show(r.get("minus_greedy_T")), f"{r['coverage_tight']:.2f}",
           show(r.get("minus_greedy_tight"))] for r in rows],
     )  # fmt: skip
-    run.finish(args.out, {"rows": rows, "seeds": list(seeds), "configs": CONFIGS,
+    run.finish(args.out, {"rows": rows, "seeds": list(seeds), "configs": configs,
                           "families": {k: dataclasses.asdict(v) for k, v in FAMILIES.items()},
                           "trained_on": dataclasses.asdict(paper)})  # fmt: skip
     return 0

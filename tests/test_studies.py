@@ -108,17 +108,21 @@ def test_quick_paper_learning_curve_ends_at_zero_and_pairs_every_snapshot(tmp_pa
     assert (out / "curve.png").stat().st_size > 0
 
 
-@pytest.mark.slow  # trains two tiny configs, then evaluates on six map families (~2 min)
+@pytest.mark.slow  # trains two tiny configs, then evaluates on eight map families (~3 min)
 def test_generalisation_study_quick_covers_every_family(tmp_path):
+    """The paper-state config (multiscale encoder) and a hint config, trained on 10x10, run on
+    every family, 7x13 and 32x32 included."""
     from studies import generalisation
 
     out = tmp_path / "gen.json"
-    assert generalisation.main(["--quick", "--maps", "4", "--out", str(out)]) == 0
+    args = ["--quick", "--maps", "4", "--configs", "ddqn", "ddqn+", "--out", str(out)]
+    assert generalisation.main(args) == 0
     doc = json.loads(out.read_text())
     rows = doc["rows"]
     families = set(generalisation.FAMILIES)
     assert {r["family"] for r in rows} == families
-    assert len(rows) == len(families) * (1 + len(generalisation.CONFIGS))  # n = 1
+    assert len(rows) == len(families) * 3  # n = 1: greedy, ddqn, ddqn+
+    assert {r["method"] for r in rows} == {"greedy", "ddqn", "ddqn+"}
     for r in rows:
         assert 0.0 < r["coverage_T"] <= 100.0 and 0.0 < r["coverage_tight"] <= 100.0
         assert r["steps"] == generalisation.family_steps(generalisation.FAMILIES[r["family"]])
@@ -127,7 +131,7 @@ def test_generalisation_study_quick_covers_every_family(tmp_path):
         else:
             d = r["minus_greedy_T"]
             assert d["ci"][0] <= d["mean"] <= d["ci"][1]
-    assert {r["steps"] for r in rows} == {100, 121, 196, 256}
+    assert {r["steps"] for r in rows} == {100, 121, 196, 256, 1024}
 
 
 @pytest.mark.slow  # three GA searches per n, each W* scored twice on 50 maps (~2 min)
