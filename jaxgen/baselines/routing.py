@@ -84,6 +84,57 @@ def routes_to_ranks(routes: list[list[int]], starts: list[int], num_cells: int) 
     return rank
 
 
+class _OpenRoutes:
+    """OR-Tools' routing model of open routes over BFS distances: one vehicle per agent from its
+    start cell, ending anywhere (a free arc to a shared end node), the cells ``valid`` minus the
+    starts as the other nodes, arc cost = moves, and a ``moves`` dimension of at most
+    ``capacity`` per route. The two problems of this module add their objective to it."""
+
+    def __init__(self, dist: np.ndarray, starts: list[int], valid: np.ndarray, capacity: int):
+        pywrapcp, self.enums = _ortools()
+        start_set = set(starts)
+        cells = [int(c) for c in np.flatnonzero(valid) if c not in start_set]
+        self.nodes = list(starts) + cells  # node k is cell nodes[k]; node len(nodes) the end
+        self.node_of = {c: k for k, c in enumerate(self.nodes)}
+        self.n, size = len(starts), len(self.nodes) + 1
+        matrix = np.zeros((size, size), np.int64)
+        matrix[:-1, :-1] = dist[np.ix_(self.nodes, self.nodes)]
+        matrix[-1, :] = 10 * matrix.max() + 1  # nothing leaves the end
+        matrix[:, -1] = 0  # open routes: ending anywhere is free
+        self.manager = pywrapcp.RoutingIndexManager(size, self.n, list(range(self.n)),
+                                                    [size - 1] * self.n)  # fmt: skip
+        self.model = pywrapcp.RoutingModel(self.manager)
+        transit = self.model.RegisterTransitMatrix(matrix.tolist())
+        self.model.SetArcCostEvaluatorOfAllVehicles(transit)
+        self.model.AddDimension(transit, 0, int(capacity), True, "moves")
+        self.params = pywrapcp.DefaultRoutingSearchParameters()
+        self.params.local_search_metaheuristic = (
+            self.enums.LocalSearchMetaheuristic.GUIDED_LOCAL_SEARCH
+        )
+
+    def solve(self, initial: list[list[int]], time_limit_s: float) -> list[list[int]] | None:
+        """Guided local search from ``initial`` (cells) for ``time_limit_s`` s; None if OR-Tools
+        finds no solution (or cannot read ``initial``)."""
+        model, manager = self.model, self.manager
+        self.params.time_limit.FromMilliseconds(max(int(1000 * time_limit_s), 1))
+        model.CloseModelWithParameters(self.params)
+        start_routes = [[self.node_of[c] for c in route] for route in initial]
+        assignment = model.ReadAssignmentFromRoutes(start_routes, True)
+        solution = (
+            model.SolveFromAssignmentWithParameters(assignment, self.params) if assignment else None
+        )
+        if solution is None:
+            return None
+        routes = []
+        for v in range(self.n):
+            index, route = solution.Value(model.NextVar(model.Start(v))), []
+            while not model.IsEnd(index):
+                route.append(self.nodes[manager.IndexToNode(index)])
+                index = solution.Value(model.NextVar(index))
+            routes.append(route)
+        return routes
+
+
 def solve_routes(
     dist: np.ndarray,
     starts: list[int],
@@ -93,40 +144,13 @@ def solve_routes(
 ) -> list[list[int]]:
     """Min-max open routes from ``starts`` through every ``valid`` cell (OR-Tools, guided local
     search from ``initial`` for ``time_limit_s`` seconds); the better of it and ``initial``."""
-    pywrapcp, enums = _ortools()
-    n = len(starts)
-    start_set = set(starts)
-    cells = [int(c) for c in np.flatnonzero(valid) if c not in start_set]
-    nodes = list(starts) + cells  # node k is cell nodes[k]; node len(nodes) is the open end
-    node_of = {c: k for k, c in enumerate(nodes)}
-    size = len(nodes) + 1
-    matrix = np.zeros((size, size), np.int64)
-    matrix[:-1, :-1] = dist[np.ix_(nodes, nodes)]
-    matrix[-1, :] = 10 * matrix.max() + 1  # nothing leaves the end
-    matrix[:, -1] = 0  # open routes: ending anywhere is free
-    manager = pywrapcp.RoutingIndexManager(size, n, list(range(n)), [size - 1] * n)
-    model = pywrapcp.RoutingModel(manager)
-    transit = model.RegisterTransitMatrix(matrix.tolist())
-    model.SetArcCostEvaluatorOfAllVehicles(transit)
-    model.AddDimension(transit, 0, int(matrix[:-1, :-1].sum()) + 1, True, "moves")
-    moves = model.GetDimensionOrDie("moves")
-    moves.SetGlobalSpanCostCoefficient(SPAN_COST)
-    params = pywrapcp.DefaultRoutingSearchParameters()
-    params.local_search_metaheuristic = enums.LocalSearchMetaheuristic.GUIDED_LOCAL_SEARCH
-    params.time_limit.FromMilliseconds(max(int(1000 * time_limit_s), 1))
-    model.CloseModelWithParameters(params)
-    start_routes = [[node_of[c] for c in route] for route in initial]
-    assignment = model.ReadAssignmentFromRoutes(start_routes, True)
-    solution = model.SolveFromAssignmentWithParameters(assignment, params) if assignment else None
-    if solution is None:
+    problem = _OpenRoutes(
+        dist, starts, valid, capacity=int(dist[np.ix_(valid, valid)].astype(np.int64).sum()) + 1
+    )
+    problem.model.GetDimensionOrDie("moves").SetGlobalSpanCostCoefficient(SPAN_COST)
+    routes = problem.solve(initial, time_limit_s)
+    if routes is None:
         return initial
-    routes = []
-    for v in range(n):
-        index, route = solution.Value(model.NextVar(model.Start(v))), []
-        while not model.IsEnd(index):
-            route.append(nodes[manager.IndexToNode(index)])
-            index = solution.Value(model.NextVar(index))
-        routes.append(route)
     better = max(route_lengths(dist, routes, starts)) <= max(route_lengths(dist, initial, starts))
     return routes if better else initial
 
@@ -200,46 +224,18 @@ def solve_budget_routes(
     cells as they can (then the shortest; OR-Tools, guided local search for ``time_limit_s``
     seconds from the better of ``initial`` cut at the budget and ``nearest_routes``); the better
     of it and that start."""
-    pywrapcp, enums = _ortools()
-    n = len(starts)
     cut, nearest = (
         cut_routes(dist, initial, starts, budget),
         nearest_routes(dist, starts, valid, budget),
     )
     initial = nearest if sum(map(len, nearest)) > sum(map(len, cut)) else cut
-    start_set = set(starts)
-    cells = [int(c) for c in np.flatnonzero(valid) if c not in start_set]
-    nodes = list(starts) + cells  # node k is cell nodes[k]; node len(nodes) is the open end
-    node_of = {c: k for k, c in enumerate(nodes)}
-    size = len(nodes) + 1
-    matrix = np.zeros((size, size), np.int64)
-    matrix[:-1, :-1] = dist[np.ix_(nodes, nodes)]
-    matrix[-1, :] = 10 * matrix.max() + 1  # nothing leaves the end
-    matrix[:, -1] = 0  # open routes: ending anywhere is free
-    manager = pywrapcp.RoutingIndexManager(size, n, list(range(n)), [size - 1] * n)
-    model = pywrapcp.RoutingModel(manager)
-    transit = model.RegisterTransitMatrix(matrix.tolist())
-    model.SetArcCostEvaluatorOfAllVehicles(transit)
-    model.AddDimension(transit, 0, int(budget), True, "moves")  # each route <= budget moves
-    penalty = n * int(budget) + 1  # one more cell outweighs any total length
-    for k in range(n, len(nodes)):
-        model.AddDisjunction([manager.NodeToIndex(k)], penalty)
-    params = pywrapcp.DefaultRoutingSearchParameters()
-    params.local_search_metaheuristic = enums.LocalSearchMetaheuristic.GUIDED_LOCAL_SEARCH
-    params.time_limit.FromMilliseconds(max(int(1000 * time_limit_s), 1))
-    model.CloseModelWithParameters(params)
-    start_routes = [[node_of[c] for c in route] for route in initial]
-    assignment = model.ReadAssignmentFromRoutes(start_routes, True)
-    solution = model.SolveFromAssignmentWithParameters(assignment, params) if assignment else None
-    if solution is None:
+    problem = _OpenRoutes(dist, starts, valid, capacity=budget)  # each route <= budget moves
+    penalty = len(starts) * int(budget) + 1  # one more cell outweighs any total length
+    for k in range(len(starts), len(problem.nodes)):
+        problem.model.AddDisjunction([problem.manager.NodeToIndex(k)], penalty)
+    routes = problem.solve(initial, time_limit_s)
+    if routes is None:
         return initial
-    routes = []
-    for v in range(n):
-        index, route = solution.Value(model.NextVar(model.Start(v))), []
-        while not model.IsEnd(index):
-            route.append(nodes[manager.IndexToNode(index)])
-            index = solution.Value(model.NextVar(index))
-        routes.append(route)
     ok = max(route_lengths(dist, routes, starts)) <= budget
     better = ok and sum(map(len, routes)) >= sum(map(len, initial))
     return routes if better else initial
