@@ -274,3 +274,41 @@ def test_plain_dqn_target_is_the_max_of_the_target_network():
     assert float(double) == 1.0 and float(plain) == 4.0  # the trainer's double=False path
     trainer = make_train(tiny_env()[0], tiny_config(double=False))
     assert not trainer.config.double
+
+
+def _pair_runs():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).parents[1] / "scripts/pair_runs.py"
+    spec = importlib.util.spec_from_file_location("pair_runs", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module, Path(__file__).parents[1]
+
+
+def test_pairing_across_runs_equals_the_in_run_paired_difference(tmp_path):
+    """``scripts/pair_runs.py`` on two rows of ONE committed run gives that run's own paired
+    differences (``ddqn`` - ``dqn``, the full-size ablation), so pairing rows of two runs of the
+    same maps, seeds and evaluation seed is the study's statistic; runs that differ are refused."""
+    import json
+
+    pair_runs, root = _pair_runs()
+    path = root / "bench/results/reproduce_ablations/results.json"
+    doc = json.loads(path.read_text())
+    rows = pair_runs.pair(doc, "ddqn", doc, "dqn")
+    in_run = {(c["num_agents"], c["budget"]): c for c in doc["comparisons"]
+              if (c["a"], c["b"], c["metric"]) == ("ddqn", "dqn", "coverage")}  # fmt: skip
+    assert len(rows) == 10 and set(in_run) == {(r["num_agents"], r["budget"]) for r in rows}
+    for r in rows:
+        c = in_run[r["num_agents"], r["budget"]]
+        assert r["mean"] == pytest.approx(c["mean"], abs=1e-9)
+        assert r["ci"] == pytest.approx(c["ci"], abs=1e-9)
+        assert r["excludes_zero"] == c["excludes_zero"]
+    other = json.loads(json.dumps(doc))
+    other["meta"]["eval_seed"] = 1
+    with pytest.raises(ValueError, match="differ in meta.eval_seed"):
+        pair_runs.pair(doc, "ddqn", other, "dqn")
+    out = tmp_path / "pair.json"
+    assert pair_runs.main([str(path), "ddqn", str(path), "dqn", "--out", str(out)]) == 0
+    assert json.loads(out.read_text())["rows"] == json.loads(json.dumps(rows))
