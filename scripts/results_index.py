@@ -48,6 +48,14 @@ BENCH_ENTRIES: tuple[tuple[str, str, str], ...] = (
         "jaxgen reproduce --ablations --only ddqn dqn --out bench/results/reproduce_ablations",
     ),
     (
+        "reproduce_ablations_obs",
+        "the full-size ablation of the observation: DDQN-only on the hints (`ddqn+`) and on the"
+        " egocentric window (`ddqn_window`), n = 1..5, 5 seeds, 1000 held-out maps, paired by seed"
+        " (the paper's state: `reproduce_ablations`' `ddqn`)",
+        "jaxgen reproduce --ablations --only ddqn+ ddqn_window"
+        " --out bench/results/reproduce_ablations_obs",
+    ),
+    (
         "study_time_full",
         "where the full study's time went, piece by piece",
         "python -m bench.study_time --study bench/results/reproduce_full/results.json",
@@ -345,6 +353,13 @@ STUDY_ENTRIES: tuple[tuple[str, str, str], ...] = (
         "generalisation",
         "policies trained on the paper family, evaluated on six families",
         "python -m studies.generalisation",
+    ),
+    (
+        "generalisation_paper",
+        "the paper-state policies (grid state, multiscale encoder) trained on the paper family,"
+        " evaluated beside greedy on eight families (7x13, 16x16, 32x32, mazes, rooms, densities"
+        " 0.1 / 0.3), n = 1 and 3, 5 seeds, 200 held-out maps each",
+        "python -m studies.generalisation --configs ddqn --agents 1 3 --maps 200",
     ),
     (
         "ga_horizon",
