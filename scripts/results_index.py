@@ -48,6 +48,15 @@ BENCH_ENTRIES: tuple[tuple[str, str, str], ...] = (
         "jaxgen reproduce --ablations --only ddqn dqn --out bench/results/reproduce_ablations",
     ),
     (
+        "reproduce_ablations_obs",
+        "the full-size ablation of the observation: DDQN-only on the hints (`ddqn+`) and on the"
+        " egocentric window (`ddqn_window`), n = 1..5, 5 seeds, 1000 held-out maps, paired by seed;"
+        " `paired_*.json`: each against the paper state's `ddqn` of `reproduce_ablations`"
+        " (scripts/pair_runs.py)",
+        "jaxgen reproduce --ablations --only ddqn+ ddqn_window"
+        " --out bench/results/reproduce_ablations_obs; scripts/pair_runs.py A ddqn+ B ddqn",
+    ),
+    (
         "study_time_full",
         "where the full study's time went, piece by piece",
         "python -m bench.study_time --study bench/results/reproduce_full/results.json",
