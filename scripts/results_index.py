@@ -83,6 +83,13 @@ BENCH_ENTRIES: tuple[tuple[str, str, str], ...] = (
         "git clone ...; scripts/test --durations=15; scripts/reproduce; scripts/reproduce",
     ),
     (
+        "fresh_clone_222a214",
+        "the README's two commands on a fresh clone: tests 514 s (604 s with the install), the"
+        " oracle extra's tests, the quick study cold",
+        "git clone ...; scripts/test; pip install -e .[oracle]; scripts/test -m oracle;"
+        " scripts/reproduce",
+    ),
+    (
         "fresh_clone_1962ba8",
         "the README's two commands on a fresh clone: tests 541 s (619 s with the install), the"
         " oracle extra's tests, the quick study cold",
