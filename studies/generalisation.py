@@ -77,8 +77,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--agents", type=at_least(1), nargs="+", default=None)
     parser.add_argument("--seeds", type=at_least(1), default=None, help="training seeds")
     parser.add_argument("--maps", type=at_least(1), default=None, help="held-out maps per family")
-    parser.add_argument("--configs", nargs="+", choices=list(CONFIGS), default=list(CONFIGS),
-                        help="the learned configs to train and evaluate (default: all)")  # fmt: skip
+    parser.add_argument(
+        "--configs",
+        nargs="+",
+        choices=list(CONFIGS),
+        default=list(CONFIGS),
+        help="the learned configs to train and evaluate (default: all)",
+    )
     args = parser.parse_args(argv)
     configs = {name: CONFIGS[name] for name in CONFIGS if name in args.configs}
     agents = args.agents or ([1] if args.quick else [1, 3])

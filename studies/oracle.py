@@ -19,9 +19,10 @@ set (``--stream heldout``, 1000 maps), as every reported row does.
 ``--v2 PLANS.npz`` adds ``oracle_v2`` (``jaxgen.baselines.routing_oracle``: the tours improved by
 OR-Tools, ``--time-limit`` seconds per map and plan; needs the ``oracle`` extra; on each map and
 budget the best of three plans by simulation: the plan that visits the most cells within the
-budget, the makespan plan, the first oracle's plan; ``evaluate_v2``): its plans are read from PLANS.npz where it has them and the file is written back with every new one, so a
-second run gives the same bits; per n the plans' longest route against ``plan_tours``' and the
-LB, and the budget plans' cells against the makespan plan's cut at the budget.
+budget, the makespan plan, the first oracle's plan; ``evaluate_v2``): its plans are read from
+PLANS.npz where it has them and the file is written back with every new one, so a second run
+gives the same bits; per n the plans' longest route against ``plan_tours``' and the LB, and the
+budget plans' cells against the makespan plan's cut at the budget.
 
     python -m studies.oracle [--quick] [--stream heldout] [--maps 1000] [--agents 1 2 3 4 5]
                              [--v2 PLANS.npz [--time-limit 1.0]]
@@ -59,9 +60,9 @@ def evaluate_v2(ev: methods.Evaluation, plans: Any, first: EvalResult) -> EvalRe
     simulating each from t = 0 with the episode's own key (the env and every plan are
     deterministic given it, so its episodes are those of the candidates run with the same key):
     the plan for that budget (``routing_oracle(budget=...)``: the most cells within it), the
-    makespan plan, and the first oracle's plan (``first``); at T200 the last two. Coverage
-    highest, then the earliest finish, then that order; the curve is the makespan plan's. ``meta["oracle_v2_choice"]``
-    counts the picks."""
+    makespan plan, and the first oracle's plan (``first``); at T200 (only for the finished share)
+    the last two. Coverage highest, then the earliest finish, then that order; the curve is the
+    makespan plan's. ``meta["oracle_v2_choice"]`` counts the picks."""
     from jaxgen.baselines import routing_oracle
     from jaxgen.evaluate import TIGHT, budget_steps, summarize
     from jaxgen.experiments.family import oracle
@@ -72,7 +73,7 @@ def evaluate_v2(ev: methods.Evaluation, plans: Any, first: EvalResult) -> EvalRe
     per_map, summary, choice = dict(base.per_map), dict(base.summary), {}
     for b in BUDGETS:
         candidates = {"makespan_plan": base.per_map[b], "oracle_plan": first.per_map[b]}
-        if b != "T200":  # the longest budget: the makespan plan is its plan
+        if b in COVERAGE_BUDGETS:  # (T200: the makespan plan is the plan for it)
             budget = "tight" if b == TIGHT else budget_steps(b)
             own = ev.run(env, routing_oracle(env, plans, budget=budget), "oracle_v2",
                          information=info)  # fmt: skip

@@ -91,7 +91,7 @@ class _OpenRoutes:
     ``capacity`` per route. The two problems of this module add their objective to it."""
 
     def __init__(self, dist: np.ndarray, starts: list[int], valid: np.ndarray, capacity: int):
-        pywrapcp, self.enums = _ortools()
+        pywrapcp, enums = _ortools()
         start_set = set(starts)
         cells = [int(c) for c in np.flatnonzero(valid) if c not in start_set]
         self.nodes = list(starts) + cells  # node k is cell nodes[k]; node len(nodes) the end
@@ -108,9 +108,7 @@ class _OpenRoutes:
         self.model.SetArcCostEvaluatorOfAllVehicles(transit)
         self.model.AddDimension(transit, 0, int(capacity), True, "moves")
         self.params = pywrapcp.DefaultRoutingSearchParameters()
-        self.params.local_search_metaheuristic = (
-            self.enums.LocalSearchMetaheuristic.GUIDED_LOCAL_SEARCH
-        )
+        self.params.local_search_metaheuristic = enums.LocalSearchMetaheuristic.GUIDED_LOCAL_SEARCH
 
     def solve(self, initial: list[list[int]], time_limit_s: float) -> list[list[int]] | None:
         """Guided local search from ``initial`` (cells) for ``time_limit_s`` s; None if OR-Tools
@@ -199,7 +197,8 @@ def nearest_routes(
 def lower_bound(dist: np.ndarray, starts: list[int], valid: np.ndarray) -> int:
     """The protocol's makespan lower bound from the plan's inputs (as
     ``jaxgen.evaluate.makespan_lower_bound``): max(ceil((F - n) / n), the farthest cell's distance
-    to its nearest start)."""
+    to its nearest start). A host-side twin: the plan runs in a ``pure_callback`` and baselines
+    sit below evaluate in the import layers; a test keeps the two (and ``tight_budget``) equal."""
     n, f = len(starts), int(valid.sum())
     farthest = int(dist[np.ix_(starts, np.flatnonzero(valid))].min(axis=0).max())
     return max(-(-(f - n) // n), farthest)
@@ -248,8 +247,8 @@ class RoutePlans:
     ``plans[key]``: int32[n, H W] ranks (``plan_tours``' convention); ``stats[key]``: the solver's
     longest route, the heuristic's, and the seconds it took (``STATS``; a budget plan, key
     ``<map key>-T<moves>``, has no heuristic longest route but the cells its routes visit and
-    those of the makespan plan cut at the budget; the file holds NaN for a missing field). ``save`` / ``load`` keep them in one ``.npz``
-    (written to a temporary file, then renamed)."""
+    those of the makespan plan cut at the budget; the file holds NaN for a missing field).
+    ``save`` / ``load`` keep them in one ``.npz`` (written to a temporary file, then renamed)."""
 
     time_limit_s: float = 1.0
     plans: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
