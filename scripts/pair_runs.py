@@ -19,35 +19,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from jaxgen.evaluate import student_t_ci
-
-BUDGETS = ("T100", "tight")
-
-
-def pair(a: dict, method_a: str, b: dict, method_b: str) -> list[dict]:
-    """Per n and budget: mean [95% Student t interval] of a - b over the shared seeds."""
-    for key in ("map_set_sha256", "seeds", "eval_seed"):
-        if a["meta"][key] != b["meta"][key]:
-            raise ValueError(f"the two runs differ in meta.{key}: {a['meta'][key]!r} vs"
-                             f" {b['meta'][key]!r}")  # fmt: skip
-    out = []
-    agents = sorted(
-        {int(k.rsplit("-n", 1)[1]) for k in a["per_seed"] if k.startswith(method_a + "-n")}
-    )
-    for n in agents:
-        sa, sb = a["per_seed"].get(f"{method_a}-n{n}"), b["per_seed"].get(f"{method_b}-n{n}")
-        if sa is None or sb is None:
-            continue
-        for budget in BUDGETS:
-            by_seed = {r["seed"]: r[budget]["coverage_mean"] for r in sb}
-            diffs = [r[budget]["coverage_mean"] - by_seed[r["seed"]] for r in sa]
-            mean, low, high = student_t_ci(diffs)
-            out.append({"a": method_a, "b": method_b, "num_agents": n, "budget": budget,
-                        "mean": mean, "ci": [low, high], "num_seeds": len(diffs),
-                        "excludes_zero": bool(low > 0 or high < 0)})  # fmt: skip
-    if not out:
-        raise ValueError(f"no n has both {method_a!r} and {method_b!r} in per_seed")
-    return out
+from jaxgen.experiments.outputs import pair_runs as pair  # the function the README's table uses
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -128,16 +128,18 @@ def test_seed_intervals_past_100_percent_become_the_seeds_range():
 
 
 def test_readme_table1_is_generated_from_the_committed_full_study():
-    from jaxgen.experiments.outputs import README_TABLE_END, readme_table1
+    from jaxgen.experiments.outputs import README_TABLE_END, README_TABLE_SOURCES, readme_table1
 
-    path = "bench/results/reproduce_full/results.json"
-    doc = json.loads((ROOT / path).read_text())
-    assert re.fullmatch(r"[0-9a-f]{40}", doc["meta"]["git_commit"])
-    assert doc["meta"]["git_dirty"] is False
+    path, *others = README_TABLE_SOURCES
+    doc, *extra = (json.loads((ROOT / p).read_text()) for p in README_TABLE_SOURCES)
+    for one in (doc, *extra):
+        assert re.fullmatch(r"[0-9a-f]{40}", one["meta"]["git_commit"])
+        assert one["meta"]["git_dirty"] is False
     readme = (ROOT / "README.md").read_text()
     found = re.search(r"<!-- table1: .*?" + re.escape(README_TABLE_END), readme, flags=re.S)
     assert found, "README.md has no generated Table 1 (scripts/readme_table1.py)"
-    assert found.group(0) == readme_table1(doc, path), "run scripts/readme_table1.py"
+    expected = readme_table1(doc, path, list(zip(extra, others, strict=True)))
+    assert found.group(0) == expected, "run scripts/readme_table1.py"
     assert f"commit `{doc['meta']['git_commit'][:7]}`" in found.group(0)
 
 

@@ -312,3 +312,55 @@ def test_pairing_across_runs_equals_the_in_run_paired_difference(tmp_path):
     out = tmp_path / "pair.json"
     assert pair_runs.main([str(path), "ddqn", str(path), "dqn", "--out", str(out)]) == 0
     assert json.loads(out.read_text())["rows"] == json.loads(json.dumps(rows))
+
+
+def test_random_waypoints_ddqn_trains_on_seeded_random_waypoints_without_a_ga_stage():
+    """The Figures 3/4 row: each seed's k cells uniform over the grid from its own GA key (the
+    same draw twice, another per seed), and a run of that row alone runs no GA search."""
+    from jaxgen.experiments import ReproduceConfig
+    from jaxgen.experiments.config import Q_METHODS
+    from jaxgen.experiments.methods import seed_random_waypoints
+
+    spec = Q_METHODS["random_waypoints_ddqn"]
+    assert spec.waypoints and not spec.needs_ga and Q_METHODS["ga_ddqn"].needs_ga
+    config = ReproduceConfig(ablations=True, only=("random_waypoints_ddqn",))
+    assert not config.needs_ga and config.q_methods == ("random_waypoints_ddqn",)
+    with pytest.raises(ValueError, match="ablations=True"):
+        ReproduceConfig(only=("random_waypoints_ddqn",))
+    w = seed_random_waypoints((0, 1), 3, 12, 7, 9)
+    assert w.shape == (2, 12, 2) and w.dtype == np.int32
+    assert np.array_equal(w, seed_random_waypoints((0, 1), 3, 12, 7, 9))
+    assert not np.array_equal(w[0], w[1])
+    assert np.array_equal(seed_random_waypoints((1,), 3, 12, 7, 9)[0], w[1])
+    for one in w:  # distinct cells on the grid
+        assert len({tuple(c) for c in one.tolist()}) == 12
+        assert (one[:, 0] >= 0).all() and (one[:, 0] < 7).all() and (one[:, 1] < 9).all()
+
+
+def test_readme_table1_adds_rows_of_another_run_and_the_figures_pair():
+    """Rows the full study lacks come from another run of the same maps and seeds, named with
+    its file and commit; with a ``random_waypoints_ddqn`` row the table prints the paper's
+    Figures 3/4 numbers and the paired ``ga_ddqn - random_waypoints_ddqn`` line, whose numbers
+    are ``pair_runs``' (here the ablation run's ``dqn`` row, renamed, stands in for that row)."""
+    import json
+    from pathlib import Path
+
+    from jaxgen.experiments.outputs import pair_runs, readme_table1
+
+    root = Path(__file__).parents[1]
+    full = json.loads((root / "bench/results/reproduce_full/results.json").read_text())
+    other = json.loads((root / "bench/results/reproduce_ablations/results.json").read_text())
+    table = readme_table1(full, "full.json", [(other, "abl.json")])
+    assert "`dqn` from `abl.json`" in table and table.count("| DQN, plain target") == 1
+    assert "Fig. 3" not in table
+    text = json.dumps(other).replace('"dqn', '"random_waypoints_ddqn')
+    fake = json.loads(text)
+    table = readme_table1(full, "full.json", [(fake, "fig.json")])
+    line = next(x for x in table.splitlines() if "− `random_waypoints_ddqn`" in x)
+    assert line.endswith("| +30.0 (Figs. 4 − 3: 87.8 − 57.8) |")
+    diffs = [r for r in pair_runs(full, "ga_ddqn", fake, "random_waypoints_ddqn")
+             if r["budget"] == "T100"]  # fmt: skip
+    assert len(diffs) == 5
+    for r in diffs:
+        assert f"{r['mean']:+.1f} [{r['ci'][0]:+.1f}, {r['ci'][1]:+.1f}]" in line
+    assert "Fig. 3: 57.8 |" in table and "86.3–94.5; Fig. 4: 87.8 |" in table

@@ -95,7 +95,12 @@ class LearnedMethod:
 
     Attributes:
       name: the row's code name.
-      waypoints: trained and evaluated with each seed's GA W* (GA+...) or with none.
+      waypoints: trained and evaluated with each seed's waypoint configuration (GA+...) or
+        with none.
+      waypoint_source: where that configuration comes from: ``"ga"``, each seed's W* (Stage 1);
+        ``"random"``, k cells uniform over all H x W cells drawn from the seed's key
+        (``random_waypoints_ddqn``: the GA stage's ablation, the paper's Figure 3 beside its
+        Figure 4).
       observation: ``"paper"`` (``ReproduceConfig.observation``, the paper's grid state),
         ``"variant"`` (``ReproduceConfig.variant_observation``, the project's best, chosen on
         validation maps) or a fixed observation name.
@@ -106,11 +111,21 @@ class LearnedMethod:
     waypoints: bool
     observation: str = "paper"
     double: bool = True
+    waypoint_source: str = "ga"
+
+    def __post_init__(self) -> None:
+        check_choice("waypoint_source", self.waypoint_source, ("ga", "random"))
+
+    @property
+    def needs_ga(self) -> bool:
+        """Whether the row is trained with each seed's GA W*."""
+        return self.waypoints and self.waypoint_source == "ga"
 
 
 # The paper's rows (its grid state) and ours (the hybrid with the best observation), then the
 # ablations of ``--ablations``: DDQN-only with our observation, plain DQN vs Double DQN on the
-# paper's state, and the egocentric window.
+# paper's state, the egocentric window, and random waypoints instead of W* (the paper's Figures
+# 3 and 4: random vs GA waypoints, each with the DRL stage).
 Q_METHODS = {
     m.name: m
     for m in (
@@ -122,9 +137,10 @@ Q_METHODS = {
         LearnedMethod("ga_dqn", True, double=False),
         LearnedMethod("ddqn_window", False, "window"),
         LearnedMethod("ga_ddqn_window", True, "window"),
+        LearnedMethod("random_waypoints_ddqn", True, waypoint_source="random"),
     )
 }
-ABLATIONS = ("ddqn+", "dqn", "ga_dqn", "ddqn_window", "ga_ddqn_window")
+ABLATIONS = ("ddqn+", "dqn", "ga_dqn", "ddqn_window", "ga_ddqn_window", "random_waypoints_ddqn")
 METHODS = (
     "random_walk", "random_waypoints_only", "random_waypoints", "ga_waypoints", "ga", "ddqn",
     "ga_ddqn", "ga_ddqn+", "greedy", "greedy_split", "lower_bound",
@@ -304,7 +320,7 @@ class ReproduceConfig(_Tree):
     @property
     def needs_ga(self) -> bool:
         """Whether a row of this run needs the GA's W* (GA-only or a row with waypoints)."""
-        return "ga" in self.methods or any(Q_METHODS[m].waypoints for m in self.q_methods)
+        return "ga" in self.methods or any(Q_METHODS[m].needs_ga for m in self.q_methods)
 
     @property
     def q_methods(self) -> tuple[str, ...]:

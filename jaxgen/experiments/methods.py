@@ -57,7 +57,7 @@ from jaxgen.evaluate import (
 )
 from jaxgen.experiments.family import controllers, follower, oracle, split_planner, waypoints_for
 from jaxgen.ga import init_individual
-from jaxgen.keys import eval_key
+from jaxgen.keys import eval_key, ga_key
 
 STALL_WINDOW = 25  # steps without a new cell that count as stuck (see ``stalled_share``)
 
@@ -140,6 +140,19 @@ def uniform_waypoints(key: jax.Array, num_maps: int, num_waypoints: int, height:
     keys = jax.random.split(key, num_maps)
     draw = jax.vmap(init_individual, in_axes=(0, None, None))
     return np.asarray(draw(keys, everywhere, num_waypoints), np.int32)
+
+
+def seed_random_waypoints(seeds: Sequence[int], num_agents: int, num_waypoints: int, height: int,
+                          width: int) -> np.ndarray:  # fmt: skip
+    """int32[S, k, 2]: per training seed, one configuration of k cells uniform over all H x W
+    cells (``uniform_waypoints``), from that seed's GA key (``jaxgen.keys.ga_key``) folded with
+    ``RANDOM_WAYPOINTS_TAG``: what ``random_waypoints_ddqn`` trains and is evaluated with in
+    place of the seed's W*."""
+    return np.stack([
+        uniform_waypoints(jax.random.fold_in(ga_key(s, num_agents), RANDOM_WAYPOINTS_TAG), 1,
+                          num_waypoints, height, width)[0]
+        for s in seeds
+    ])  # fmt: skip
 
 
 def greedy_split(ev: Evaluation) -> EvalResult:

@@ -9,6 +9,7 @@ import csv
 import io
 import json
 import math
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -19,7 +20,7 @@ import jaxgen
 from jaxgen._io import atomic_write_bytes, atomic_write_text, json_safe
 from jaxgen.dqn import q_policy
 from jaxgen.env import render
-from jaxgen.evaluate import bootstrap_ci
+from jaxgen.evaluate import bootstrap_ci, student_t_ci
 from jaxgen.experiments.family import follower, waypoints_for
 from jaxgen.experiments.hybrid import WAYPOINT_PROTOCOL
 from jaxgen.experiments.methods import network
@@ -28,6 +29,7 @@ from jaxgen.experiments.reproduce import (
     ENCODER_DOC,
     LEARNED,
     OBSERVATION_DOC,
+    PAPER_FIGURES_3_4,
     PAPER_GA_DDQN,
     PAPER_TABLE1,
     RESULTS_SCHEMA,
@@ -55,6 +57,7 @@ METHOD_LABELS = {
     "ga_dqn": "GA+DQN, plain target (ablation)",
     "ddqn_window": "DDQN (ablation)",
     "ga_ddqn_window": "GA+DDQN (ablation)",
+    "random_waypoints_ddqn": "random waypoints+DDQN (paper, Fig. 3: GA ablation)",
     "greedy": "greedy frontier",
     "greedy_split": "greedy split (coordinated)",
     "lower_bound": "lower bound",
@@ -69,6 +72,25 @@ def _label(method: str, config: ReproduceConfig) -> str:
     if observation is None:
         return label
     return f"{label} [{observation}]" if encoder is None else f"{label} [{observation}, {encoder}]"
+
+
+def paper_text(method: str, methods: Sequence[str]) -> str:
+    """The paper's number(s) for a row: its Table 1 range over n = 1..5, and its Figures 3/4
+    coverage (random vs GA waypoints, each with the DRL stage) where both rows of that pair are
+    in ``methods``."""
+    parts = []
+    if (paper := PAPER_TABLE1.get(method)) is not None:
+        parts.append(f"{paper[0]:g}–{paper[1]:g}")
+    if method in PAPER_FIGURES_3_4 and all(m in methods for m in PAPER_FIGURES_3_4):
+        figure = 4 if method == "ga_ddqn" else 3
+        parts.append(f"Fig. {figure}: {PAPER_FIGURES_3_4[method]:g}")
+    return "; ".join(parts)
+
+
+def figures_pair_text() -> str:
+    """The paper's Figures 3/4 difference: GA minus random waypoints, each with the DRL stage."""
+    ga, rand = PAPER_FIGURES_3_4["ga_ddqn"], PAPER_FIGURES_3_4["random_waypoints_ddqn"]
+    return f"{ga - rand:+.1f} (Figs. 4 − 3: {ga:g} − {rand:g})"
 
 
 def _rows_of(config: ReproduceConfig) -> tuple[str, ...]:
@@ -183,10 +205,10 @@ def _md_paper_protocol(result: ReproduceResult, rows: dict) -> list[str]:
         cells = ["—" if v is None else f"{v:g}" for v in per_n]
         lines.append("| GA+DDQN, the paper's per-n values | " + " | ".join(cells) + " | |")
     for method in _rows_of(config):
-        paper = PAPER_TABLE1.get(method)
-        paper_text = f"{paper[0]:g}–{paper[1]:g} (paper)" if paper else ""
+        paper = paper_text(method, config.methods)
+        paper = f"{paper} (paper)" if paper else ""
         cells = [_fmt_cov(rows.get((method, n, "T100"))) for n in agents]
-        lines.append(f"| {_label(method, config)} | " + " | ".join(cells) + f" | {paper_text} |")
+        lines.append(f"| {_label(method, config)} | " + " | ".join(cells) + f" | {paper} |")
     lines.append(
         "| mean LB (steps) | "
         + " | ".join(f"{result.result('lower_bound', n).meta['lb_mean']:.1f}" for n in agents)
@@ -602,6 +624,7 @@ SHORT_LABELS = {
     "ga_dqn": "GA+DQN",
     "ddqn_window": "DDQN win",
     "ga_ddqn_window": "GA+DDQN win",
+    "random_waypoints_ddqn": "rand+DDQN",
     "greedy": "greedy",
     "greedy_split": "split",
 }
@@ -656,11 +679,10 @@ def summary_table(result: ReproduceResult) -> Any:
         table.add_column(f"n={n}", justify="right", no_wrap=True)
     table.add_column("paper", justify="right", no_wrap=True)
     for method in methods:
-        paper = PAPER_TABLE1.get(method)
         table.add_row(
             SHORT_LABELS[method],
             *[_fmt_short(rows.get((method, n, "T100"))) for n in result.config.num_agents],
-            f"{paper[0]:g}–{paper[1]:g}" if paper else "",
+            paper_text(method, methods),
         )
     return table
 
@@ -690,22 +712,90 @@ def reused_commits(meta: dict[str, Any]) -> str:
     return f" (reused: {parts}, `meta.piece_commits`)"
 
 
-def readme_table1(doc: dict[str, Any], path: str) -> str:
+def pair_runs(a: dict[str, Any], method_a: str, b: dict[str, Any], method_b: str) -> list[dict]:
+    """Paired differences ``method_a - method_b`` of two learned rows that live in two study
+    results documents (``results.json``), per n and budget (T = 100, tight): per training seed
+    the mean over maps of a - b, Student t over the shared seeds, as one run pairs two learned
+    rows. Exact when both runs evaluated on the same map set with the same training and
+    evaluation seeds (then seed s's mean of a - b is its mean of a minus its mean of b, which
+    ``per_seed`` records).
+
+    Raises:
+      ValueError: the runs differ in map set, seeds or evaluation seed, or no n has both rows.
+    """
+    for key in ("map_set_sha256", "seeds", "eval_seed"):
+        if a["meta"][key] != b["meta"][key]:
+            raise ValueError(f"the two runs differ in meta.{key}: {a['meta'][key]!r} vs"
+                             f" {b['meta'][key]!r}")  # fmt: skip
+    out = []
+    agents = sorted(
+        {int(k.rsplit("-n", 1)[1]) for k in a["per_seed"] if k.startswith(method_a + "-n")}
+    )
+    for n in agents:
+        sa, sb = a["per_seed"].get(f"{method_a}-n{n}"), b["per_seed"].get(f"{method_b}-n{n}")
+        if sa is None or sb is None:
+            continue
+        for budget in COMPARE_BUDGETS:
+            by_seed = {r["seed"]: r[budget]["coverage_mean"] for r in sb}
+            diffs = [r[budget]["coverage_mean"] - by_seed[r["seed"]] for r in sa]
+            mean, low, high = student_t_ci(diffs)
+            out.append({"a": method_a, "b": method_b, "num_agents": n, "budget": budget,
+                        "mean": mean, "ci": [low, high], "num_seeds": len(diffs),
+                        "excludes_zero": bool(low > 0 or high < 0)})  # fmt: skip
+    if not out:
+        raise ValueError(f"no n has both {method_a!r} and {method_b!r} in per_seed")
+    return out
+
+
+# The committed studies README's Table 1 is made from: the full study, then runs whose rows it
+# adds (rows of methods the full study does not have; paired with its rows by seed).
+README_TABLE_SOURCES = ("bench/results/reproduce_full/results.json",)
+
+
+def _fmt_pair(c: dict[str, Any] | None) -> str:
+    if c is None:
+        return "—"
+    mark = "" if c["excludes_zero"] else " n.s."
+    return f"{c['mean']:+.1f} [{c['ci'][0]:+.1f}, {c['ci'][1]:+.1f}]{mark}"
+
+
+def readme_table1(
+    doc: dict[str, Any], path: str, extra: Sequence[tuple[dict[str, Any], str]] = ()
+) -> str:
     """The README's Table 1, made from a study's ``results.json`` document ``doc`` (read from
     ``path``, which the table names): coverage at T = 100 of every row with its interval, the
     paper's numbers beside them, and the paired ``ga_ddqn - ddqn`` difference, between the
-    markers that ``scripts/readme_table1.py`` replaces and a test compares."""
+    markers that ``scripts/readme_table1.py`` replaces and a test compares. ``extra``: (document,
+    path) of other runs on the same maps and seeds whose rows of methods ``doc`` lacks are
+    added, named, and paired by seed where they form the paper's Figures 3/4 pair."""
     meta = doc["meta"]
     agents = [int(n) for n in meta["config"]["num_agents"]]
     rows = {(r["method"], r["num_agents"]): r for r in doc["rows"] if r["budget"] == "T100"}
-    encoders = meta.get("encoders", {})
+    encoders = dict(meta.get("encoders", {}))
+    methods_in = list(dict.fromkeys(r["method"] for r in doc["rows"]))
+    source_of = dict.fromkeys(methods_in, doc)
+    added = []
+    for other, other_path in extra:
+        new = [m for m in dict.fromkeys(r["method"] for r in other["rows"])
+               if m not in source_of and m != "lower_bound"]  # fmt: skip
+        for m in new:
+            source_of[m] = other
+            rows.update({(m, r["num_agents"]): r for r in other["rows"]
+                         if r["method"] == m and r["budget"] == "T100"})  # fmt: skip
+            encoders.setdefault(m, other["meta"].get("encoders", {}).get(m))
+            methods_in.insert(methods_in.index("greedy") if "greedy" in methods_in else -1, m)
+        if new:
+            commit = other["meta"]["git_commit"][:7]
+            added.append(f"{', '.join(f'`{m}`' for m in new)} from `{other_path}` (commit"
+                         f" `{commit}`, the same maps and seeds)")  # fmt: skip
     seeds = len(meta["seeds"])
     commit = meta["git_commit"][:7] + (" (uncommitted changes)" if meta["git_dirty"] else "")
     lines = [
         README_TABLE_START.format(path=path),
         f"Coverage (%) at T = 100, {meta['num_maps']} {meta['map_stream']} maps of the paper "
-        f"family, knowledge {meta['knowledge']}, commit `{commit}`{reused_commits(meta)}. "
-        "Learned rows: mean over "
+        f"family, knowledge {meta['knowledge']}, commit `{commit}`{reused_commits(meta)}"
+        + (f"; rows {'; '.join(added)}" if added else "")
+        + ". Learned rows: mean over "
         f"{seeds} training seeds [Student-t 95%, df = {seeds - 1}] (or {{the seeds' range}} "
         "where that interval would pass 0 or 100%); others: mean [bootstrap 95% over maps]. "
         "The network's input and encoder follow the method's name.",
@@ -716,28 +806,21 @@ def readme_table1(doc: dict[str, Any], path: str) -> str:
         + " | ".join(f"{PAPER_GA_DDQN[n]:g}" if n in PAPER_GA_DDQN else "—" for n in agents)
         + " | |",
     ]
-    methods_in = list(dict.fromkeys(r["method"] for r in doc["rows"]))
     for method in (m for m in methods_in if m != "lower_bound"):
         first = rows.get((method, agents[0]), {})
         inputs = [x for x in (first.get("observation"), encoders.get(method)) if x]
         label = METHOD_LABELS.get(method, method) + (f" ({', '.join(inputs)})" if inputs else "")
-        paper = PAPER_TABLE1.get(method)
         cells = [_fmt_cov(rows.get((method, n))) for n in agents]
-        paper_text = f"{paper[0]:g}–{paper[1]:g}" if paper else ""
-        lines.append(f"| {label} | " + " | ".join(cells) + f" | {paper_text} |")
-    diffs = {
-        c["num_agents"]: c
-        for c in doc["comparisons"]
-        if (c["a"], c["b"], c["budget"]) == ("ga_ddqn", "ddqn", "T100")
-    }
-    if diffs:
-        cells = []
-        for n in agents:
-            c = diffs.get(n)
-            cells.append("—" if c is None else (
-                f"{c['mean']:+.1f} [{c['ci'][0]:+.1f}, {c['ci'][1]:+.1f}]"
-                + ("" if c["excludes_zero"] else " n.s.")
-            ))  # fmt: skip
-        lines.append("| `ga_ddqn` − `ddqn`, paired by seed | " + " | ".join(cells) + " | |")
+        lines.append(f"| {label} | " + " | ".join(cells) + f" | {paper_text(method, methods_in)} |")
+    pairs = [(("ga_ddqn", "ddqn"), "")]
+    if all(m in source_of for m in PAPER_FIGURES_3_4):
+        pairs.append((("ga_ddqn", "random_waypoints_ddqn"), figures_pair_text()))
+    for (a, b), paper in pairs:
+        if a not in source_of or b not in source_of:
+            continue
+        found = pair_runs(source_of[a], a, source_of[b], b)
+        diffs = {c["num_agents"]: c for c in found if c["budget"] == "T100"}
+        cells = [_fmt_pair(diffs.get(n)) for n in agents]
+        lines.append(f"| `{a}` − `{b}`, paired by seed | " + " | ".join(cells) + f" | {paper} |")
     lines.append(README_TABLE_END)
     return "\n".join(lines)

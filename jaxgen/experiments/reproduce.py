@@ -105,7 +105,7 @@ COMPARISONS = (
 ABLATION_COMPARISONS = (
     ("ga_ddqn+", "ddqn+"), ("ddqn+", "ddqn"), ("ddqn", "dqn"), ("ga_ddqn", "ga_dqn"),
     ("ddqn", "ddqn_window"), ("ddqn+", "ddqn_window"), ("ga_ddqn", "ga_ddqn_window"),
-    ("ga_ddqn_window", "ddqn_window"),
+    ("ga_ddqn_window", "ddqn_window"), ("ga_ddqn", "random_waypoints_ddqn"),
 )  # fmt: skip
 COMPARE_BUDGETS = ("T100", "tight")
 RESULTS_SCHEMA = "jaxgen-reproduce-v2"
@@ -115,6 +115,9 @@ PAPER_TABLE1 = {"ga_waypoints": (63.0, 72.0), "ddqn": (72.0, 83.0), "ga_ddqn": (
 # The paper's per-n GA+DDQN values (n = 1..5), as issue 12 quotes them; the target of the
 # paper-state ga_ddqn row.
 PAPER_GA_DDQN = {1: 86.3, 2: 89.4, 3: 88.6, 4: 92.1, 5: 94.5}
+# The paper's Figures 3 and 4 (coverage %, the brief's numbers): the hybrid with random waypoints
+# and with the GA's; the rows of that pair here are random_waypoints_ddqn and ga_ddqn.
+PAPER_FIGURES_3_4 = {"random_waypoints_ddqn": 57.8, "ga_ddqn": 87.8}
 SCHEMA_DOC = {
     "schema": RESULTS_SCHEMA,
     "rows": "list, one object per (method, num_agents, budget)",
@@ -470,25 +473,40 @@ class _Run:
         for method in config.q_methods:
             spec = Q_METHODS[method]
             env_m = env_wp if spec.waypoints else env
+            waypoints = self.waypoints_of(method, n, stage)
             ckpt = self.out / "parts" / f"ckpt-{method}-n{n}"
-            train = functools.partial(self.train, method, env_m, n, ckpt, fitness_fn, stage)
+            train = functools.partial(self.train, method, env_m, n, ckpt, fitness_fn, stage,
+                                      waypoints)  # fmt: skip
             training = self.piece(f"train_{method}", n, train)
             if not keep_checkpoints:  # the stored piece holds the trained parameters
                 shutil.rmtree(ckpt, ignore_errors=True)
             self.trained[method, n] = training
-            self.policies += self.write_policies(method, env_m, n, training["params"], stage)
+            self.policies += self.write_policies(method, env_m, n, training["params"], waypoints)
             evaluate = functools.partial(
                 methods.learned, ev, method, env_m, config.dqn_config(n, method),
-                training["params"], config.seeds, stage.best if spec.waypoints else None,
+                training["params"], config.seeds, waypoints,
                 train_env_steps_per_seed=training["env_steps"], train_run_s=training["run_s"],
                 observation=config.observation_of(method), double_q=spec.double,
             )  # fmt: skip
             self.results[method, n] = self.piece(method, n, evaluate)
 
-    def write_policies(self, method, env, n, params, stage) -> list[dict[str, Any]]:
+    def waypoints_of(self, method: str, n: int, stage: GAStage | None) -> np.ndarray | None:
+        """int32[S, k, 2], each seed's waypoints for a Q-learning row with them (its GA W*, or
+        ``methods.seed_random_waypoints`` for ``waypoint_source="random"``); None without."""
+        spec, config = Q_METHODS[method], self.config
+        if not spec.waypoints:
+            return None
+        if spec.needs_ga:
+            return np.asarray(stage.best, np.int32)
+        k = config.ga_config(n).num_waypoints
+        return methods.seed_random_waypoints(config.seeds, n, k, config.env.height,
+                                             config.env.width)  # fmt: skip
+
+    def write_policies(self, method, env, n, params, waypoints) -> list[dict[str, Any]]:
         """One policy file per seed (``jaxgen.dqn.save_policy``: the format ``jaxgen evaluate
-        --policy`` and ``jaxgen render --policy`` read), with the seed's W* for GA rows, into
-        ``out/policies/<method>-n<n>-seed<s>.msgpack``. Rewritten on resume (cheap)."""
+        --policy`` and ``jaxgen render --policy`` read), with the seed's waypoints for rows
+        with them, into ``out/policies/<method>-n<n>-seed<s>.msgpack``. Rewritten on resume
+        (cheap)."""
         config = self.config
         spec = Q_METHODS[method]
         entries = []
@@ -497,7 +515,8 @@ class _Run:
             extra: dict[str, Any] = {"method": method, "study": "reproduce",
                                      "observation": config.observation_of(method)}  # fmt: skip
             if spec.waypoints:
-                extra["waypoints"] = np.asarray(stage.best[i]).tolist()
+                extra["waypoints"] = np.asarray(waypoints[i]).tolist()
+                extra["waypoint_source"] = spec.waypoint_source
             name = f"{method}-n{n}-seed{seed}.msgpack"
             save_policy(self.out / "policies" / name, one, config.dqn_config(n, method), env,
                         seed, extra)  # fmt: skip
@@ -505,9 +524,9 @@ class _Run:
                             "file": f"policies/{name}", "waypoints": spec.waypoints})  # fmt: skip
         return entries
 
-    def train(self, method, env, n, ckpt, fitness_fn, stage) -> dict[str, Any]:
-        """Trains a Q-learning row (``Q_METHODS``: no waypoints, or each seed's W*) for every
-        seed."""
+    def train(self, method, env, n, ckpt, fitness_fn, stage, waypoints) -> dict[str, Any]:
+        """Trains a Q-learning row (``Q_METHODS``: no waypoints, each seed's W*, or each seed's
+        random ``waypoints``) for every seed."""
         config, t0 = self.config, time.perf_counter()
         options = dict(
             env_params=config.map_family.params, checkpoint_dir=ckpt, resume=True,
@@ -515,8 +534,9 @@ class _Run:
             checkpoint_interval_s=60.0,
         )  # fmt: skip
         dqn_config = config.dqn_config(n, method)
-        if not Q_METHODS[method].waypoints:
-            tr = run_training(env, dqn_config, config.seeds, tag={"method": method}, **options)
+        if not Q_METHODS[method].needs_ga:  # no waypoints, or random ones: no Stage 1
+            tr = run_training(env, dqn_config, config.seeds, tag={"method": method},
+                              waypoints=waypoints, **options)  # fmt: skip
         else:
             tr = run_hybrid(env, config.ga_config(n), dqn_config, fitness_fn, config.seeds,
                             ga_stage=stage, **options).training  # fmt: skip
@@ -625,7 +645,9 @@ def _meta(config: ReproduceConfig, run: _Run, sha256: str, map_meta: dict, resum
         "q_policy": "greedy (epsilon 0), invalid moves masked",
         "paper_table1": {
             "coverage_T100_range_over_n_1_to_5": {m: list(v) for m, v in PAPER_TABLE1.items()},
-            "note": "the paper's numbers (ranges over n = 1..5), not ours",
+            "figures_3_4_coverage": PAPER_FIGURES_3_4,
+            "note": "the paper's numbers (ranges over n = 1..5; Figures 3/4: random vs GA"
+            " waypoints with the DRL stage), not ours",
         },
         "jaxgen_version": jaxgen_version,
         "jax_version": jax.__version__,
