@@ -50,9 +50,10 @@ QUICK = Settings(agents=(1, 3), seeds=(0, 1), num_maps=50)
 FULL = Settings()
 
 
-def search(n: int, fitness: str, settings: Settings, family: MapFamily):
-    """W* of every seed (``GAStage``) under ``fitness``, Stage 1 otherwise as the study runs it."""
-    study = ReproduceConfig()
+def search(n: int, fitness: str, settings, family: MapFamily, study: ReproduceConfig | None = None):
+    """W* of every seed (``GAStage``) under ``fitness``, Stage 1 otherwise as the study runs it
+    (``study``: the full study's settings by default; ``settings.seeds``: the seeds)."""
+    study = ReproduceConfig() if study is None else study
     config = study.ga_config(n)
     env, _ = follower(family.height, family.width, n, config.num_waypoints, study.env.knowledge)
     if fitness == "geometric":

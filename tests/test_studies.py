@@ -134,6 +134,26 @@ def test_generalisation_study_quick_covers_every_family(tmp_path):
     assert {r["steps"] for r in rows} == {100, 121, 196, 256, 1024}
 
 
+@pytest.mark.slow  # two GA searches and two tiny trainings at n = 1 (~2 min)
+def test_ga_fitness_hybrid_study_quick_pairs_geometric_with_frontier_for_ga_ddqn(tmp_path):
+    from studies import ga_fitness_hybrid as study
+
+    out = tmp_path / "gfh.json"
+    study.main(["--quick", "--out", str(out)])
+    doc = json.loads(out.read_text())
+    rows = {(r["num_agents"], r["fitness"]): r for r in doc["rows"]}
+    assert set(rows) == {(n, f) for n in study.QUICK.agents for f in study.FITNESSES}
+    for r in rows.values():
+        assert r["row"] == "ga_ddqn" and all(0.0 <= r[b] <= 100.0 for b in study.BUDGETS)
+        assert len(r["best_fitness"]) == len(study.QUICK.seeds)
+    assert len(doc["paired_vs_frontier"]) == len(study.QUICK.agents) * len(study.BUDGETS)
+    for d in doc["paired_vs_frontier"]:
+        assert d["ci"][0] <= d["mean"] <= d["ci"][1]
+        base, other = (rows[d["num_agents"], f][d["budget"]] for f in study.FITNESSES)
+        assert d["mean"] == pytest.approx(other - base, abs=1e-4)
+    assert doc["choice"]["ga_ddqn"] in study.FITNESSES
+
+
 @pytest.mark.slow  # three GA searches per n, each W* scored twice on 50 maps (~2 min)
 def test_ga_fitness_study_quick_pairs_every_fitness_with_the_frontier_one(tmp_path):
     from studies import ga_fitness
