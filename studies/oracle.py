@@ -26,14 +26,20 @@ budget plans' cells against the makespan plan's cut at the budget.
 
     python -m studies.oracle [--quick] [--stream heldout] [--maps 1000] [--agents 1 2 3 4 5]
                              [--v2 PLANS.npz [--time-limit 1.0]]
+
+On two cores, two runs of different ``--agents`` (each with its own copy of the plans file) and
+then ``--merge A.json B.json --v2 PLANS.npz --out RUN.json`` give the one file of all n (the
+solver is single-threaded).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
 import os
 import sys
 import zlib
+from pathlib import Path
 from typing import Any
 
 import jax
@@ -41,7 +47,7 @@ import numpy as np
 
 from jaxgen.evaluate import EvalResult, paired_comparison
 from jaxgen.experiments import MapFamily, methods
-from studies._common import BenchRun, at_least, print_table, study_parser
+from studies._common import BenchRun, at_least, print_table, study_parser, write_json_atomic
 
 BUDGETS = ("T25", "T50", "T100", "tight", "T200")
 COVERAGE_BUDGETS = BUDGETS[:-1]  # the study's budgets; T200 is for the finished share
@@ -143,6 +149,45 @@ def paired_v2(n: int, results: dict[str, EvalResult]) -> list[dict[str, Any]]:
     return out
 
 
+MERGE_SAME = ("benchmark", "mode", "budgets", "stream", "map_set_sha256", "oracle_v2_time_limit_s")
+
+
+def merge(paths: list[str], out: str, plans_out: str | None) -> None:
+    """One results file from runs of this study that differ only in their agent counts (the
+    same maps, budgets and solver time limit; each n in one run only): their rows in order of n,
+    the first run's fields, and per run its file, command, provenance and wall time. With
+    ``plans_out`` the runs' plans files are joined into it (a map's plan is the same in every
+    file that has it, or the merge is refused)."""
+    docs = [json.loads(Path(p).read_text()) for p in paths]
+    for key in MERGE_SAME:
+        values = {json.dumps(d.get(key)) for d in docs}
+        if len(values) > 1:
+            raise ValueError(f"the runs differ in {key}: {sorted(values)}")
+    agents = [r["num_agents"] for d in docs for r in d["rows"]]
+    if len(set(agents)) != len(agents):
+        raise ValueError(f"an agent count is in more than one run: {sorted(agents)}")
+    doc = dict(docs[0])
+    doc["rows"] = sorted((r for d in docs for r in d["rows"]), key=lambda r: r["num_agents"])
+    doc["wall_s"] = max(d["wall_s"] for d in docs)
+    doc["merged_from"] = [{"file": p, "wall_s": d["wall_s"], "metadata": d["metadata"],
+                           "agents": [r["num_agents"] for r in d["rows"]]}
+                          for p, d in zip(paths, docs, strict=True)]  # fmt: skip
+    if plans_out is not None:
+        from jaxgen.baselines import RoutePlans
+
+        joined = RoutePlans.load(docs[0]["oracle_v2_plans_file"])
+        for d in docs[1:]:
+            more = RoutePlans.load(d["oracle_v2_plans_file"])
+            for key, plan in more.plans.items():
+                if key in joined.plans and not np.array_equal(joined.plans[key], plan):
+                    raise ValueError(f"the runs' plans files differ on map {key}")
+                joined.plans[key], joined.stats[key] = plan, more.stats[key]
+        joined.save(plans_out)
+        doc["oracle_v2_plans_file"] = plans_out
+    write_json_atomic(out, doc)
+    print(f"merged {len(paths)} runs (n = {sorted(agents)}) into {out}")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = study_parser(__doc__, "oracle", quick="n = 1 and 3, 20 validation maps")
     parser.add_argument("--agents", type=at_least(1), nargs="+", default=None)
@@ -156,7 +201,18 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--time-limit", type=float, default=None,
                         help="oracle_v2: s per map (default 1.0, or the plans file's)")  # fmt: skip
+    parser.add_argument(
+        "--merge", nargs="+", default=None, metavar="RUN.json",
+        help="join runs of the same maps made for different --agents (two processes: one CPU"
+        " core each) into --out, their plans files into --v2",
+    )  # fmt: skip
     args = parser.parse_args(argv)
+    if args.merge:
+        try:
+            merge(args.merge, args.out, args.v2)
+        except (OSError, ValueError, KeyError) as error:
+            parser.exit(2, f"{parser.prog}: error: --merge: {error}\n")
+        return 0
     if args.time_limit is not None and args.time_limit <= 0:
         parser.error(f"--time-limit must be > 0 seconds, got {args.time_limit}")
     plans = None

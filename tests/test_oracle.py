@@ -217,3 +217,41 @@ def test_committed_oracle_v2_covers_at_least_as_much_as_every_planner_beside_it(
         for budget in ("coverage_T25", "coverage_T50", "coverage_T100", "coverage_tight"):
             best_other = max(m[budget] for name, m in methods.items() if name != "oracle_v2")
             assert methods["oracle_v2"][budget] >= best_other, (row["num_agents"], budget)
+
+
+def test_oracle_study_merges_runs_of_different_agent_counts(tmp_path):
+    """``studies.oracle --merge``: rows of runs made for different n joined in order of n, their
+    plans files joined; runs of other maps, or with an n in two runs, are refused (exit 2)."""
+    import json
+
+    from jaxgen.baselines import RoutePlans
+    from studies import oracle as study
+
+    def run(name, agents, plans, **change):
+        path = tmp_path / f"{name}.npz"
+        RoutePlans(0.5, plans, {k: {"makespan": 3.0, "solve_s": 0.1} for k in plans}).save(path)
+        doc = {"benchmark": "oracle", "mode": "full", "budgets": list(study.BUDGETS),
+               "stream": "heldout", "map_set_sha256": "abc", "oracle_v2_time_limit_s": 0.5,
+               "wall_s": 10.0 * len(agents), "metadata": {"git_commit": name},
+               "oracle_v2_plans_file": str(path),
+               "rows": [{"num_agents": n} for n in agents], **change}  # fmt: skip
+        (tmp_path / f"{name}.json").write_text(json.dumps(doc))
+        return str(tmp_path / f"{name}.json")
+
+    plan = np.arange(6, dtype=np.int32).reshape(1, 6)
+    a = run("a", [3, 1], {"m1": plan})
+    b = run("b", [2], {"m2": plan + 1, "m1": plan})
+    out, plans_out = tmp_path / "ab.json", tmp_path / "ab.npz"
+    assert study.main(["--merge", a, b, "--out", str(out), "--v2", str(plans_out)]) == 0
+    doc = json.loads(out.read_text())
+    assert [r["num_agents"] for r in doc["rows"]] == [1, 2, 3] and doc["wall_s"] == 20.0
+    assert [m["agents"] for m in doc["merged_from"]] == [[3, 1], [2]]
+    joined = RoutePlans.load(plans_out)
+    assert set(joined.plans) == {"m1", "m2"} and np.array_equal(joined.plans["m2"], plan + 1)
+    for bad in (run("c", [1], {}), run("d", [4], {}, stream="validation")):
+        with pytest.raises(SystemExit) as exit_info:
+            study.main(["--merge", a, bad, "--out", str(tmp_path / "x.json")])
+        assert exit_info.value.code == 2
+    clash = run("e", [4], {"m1": plan + 2})
+    with pytest.raises(SystemExit):
+        study.main(["--merge", a, clash, "--out", str(out), "--v2", str(plans_out)])
