@@ -1,0 +1,210 @@
+"""Moving obstacles ("movers"): the dynamics of the paper's future work, as pure functions.
+
+A mover occupies one cell and moves once per step, at the same time as the agents, by one of two
+rules (``MOVER_RULES``):
+
+  * ``"random"``: a seeded random walk. Its options are staying and each of the 4 moves into a
+    cell that is in the grid, not a static obstacle, not an agent's cell, not the cell an agent
+    proposes to enter this step and not another mover's cell; it picks one uniformly.
+  * ``"patrol"``: it walks a fixed closed walk of cells (``cycle``: each cell 4-adjacent to the
+    next, the last to the first), one cell per step in its current heading. When the next cell
+    is taken (the same cells as above), it stays this step and reverses its heading, so two
+    movers, or a mover and an agent, that meet head on in a corridor part again.
+
+The simultaneous-move semantics (``step_movers``, then the agents' own rules with the movers'
+new cells as obstacles) keep every invariant of the env's collision rules:
+
+  * movers never enter an agent's cell, nor the cell an agent proposes to enter; two movers
+    never take the same cell (the lower index wins, as rule 2 of the agents' moves) and a mover
+    never enters a cell another mover holds at the start of the step (so movers never swap);
+  * agents cannot enter a mover's cell: the agents' moves are resolved against the movers' new
+    cells, and since no mover enters a cell an agent holds or targets, no agent and mover swap
+    either.
+
+Why no mover seals a region for good: movers never change the static map, so every free cell
+stays connected to every other through free cells; a mover only holds a cell for a while. A
+random walker that has a free neighbour leaves its cell with probability at least 1/5 each step,
+and a patrol mover that is blocked reverses and moves on; only agents that keep a mover boxed in
+(their own choice) keep it in place.
+
+Everything here is for one environment (``vmap`` for a batch); m = number of movers (static).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxgen._pytree import pytree_dataclass
+from jaxgen.env import constants
+
+MOVER_RULES = ("random", "patrol")
+# Stay, then the agents' four moves (``constants.MOVES``): a random walker's options.
+MOVER_MOVES = np.concatenate([np.zeros((1, 2), np.int32), constants.MOVES])
+
+
+@pytree_dataclass
+class MoverState:
+    """The movers of one episode.
+
+    Attributes:
+      positions: int32[m, 2], row and column of each mover.
+      phase: int32[m], the index of its cell on its patrol cycle (0 for random walkers).
+      heading: int32[m], +1 or -1: the direction it walks its cycle (+1 for random walkers).
+    """
+
+    positions: jax.Array
+    phase: jax.Array
+    heading: jax.Array
+
+
+def start_movers(positions: jax.Array) -> MoverState:
+    """Movers at ``positions`` (int32[m, 2]; a patrol mover at the first cell of its cycle)."""
+    positions = jnp.asarray(positions, jnp.int32).reshape(-1, 2)
+    m = positions.shape[0]
+    return MoverState(positions, jnp.zeros((m,), jnp.int32), jnp.ones((m,), jnp.int32))
+
+
+def cell_mask(cells: jax.Array, height: int, width: int, valid: jax.Array | None = None):
+    """bool[H, W]: the cells of ``cells`` (int32[c, 2]) that are on the grid (and ``valid``)."""
+    cells = jnp.asarray(cells, jnp.int32).reshape(-1, 2)
+    inside = (cells[:, 0] >= 0) & (cells[:, 0] < height) & (cells[:, 1] >= 0)
+    inside &= cells[:, 1] < width
+    if valid is not None:
+        inside &= valid
+    flat = jnp.clip(cells[:, 0], 0, height - 1) * width + jnp.clip(cells[:, 1], 0, width - 1)
+    mask = jnp.zeros((height * width,), bool).at[flat].max(inside)
+    return mask.reshape(height, width)
+
+
+def _taken(obstacles, agent_positions, agent_targets) -> jax.Array:
+    """bool[H, W]: cells no mover may enter this step (static obstacles, the agents' cells and
+    the cells they propose to enter)."""
+    h, w = obstacles.shape
+    return obstacles | cell_mask(agent_positions, h, w) | cell_mask(agent_targets, h, w)
+
+
+def random_targets(key: jax.Array, movers: MoverState, taken: jax.Array) -> jax.Array:
+    """int32[m, 2]: each random walker's choice, uniform over staying and its moves into cells
+    that are on the grid, not ``taken`` and not held by a mover."""
+    h, w = taken.shape
+    positions = movers.positions
+    options = positions[:, None, :] + jnp.asarray(MOVER_MOVES)[None]  # (m, 5, 2)
+    inside = (options[..., 0] >= 0) & (options[..., 0] < h)
+    inside &= (options[..., 1] >= 0) & (options[..., 1] < w)
+    blocked = taken | cell_mask(positions, h, w)
+    rows = jnp.clip(options[..., 0], 0, h - 1)
+    cols = jnp.clip(options[..., 1], 0, w - 1)
+    free = inside & ~blocked[rows, cols]
+    free = free.at[:, 0].set(True)  # staying is always an option
+    keys = jax.random.split(key, positions.shape[0])
+    scores = jnp.where(free, jax.vmap(lambda k: jax.random.uniform(k, (5,)))(keys), -1.0)
+    return jnp.take_along_axis(options, jnp.argmax(scores, axis=1)[:, None, None], axis=1)[:, 0]
+
+
+def patrol_targets(movers: MoverState, cycles: jax.Array, lengths: jax.Array) -> jax.Array:
+    """int32[m, 2]: each patrol mover's next cell on its cycle (``cycles``: int32[m, L, 2], the
+    first ``lengths[i]`` cells of row i; ``lengths``: int32[m])."""
+    nxt = jnp.mod(movers.phase + movers.heading, lengths)
+    return jnp.take_along_axis(cycles, nxt[:, None, None], axis=1)[:, 0]
+
+
+def resolve_movers(
+    positions: jax.Array, targets: jax.Array, taken: jax.Array
+) -> tuple[jax.Array, jax.Array]:
+    """(new positions int32[m, 2], moved bool[m]): a mover enters its target unless the target
+    is off the grid, ``taken``, held by another mover at the start of the step, or also the
+    target of a lower-index mover that enters it (then it stays)."""
+    h, w = taken.shape
+    m = positions.shape[0]
+    inside = (targets[:, 0] >= 0) & (targets[:, 0] < h)
+    inside &= (targets[:, 1] >= 0) & (targets[:, 1] < w)
+    rows = jnp.clip(targets[:, 0], 0, h - 1)
+    cols = jnp.clip(targets[:, 1], 0, w - 1)
+    moves = jnp.any(targets != positions, axis=1)
+    held = jnp.all(targets[:, None, :] == positions[None, :, :], axis=-1)  # target_i == pos_j
+    proposes = moves & inside & ~taken[rows, cols] & ~jnp.any(held, axis=1)
+    same = jnp.all(targets[:, None, :] == targets[None, :, :], axis=-1)
+    lower = jnp.tril(jnp.ones((m, m), bool), k=-1)  # [i, j]: j < i
+    moved = proposes & ~jnp.any(same & lower & proposes[None, :], axis=1)
+    return jnp.where(moved[:, None], targets, positions), moved
+
+
+def step_movers(
+    key: jax.Array,
+    movers: MoverState,
+    rule: str,
+    obstacles: jax.Array,
+    agent_positions: jax.Array,
+    agent_targets: jax.Array,
+    cycles: jax.Array | None = None,
+    lengths: jax.Array | None = None,
+) -> tuple[MoverState, jax.Array]:
+    """One step of every mover (the module docstring's rules); returns (movers, moved bool[m]).
+
+    Args:
+      key: the random walkers' key for this step (unused by patrols).
+      rule: ``"random"`` or ``"patrol"`` (static).
+      obstacles: bool[H, W], the static map.
+      agent_positions: int32[n, 2], the agents' cells at the start of the step.
+      agent_targets: int32[n, 2], the cells the agents propose to enter (off-grid ones ignored).
+      cycles, lengths: the patrols (``patrol_targets``); needed for ``"patrol"``.
+    """
+    if rule not in MOVER_RULES:
+        raise ValueError(f"rule must be one of {MOVER_RULES}, got {rule!r}")
+    taken = _taken(obstacles, agent_positions, agent_targets)
+    if rule == "random":
+        targets = random_targets(key, movers, taken)
+    else:
+        if cycles is None or lengths is None:
+            raise ValueError("the patrol rule needs cycles and lengths")
+        targets = patrol_targets(movers, cycles, lengths)
+    positions, moved = resolve_movers(movers.positions, targets, taken)
+    if rule == "random":
+        return movers.replace(positions=positions), moved
+    nxt = jnp.mod(movers.phase + movers.heading, lengths)
+    return (
+        MoverState(
+            positions=positions,
+            phase=jnp.where(moved, nxt, movers.phase),
+            heading=jnp.where(moved, movers.heading, -movers.heading),
+        ),
+        moved,
+    )
+
+
+def check_cycle(cycle: np.ndarray, obstacles: np.ndarray, name: str = "cycle") -> np.ndarray:
+    """A patrol cycle as int32[L, 2] after checks (host side, for map files and callers).
+
+    Raises:
+      ValueError: fewer than 2 cells, a cell off the grid or on an obstacle, or two consecutive
+        cells (the last and the first included) that are not 4-adjacent; the message names the
+        cell.
+    """
+    cycle = np.asarray(cycle)
+    obstacles = np.asarray(obstacles, bool)
+    h, w = obstacles.shape
+    if cycle.ndim != 2 or cycle.shape[1] != 2 or len(cycle) < 2:
+        raise ValueError(f"{name} must be at least 2 (row, col) cells, got shape {cycle.shape}")
+    for r, c in cycle.tolist():
+        if not (0 <= r < h and 0 <= c < w):
+            raise ValueError(f"{name} leaves the {h}x{w} grid at cell ({r}, {c})")
+        if obstacles[r, c]:
+            raise ValueError(f"{name} runs through an obstacle at cell ({r}, {c})")
+    steps = np.abs(np.roll(cycle, -1, axis=0) - cycle).sum(axis=1)
+    if np.any(steps != 1):
+        i = int(np.argmax(steps != 1))
+        a, b = cycle[i].tolist(), cycle[(i + 1) % len(cycle)].tolist()
+        raise ValueError(f"{name}: cells {tuple(a)} and {tuple(b)} are not 4-adjacent")
+    return cycle.astype(np.int32)
+
+
+def pack_cycles(cycles: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """(int32[m, L, 2], int32[m]): cycles of different lengths padded to the longest (each row
+    repeats its last cell; ``lengths`` says how many are its own)."""
+    if not cycles:
+        return np.zeros((0, 1, 2), np.int32), np.zeros((0,), np.int32)
+    longest = max(len(c) for c in cycles)
+    out = np.stack([np.concatenate([c, np.repeat(c[-1:], longest - len(c), 0)]) for c in cycles])
+    return out.astype(np.int32), np.array([len(c) for c in cycles], np.int32)

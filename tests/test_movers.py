@@ -1,0 +1,157 @@
+"""Moving obstacles' dynamics (``jaxgen.env.movers``): each rule by hand, the invariants over
+random situations (hypothesis), and the checks of patrol cycles."""
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from jaxgen.env.movers import (
+    MoverState,
+    check_cycle,
+    pack_cycles,
+    resolve_movers,
+    start_movers,
+    step_movers,
+)
+
+step = jax.jit(step_movers, static_argnames=("rule",))
+
+
+def _cells(*cells):
+    return jnp.asarray(cells, jnp.int32).reshape(-1, 2)
+
+
+def test_random_walker_picks_uniformly_among_stay_and_its_free_untaken_moves():
+    """3 x 3 free grid, a walker in the centre; an agent above it proposes to enter the cell on
+    its left: the walker may stay, go down or go right, never up (the agent's cell) or left (the
+    agent's target), each about a third of the time."""
+    obstacles = jnp.zeros((3, 3), bool)
+    movers = start_movers(_cells((1, 1)))
+    seen = []
+    for i in range(300):
+        out, moved = step(jax.random.key(i), movers, "random", obstacles, _cells((0, 1)),
+                          _cells((1, 0)))  # fmt: skip
+        cell = tuple(np.asarray(out.positions[0]).tolist())
+        assert bool(moved[0]) == (cell != (1, 1))
+        seen.append(cell)
+    counts = {c: seen.count(c) for c in set(seen)}
+    assert set(counts) == {(1, 1), (2, 1), (1, 2)}
+    assert all(70 <= v <= 130 for v in counts.values()), counts
+    again = step(jax.random.key(7), movers, "random", obstacles, _cells((0, 1)), _cells((1, 0)))
+    assert np.array_equal(again[0].positions, step(jax.random.key(7), movers, "random",
+                          obstacles, _cells((0, 1)), _cells((1, 0)))[0].positions)  # fmt: skip
+
+
+def test_random_walker_boxed_in_stays():
+    obstacles = jnp.asarray([[1, 0, 1], [0, 0, 1], [1, 1, 1]], bool)
+    movers = start_movers(_cells((1, 1)))
+    for i in range(20):  # its free neighbours: (0, 1) is the agent's cell, (1, 0) its target
+        out, moved = step(jax.random.key(i), movers, "random", obstacles, _cells((0, 1)),
+                          _cells((1, 0)))  # fmt: skip
+        assert not bool(moved[0]) and np.array_equal(out.positions, movers.positions)
+
+
+def test_patrol_walks_its_cycle_and_reverses_when_blocked():
+    """The closed walk (0,0) (0,1) (0,2) (0,1) along a corridor: one cell per step; an agent
+    proposing to enter the next cell stops it for that step and turns it round."""
+    obstacles = jnp.zeros((2, 4), bool)
+    cycles, lengths = pack_cycles([check_cycle(np.array([[0, 0], [0, 1], [0, 2], [0, 1]]),
+                                               np.zeros((2, 4), bool))])  # fmt: skip
+    movers = start_movers(_cells((0, 0)))
+    far, nowhere = _cells((1, 3)), _cells((1, 3))
+    go = functools.partial(step, jax.random.key(0), rule="patrol", obstacles=obstacles,
+                           cycles=jnp.asarray(cycles), lengths=jnp.asarray(lengths))  # fmt: skip
+    path = []
+    for _ in range(5):
+        movers, moved = go(movers, agent_positions=far, agent_targets=nowhere)
+        assert bool(moved[0])
+        path.append(tuple(np.asarray(movers.positions[0]).tolist()))
+    assert path == [(0, 1), (0, 2), (0, 1), (0, 0), (0, 1)]
+    assert int(movers.phase[0]) == 1 and int(movers.heading[0]) == 1
+    # An agent below (0, 2) proposes to enter it: the patrol stays at (0, 1) and reverses.
+    movers, moved = go(movers, agent_positions=_cells((1, 2)), agent_targets=_cells((0, 2)))
+    assert not bool(moved[0]) and np.array_equal(movers.positions, _cells((0, 1)))
+    assert int(movers.phase[0]) == 1 and int(movers.heading[0]) == -1
+    movers, moved = go(movers, agent_positions=far, agent_targets=nowhere)
+    assert bool(moved[0]) and np.array_equal(movers.positions, _cells((0, 0)))
+
+
+def test_two_patrols_head_on_stay_then_part():
+    obstacles = jnp.zeros((1, 4), bool)
+    corridor = np.array([[0, 0], [0, 1], [0, 2], [0, 3], [0, 2], [0, 1]])
+    cycles, lengths = pack_cycles([check_cycle(corridor, np.zeros((1, 4), bool))] * 2)
+    movers = MoverState(_cells((0, 1), (0, 2)), jnp.asarray([1, 4]), jnp.asarray([1, 1]))
+    kwargs = dict(cycles=jnp.asarray(cycles), lengths=jnp.asarray(lengths))
+    far = _cells((0, 3))[:0]  # no agents
+    movers, moved = step(jax.random.key(0), movers, "patrol", obstacles, far, far, **kwargs)
+    assert not np.any(moved) and np.array_equal(movers.heading, [-1, -1])
+    movers, moved = step(jax.random.key(0), movers, "patrol", obstacles, far, far, **kwargs)
+    assert np.all(moved) and np.array_equal(movers.positions, _cells((0, 0), (0, 3)))
+
+
+def test_vertex_conflict_goes_to_the_lower_index_and_a_held_cell_is_not_entered():
+    taken = jnp.zeros((3, 3), bool)
+    positions, moved = resolve_movers(_cells((0, 0), (0, 2)), _cells((0, 1), (0, 1)), taken)
+    assert np.array_equal(moved, [True, False])
+    assert np.array_equal(positions, _cells((0, 1), (0, 2)))
+    # Mover 0 targets mover 1's cell while mover 1 leaves it: still blocked (movers never chain).
+    positions, moved = resolve_movers(_cells((0, 0), (0, 1)), _cells((0, 1), (0, 2)), taken)
+    assert np.array_equal(moved, [False, True])
+
+
+@pytest.mark.parametrize(
+    "cycle, match",
+    [
+        ([[0, 0]], "at least 2"),
+        ([[0, 0], [0, 1], [1, 1]], "not 4-adjacent"),  # the last and the first
+        ([[0, 0], [0, 1], [0, 2], [0, 1]], "obstacle at cell \\(0, 2\\)"),
+        ([[0, 2], [0, 3]], "leaves the 2x3 grid at cell \\(0, 3\\)"),
+    ],
+)
+def test_check_cycle_refuses_bad_patrols_naming_the_cell(cycle, match):
+    obstacles = np.zeros((2, 3), bool)
+    obstacles[0, 2] = "obstacle" in match
+    with pytest.raises(ValueError, match=match):
+        check_cycle(np.array(cycle), obstacles)
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**31 - 1), agents=st.integers(1, 4), movers=st.integers(1, 5))
+def test_random_walk_invariants(seed, agents, movers):
+    """Over random maps, agents, their proposals and walkers: movers end on distinct free cells,
+    never on an agent's cell nor entering its target, each at most one move from where it was,
+    never into a cell another mover held."""
+    rng = np.random.default_rng(seed)
+    h, w = 5, 6
+    obstacles = rng.random((h, w)) < 0.2
+    free = np.argwhere(~obstacles)
+    if len(free) < agents + movers:
+        return
+    cells = free[rng.choice(len(free), agents + movers, replace=False)]
+    agent_pos, mover_pos = cells[:agents], cells[agents:]
+    moves = np.array([[-1, 0], [1, 0], [0, -1], [0, 1]])
+    targets = agent_pos + moves[rng.integers(0, 4, agents)]
+    state = start_movers(jnp.asarray(mover_pos))
+    for t in range(6):
+        new, moved = step(jax.random.key(seed + t), state, "random", jnp.asarray(obstacles),
+                          jnp.asarray(agent_pos), jnp.asarray(targets))  # fmt: skip
+        old, out = np.asarray(state.positions), np.asarray(new.positions)
+        assert len({tuple(c) for c in out.tolist()}) == movers
+        assert not obstacles[out[:, 0], out[:, 1]].any()
+        step_len = np.abs(out - old).sum(axis=1)
+        assert set(step_len.tolist()) <= {0, 1}
+        assert np.array_equal(np.asarray(moved), step_len == 1)
+        # Never on an agent's cell; never ENTERS the cell an agent proposes (a mover already
+        # there stays, and the agent's move into it is blocked).
+        assert not {tuple(c) for c in agent_pos.tolist()} & {tuple(c) for c in out.tolist()}
+        entered = {tuple(c) for c in out[step_len == 1].tolist()}
+        assert not entered & {tuple(c) for c in targets.tolist()}
+        held = {tuple(c) for c in old.tolist()}
+        assert all(tuple(o) == tuple(p) or tuple(o) not in held
+                   for o, p in zip(out.tolist(), old.tolist(), strict=True))  # fmt: skip
+        state = new
