@@ -86,8 +86,9 @@ def add_commands(commands: Any) -> None:
     rep.add_argument(
         "--ablations",
         action="store_true",
-        help="also train the ablations: plain DQN vs Double DQN on the paper's state, and the"
-        " egocentric window (4 more learned rows, about doubling the run)",
+        help="also train the ablations: DDQN-only with our observation, plain DQN vs Double"
+        " DQN on the paper's state, the egocentric window, and random waypoints instead of W*"
+        " (the paper's Figures 3/4): 6 more learned rows",
     )
     rep.add_argument(
         "--map-stream",
