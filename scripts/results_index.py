@@ -57,6 +57,17 @@ BENCH_ENTRIES: tuple[tuple[str, str, str], ...] = (
         " --out bench/results/reproduce_ablations_obs; scripts/pair_runs.py A ddqn+ B ddqn",
     ),
     (
+        "reproduce_fig34",
+        "the paper's Figures 3/4 with the DRL stage: `random_waypoints_ddqn` (each seed's k"
+        " cells uniform over the grid in place of W*, trained and evaluated as `ga_ddqn`), n ="
+        " 1..5, 5 seeds, 1000 held-out maps; `paired_ga_ddqn_random_waypoints_ddqn.json`: the"
+        " full study's `ga_ddqn` minus it, paired by seed (scripts/pair_runs.py)",
+        "jaxgen reproduce --ablations --only random_waypoints_ddqn --out"
+        " bench/results/reproduce_fig34; scripts/pair_runs.py"
+        " bench/results/reproduce_full/results.json ga_ddqn"
+        " bench/results/reproduce_fig34/results.json random_waypoints_ddqn",
+    ),
+    (
         "study_time_full",
         "where the full study's time went, piece by piece",
         "python -m bench.study_time --study bench/results/reproduce_full/results.json",

@@ -57,7 +57,7 @@ METHOD_LABELS = {
     "ga_dqn": "GA+DQN, plain target (ablation)",
     "ddqn_window": "DDQN (ablation)",
     "ga_ddqn_window": "GA+DDQN (ablation)",
-    "random_waypoints_ddqn": "random waypoints+DDQN (paper, Fig. 3: GA ablation)",
+    "random_waypoints_ddqn": "random waypoints+DDQN (the paper's Fig. 3)",
     "greedy": "greedy frontier",
     "greedy_split": "greedy split (coordinated)",
     "lower_bound": "lower bound",
@@ -749,7 +749,10 @@ def pair_runs(a: dict[str, Any], method_a: str, b: dict[str, Any], method_b: str
 
 # The committed studies README's Table 1 is made from: the full study, then runs whose rows it
 # adds (rows of methods the full study does not have; paired with its rows by seed).
-README_TABLE_SOURCES = ("bench/results/reproduce_full/results.json",)
+README_TABLE_SOURCES = (
+    "bench/results/reproduce_full/results.json",
+    "bench/results/reproduce_fig34/results.json",
+)
 
 
 def _fmt_pair(c: dict[str, Any] | None) -> str:
@@ -783,7 +786,8 @@ def readme_table1(
             rows.update({(m, r["num_agents"]): r for r in other["rows"]
                          if r["method"] == m and r["budget"] == "T100"})  # fmt: skip
             encoders.setdefault(m, other["meta"].get("encoders", {}).get(m))
-            methods_in.insert(methods_in.index("greedy") if "greedy" in methods_in else -1, m)
+            anchor = next((a for a in ("ga_ddqn+", "greedy") if a in methods_in), None)
+            methods_in.insert(len(methods_in) if anchor is None else methods_in.index(anchor), m)
         if new:
             commit = other["meta"]["git_commit"][:7]
             added.append(f"{', '.join(f'`{m}`' for m in new)} from `{other_path}` (commit"
