@@ -13,13 +13,18 @@ from hypothesis import strategies as st
 from jaxgen.env.movers import (
     MoverState,
     check_cycle,
+    check_mover_count,
+    draw_patrols,
     pack_cycles,
+    place_movers,
     resolve_movers,
     start_movers,
     step_movers,
 )
 
 step = jax.jit(step_movers, static_argnames=("rule",))
+place = jax.jit(place_movers, static_argnums=3)
+patrols = jax.jit(draw_patrols, static_argnums=3)
 
 
 def _cells(*cells):
@@ -120,8 +125,11 @@ def test_check_cycle_refuses_bad_patrols_naming_the_cell(cycle, match):
         check_cycle(np.array(cycle), obstacles)
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(seed=st.integers(0, 2**31 - 1), agents=st.integers(1, 4), movers=st.integers(1, 5))
+# Few shapes (each compiles once): 2 x 2 agent and mover counts, many maps and keys.
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    seed=st.integers(0, 2**31 - 1), agents=st.sampled_from([1, 3]), movers=st.sampled_from([1, 4])
+)
 def test_random_walk_invariants(seed, agents, movers):
     """Over random maps, agents, their proposals and walkers: movers end on distinct free cells,
     never on an agent's cell nor entering its target, each at most one move from where it was,
@@ -155,3 +163,48 @@ def test_random_walk_invariants(seed, agents, movers):
         assert all(tuple(o) == tuple(p) or tuple(o) not in held
                    for o, p in zip(out.tolist(), old.tolist(), strict=True))  # fmt: skip
         state = new
+
+
+@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    seed=st.integers(0, 2**31 - 1), movers=st.sampled_from([1, 3]), reach=st.sampled_from([1, 4])
+)
+def test_placed_movers_and_drawn_patrols_are_valid(seed, movers, reach):
+    """Movers start on distinct free cells no agent starts on; each drawn patrol is a closed
+    walk of free cells from its mover's start (``check_cycle`` accepts it) of length 2 j, j <=
+    reach, that walks out and back."""
+    from jaxgen.env.grid import reachable
+
+    rng = np.random.default_rng(seed)
+    obstacles = rng.random((6, 5)) < 0.25
+    obstacles[5, 0] = False
+    corner = np.zeros((6, 5), bool)
+    corner[5, 0] = True
+    free = np.asarray(reachable(jnp.asarray(~obstacles), jnp.asarray(corner)))
+    agents = np.array([[5, 0]])
+    if free.sum() < movers + 2:
+        return
+    check_mover_count(movers, int(free.sum()), 1)
+    starts = np.asarray(place(jax.random.key(seed), jnp.asarray(free), agents, movers))
+    assert len({tuple(c) for c in starts.tolist()}) == movers
+    assert free[starts[:, 0], starts[:, 1]].all() and (5, 0) not in {
+        tuple(c) for c in starts.tolist()
+    }
+    cycles, lengths = patrols(jax.random.key(seed + 1), jnp.asarray(free), starts, reach)
+    cycles, lengths = np.asarray(cycles), np.asarray(lengths)
+    assert cycles.shape == (movers, 2 * reach, 2)
+    for cycle, length, start in zip(cycles, lengths, starts, strict=True):
+        assert 2 <= length <= 2 * reach and length % 2 == 0
+        walk = check_cycle(cycle[:length], ~free)
+        assert tuple(walk[0]) == tuple(start)
+        j = length // 2
+        assert np.array_equal(walk[j + 1 :], walk[1:j][::-1])  # out, then the same cells back
+        assert len({tuple(c) for c in walk[: j + 1].tolist()}) == j + 1  # the way out is simple
+
+
+def test_mover_count_is_checked_naming_the_value():
+    assert check_mover_count(3, 10, 2) == 3
+    for bad, match in ((9, "moving_obstacles=9 does not fit.*at most 8"), (-1, "=-1 does not"),
+                       (True, "an int >= 0"), (1.5, "an int >= 0")):  # fmt: skip
+        with pytest.raises(ValueError, match=match):
+            check_mover_count(bad, 10, 2)

@@ -255,3 +255,34 @@ def test_oracle_study_merges_runs_of_different_agent_counts(tmp_path):
     clash = run("e", [4], {"m1": plan + 2})
     with pytest.raises(SystemExit):
         study.main(["--merge", a, clash, "--out", str(out), "--v2", str(plans_out)])
+
+
+def test_committed_oracle_v2_is_at_least_every_row_of_the_full_study_on_its_maps():
+    """``studies.gap_closed`` over the committed files: the oracle run is of the full study's
+    1000 held-out maps and episodes (greedy and greedy_split equal in both, or it raises), and
+    oracle v2's coverage is at least every online row of Table 1 (learned rows included) at
+    every n and budget; the committed ``gap_closed.json`` is what the study computes now."""
+    import json
+    from pathlib import Path
+
+    from studies import gap_closed as study
+
+    root = Path(__file__).parents[1]
+    full, oracle = (json.loads((root / p).read_text()) for p in (study.STUDY, study.ORACLE))
+    found = study.gap_closed(full, oracle, "ga_ddqn+")
+    assert len(found["rows"]) == 5 * len(study.BUDGETS)
+    assert {"ga_ddqn+", "ddqn", "ga_ddqn", "greedy", "random_walk"} <= set(found["online_rows"])
+    for row in found["rows"]:
+        assert row["oracle_v2"] >= row["best_online"], (row["num_agents"], row["budget"])
+        assert row["oracle_v2_at_least_every_online_row"]
+        if row["share_of_gap_closed"] is not None:
+            share = (row["ga_ddqn+"] - row["greedy_split"]) / (
+                row["oracle_v2"] - row["greedy_split"]
+            )
+            assert row["share_of_gap_closed"] == share
+    committed = json.loads((root / "studies/results/gap_closed.json").read_text())
+    assert committed["rows"] == json.loads(json.dumps(found["rows"]))
+    other = json.loads(json.dumps(oracle))
+    other["rows"][0]["methods"]["greedy"]["coverage_T100"] += 1.0
+    with pytest.raises(ValueError, match="not the same episodes"):
+        study.gap_closed(full, other, "ga_ddqn+")

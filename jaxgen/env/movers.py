@@ -208,3 +208,76 @@ def pack_cycles(cycles: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     longest = max(len(c) for c in cycles)
     out = np.stack([np.concatenate([c, np.repeat(c[-1:], longest - len(c), 0)]) for c in cycles])
     return out.astype(np.int32), np.array([len(c) for c in cycles], np.int32)
+
+
+def check_mover_count(num_movers: int, free_cells: int, num_agents: int) -> int:
+    """``num_movers`` after checks: an int >= 0 that leaves every agent a start cell.
+
+    Raises:
+      ValueError: naming the value and what the map can hold (free cells minus the agents).
+    """
+    if isinstance(num_movers, bool) or not isinstance(num_movers, int | np.integer):
+        raise ValueError(f"moving_obstacles must be an int >= 0, got {num_movers!r}")
+    room = free_cells - num_agents
+    if not 0 <= num_movers <= room:
+        raise ValueError(
+            f"moving_obstacles={num_movers} does not fit: the map has {free_cells} free cells and"
+            f" {num_agents} agents, so at most {max(room, 0)} movers"
+        )
+    return int(num_movers)
+
+
+def place_movers(
+    key: jax.Array, free: jax.Array, agent_positions: jax.Array, num_movers: int
+) -> jax.Array:
+    """int32[m, 2]: ``num_movers`` distinct cells drawn uniformly among the ``free`` cells
+    (bool[H, W]: free and reachable) that no agent starts on. The caller checks that there are
+    enough (``check_mover_count``); inside jit a map with too few fills the rest with the
+    highest-scored taken cells, so check first."""
+    h, w = free.shape
+    allowed = free & ~cell_mask(agent_positions, h, w)
+    scores = jnp.where(allowed.reshape(-1), jax.random.uniform(key, (h * w,)), -1.0)
+    index = jax.lax.top_k(scores, num_movers)[1] if num_movers > 0 else jnp.zeros((0,), int)
+    return jnp.stack([index // w, index % w], axis=1).astype(jnp.int32)
+
+
+def draw_patrols(
+    key: jax.Array, free: jax.Array, starts: jax.Array, reach: int
+) -> tuple[jax.Array, jax.Array]:
+    """Patrol cycles from the map (the generator's rule): from each start, a walk of up to
+    ``reach`` moves, each into a uniformly drawn 4-neighbour that is ``free`` and not yet on
+    the walk (it ends early where there is none), walked out and back: the closed walk c_0 ..
+    c_j, c_(j-1) .. c_1 of length 2 j. Returns (cycles int32[m, 2 reach, 2], lengths int32[m]);
+    ``free``: bool[H, W], the free reachable cells (a start among them always has a free
+    neighbour on a map of two or more such cells, so j >= 1)."""
+    if reach < 1:
+        raise ValueError(f"reach must be >= 1, got {reach!r}")
+    h, w = free.shape
+    moves = jnp.asarray(constants.MOVES)
+
+    def one(key, start):
+        def walk(carry, key):
+            cell, visited, alive = carry
+            options = cell[None] + moves  # (4, 2)
+            inside = (options[:, 0] >= 0) & (options[:, 0] < h)
+            inside &= (options[:, 1] >= 0) & (options[:, 1] < w)
+            r = jnp.clip(options[:, 0], 0, h - 1)
+            c = jnp.clip(options[:, 1], 0, w - 1)
+            ok = inside & free[r, c] & ~visited[r, c] & alive
+            scores = jnp.where(ok, jax.random.uniform(key, (4,)), -1.0)
+            go = jnp.any(ok)
+            nxt = jnp.where(go, options[jnp.argmax(scores)], cell)
+            visited = visited.at[nxt[0], nxt[1]].set(True)
+            return (nxt, visited, go), (nxt, go)
+
+        visited = jnp.zeros((h, w), bool).at[start[0], start[1]].set(True)
+        _, (cells, went) = jax.lax.scan(walk, (start, visited, True), jax.random.split(key, reach))
+        j = jnp.sum(went).astype(jnp.int32)  # the walk stops for good at its first dead end
+        out = jnp.concatenate([start[None], cells])  # c_0 .. c_reach (c_j repeated after j)
+        back = jnp.arange(2 * reach)
+        index = jnp.where(back <= j, back, 2 * j - back)  # out to c_j, then back to c_1
+        index = jnp.where(back < 2 * j, index, 0)  # padding: the start (never walked)
+        return out[jnp.clip(index, 0, reach)], jnp.maximum(2 * j, 1)
+
+    keys = jax.random.split(key, starts.shape[0])
+    return jax.vmap(one)(keys, jnp.asarray(starts, jnp.int32))
