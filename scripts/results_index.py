@@ -391,6 +391,12 @@ STUDY_ENTRIES: tuple[tuple[str, str, str], ...] = (
         " geometric (validation maps)",
         "python -m studies.ga_fitness",
     ),
+    (
+        "ga_fitness_hybrid",
+        "the GA's fitness for GA+DDQN: the paper's geometric W_c / W_o vs the study's rollouts,"
+        " each W* followed by the ga_ddqn network's training (n = 1, 3, 5; validation maps)",
+        "python -m studies.ga_fitness_hybrid",
+    ),
     ("ippo_jaxmarl", "IPPO on the JaxMARL adapter, n = 3", "python -m studies.ippo_jaxmarl"),
     ("ippo_jaxmarl_n1", "the same at n = 1", "python -m studies.ippo_jaxmarl --agents 1"),
     ("ippo_jaxmarl_n5", "the same at n = 5", "python -m studies.ippo_jaxmarl --agents 5"),
