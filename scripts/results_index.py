@@ -255,16 +255,26 @@ STUDY_ENTRIES: tuple[tuple[str, str, str], ...] = (
     (
         "oracle_v2_heldout",
         "oracle v2 (per map and budget the best of its budget plan, makespan plan and the first"
-        " oracle's plan) beside the oracle and the online planners at T25/T50/T100/tight, the first"
-        " 300 held-out maps, with paired differences; its plans in oracle_v2_plans_heldout300.npz",
-        "python -m studies.oracle --stream heldout --v2"
-        " studies/results/oracle_v2_plans_heldout300.npz --time-limit 0.5 --maps 300",
+        " oracle's plan) beside the oracle and the online planners at T25/T50/T100/tight, the"
+        " study's 1000 held-out maps, with paired differences; its plans in"
+        " oracle_v2_plans_heldout1000.npz; two runs (n = 1-3, n = 4, 5, one core each) merged",
+        "python -m studies.oracle --stream heldout --v2 A.npz --time-limit 0.5 --maps 1000"
+        " --agents 1 2 3 --out A.json (and 4 5 -> B); python -m studies.oracle --merge A.json"
+        " B.json --v2 studies/results/oracle_v2_plans_heldout1000.npz --out"
+        " studies/results/oracle_v2_heldout.json",
     ),
     (
-        "oracle_v2_plans_heldout300",
+        "oracle_v2_plans_heldout1000",
         "oracle v2's per-map plans (OR-Tools, 0.5 s per map and plan: makespan and budget plans) of"
         " oracle_v2_heldout, reread by a rerun",
-        "python -m studies.oracle --stream heldout --v2 studies/results/oracle_v2_plans_heldout300.npz ...",
+        "python -m studies.oracle --stream heldout --v2"
+        " studies/results/oracle_v2_plans_heldout1000.npz --time-limit 0.5 --maps 1000",
+    ),
+    (
+        "gap_closed",
+        "oracle v2 against every row of the full study on the same 1000 held-out maps (checked to"
+        " be the same episodes), and the share of the greedy_split -> oracle gap ga_ddqn+ closes",
+        "python -m studies.gap_closed",
     ),
     (
         "observation_choice",
