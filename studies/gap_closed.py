@@ -32,6 +32,7 @@ STUDY = "bench/results/reproduce_full/results.json"
 ORACLE = "studies/results/oracle_v2_heldout.json"
 BUDGETS = ("T25", "T50", "T100", "tight")
 SHARED = ("greedy", "greedy_split")  # rows both files compute on the same episodes
+PLANNERS = ("random_walk", "random_waypoints", "random_waypoints_only", "greedy", "greedy_split")
 TOLERANCE = 1e-3  # points: the two files round-trip float32 means differently
 
 
@@ -66,10 +67,12 @@ def gap_closed(study: dict[str, Any], oracle: dict[str, Any], method: str) -> di
             split = methods["greedy_split"][key]
             learned = rows.get((method, n, budget))
             best_online = max((rows[m, n, budget], m) for m in online if (m, n, budget) in rows)
+            planners = [m for m in PLANNERS if (m, n, budget) in rows]
             entry = {
                 "num_agents": n, "budget": budget, "oracle_v2": top, "greedy_split": split,
                 method: learned, "best_online": best_online[0], "best_online_row": best_online[1],
                 "oracle_v2_at_least_every_online_row": bool(top >= best_online[0]),
+                "best_planner": max(rows[m, n, budget] for m in planners),
                 "oracle_v2_minus_greedy_split": paired.get(budget),
                 f"{method}_minus_greedy_split": _diff(diffs.get((n, budget))),
                 "share_of_gap_closed": None if learned is None or top <= split
