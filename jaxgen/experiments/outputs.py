@@ -788,10 +788,9 @@ def readme_table1(
             encoders.setdefault(m, other["meta"].get("encoders", {}).get(m))
             anchor = next((a for a in ("ga_ddqn+", "greedy") if a in methods_in), None)
             methods_in.insert(len(methods_in) if anchor is None else methods_in.index(anchor), m)
-        if new:
-            commit = other["meta"]["git_commit"][:7]
-            added.append(f"{', '.join(f'`{m}`' for m in new)} from `{other_path}` (commit"
-                         f" `{commit}`, the same maps and seeds)")  # fmt: skip
+        if new:  # (the file records its commit; the README keeps few hashes)
+            added.append(f"{', '.join(f'`{m}`' for m in new)} from `{other_path}` (the same"
+                         " maps and seeds)")  # fmt: skip
     seeds = len(meta["seeds"])
     commit = meta["git_commit"][:7] + (" (uncommitted changes)" if meta["git_dirty"] else "")
     lines = [
