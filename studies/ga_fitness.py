@@ -82,36 +82,38 @@ def measure(n: int, fitness: str, settings: Settings, ev: methods.Evaluation, fa
     return found
 
 
-def main(argv: list[str] | None = None) -> None:
-    parser = study_parser(__doc__, "ga_fitness", quick="n = 1, 3; 2 seeds, 50 maps")
-    args = parser.parse_args(argv)
-    settings = settings_from(args, QUICK, FULL)
-    run = BenchRun("ga_fitness", args.quick)
-    family = ReproduceConfig().map_family
-    maps, meta, sha = family.validation(settings.num_maps)
-    rows, diffs = [], []
-    for n in run.track(settings.agents, lambda n: f"n={n}"):
-        ev = methods.Evaluation(maps, sha, family.params, n, budgets=BUDGETS)
-        found = [r for f in FITNESSES for r in measure(n, f, settings, ev, family)]
-        for r in found:
-            if r["fitness"] == "frontier":
-                continue
-            base = next(b for b in found if b["fitness"] == "frontier" and b["row"] == r["row"])
-            for budget in BUDGETS:
-                c = paired_comparison(r["_result"], base["_result"], ev.key, budget)
-                diffs.append({"num_agents": n, "row": r["row"], "fitness": r["fitness"],
-                              "budget": budget, "mean": c.mean, "ci": list(c.ci),
-                              "excludes_zero": bool(c.ci[0] > 0 or c.ci[1] < 0)})  # fmt: skip
-        rows += found
+def paired_vs_frontier(n: int, found: list[dict], key) -> list[dict]:
+    """Each non-``frontier`` row of ``found`` (one n) minus the ``frontier`` row of the same
+    ``row``, paired (``paired_comparison`` with the evaluation ``key``), at every budget."""
+    diffs = []
+    for r in found:
+        if r["fitness"] == "frontier":
+            continue
+        base = next(b for b in found if b["fitness"] == "frontier" and b["row"] == r["row"])
+        for budget in BUDGETS:
+            c = paired_comparison(r["_result"], base["_result"], key, budget)
+            diffs.append({"num_agents": n, "row": r["row"], "fitness": r["fitness"],
+                          "budget": budget, "mean": c.mean, "ci": list(c.ci),
+                          "excludes_zero": bool(c.ci[0] > 0 or c.ci[1] < 0)})  # fmt: skip
+    return diffs
+
+
+def choose(diffs: list[dict], rows: tuple[str, ...], fitnesses: tuple[str, ...]) -> dict:
+    """Per row, the first fitness after ``frontier`` that is better at every n with an interval
+    above 0 at T = 100, else ``frontier``."""
     choice = {}
-    for row in ROWS:
-        better = [f for f in FITNESSES[1:] if all(
+    for row in rows:
+        better = [f for f in fitnesses[1:] if all(
             d["mean"] > 0 and d["ci"][0] > 0 for d in diffs
             if d["fitness"] == f and d["row"] == row and d["budget"] == "T100")]  # fmt: skip
         choice[row] = better[0] if better else "frontier"
+    return choice
+
+
+def report(run: BenchRun, args, settings, title: str, rows, diffs, choice, meta, sha) -> None:
+    """The table, the paired differences and the choice on the terminal, then the JSON."""
     print_table(
-        run.console, "GA W* on validation maps: coverage % (mean over seeds)",
-        ["n", "fitness", "row", "T100", "tight"],
+        run.console, title, ["n", "fitness", "row", "T100", "tight"],
         [[r["num_agents"], r["fitness"], r["row"], f"{r['T100']:.1f}", f"{r['tight']:.1f}"]
          for r in rows],
     )  # fmt: skip
@@ -124,6 +126,23 @@ def main(argv: list[str] | None = None) -> None:
     run.finish(args.out, {"rows": rows, "paired_vs_frontier": diffs, "choice": choice,
                           "validation_set": meta, "validation_sha256": sha},
                settings=settings)  # fmt: skip
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = study_parser(__doc__, "ga_fitness", quick="n = 1, 3; 2 seeds, 50 maps")
+    args = parser.parse_args(argv)
+    settings = settings_from(args, QUICK, FULL)
+    run = BenchRun("ga_fitness", args.quick)
+    family = ReproduceConfig().map_family
+    maps, meta, sha = family.validation(settings.num_maps)
+    rows, diffs = [], []
+    for n in run.track(settings.agents, lambda n: f"n={n}"):
+        ev = methods.Evaluation(maps, sha, family.params, n, budgets=BUDGETS)
+        found = [r for f in FITNESSES for r in measure(n, f, settings, ev, family)]
+        diffs += paired_vs_frontier(n, found, ev.key)
+        rows += found
+    report(run, args, settings, "GA W* on validation maps: coverage % (mean over seeds)", rows,
+           diffs, choose(diffs, ROWS, FITNESSES), meta, sha)  # fmt: skip
 
 
 if __name__ == "__main__":

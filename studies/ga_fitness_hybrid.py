@@ -27,13 +27,11 @@ from __future__ import annotations
 import dataclasses
 
 from jaxgen.dqn import run_training
-from jaxgen.evaluate import paired_comparison
 from jaxgen.experiments import ReproduceConfig, follower, methods, tiny_config
-from studies._common import BenchRun, print_table, settings_from, study_parser
-from studies.ga_fitness import search
+from studies._common import BenchRun, settings_from, study_parser
+from studies.ga_fitness import BUDGETS, choose, paired_vs_frontier, report, search
 
 FITNESSES = ("frontier", "geometric")
-BUDGETS = ("T100", "tight")
 METHOD = "ga_ddqn"
 
 
@@ -84,29 +82,11 @@ def main(argv: list[str] | None = None) -> None:
     rows, diffs = [], []
     for n in run.track(settings.agents, lambda n: f"n={n}"):
         ev = methods.Evaluation(maps, sha, family.params, n, budgets=BUDGETS)
-        frontier, geometric = (measure(n, f, settings, ev) for f in FITNESSES)
-        for budget in BUDGETS:
-            c = paired_comparison(geometric["_result"], frontier["_result"], ev.key, budget)
-            diffs.append({"num_agents": n, "row": METHOD, "fitness": "geometric",
-                          "budget": budget, "mean": c.mean, "ci": list(c.ci),
-                          "excludes_zero": bool(c.ci[0] > 0 or c.ci[1] < 0)})  # fmt: skip
-        rows += [frontier, geometric]
-    better = all(d["mean"] > 0 and d["ci"][0] > 0 for d in diffs if d["budget"] == "T100")
-    choice = {METHOD: "geometric" if better else "frontier"}
-    print_table(
-        run.console, "GA+DDQN on validation maps: coverage % (mean over seeds)",
-        ["n", "fitness", "T100", "tight"],
-        [[r["num_agents"], r["fitness"], f"{r['T100']:.1f}", f"{r['tight']:.1f}"] for r in rows],
-    )  # fmt: skip
-    for d in diffs:
-        run.console.print(f"n={d['num_agents']} {d['budget']}: geometric - frontier:"
-                          f" {d['mean']:+.2f} [{d['ci'][0]:+.2f}, {d['ci'][1]:+.2f}]")  # fmt: skip
-    run.console.print(f"choice: {choice}")
-    for r in rows:
-        r.pop("_result")
-    run.finish(args.out, {"rows": rows, "paired_vs_frontier": diffs, "choice": choice,
-                          "validation_set": meta, "validation_sha256": sha},
-               settings=settings)  # fmt: skip
+        found = [measure(n, f, settings, ev) for f in FITNESSES]
+        diffs += paired_vs_frontier(n, found, ev.key)
+        rows += found
+    report(run, args, settings, "GA+DDQN on validation maps: coverage % (mean over seeds)",
+           rows, diffs, choose(diffs, (METHOD,), FITNESSES), meta, sha)  # fmt: skip
 
 
 if __name__ == "__main__":
