@@ -61,7 +61,7 @@ class MoveHistory:
 
 def stuck_or_oscillating(knowledge: Knowledge, history: MoveHistory) -> jax.Array:
     """bool[n]: the agent did not move on its last step (blocked), or it is back where it was two
-    steps ago (A-B-A) while it senses another agent.
+    steps ago (A-B-A) while it senses another agent or a mover.
 
     The deadlock test of the planners' unstick rule (``jaxgen.baselines.planning``), also used by
     ``jaxgen.dqn.q_policy``: two agents meeting head on in a corridor, or shuttling in step
@@ -74,7 +74,7 @@ def stuck_or_oscillating(knowledge: Knowledge, history: MoveHistory) -> jax.Arra
     oscillating = (
         jnp.all(positions == history.older_positions, axis=1)
         & (knowledge.time > 1)
-        & jnp.any(knowledge.sees_agent, axis=1)
+        & (jnp.any(knowledge.sees_agent, axis=1) | jnp.any(knowledge.sees_mover, axis=1))
     )
     return stuck | oscillating
 

@@ -325,14 +325,21 @@ def test_unstick_rule_detects_blocked_and_shuttling_agents():
     older = jnp.array([[1, 1], [2, 2], [3, 3]], jnp.int32)  # agents 1, 2 are back (A-B-A)
     sees = jnp.array([[0, 0, 0], [0, 0, 0], [1, 0, 0]], bool)  # only agent 2 sees another
 
-    def knowledge(time):
-        return SimpleNamespace(positions=here, time=jnp.int32(time), sees_agent=sees)
+    no_mover = jnp.zeros((3, 1), bool)
+
+    def knowledge(time, sees_mover=no_mover):
+        return SimpleNamespace(
+            positions=here, time=jnp.int32(time), sees_agent=sees, sees_mover=sees_mover
+        )
 
     history = MoveHistory(before, older)
     # Agent 1 is alone: A-B-A is a return from a dead end, not a deadlock.
     assert stuck_or_oscillating(knowledge(5), history).tolist() == [True, False, True]
     assert stuck_or_oscillating(knowledge(0), history).tolist() == [False, False, False]
     assert stuck_or_oscillating(knowledge(1), history).tolist() == [True, False, False]
+    # ... unless it senses a mover (a moving obstacle deadlocks it the same way).
+    mover_near_1 = jnp.array([[0], [1], [0]], bool)
+    assert stuck_or_oscillating(knowledge(5, mover_near_1), history).tolist() == [True, True, True]
     moved = history.advance(knowledge(5))
     assert moved.previous_positions.tolist() == here.tolist()
     assert moved.older_positions.tolist() == before.tolist()

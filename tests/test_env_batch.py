@@ -15,7 +15,7 @@ import pytest
 from jaxgen.env import GridCoverage, RandomObstacles, batch_observe
 from jaxgen.env import batch as core
 
-# (height, width, agents, waypoints, view radius, knowledge)
+# (height, width, agents, waypoints, view radius, knowledge[, obs_radius, movers, mover rule])
 # Two cases in the fast pass (each compiles both cores); the rest under the slow marker.
 _slow = pytest.mark.slow
 CASES = [
@@ -27,11 +27,16 @@ CASES = [
     pytest.param((6, 6, 5, 0, 0, "private"), marks=_slow),
     # a window wider than a word (obs_radius 17: S = 35), the wide path of batch_observe._window
     pytest.param((6, 40, 2, 1, 1, "private", 17), marks=_slow),
+    # moving obstacles (issue 36): random walkers and patrols, both knowledge modes
+    (8, 9, 3, 2, 1, "private", 4, 4, "random"),
+    (8, 9, 2, 0, 2, "shared", 4, 3, "patrol"),
+    pytest.param((9, 40, 4, 2, 1, "shared", 4, 5, "random"), marks=_slow),
+    pytest.param((7, 13, 5, 1, 1, "private", 3, 6, "patrol"), marks=_slow),
 ]
 BATCH, STEPS = 24, 30
 
 
-def _episodes(height, width, n, k, radius, knowledge, obs_radius=4):
+def _episodes(height, width, n, k, radius, knowledge, obs_radius=4, movers=0, rule="random"):
     env = GridCoverage(
         height,
         width,
@@ -41,7 +46,10 @@ def _episodes(height, width, n, k, radius, knowledge, obs_radius=4):
         knowledge=knowledge,
         obs_radius=obs_radius,
         max_steps=12,  # truncation happens inside the 30 steps
-        map_generator=RandomObstacles(height, width, min_reachable_cells=n),
+        map_generator=RandomObstacles(height, width, min_reachable_cells=n + movers),
+        moving_obstacles=movers,
+        mover_rule=rule,
+        patrol_reach=3,
     )
     params = env.default_params.replace(step_cost=0.01)
     keys = jax.random.split(jax.random.key(height * 100 + width + n), BATCH)
@@ -72,7 +80,7 @@ def _episodes(height, width, n, k, radius, knowledge, obs_radius=4):
 @pytest.mark.parametrize(
     "case",
     CASES,
-    ids=lambda c: "{}x{}-n{}-k{}-r{}-{}".format(*c) + "".join(f"-w{w}" for w in c[6:]),
+    ids=lambda c: "{}x{}-n{}-k{}-r{}-{}".format(*c) + "".join(f"-{w}" for w in c[6:]),
 )
 def test_batch_core_equals_vmapped_step(case):
     states, (old, new, old_out, new_out) = _episodes(*case)
@@ -95,6 +103,8 @@ def test_batch_core_equals_vmapped_step(case):
     assert np.any(np.asarray(old.positions[0]) != np.asarray(old.positions[-1]))
     assert np.any(np.asarray(info["blocked"]))
     assert np.any(np.asarray(truncated))
+    if len(case) > 7:  # and the movers moved
+        assert np.any(np.asarray(old.mover_positions[0]) != np.asarray(old.mover_positions[-1]))
 
 
 def test_spec_is_hashable_and_equal_for_equal_envs():

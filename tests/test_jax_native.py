@@ -17,13 +17,21 @@ import jaxgen
 from jaxgen.env import EnvParams, GridCoverage, registered_environments, spec
 
 NAMES = registered_environments()
+# The moving-obstacle names compile their own step each; two in the fast pass (a random
+# walk and a patrol family), the rest under the slow marker.
+_FAST_MOVING = ("Coverage-Moving-10x10-k2-v0", "Coverage-Moving-Patrol-Rooms-14x14-k4-Shared-v0")
+_ROUND_TRIP = [
+    pytest.param(n, marks=pytest.mark.slow) if spec(n).movers and n not in _FAST_MOVING else n
+    for n in NAMES
+]
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", _ROUND_TRIP)
 def test_make_round_trips_every_registered_name(name):
     env, params = jaxgen.make(name, num_agents=2)
     s = spec(name)
     assert (env.height, env.width, env.knowledge) == (s.height, s.width, s.knowledge)
+    assert (env.num_movers, env.mover_rule) == (s.movers, s.mover_rule)
     assert env.num_agents == 2 and params.max_steps == env.max_steps == s.max_steps
     assert float(params.obstacle_density) == s.density
 
@@ -40,6 +48,7 @@ def test_make_round_trips_every_registered_name(name):
     assert obs.action_mask.shape == (2, 2, 4) and reward.shape == (2, 2)
     assert np.all(np.asarray(states.time) == 1) and not np.any(np.asarray(terminated))
     assert np.all(np.asarray(states.num_coverable) >= 2)
+    assert states.mover_positions.shape == (2, s.movers, 2)
 
 
 def test_make_is_the_paper_env_by_default():
@@ -64,6 +73,12 @@ def test_make_is_the_paper_env_by_default():
         ("Coverage-Paper-v0", {"obstacle_density": 1.5}, r"obstacle_density must be in \[0, 1\)"),
         ("Coverage-Paper-v0", {"step_cost": "x"}, "step_cost must be a number, got 'x'"),
         ("Coverage-Paper-v0", {"knowledge": "team"}, "knowledge must be one of"),
+        (
+            "Coverage-Moving-10x10-k4-v0",
+            {"moving_obstacles": -1},
+            "moving_obstacles must be an integer >= 0, got -1",
+        ),
+        ("Coverage-Moving-10x10-k4-v0", {"mover_rule": "x"}, "mover_rule must be one of"),
     ],
 )
 def test_make_rejects_bad_names_and_overrides(name, overrides, match):

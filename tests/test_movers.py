@@ -204,7 +204,7 @@ def test_placed_movers_and_drawn_patrols_are_valid(seed, movers, reach):
 
 def test_mover_count_is_checked_naming_the_value():
     assert check_mover_count(3, 10, 2) == 3
-    for bad, match in ((9, "moving_obstacles=9 does not fit.*at most 8"), (-1, "=-1 does not"),
+    for bad, match in ((9, "moving_obstacles=9 does not fit.*at most 8"), (-1, "must be an int >= 0, got -1"),
                        (True, "an int >= 0"), (1.5, "an int >= 0")):  # fmt: skip
         with pytest.raises(ValueError, match=match):
             check_mover_count(bad, 10, 2)

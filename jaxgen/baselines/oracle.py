@@ -57,6 +57,9 @@ def oracle_env(env: GridCoverage) -> GridCoverage:
         map_generator=env.map_generator,
         start=env.start,
         obs_radius=env.obs_radius,
+        moving_obstacles=env.num_movers,
+        mover_rule=env.mover_rule,
+        patrol_reach=env.patrol_reach,
     )
 
 

@@ -225,9 +225,7 @@ def make_planner(
 
     def act(key: jax.Array, knowledge: Knowledge, obs: Observation, state: PlannerState):
         positions = knowledge.positions
-        others = jax.vmap(
-            lambda sees: jnp.zeros((h, w), bool).at[positions[:, 0], positions[:, 1]].max(sees)
-        )(knowledge.sees_agent)  # (n, H, W)
+        others = knowledge.dynamic_obstacles()  # (n, H, W): agents and movers it senses now
         fields = jax.vmap(_fields)(positions, knowledge.known_obstacle, others)
         frontier = ~knowledge.known_covered & ~knowledge.known_obstacle  # (n, H, W)
         cost = jax.vmap(_frontier_cost)(fields, frontier)  # (n, H*W)

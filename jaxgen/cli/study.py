@@ -114,6 +114,21 @@ def add_commands(commands: Any) -> None:
         help="run only these rows (and lower_bound), e.g. --only ga_ddqn+ greedy greedy_split;"
         " comparisons are made among them",
     )
+    rep.add_argument(
+        "--moving",
+        type=int,
+        default=None,
+        metavar="K",
+        help="K moving obstacles in every env of the study (training, GA rollouts, evaluation;"
+        " default 0: the paper's static env); see --mover-rule",
+    )
+    rep.add_argument(
+        "--mover-rule",
+        choices=("random", "patrol"),
+        default=None,
+        help="how the --moving obstacles move: a random walk (default) or a patrol of a cycle"
+        " drawn at reset",
+    )
     rep.add_argument("--resume", action="store_true", help="continue an interrupted run in --out")
     rep.add_argument(
         "--keep-checkpoints",
@@ -270,6 +285,8 @@ def _reproduce_config(args: argparse.Namespace) -> Any:
                 width=args.width,
                 density=args.density,
                 knowledge=args.knowledge,
+                moving_obstacles=base.env.moving_obstacles if args.moving is None else args.moving,
+                mover_rule=args.mover_rule or base.env.mover_rule,
             ),  # fmt: skip
             ga=_ga_options(base.ga, args),
             dqn=_dqn_options(base.dqn, args),

@@ -82,6 +82,16 @@ def env_spec(env: GridCoverage) -> dict[str, Any]:
         "view_radius": env.view_radius,
         "knowledge": env.knowledge,
         "obs_radius": env.obs_radius,
+        # only with movers: files of the static env are as before
+        **(
+            {
+                "moving_obstacles": env.num_movers,
+                "mover_rule": env.mover_rule,
+                "patrol_reach": env.patrol_reach,
+            }
+            if env.num_movers
+            else {}
+        ),  # fmt: skip
     }
 
 

@@ -32,7 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxgen._pytree import pytree_dataclass
-from jaxgen.env import constants, grid
+from jaxgen.env import constants, grid, movers
 from jaxgen.env.types import EnvParams, EnvState
 
 U32 = jnp.uint32
@@ -50,6 +50,8 @@ class CoreSpec:
     num_waypoints: int
     view_radius: int
     knowledge: str
+    num_movers: int = 0
+    mover_rule: str = "random"
 
     @property
     def words(self) -> int:
@@ -59,8 +61,9 @@ class CoreSpec:
     def of(cls, env) -> CoreSpec:
         """The spec of a ``GridCoverage``."""
         return cls(
-            env.height, env.width, env.num_agents, env.num_waypoints, env.view_radius, env.knowledge
-        )
+            env.height, env.width, env.num_agents, env.num_waypoints, env.view_radius,
+            env.knowledge, env.num_movers, env.mover_rule,
+        )  # fmt: skip
 
 
 @pytree_dataclass
@@ -85,6 +88,13 @@ class BatchState:
     collisions: jax.Array  # (n, B) int32
     overlap: jax.Array  # (n, B) int32
     num_coverable: jax.Array  # (B,) int32
+    mover_rows: jax.Array  # (m, B) int32, EnvState.mover_positions[:, 0]
+    mover_cols: jax.Array  # (m, B) int32
+    mover_phase: jax.Array  # (m, B) int32
+    mover_heading: jax.Array  # (m, B) int32
+    mover_cycles: jax.Array  # (m, L, 2, B) int32
+    mover_lengths: jax.Array  # (m, B) int32
+    mover_key: jax.Array  # (2, B) uint32
 
     @property
     def batch_size(self) -> int:
@@ -104,6 +114,7 @@ _PAIRS = {
     "positions": ("rows", "cols"),
     "start_positions": ("start_rows", "start_cols"),
     "waypoints": ("wp_rows", "wp_cols"),
+    "mover_positions": ("mover_rows", "mover_cols"),
 }
 
 
@@ -199,19 +210,28 @@ def count_bits(bits: jax.Array) -> jax.Array:
 # ---------------------------------------------------------------------- the step
 
 
-def _resolve_moves(spec: CoreSpec, obstacle_bits, rows, cols, actions):
-    """``GridCoverage._resolve_moves`` for a batch: (new rows, new cols, moved), each (n, B)."""
-    n = spec.num_agents
+def _targets(actions, rows, cols):
+    """(valid, target rows, target cols), each (n, B): the cells the agents' actions point at."""
     valid = (actions >= 0) & (actions < constants.NUM_ACTIONS)
     action = jnp.clip(actions, 0, constants.NUM_ACTIONS - 1)
     # constants.MOVES as selects (a table lookup would be a per-lane gather): 0 up, 1 down,
     # 2 left, 3 right.
     tr = rows + jnp.where(action == 0, -1, jnp.where(action == 1, 1, 0))
     tc = cols + jnp.where(action == 2, -1, jnp.where(action == 3, 1, 0))
+    return valid, tr, tc
+
+
+def _resolve_moves(spec: CoreSpec, obstacle_bits, rows, cols, actions, mover_rows, mover_cols):
+    """``GridCoverage._resolve_moves`` for a batch: (new rows, new cols, moved), each (n, B)."""
+    n = spec.num_agents
+    valid, tr, tc = _targets(actions, rows, cols)
     inside = (tr >= 0) & (tr < spec.height) & (tc >= 0) & (tc < spec.width)
     safe_r = jnp.clip(tr, 0, spec.height - 1)
     safe_c = jnp.clip(tc, 0, spec.width - 1)
     proposes = valid & inside & ~_read(spec, obstacle_bits, safe_r, safe_c)  # rule 1
+    if spec.num_movers:  # a mover's new cell blocks as an obstacle does
+        on_mover = (tr[:, None] == mover_rows[None]) & (tc[:, None] == mover_cols[None])
+        proposes &= ~jnp.any(on_mover, axis=1)
     same = (tr[:, None] == tr[None]) & (tc[:, None] == tc[None])  # (n, n, B)
     lower = jnp.tril(jnp.ones((n, n), bool), k=-1)[..., None]  # [i, j]: j < i
     vertex_lost = jnp.any(same & lower & proposes[None], axis=1)  # rule 2
@@ -227,6 +247,84 @@ def _resolve_moves(spec: CoreSpec, obstacle_bits, rows, cols, actions):
     # ran 1.7x faster rolled at 10 x 10, n = 3, B = 4096).
     moving = jax.lax.fori_loop(0, n, stay_blocks, moving)
     return jnp.where(moving, tr, rows), jnp.where(moving, tc, cols), moving
+
+
+def _on_any(rows, cols, other_rows, other_cols) -> jax.Array:
+    """bool[...]: (rows, cols) (any leading shape, batch last) equals one of the (k, B) cells."""
+    r, c = rows[..., None, :], cols[..., None, :]
+    lead = (1,) * (rows.ndim - 1)
+    o_r, o_c = (
+        other_rows.reshape(*lead, *other_rows.shape),
+        other_cols.reshape(*lead, *other_cols.shape),
+    )
+    return jnp.any((r == o_r) & (c == o_c), axis=-2)
+
+
+def _mover_targets(spec: CoreSpec, state: BatchState, words, taken):
+    """(rows, cols) (m, B): each mover's target, ``movers.random_targets`` /
+    ``movers.patrol_targets`` in this layout; ``taken(rows, cols)``: bool, cells no mover may
+    enter (static obstacles, the agents' cells and targets)."""
+    mr, mc = state.mover_rows, state.mover_cols
+    if spec.mover_rule == "patrol":
+        nxt = jnp.mod(state.mover_phase + state.mover_heading, state.mover_lengths)  # (m, B)
+        length = state.mover_cycles.shape[1]
+        at = jnp.arange(length, dtype=jnp.int32)[None, :, None] == nxt[:, None]  # (m, L, B)
+        cycles = state.mover_cycles
+        pick = jnp.where(at, cycles[:, :, 0], 0).sum(1), jnp.where(at, cycles[:, :, 1], 0).sum(1)
+        return pick
+    moves = jnp.asarray(movers.MOVER_MOVES)  # (5, 2)
+    opt_r = mr[:, None] + moves[None, :, 0, None]  # (m, 5, B)
+    opt_c = mc[:, None] + moves[None, :, 1, None]
+    inside = (opt_r >= 0) & (opt_r < spec.height) & (opt_c >= 0) & (opt_c < spec.width)
+    safe_r = jnp.clip(opt_r, 0, spec.height - 1)
+    safe_c = jnp.clip(opt_c, 0, spec.width - 1)
+    free = inside & ~taken(safe_r, safe_c) & ~_on_any(opt_r, opt_c, mr, mc)
+    free = free.at[:, 0].set(True)  # staying is always an option
+    choice = movers.choose_allowed(words, free)  # (m, B)
+    at = jnp.arange(5, dtype=jnp.int32)[None, :, None] == choice[:, None]  # (m, 5, B)
+    return jnp.where(at, opt_r, 0).sum(1), jnp.where(at, opt_c, 0).sum(1)
+
+
+def _step_movers(spec: CoreSpec, state: BatchState, actions) -> BatchState:
+    """``GridCoverage._step_movers`` for a batch (the same words per lane, the same rules)."""
+    m = spec.num_movers
+
+    def draw(key_data):  # one lane: ``movers.split_mover_key``, then the walkers' words
+        nxt, key = movers.split_mover_key(key_data)
+        return nxt, jax.random.bits(key, (m,), jnp.uint32)
+
+    key_data, words = jax.vmap(draw, in_axes=-1, out_axes=-1)(state.mover_key)  # (2, B), (m, B)
+    valid, tr, tc = _targets(actions, state.rows, state.cols)
+    tr, tc = jnp.where(valid, tr, state.rows), jnp.where(valid, tc, state.cols)
+
+    def taken(r, c):  # r, c: (m, K, B) or (m, B), on the grid
+        shape = r.shape
+        flat_r, flat_c = r.reshape(-1, shape[-1]), c.reshape(-1, shape[-1])
+        static = _read(spec, state.obstacle_bits, flat_r, flat_c).reshape(shape)
+        agents = _on_any(r, c, state.rows, state.cols) | _on_any(r, c, tr, tc)
+        return static | agents
+
+    mr, mc = state.mover_rows, state.mover_cols
+    gr, gc = _mover_targets(spec, state, words, taken)
+    # ``movers.resolve_movers``: a move into a taken cell, a cell another mover holds, or the
+    # target of a lower-index mover that enters it, is not made.
+    inside = (gr >= 0) & (gr < spec.height) & (gc >= 0) & (gc < spec.width)
+    safe_r, safe_c = jnp.clip(gr, 0, spec.height - 1), jnp.clip(gc, 0, spec.width - 1)
+    moves = (gr != mr) | (gc != mc)
+    proposes = moves & inside & ~taken(safe_r, safe_c) & ~_on_any(gr, gc, mr, mc)
+    same = (gr[:, None] == gr[None]) & (gc[:, None] == gc[None])  # (m, m, B)
+    lower = jnp.tril(jnp.ones((m, m), bool), k=-1)[..., None]
+    moved = proposes & ~jnp.any(same & lower & proposes[None], axis=1)
+    state = state.replace(
+        mover_rows=jnp.where(moved, gr, mr), mover_cols=jnp.where(moved, gc, mc), mover_key=key_data
+    )
+    if spec.mover_rule == "patrol":
+        nxt = jnp.mod(state.mover_phase + state.mover_heading, state.mover_lengths)
+        state = state.replace(
+            mover_phase=jnp.where(moved, nxt, state.mover_phase),
+            mover_heading=jnp.where(moved, state.mover_heading, -state.mover_heading),
+        )
+    return state
 
 
 def _sense(spec: CoreSpec, state: BatchState) -> BatchState:
@@ -275,7 +373,12 @@ def step_core(
       ``coverage`` float32[B], ``new_cells`` bool[n, B], ``blocked`` bool[n, B] and
       ``waypoints_reached`` int32[n, B]: ``GridCoverage.step_core``'s, batch axis last.
     """
-    rows, cols, moved = _resolve_moves(spec, state.obstacle_bits, state.rows, state.cols, actions)
+    if spec.num_movers:  # the movers first (``GridCoverage._step_movers``)
+        state = _step_movers(spec, state, actions)
+    rows, cols, moved = _resolve_moves(
+        spec, state.obstacle_bits, state.rows, state.cols, actions, state.mover_rows,
+        state.mover_cols,
+    )  # fmt: skip
     was_covered = _read(spec, state.covered_bits, rows, cols)  # (n, B)
     cells = cell_bits(spec, rows, cols)  # (n, R, B)
     new_cell = ~was_covered

@@ -212,7 +212,7 @@ class _Known(NamedTuple):
     obstacle: jax.Array  # seen obstacles
     open: jax.Array  # on the grid and not a known obstacle
     covered: jax.Array  # seen and known covered
-    others: jax.Array  # the other agents the agent sees
+    others: jax.Array  # the other agents and the movers the agent sees
     waypoints: jax.Array  # the waypoints not known reached
 
 
@@ -241,6 +241,13 @@ def _known(spec: CoreSpec, state: BatchState) -> _Known:
         )  # (n, n, B)
         sees = (gap <= spec.view_radius) & ~jnp.eye(n, dtype=bool)[..., None]
     others = _marked(spec, rows, cols, sees)  # (n, R, B)
+    if spec.num_movers:  # movers in view: the same current-only channel as agents
+        mr, mc = state.mover_rows, state.mover_cols
+        gap = jnp.maximum(jnp.abs(rows[:, None] - mr[None]), jnp.abs(cols[:, None] - mc[None]))
+        sees_mover = gap <= spec.view_radius  # (n, m, B)
+        if spec.knowledge == "shared":
+            sees_mover = jnp.broadcast_to(jnp.any(sees_mover, axis=0)[None], sees_mover.shape)
+        others = others | _marked(spec, mr, mc, sees_mover)
     wp_open = ~state.known_reached  # (n, k, B)
     wp_bits = _marked(spec, state.wp_rows, state.wp_cols, wp_open)
     return _Known(seen, known_obstacle, open_bits, known_cov, others, wp_bits)

@@ -11,7 +11,7 @@ import numpy as np
 
 from jaxgen._checks import is_concrete
 from jaxgen._jit import one_program_when_eager
-from jaxgen.env import constants, grid
+from jaxgen.env import constants, grid, movers
 from jaxgen.env.maps import MapGenerator, RandomObstacles, corner_mask, start_candidates
 from jaxgen.env.types import (
     EnvParams,
@@ -122,6 +122,9 @@ class GridCoverage:
         map_generator: MapGenerator | None = None,
         start: str = "corner",
         obs_radius: int = 4,
+        moving_obstacles: int = 0,
+        mover_rule: str = "random",
+        patrol_reach: int = 4,
     ):
         self.height = _int_at_least("height", height, 2)
         self.width = _int_at_least("width", width, 2)
@@ -138,10 +141,14 @@ class GridCoverage:
         if start not in constants.START_MODES:
             raise ValueError(f"start must be one of {constants.START_MODES}, got {start!r}")
         self.knowledge, self.start = knowledge, start
+        self.num_movers = movers.check_mover_count(moving_obstacles, cells, self.num_agents)
+        if mover_rule not in movers.MOVER_RULES:
+            raise ValueError(f"mover_rule must be one of {movers.MOVER_RULES}, got {mover_rule!r}")
+        self.mover_rule = mover_rule
+        self.patrol_reach = _int_at_least("patrol_reach", patrol_reach, 1)
+        occupants = self.num_agents + self.num_movers
         if map_generator is None:
-            map_generator = RandomObstacles(
-                self.height, self.width, min_reachable_cells=self.num_agents
-            )
+            map_generator = RandomObstacles(self.height, self.width, min_reachable_cells=occupants)
         shape = (getattr(map_generator, "height", None), getattr(map_generator, "width", None))
         if shape != (self.height, self.width):
             raise ValueError(
@@ -153,12 +160,16 @@ class GridCoverage:
                 f"num_agents={self.num_agents} exceeds the free cells its maps can have"
                 f" ({min_free} for {type(map_generator).__name__})"
             )
+        min_open = getattr(map_generator, "min_open_cells", min_free)  # S-marked or not
+        if self.num_movers and min_open is not None:
+            movers.check_mover_count(self.num_movers, min_open, self.num_agents)
         self.map_generator = map_generator
 
     def _key(self) -> tuple:
         return (
             self.height, self.width, self.num_agents, self.num_waypoints, self.view_radius,
             self.max_steps, self.knowledge, self.start, self.obs_radius, self.map_generator,
+            self.num_movers, self.mover_rule, self.patrol_reach,
         )  # fmt: skip
 
     def __eq__(self, other: object) -> bool:
@@ -178,7 +189,14 @@ class GridCoverage:
         return (
             f"GridCoverage(height={self.height}, width={self.width}, num_agents={self.num_agents},"
             f" num_waypoints={self.num_waypoints}, view_radius={self.view_radius},"
-            f" knowledge={self.knowledge!r}, start={self.start!r}, obs_radius={self.obs_radius})"
+            f" knowledge={self.knowledge!r}, start={self.start!r}, obs_radius={self.obs_radius}"
+            + (
+                f", moving_obstacles={self.num_movers}, mover_rule={self.mover_rule!r}"
+                + (f", patrol_reach={self.patrol_reach}" if self.mover_rule == "patrol" else "")
+                if self.num_movers
+                else ""
+            )
+            + ")"
         )
 
     # ------------------------------------------------------------------ public API
@@ -277,8 +295,14 @@ class GridCoverage:
     def _step_core(
         self, key: jax.Array, state: EnvState, actions: jax.Array, params: EnvParams
     ) -> tuple[EnvState, jax.Array, jax.Array, jax.Array, dict[str, jax.Array]]:
-        del key  # the dynamics are deterministic; the key is kept for the gymnax signature
-        positions, moved = self._resolve_moves(state.obstacle_bits, state.positions, actions)
+        # The agents' dynamics are deterministic; random walkers draw from ``state.mover_key``
+        # (so env v2's batch step, which takes no key, moves them the same). The key is kept
+        # for the gymnax signature.
+        del key
+        state, mover_rows, mover_cols = self._step_movers(state, actions)
+        positions, moved = self._resolve_moves(
+            state.obstacle_bits, state.positions, actions, mover_rows, mover_cols
+        )
         rows, cols = positions[:, 0], positions[:, 1]
         was_covered = grid.read_bits(state.covered_bits, rows, cols)
         new_cell = ~was_covered
@@ -327,6 +351,8 @@ class GridCoverage:
             known_reached=state.known_reached,
             sees_agent=self._sees_agent(state.positions),
             time=state.time,
+            movers=state.mover_positions,
+            sees_mover=self._sees_mover(state.positions, state.mover_positions),
         )
 
     agent_knowledge = one_program_when_eager(_agent_knowledge, static_argnums=(0,))
@@ -344,9 +370,19 @@ class GridCoverage:
         gap = jnp.abs(positions[:, None, :] - positions[None, :, :])  # (n, n, 2)
         return jnp.all(gap <= self.view_radius, axis=-1) & others
 
+    def _sees_mover(self, positions: jax.Array, mover_positions: jax.Array) -> jax.Array:
+        """bool[n, m]: agent i senses mover j now (within Chebyshev ``view_radius``; pooled over
+        the team if shared). Movers are sensed, never remembered (a current-only part)."""
+        gap = jnp.abs(positions[:, None, :] - mover_positions[None, :, :])  # (n, m, 2)
+        sees = jnp.all(gap <= self.view_radius, axis=-1)
+        if self.knowledge == "shared":
+            sees = jnp.broadcast_to(jnp.any(sees, axis=0), sees.shape)
+        return sees
+
     def _observe(self, state: EnvState, params: EnvParams) -> Observation:
         sees_agent = self._sees_agent(state.positions)  # (n, n)
-        return jax.vmap(self._observe_agent, in_axes=(None, None, 0, 0, 0, 0, 0, 0))(
+        sees_mover = self._sees_mover(state.positions, state.mover_positions)  # (n, m)
+        return jax.vmap(self._observe_agent, in_axes=(None, None, 0, 0, 0, 0, 0, 0, 0))(
             state,
             params,
             state.positions,
@@ -355,15 +391,51 @@ class GridCoverage:
             state.known_reached,
             sees_agent,
             state.region_bits,
+            sees_mover,
         )
 
     # ------------------------------------------------------------------ dynamics
 
+    def _proposed_targets(self, positions: jax.Array, actions: jax.Array) -> jax.Array:
+        """int32[n, 2]: the cell each agent proposes to enter (its own for an invalid action)."""
+        valid_action = (actions >= 0) & (actions < constants.NUM_ACTIONS)
+        moves = jnp.asarray(constants.MOVES)[jnp.clip(actions, 0, constants.NUM_ACTIONS - 1)]
+        return positions + jnp.where(valid_action[:, None], moves, 0)
+
+    def _step_movers(
+        self, state: EnvState, actions: jax.Array
+    ) -> tuple[EnvState, jax.Array, jax.Array]:
+        """Moves the movers first (``jaxgen.env.movers``: they never enter an agent's cell nor
+        the cell it proposes); returns the state and their new rows and columns, which the
+        agents' moves then treat as obstacles (simultaneous moves: no swaps either way)."""
+        if self.num_movers == 0:
+            empty = jnp.zeros((0,), jnp.int32)
+            return state, empty, empty
+        key_data, key = movers.split_mover_key(state.mover_key)
+        targets = self._proposed_targets(state.positions, actions)
+        moved_state, _ = movers.step_movers(
+            key, state.movers, self.mover_rule, state.obstacles, state.positions, targets,
+            state.mover_cycles, state.mover_lengths,
+        )  # fmt: skip
+        state = state.replace(
+            mover_positions=moved_state.positions,
+            mover_phase=moved_state.phase,
+            mover_heading=moved_state.heading,
+            mover_key=key_data,
+        )
+        return state, moved_state.positions[:, 0], moved_state.positions[:, 1]
+
     def _resolve_moves(
-        self, obstacle_bits: jax.Array, positions: jax.Array, actions: jax.Array
+        self,
+        obstacle_bits: jax.Array,
+        positions: jax.Array,
+        actions: jax.Array,
+        mover_rows: jax.Array | None = None,
+        mover_cols: jax.Array | None = None,
     ) -> tuple[jax.Array, jax.Array]:
         """Applies the blocking rules of the class docstring; returns (new positions, moved).
-        ``obstacle_bits``: the packed true map."""
+        ``obstacle_bits``: the packed true map; a target on a mover's (new) cell is blocked as
+        an obstacle is (rule 1)."""
         n = self.num_agents
         valid_action = (actions >= 0) & (actions < constants.NUM_ACTIONS)
         moves = jnp.asarray(constants.MOVES)[jnp.clip(actions, 0, constants.NUM_ACTIONS - 1)]
@@ -377,6 +449,9 @@ class GridCoverage:
         # Clipping only keeps the gather in bounds; out-of-grid targets are already `~inside`.
         safe = jnp.clip(target, 0, jnp.array([[self.height - 1, self.width - 1]]))
         proposes = valid_action & inside & ~grid.read_bits(obstacle_bits, safe[:, 0], safe[:, 1])
+        if mover_rows is not None and mover_rows.shape[0]:
+            on_mover = (target[:, 0:1] == mover_rows[None]) & (target[:, 1:2] == mover_cols[None])
+            proposes &= ~jnp.any(on_mover, axis=1)
         same_target = jnp.all(target[:, None, :] == target[None, :, :], axis=-1)  # (n, n)
         lower = jnp.tril(jnp.ones((n, n), bool), k=-1)  # [i, j]: j < i
         vertex_lost = jnp.any(same_target & lower & proposes[None, :], axis=1)  # rule 2
@@ -472,8 +547,29 @@ class GridCoverage:
             collisions=jnp.zeros((n,), jnp.int32),
             overlap=jnp.zeros((n,), jnp.int32),
             num_coverable=jnp.sum(~obstacles).astype(jnp.int32),
+            **self._initial_movers(key, ~obstacles, positions),
         )
         return self._sense(state)
+
+    def _initial_movers(self, key: jax.Array, free: jax.Array, positions: jax.Array) -> dict:
+        """The ``mover_*`` fields at reset: ``num_movers`` distinct free cells no agent starts
+        on (``movers.place_movers``), patrols drawn from them (``movers.draw_patrols``), keys
+        folded from the reset key (so an env without movers draws exactly what it did)."""
+        m = self.num_movers
+        k_place, k_patrol, walk_key = movers.episode_keys(key)
+        cells = movers.place_movers(k_place, free, positions, m)
+        if self.mover_rule == "patrol" and m:
+            cycles, lengths = movers.draw_patrols(k_patrol, free, cells, self.patrol_reach)
+        else:
+            cycles, lengths = cells[:, None, :], jnp.ones((m,), jnp.int32)
+        return {
+            "mover_positions": cells,
+            "mover_phase": jnp.zeros((m,), jnp.int32),
+            "mover_heading": jnp.ones((m,), jnp.int32),
+            "mover_cycles": cycles,
+            "mover_lengths": lengths,
+            "mover_key": walk_key,
+        }
 
     # ------------------------------------------------------------------ observation
 
@@ -487,6 +583,7 @@ class GridCoverage:
         known_reached: jax.Array,  # (k,)
         sees_agent: jax.Array,  # (n,)
         region_bits: jax.Array,  # (H, words) packed, the agent's part of the split
+        sees_mover: jax.Array,  # (m,)
     ) -> Observation:
         """One agent's observation from its own knowledge (vmapped over agents by ``observe``).
 
@@ -494,11 +591,13 @@ class GridCoverage:
         (``_known_bits``), the knowledge map as booleans (``_knowledge_map``); the layout is
         documented in the class docstring.
         """
-        known = self._known_bits(state, seen_bits, known_covered_bits, known_reached, sees_agent)
+        known = self._known_bits(
+            state, seen_bits, known_covered_bits, known_reached, sees_agent, sees_mover
+        )
         moves = self._agent_moves(position, known)
         target_step, split_step = self._agent_targets(position, known, moves, region_bits)
         knowledge_map = self._knowledge_map(
-            state, position, seen_bits, known_covered_bits, known_reached, sees_agent
+            state, position, seen_bits, known_covered_bits, known_reached, sees_agent, sees_mover
         )
         return Observation(
             grid=self._agent_window(position, seen_bits, known),
@@ -516,6 +615,7 @@ class GridCoverage:
         known_covered_bits: jax.Array,
         known_reached: jax.Array,
         sees_agent: jax.Array,
+        sees_mover: jax.Array,
     ) -> _KnownBits:
         """One agent's knowledge as packed (H, words) grids (``_observe_agent``'s arguments).
 
@@ -531,6 +631,9 @@ class GridCoverage:
         known_cov_bits = known_covered_bits & seen_bits
         rows, cols = state.positions[:, 0], state.positions[:, 1]
         others_bits = grid.marked_bits(rows, cols, sees_agent, h, w)
+        if self.num_movers:  # movers in view: the same current-only channel as agents
+            m_rows, m_cols = state.mover_positions[:, 0], state.mover_positions[:, 1]
+            others_bits = others_bits | grid.marked_bits(m_rows, m_cols, sees_mover, h, w)
         wp_open = ~known_reached
         wp_bits = grid.marked_bits(state.waypoints[:, 0], state.waypoints[:, 1], wp_open, h, w)
         return _KnownBits(obstacle_bits, open_bits, known_cov_bits, others_bits, wp_bits)
@@ -627,6 +730,7 @@ class GridCoverage:
         known_covered_bits: jax.Array,
         known_reached: jax.Array,
         sees_agent: jax.Array,
+        sees_mover: jax.Array,
     ) -> jax.Array:
         """The agent's (H, W, 7) knowledge map of ``constants.MAP_CHANNELS``, from booleans."""
         h, w = self.height, self.width
@@ -635,6 +739,9 @@ class GridCoverage:
         known_obstacle = seen & state.obstacles
         rows, cols = state.positions[:, 0], state.positions[:, 1]
         others = jnp.zeros((h, w), bool).at[rows, cols].max(sees_agent)
+        if self.num_movers:
+            m_rows, m_cols = state.mover_positions[:, 0], state.mover_positions[:, 1]
+            others = others.at[m_rows, m_cols].max(sees_mover)
         wp_map = (
             jnp.zeros((h, w), bool)
             .at[state.waypoints[:, 0], state.waypoints[:, 1]]
@@ -681,6 +788,9 @@ class GridCoverage:
         kind = "start cells 'S'" if has_marks else "free cells"
         if available < self.num_agents:
             raise ValueError(f"map has {available} {kind}, fewer than num_agents={self.num_agents}")
+        if self.num_movers:
+            free = int(np.sum(~np.asarray(grid_map.obstacles, bool)))
+            movers.check_mover_count(self.num_movers, free, self.num_agents)
 
     def _validate_waypoints(self, waypoints: jax.Array | None) -> None:
         if waypoints is None or not is_concrete(waypoints):

@@ -282,6 +282,8 @@ class FixedMaps(_ValueEquality):
         self.num_maps, self.height, self.width = obstacles.shape
         per_map, _ = start_candidates(obstacles, np.asarray(maps.starts).reshape(obstacles.shape))
         self.min_free_cells = int(per_map.min())
+        # Free cells whether marked S or not: the cells movers may start on (GridCoverage).
+        self.min_open_cells = int((~obstacles).sum(axis=(1, 2)).min())
         # Equal maps make equal generators: keyed on a digest of their bits, not the arrays.
         digest = hashlib.sha256(np.packbits(obstacles).tobytes())
         digest.update(np.packbits(np.asarray(self.maps.starts, bool)).tobytes())

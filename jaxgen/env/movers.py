@@ -42,6 +42,8 @@ from jaxgen.env import constants
 MOVER_RULES = ("random", "patrol")
 # Stay, then the agents' four moves (``constants.MOVES``): a random walker's options.
 MOVER_MOVES = np.concatenate([np.zeros((1, 2), np.int32), constants.MOVES])
+# Folded into an episode's reset key for its movers' key (``mover_key``): any fixed number.
+MOVER_SALT = 0x6D6F76
 
 
 @pytree_dataclass
@@ -85,9 +87,23 @@ def _taken(obstacles, agent_positions, agent_targets) -> jax.Array:
     return obstacles | cell_mask(agent_positions, h, w) | cell_mask(agent_targets, h, w)
 
 
+def choose_allowed(words: jax.Array, allowed: jax.Array) -> jax.Array:
+    """int32[m, ...]: per mover, the index of the ``words % count``-th allowed option
+    (``allowed``: bool[m, 5, ...], option 0 always allowed; ``words``: uint32[m, ...]).
+
+    One random word per mover and step instead of a uniform score per option: the choice is
+    uniform up to a bias below 2**-29 (5 does not divide 2**32), and env v2's batch step draws
+    the same words per lane (``jaxgen.env.batch``), so both steps choose the same moves.
+    """
+    count = jnp.sum(allowed, axis=1).astype(jnp.uint32)  # (m, ...) >= 1
+    pick = (words % count).astype(jnp.int32)
+    rank = jnp.cumsum(allowed, axis=1).astype(jnp.int32) - 1  # (m, 5, ...)
+    return jnp.argmax(allowed & (rank == pick[:, None]), axis=1).astype(jnp.int32)
+
+
 def random_targets(key: jax.Array, movers: MoverState, taken: jax.Array) -> jax.Array:
     """int32[m, 2]: each random walker's choice, uniform over staying and its moves into cells
-    that are on the grid, not ``taken`` and not held by a mover."""
+    that are on the grid, not ``taken`` and not held by a mover (``choose_allowed``)."""
     h, w = taken.shape
     positions = movers.positions
     options = positions[:, None, :] + jnp.asarray(MOVER_MOVES)[None]  # (m, 5, 2)
@@ -98,9 +114,24 @@ def random_targets(key: jax.Array, movers: MoverState, taken: jax.Array) -> jax.
     cols = jnp.clip(options[..., 1], 0, w - 1)
     free = inside & ~blocked[rows, cols]
     free = free.at[:, 0].set(True)  # staying is always an option
-    keys = jax.random.split(key, positions.shape[0])
-    scores = jnp.where(free, jax.vmap(lambda k: jax.random.uniform(k, (5,)))(keys), -1.0)
-    return jnp.take_along_axis(options, jnp.argmax(scores, axis=1)[:, None, None], axis=1)[:, 0]
+    words = jax.random.bits(key, (positions.shape[0],), jnp.uint32)
+    choice = choose_allowed(words, free)
+    return jnp.take_along_axis(options, choice[:, None, None], axis=1)[:, 0]
+
+
+def episode_keys(key: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """(placement key, patrol key, walkers' key data uint32[2]) of an episode, from its reset
+    key folded with ``MOVER_SALT`` (so the reset's other draws, and with them an env without
+    movers, are unchanged)."""
+    k_place, k_patrol, k_walk = jax.random.split(jax.random.fold_in(key, MOVER_SALT), 3)
+    return k_place, k_patrol, jax.random.bits(k_walk, (2,), jnp.uint32)
+
+
+def split_mover_key(key_data: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """(next key data uint32[2], this step's key) from ``EnvState.mover_key``."""
+    key = jax.random.wrap_key_data(key_data, impl="threefry2x32")
+    nxt, now = jax.random.split(key)
+    return jax.random.key_data(nxt), now
 
 
 def patrol_targets(movers: MoverState, cycles: jax.Array, lengths: jax.Array) -> jax.Array:
@@ -216,7 +247,11 @@ def check_mover_count(num_movers: int, free_cells: int, num_agents: int) -> int:
     Raises:
       ValueError: naming the value and what the map can hold (free cells minus the agents).
     """
-    if isinstance(num_movers, bool) or not isinstance(num_movers, int | np.integer):
+    if (
+        isinstance(num_movers, bool)
+        or not isinstance(num_movers, int | np.integer)
+        or num_movers < 0
+    ):
         raise ValueError(f"moving_obstacles must be an int >= 0, got {num_movers!r}")
     room = free_cells - num_agents
     if not 0 <= num_movers <= room:

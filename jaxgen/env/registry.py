@@ -23,6 +23,22 @@ Coverage-Maze-11x11-v0         maze     11x11   -       private   121
 Coverage-Rooms-14x14-v0        rooms    14x14   -       private   196
 ============================== ======== ======= ======= ========= ====
 
+Moving obstacles (``moving_obstacles=k`` movers, ``docs/moving.md``): the same families with
+k movers that walk at random (``mover_rule="random"``) or patrol a cycle drawn at reset
+(``"patrol"``):
+
+===================================== ======== ======= ======= ====== ======
+name                                  family   size    density movers rule
+===================================== ======== ======= ======= ====== ======
+Coverage-Moving-10x10-k2-v0           random   10x10   0.2     2      random
+Coverage-Moving-10x10-k4-v0           random   10x10   0.2     4      random
+Coverage-Moving-Patrol-10x10-k2-v0    random   10x10   0.2     2      patrol
+Coverage-Moving-Patrol-10x10-k4-v0    random   10x10   0.2     4      patrol
+Coverage-Moving-Maze-11x11-k2-v0      maze     11x11   -       2      random
+Coverage-Moving-Rooms-14x14-k4-v0     rooms    14x14   -       4      random
+Coverage-Moving-Patrol-Rooms-14x14-k4-v0 rooms 14x14   -       4      patrol
+===================================== ======== ======= ======= ====== ======
+
 ``-Shared`` variants exist for every name (``Coverage-Maze-11x11-Shared-v0``, ...). The default
 agent count is 3 and the default T is ``max(100, H * W)`` (the paper's T = 100 on 10x10, one step
 per cell on larger maps). Maze and rooms maps ignore the obstacle density.
@@ -52,6 +68,8 @@ class EnvSpec:
     width: int
     density: float
     knowledge: str
+    movers: int = 0
+    mover_rule: str = "random"
 
     @property
     def max_steps(self) -> int:
@@ -60,7 +78,8 @@ class EnvSpec:
 
     def generator(self, num_agents: int) -> MapGenerator:
         if self.family == "random":
-            return RandomObstacles(self.height, self.width, min_reachable_cells=num_agents)
+            cells = num_agents + self.movers
+            return RandomObstacles(self.height, self.width, min_reachable_cells=cells)
         return make_generator(self.family, self.height, self.width)
 
 
@@ -74,17 +93,28 @@ _BASE = (
     ("Coverage-Maze-11x11", "maze", 11, 11, 0.0),
     ("Coverage-Rooms-14x14", "rooms", 14, 14, 0.0),
 )
+# Moving obstacles (issue 36): stem, family, size, density, movers, rule.
+_MOVING = (
+    ("Coverage-Moving-10x10-k2", "random", 10, 10, 0.2, 2, "random"),
+    ("Coverage-Moving-10x10-k4", "random", 10, 10, 0.2, 4, "random"),
+    ("Coverage-Moving-Patrol-10x10-k2", "random", 10, 10, 0.2, 2, "patrol"),
+    ("Coverage-Moving-Patrol-10x10-k4", "random", 10, 10, 0.2, 4, "patrol"),
+    ("Coverage-Moving-Maze-11x11-k2", "maze", 11, 11, 0.0, 2, "random"),
+    ("Coverage-Moving-Rooms-14x14-k4", "rooms", 14, 14, 0.0, 4, "random"),
+    ("Coverage-Moving-Patrol-Rooms-14x14-k4", "rooms", 14, 14, 0.0, 4, "patrol"),
+)
 
 _SPECS: dict[str, EnvSpec] = {}
-for _stem, _family, _h, _w, _p in _BASE:
+for _stem, _family, _h, _w, _p, *_moving in (*_BASE, *_MOVING):
     for _suffix, _knowledge in (("", "private"), ("-Shared", "shared")):
         _name = f"{_stem}{_suffix}-v0"
-        _SPECS[_name] = EnvSpec(_name, _family, _h, _w, _p, _knowledge)
+        _SPECS[_name] = EnvSpec(_name, _family, _h, _w, _p, _knowledge, *_moving)
 
 # Overrides make() accepts: GridCoverage's constructor arguments (the map family stays the name's)
 # and EnvParams' fields.
 ENV_OVERRIDES = (
     "num_agents", "num_waypoints", "view_radius", "max_steps", "knowledge", "start", "obs_radius",
+    "moving_obstacles", "mover_rule", "patrol_reach",
 )  # fmt: skip
 PARAM_OVERRIDES = tuple(f.name for f in dataclasses.fields(EnvParams) if f.name != "max_steps")
 
@@ -120,7 +150,8 @@ def make(name: str, **overrides: Any) -> tuple[GridCoverage, EnvParams]:
     Args:
       name: one of ``registered_environments()``.
       **overrides: ``GridCoverage`` arguments (``num_agents`` (default 3), ``num_waypoints``,
-        ``view_radius``, ``max_steps``, ``knowledge``, ``start``, ``obs_radius``) and ``EnvParams``
+        ``view_radius``, ``max_steps``, ``knowledge``, ``start``, ``obs_radius``,
+        ``moving_obstacles``, ``mover_rule``, ``patrol_reach``) and ``EnvParams``
         fields (``obstacle_density``, ``waypoint_reward``, ``coverage_reward``, ``step_cost``,
         ``collision_penalty``, ``revisit_penalty``).
 
@@ -143,11 +174,13 @@ def make(name: str, **overrides: Any) -> tuple[GridCoverage, EnvParams]:
     env_kwargs.setdefault("num_agents", DEFAULT_NUM_AGENTS)
     env_kwargs.setdefault("max_steps", env_spec.max_steps)
     env_kwargs.setdefault("knowledge", env_spec.knowledge)
-    # checked here because the map generator needs it before GridCoverage checks it
+    env_kwargs.setdefault("moving_obstacles", env_spec.movers)
+    env_kwargs.setdefault("mover_rule", env_spec.mover_rule)
+    # checked here because the map generator needs them before GridCoverage checks them
     num_agents = check_int("num_agents", env_kwargs["num_agents"], low=1)
-    env = GridCoverage(
-        env_spec.height, env_spec.width, map_generator=env_spec.generator(num_agents), **env_kwargs
-    )
+    movers = check_int("moving_obstacles", env_kwargs["moving_obstacles"], low=0)
+    generator = dataclasses.replace(env_spec, movers=movers).generator(num_agents)
+    env = GridCoverage(env_spec.height, env_spec.width, map_generator=generator, **env_kwargs)
     param_kwargs = {k: overrides[k] for k in PARAM_OVERRIDES if k in overrides}
     for key, value in param_kwargs.items():
         if isinstance(value, bool) or not isinstance(value, (int, float)):

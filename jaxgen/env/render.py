@@ -4,7 +4,8 @@ The style follows DeepGen's Figures 3 and 4: obstacles black, covered cells shad
 colour of the agent that covered them first, uncovered free cells white, thin grid lines,
 waypoints as blue dots (hollow and faded once reached; a blue cross where a waypoint lies on an
 obstacle: it can never be reached, and agents drop it once they sense it), start cells outlined in
-green and agents as numbered discs at their current cells. Row 0 is the top of the picture.
+green, moving obstacles as grey squares and agents as numbered discs at their current cells.
+Row 0 is the top of the picture.
 ``legend=True`` adds a key of every encoding to the right of the grid (``legend_handles``).
 
 Nothing on the hot path imports this module; matplotlib is imported lazily inside the functions
@@ -34,6 +35,7 @@ WAYPOINT_COLOUR = "tab:blue"
 REACHED_ALPHA = 0.45  # a reached waypoint is drawn hollow and faded
 START_COLOUR = "tab:green"
 GRID_COLOUR = "0.75"
+MOVER_COLOUR = "0.45"  # moving obstacles: grey squares with a black edge
 LIGHTEN = 0.55  # share of white mixed into an agent's colour for the cells it covered
 CELL_INCHES = 0.45  # figure size per cell, clipped to a sensible total size below
 TITLE_INCHES = 0.35  # room above the grid for the title (one line)
@@ -72,6 +74,7 @@ def _as_numpy(state: EnvState) -> dict[str, np.ndarray]:
         "waypoint_reached",
         "time",
         "num_coverable",
+        "mover_positions",
     )
     return {name: np.asarray(jax.device_get(getattr(state, name))) for name in fields}
 
@@ -143,6 +146,10 @@ def legend_handles(frame: dict[str, np.ndarray]) -> tuple[list[Any], list[str]]:
         labels.append("covered, coverer not recorded")
     handles.append(Patch(facecolor="none", edgecolor=START_COLOUR, linewidth=1.8))
     labels.append("start cell")
+    if frame["mover_positions"].shape[0] > 0:
+        handles.append(Line2D([], [], linestyle="none", marker="s", markersize=8,
+                              markerfacecolor=MOVER_COLOUR, markeredgecolor="black"))  # fmt: skip
+        labels.append("moving obstacle")
     if frame["waypoints"].shape[0] > 0:
         handles.append(Line2D([], [], linestyle="none", marker="o", markersize=6,
                               color=WAYPOINT_COLOUR))  # fmt: skip
@@ -222,6 +229,10 @@ class _Picture:
             [], [], linestyle="none", marker="X", markersize=float(np.clip(0.5 * cell_points, 4, 14)),
             markerfacecolor=WAYPOINT_COLOUR, markeredgecolor="white", markeredgewidth=0.8, zorder=3,
         )  # fmt: skip
+        (self.movers,) = ax.plot(
+            [], [], linestyle="none", marker="s", markersize=float(np.clip(0.6 * cell_points, 4, 20)),
+            markerfacecolor=MOVER_COLOUR, markeredgecolor="black", markeredgewidth=0.8, zorder=4,
+        )  # fmt: skip
         colours = agent_colours(num_agents)
         self.agents = [
             ax.add_patch(
@@ -281,6 +292,8 @@ class _Picture:
             label.set_position((col, row))
         blocked = frame["waypoints"][on_obstacle]
         self.blocked_waypoints.set_data(blocked[:, 1], blocked[:, 0])
+        movers = frame["mover_positions"]
+        self.movers.set_data(movers[:, 1], movers[:, 0])
         self.title.set_text(default_title(frame) if title is None else title)
 
 

@@ -10,6 +10,7 @@ import jax.numpy as jnp
 from jaxgen._pytree import pytree_dataclass
 from jaxgen.env import grid
 from jaxgen.env.constants import OBSERVATION_PARTS
+from jaxgen.env.movers import MoverState
 
 
 @pytree_dataclass
@@ -101,6 +102,13 @@ class EnvState:
       collisions: blocked moves per agent so far.
       overlap: per agent, steps that ended on an already covered cell.
       num_coverable: F, free reachable cells (start cells included).
+      mover_positions: row, column of each moving obstacle (m = ``moving_obstacles``, 0 by
+        default: then every ``mover_*`` field is empty and the env is the static one).
+      mover_phase: each patrol mover's index on its cycle (0 for random walkers).
+      mover_heading: +1 or -1, the direction each patrol mover walks its cycle.
+      mover_cycles: the patrol cycles, padded to the longest (L = 1 for random walkers).
+      mover_lengths: the length of each mover's own cycle (1 for random walkers).
+      mover_key: the random walkers' key data, split once per step (``jaxgen.env.movers``).
     """
 
     obstacle_bits: jax.Array  # (H, words) uint32
@@ -118,14 +126,25 @@ class EnvState:
     collisions: jax.Array  # (n,) int32
     overlap: jax.Array  # (n,) int32
     num_coverable: jax.Array  # () int32
+    mover_positions: jax.Array  # (m, 2) int32
+    mover_phase: jax.Array  # (m,) int32
+    mover_heading: jax.Array  # (m,) int32
+    mover_cycles: jax.Array  # (m, L, 2) int32
+    mover_lengths: jax.Array  # (m,) int32
+    mover_key: jax.Array  # (2,) uint32
 
     @property
     def width(self) -> int:
         return self.covered_by.shape[-1]
 
     @property
+    def movers(self) -> MoverState:
+        """The moving obstacles' dynamic state (``jaxgen.env.movers.MoverState``)."""
+        return MoverState(self.mover_positions, self.mover_phase, self.mover_heading)
+
+    @property
     def obstacles(self) -> jax.Array:
-        """bool[H, W] (leading batch axes kept): the true map."""
+        """bool[H, W] (leading batch axes kept): the true (static) map."""
         return grid.unpack_bits(self.obstacle_bits, self.width)
 
     @property
@@ -263,6 +282,8 @@ class Knowledge:
       known_reached: per agent, waypoints it knows to be reached (or sensed to be on an obstacle).
       sees_agent: [i, j] agent i currently senses agent j (never itself); all pairs in "shared".
       time: steps taken so far.
+      movers: the moving obstacles' cells now (m, 2); a policy may read only those it senses.
+      sees_mover: [i, j] agent i currently senses mover j (pooled over the team in "shared").
     """
 
     positions: jax.Array  # (n, 2) int32
@@ -273,6 +294,22 @@ class Knowledge:
     known_reached: jax.Array  # (n, k) bool
     sees_agent: jax.Array  # (n, n) bool
     time: jax.Array  # () int32
+    movers: jax.Array  # (m, 2) int32
+    sees_mover: jax.Array  # (n, m) bool
+
+    def dynamic_obstacles(self) -> jax.Array:
+        """bool[n, H, W]: per agent, the cells it senses held now by another agent or a mover
+        (the current-only obstacles; the static ones are ``known_obstacle``)."""
+        h, w = self.seen.shape[-2:]
+
+        def one(sees_agent, sees_mover):
+            cells = jnp.zeros((h, w), bool).at[self.positions[:, 0], self.positions[:, 1]]
+            cells = cells.max(sees_agent)
+            if self.movers.shape[0]:
+                cells = cells.at[self.movers[:, 0], self.movers[:, 1]].max(sees_mover)
+            return cells
+
+        return jax.vmap(one)(self.sees_agent, self.sees_mover)
 
 
 def covered_cells(state: EnvState) -> jax.Array:

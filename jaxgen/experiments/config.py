@@ -21,6 +21,7 @@ from jaxgen import config as config_tree
 from jaxgen._checks import check_choice, check_int
 from jaxgen.dqn import DQNConfig
 from jaxgen.env import canonical_observation, observation_parts
+from jaxgen.env.movers import MOVER_RULES, check_mover_count
 from jaxgen.evaluate import BUDGETS, DEFAULT_HELDOUT
 from jaxgen.experiments.family import MapFamily, ga_horizon, waypoints_for
 from jaxgen.ga import GAConfig
@@ -67,6 +68,8 @@ class EnvConfig:
         random obstacles on 10 x 10 at density 0.2; ``jaxgen.experiments.MapFamily``).
       knowledge: ``"private"`` (the paper's: each agent remembers what it saw) or ``"shared"``
         (the team shares one knowledge map).
+      moving_obstacles, mover_rule: k moving obstacles and their rule (``"random"`` walk or
+        ``"patrol"``; ``GridCoverage``); 0 (default): the paper's static env.
     """
 
     family: str = DEFAULT_HELDOUT["family"]
@@ -74,6 +77,8 @@ class EnvConfig:
     width: int = DEFAULT_HELDOUT["width"]
     density: float = DEFAULT_HELDOUT["density"]
     knowledge: str = "private"
+    moving_obstacles: int = 0
+    mover_rule: str = "random"
 
     def __post_init__(self) -> None:
         family = self.map_family  # validates family, height, width, density
@@ -82,6 +87,14 @@ class EnvConfig:
         object.__setattr__(self, "density", family.density)
         if self.knowledge not in KNOWLEDGE:
             raise ValueError(f"knowledge must be 'private' or 'shared', got {self.knowledge!r}")
+        check_mover_count(self.moving_obstacles, self.height * self.width, 1)
+        if self.mover_rule not in MOVER_RULES:
+            raise ValueError(f"mover_rule must be one of {MOVER_RULES}, got {self.mover_rule!r}")
+
+    @property
+    def movers(self) -> tuple[int, str]:
+        """(count, rule): the ``movers`` argument of ``controllers`` / ``follower``."""
+        return (self.moving_obstacles, self.mover_rule)
 
     @property
     def map_family(self) -> MapFamily:

@@ -185,10 +185,21 @@ def waypoints_for(
     return int(k)
 
 
+# An env's moving obstacles as (count, rule) (``GridCoverage(moving_obstacles, mover_rule)``);
+# (0, "random"): none, the paper's static env.
+NO_MOVERS = (0, "random")
+
+
+def _movers(movers: tuple[int, str]) -> dict[str, Any]:
+    return {"moving_obstacles": movers[0], "mover_rule": movers[1]}
+
+
 @functools.lru_cache(maxsize=32)
-def controllers(height: int, width: int, num_agents: int, knowledge: str) -> tuple[Any, ...]:
-    """(env without waypoints, random walk, greedy frontier)."""
-    env = GridCoverage(height, width, num_agents, knowledge=knowledge)
+def controllers(
+    height: int, width: int, num_agents: int, knowledge: str, movers: tuple[int, str] = NO_MOVERS
+) -> tuple[Any, ...]:
+    """(env without waypoints, random walk, greedy frontier); ``movers``: (count, rule)."""
+    env = GridCoverage(height, width, num_agents, knowledge=knowledge, **_movers(movers))
     return env, random_walk(), greedy_frontier(env)
 
 
@@ -199,11 +210,14 @@ def split_planner(env: GridCoverage) -> Policy:
 
 
 @functools.lru_cache(maxsize=32)
-def oracle(height: int, width: int, num_agents: int) -> tuple[GridCoverage, Policy]:
-    """(oracle env, oracle planner): the centralised planner that knows the whole map at t = 0
-    (``jaxgen.baselines.oracle_planner``), in an env that differs from the others' only in what
-    the agents know."""
-    env = oracle_env(GridCoverage(height, width, num_agents))
+def oracle(
+    height: int, width: int, num_agents: int, movers: tuple[int, str] = NO_MOVERS
+) -> tuple[GridCoverage, Policy]:
+    """(oracle env, oracle planner): the centralised planner that knows the whole (static) map
+    at t = 0 (``jaxgen.baselines.oracle_planner``), in an env that differs from the others' only
+    in what the agents know (with movers: it senses them as the others do, but plans without
+    them)."""
+    env = oracle_env(GridCoverage(height, width, num_agents, **_movers(movers)))
     return env, oracle_planner(env)
 
 
@@ -215,10 +229,14 @@ def follower(
     num_waypoints: int,
     knowledge: str,
     then_frontier: bool = True,
+    movers: tuple[int, str] = NO_MOVERS,
 ) -> tuple[GridCoverage, Policy]:
     """(env with k waypoints, waypoint follower); ``then_frontier=False``: the follower that
     stops after its last waypoint (``waypoints_only``, the paper's GA column)."""
-    env = GridCoverage(height, width, num_agents, num_waypoints=num_waypoints, knowledge=knowledge)
+    env = GridCoverage(
+        height, width, num_agents, num_waypoints=num_waypoints, knowledge=knowledge,
+        **_movers(movers),
+    )  # fmt: skip
     return env, waypoint_follower(env) if then_frontier else waypoints_only(env)
 
 

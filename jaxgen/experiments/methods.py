@@ -55,7 +55,14 @@ from jaxgen.evaluate import (
     evaluate_seeds,
     summarize,
 )
-from jaxgen.experiments.family import controllers, follower, oracle, split_planner, waypoints_for
+from jaxgen.experiments.family import (
+    NO_MOVERS,
+    controllers,
+    follower,
+    oracle,
+    split_planner,
+    waypoints_for,
+)
 from jaxgen.ga import init_individual
 from jaxgen.keys import eval_key, ga_key
 
@@ -75,6 +82,7 @@ class Evaluation:
       seed: the evaluation seed (``eval_key(seed, n)``).
       budgets: budget names (must include T100).
       extra_meta: metadata every result carries (e.g. the study's name and map family).
+      movers: the envs' moving obstacles, (count, rule); (0, "random"): none.
     """
 
     maps: GridMap
@@ -85,6 +93,7 @@ class Evaluation:
     seed: int = 0
     budgets: tuple[str, ...] = BUDGETS
     extra_meta: dict = dataclasses.field(default_factory=dict)
+    movers: tuple[int, str] = NO_MOVERS
 
     @property
     def key(self) -> jax.Array:
@@ -116,12 +125,12 @@ def find_result(results: Sequence[EvalResult], method: str, num_agents: int) -> 
 
 
 def random_walk(ev: Evaluation) -> EvalResult:
-    env, walk, _ = controllers(*ev.shape, ev.num_agents, ev.knowledge)
+    env, walk, _ = controllers(*ev.shape, ev.num_agents, ev.knowledge, ev.movers)
     return ev.run(env, walk, "random_walk")
 
 
 def greedy(ev: Evaluation) -> EvalResult:
-    env, _, planner = controllers(*ev.shape, ev.num_agents, ev.knowledge)
+    env, _, planner = controllers(*ev.shape, ev.num_agents, ev.knowledge, ev.movers)
     return ev.run(env, planner, "greedy")
 
 
@@ -156,7 +165,7 @@ def seed_random_waypoints(seeds: Sequence[int], num_agents: int, num_waypoints: 
 
 
 def greedy_split(ev: Evaluation) -> EvalResult:
-    env, _, _ = controllers(*ev.shape, ev.num_agents, ev.knowledge)
+    env, _, _ = controllers(*ev.shape, ev.num_agents, ev.knowledge, ev.movers)
     return ev.run(env, split_planner(env), "greedy_split")
 
 
@@ -169,7 +178,7 @@ ORACLE_INFORMATION = (
 def oracle_row(ev: Evaluation) -> EvalResult:
     """The oracle: a centralised team planner (mTSP tours planned at t = 0) that knows the whole
     map (``jaxgen.baselines.oracle_planner``), on the same maps, starts and collision rule."""
-    env, policy = oracle(*ev.shape, ev.num_agents)
+    env, policy = oracle(*ev.shape, ev.num_agents, ev.movers)
     return ev.run(env, policy, "oracle", information=ORACLE_INFORMATION)
 
 
@@ -180,7 +189,7 @@ def random_waypoints(
     the map: ``uniform_waypoints``; k: ``waypoints_for`` by default); ``then_frontier=False``:
     the follower stops after its last waypoint (``random_waypoints_only``)."""
     k = num_waypoints or waypoints_for(ev.num_agents, *ev.shape)
-    env, policy = follower(*ev.shape, ev.num_agents, k, ev.knowledge, then_frontier)
+    env, policy = follower(*ev.shape, ev.num_agents, k, ev.knowledge, then_frontier, ev.movers)
     num_maps = int(np.shape(ev.maps.obstacles)[0])
     plans = uniform_waypoints(
         jax.random.fold_in(ev.key, RANDOM_WAYPOINTS_TAG), num_maps, k, *ev.shape
@@ -215,7 +224,7 @@ def ga(
     its last waypoint)."""
     best = np.asarray(best, np.int32)
     k = best.shape[1]
-    env, policy = follower(*ev.shape, ev.num_agents, k, ev.knowledge, then_frontier)
+    env, policy = follower(*ev.shape, ev.num_agents, k, ev.knowledge, then_frontier, ev.movers)
     method = "ga" if then_frontier else "ga_waypoints"
     per_seed = [
         ev.run(

@@ -435,16 +435,19 @@ class _Run:
         training and its evaluation."""
         config = self.config
         family = config.map_family
+        extra = {"study": "reproduce", "family": config.env.family, "density": config.env.density}
+        if config.env.moving_obstacles:
+            extra.update(moving_obstacles=config.env.moving_obstacles,
+                         mover_rule=config.env.mover_rule)  # fmt: skip
         ev = methods.Evaluation(
             self.maps, self.sha256, family.params, n, config.env.knowledge, config.eval_seed,
-            config.budgets,
-            {"study": "reproduce", "family": config.env.family, "density": config.env.density},
+            config.budgets, extra, config.env.movers,
         )  # fmt: skip
         for method, result in self.piece("baselines", n, lambda: _baselines(ev)).items():
             self.results[method, n] = result
         ga_config = config.ga_config(n)
         env_wp, _ = follower(config.env.height, config.env.width, n, ga_config.num_waypoints,
-                             config.env.knowledge)  # fmt: skip
+                             config.env.knowledge, movers=config.env.movers)  # fmt: skip
         fitness_fn, stage = None, None
         # Each seed's GA (either search) scores its plans on that seed's own training maps.
         seed_maps = None
@@ -469,7 +472,8 @@ class _Run:
             paper_ga = functools.partial(_waypoints_only, ev, config, stage_wo)
             for method, result in self.piece("paper_ga", n, paper_ga).items():
                 self.results[method, n] = result
-        env, _, _ = controllers(config.env.height, config.env.width, n, config.env.knowledge)
+        env, _, _ = controllers(config.env.height, config.env.width, n, config.env.knowledge,
+                                config.env.movers)  # fmt: skip
         for method in config.q_methods:
             spec = Q_METHODS[method]
             env_m = env_wp if spec.waypoints else env
