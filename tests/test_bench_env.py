@@ -235,3 +235,30 @@ def test_observation_cost_quick_times_every_observation_against_the_window(tmp_p
         assert len(per_round) == 2 and all(v > 0 for v in per_round)
         assert min(per_round) * (1 - 1e-9) <= r["time_vs_window"] <= max(per_round) * (1 + 1e-9)
     assert window["time_vs_window_per_round"] == [1.0, 1.0]
+
+
+@pytest.mark.slow
+def test_movers_throughput_quick_times_every_path_and_config(tmp_path: Path) -> None:
+    out = tmp_path / "movers.json"
+    proc = subprocess.run(
+        [sys.executable, "-m", "bench.movers_throughput", "--quick", "--out", str(out)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert proc.returncode == 0, f"stdout:\n{proc.stdout}\nstderr:\n{proc.stderr}"
+    result = json.loads(out.read_text())
+    rows = {(r["path"], r["config"]): r for r in result["rows"]}
+    assert set(rows) == {(p, c) for p in ("v2-core", "v2-autoreset", "core")
+                         for c in ("k0", "k4", "k4-patrol")}  # fmt: skip
+    assert all(
+        math.isfinite(r["env_steps_per_s"]) and r["env_steps_per_s"] > 0 for r in rows.values()
+    )
+    for (path, config), r in rows.items():  # k0's own ratio is 1, round by round
+        base = rows[path, "k0"]["env_steps_per_s"]
+        assert r["vs_k0"] == pytest.approx(r["env_steps_per_s"] / base)
+        if config == "k0":
+            assert r["vs_k0_per_round"] == [1.0] * len(r["vs_k0_per_round"])
+    core = [rows["v2-core", c]["vs_k0"] for c in ("k4", "k4-patrol")]
+    assert result["target_vs_k0"] == 0.7 and result["target_met"] == all(v >= 0.7 for v in core)

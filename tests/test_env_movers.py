@@ -12,7 +12,15 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from jaxgen.env import FixedMaps, GridCoverage, constants, from_ascii, grid
+from jaxgen.env import (
+    FixedMaps,
+    GridCoverage,
+    MoverLayout,
+    constants,
+    from_ascii,
+    grid,
+    moving_map_env,
+)
 
 CORRIDOR = """
 #####
@@ -302,3 +310,89 @@ def test_no_movers_is_the_env_before_movers_bit_for_bit(case):
     h, w, n, k, r, knowledge, start = case.split("-")
     got = _digest(int(h), int(w), int(n), int(k), int(r), knowledge, start)
     assert got == BEFORE_MOVERS[case]
+
+
+# ---------------------------------------------------------------- map files with movers
+
+PATROL_MAP = """
+######
+S....#
+#.##.#
+#M...#
+######
+patrol: 3,1 3,2 3,3 3,4 2,4 1,4 2,4 3,4 3,3 3,2
+"""
+
+
+def test_a_moving_map_places_its_movers_and_patrols_its_cycle():
+    """The map file's ``M`` cell is the mover's start and its patrol line its cycle; agents
+    start on ``S`` only; the mover walks the cycle step by step while nothing blocks it."""
+    env = moving_map_env(PATROL_MAP, num_agents=1)
+    assert (env.num_movers, env.mover_rule) == (1, "patrol")
+    params = env.default_params
+    _, state = env.reset(jax.random.key(0), params)
+    assert state.positions.tolist() == [[1, 0]] and state.mover_positions.tolist() == [[3, 1]]
+    cycle = [[3, 1], [3, 2], [3, 3], [3, 4], [2, 4], [1, 4], [2, 4], [3, 4], [3, 3], [3, 2]]
+    for t in range(1, 6):  # the agent stays (up is a wall): the mover is never blocked
+        _, state, *_ = env.step(jax.random.key(0), state, jnp.array([UP]), params)
+        assert state.mover_positions.tolist() == [cycle[t]]
+    random_map = PATROL_MAP.split("patrol")[0]
+    walker = moving_map_env(random_map, num_agents=1)
+    assert (walker.num_movers, walker.mover_rule) == (1, "random")
+
+
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        (PATROL_MAP.replace("3,3 3,4 2,4", "3,3 2,3 2,4"), r"patrol 0 runs through an obstacle"),
+        (PATROL_MAP.replace("patrol: 3,1", "patrol: 3,2 3,1"), r"patrol 0: cells \(3, 2\)"),
+        (PATROL_MAP.split("patrol")[0] + "patrol: 3,2 3,3\n",
+         r"begins at \(3, 2\), not at its mover's cell \(3, 1\)"),
+        (PATROL_MAP + "patrol: 3,1 3,2\n", r"2 patrol lines for 1 mover cells 'M'"),
+        (PATROL_MAP.replace("patrol: 3,1", "patrol: 3;1"), r"expected 'patrol: r,c r,c"),
+    ],
+)  # fmt: skip
+def test_bad_moving_maps_are_refused_naming_the_cell(text, match):
+    with pytest.raises(ValueError, match=match):
+        moving_map_env(text)
+
+
+def test_a_layout_is_refused_off_fixed_maps_and_on_a_start_cell():
+    layout = MoverLayout(((1, 1),))
+    with pytest.raises(ValueError, match="mover_layout needs fixed maps"):
+        GridCoverage(5, 6, 1, mover_layout=layout)
+    grid_map = from_ascii(CORRIDOR)
+    with pytest.raises(ValueError, match=r"mover 0 starts on a start cell 'S' at \(1, 0\)"):
+        GridCoverage(3, 5, 1, map_generator=FixedMaps(grid_map),
+                     mover_layout=MoverLayout(((1, 0),)))  # fmt: skip
+    with pytest.raises(ValueError, match=r"mover 0 starts on an obstacle at cell \(0, 0\)"):
+        GridCoverage(3, 5, 1, map_generator=FixedMaps(grid_map),
+                     mover_layout=MoverLayout(((0, 0),)))  # fmt: skip
+
+
+def test_pictures_draw_movers_as_grey_squares_with_a_legend_entry():
+    from jaxgen.env import render
+
+    env = _corridor_env(1)
+    _, state = env.reset(jax.random.key(0), env.default_params)
+    state = _with_movers(state, [[1, 3]])
+    fig = render.render(state, legend=True)
+    ax = fig.axes[0]
+    fig.canvas.draw()
+    pixels = np.asarray(fig.canvas.buffer_rgba())[..., :3].astype(int)
+
+    def pixel(row, col):
+        x, y = ax.transData.transform((col, row))  # the cell's centre
+        return pixels[int(round(pixels.shape[0] - y)), int(round(x))]
+
+    assert np.all(np.abs(pixel(1, 3) - 0.45 * 255) < 12)  # the mover's grey square
+    assert np.all(pixel(1, 2) > 225)  # its free, uncovered neighbour stays white
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert "moving obstacle" in labels
+    _, static = GridCoverage(3, 5, 1, map_generator=FixedMaps(from_ascii(CORRIDOR))).reset(
+        jax.random.key(0), env.default_params
+    )
+    static_fig = render.render(static, legend=True)
+    assert "moving obstacle" not in [
+        t.get_text() for t in static_fig.axes[0].get_legend().get_texts()
+    ]

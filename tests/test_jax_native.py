@@ -236,3 +236,33 @@ def test_the_readme_and_adapter_doc_snippets_run(tmp_path, monkeypatch):
     assert coverage.shape == (1024,) and ((coverage > 0) & (coverage <= 1)).all()
     for block in doc_blocks:
         exec(compile(block, "docs/adapters.md (JAX-native adapters)", "exec"), {})
+
+
+def test_jaxmarl_adapter_runs_a_moving_name_and_its_state_holds_the_movers():
+    """The adapters wrap the same env: a moving name's movers move under JaxMARL's API and
+    show in the agents' observations where they are in view."""
+    from jaxgen.adapters.jaxmarl_env import JaxMARLCoverage
+
+    env = JaxMARLCoverage("Coverage-Moving-10x10-k4-v0", num_agents=2, observation="window",
+                          pool_size=8, max_steps=30, view_radius=4)  # fmt: skip
+    obs, state = env.reset(jax.random.key(3))
+    start = np.asarray(state.env_state.mover_positions)
+    assert start.shape == (4, 2)
+    assert env.core.view_radius == 4
+    step = jax.jit(env.step)
+    observe = jax.jit(env.core.observe)
+    moved, sensed = False, 0
+    r = env.core.obs_radius
+    for t in range(30):
+        actions = {a: jnp.int32((t // 3) % 4) for a in env.agents}
+        obs, state, *_ = step(jax.random.key(t), state, actions)
+        moved |= not np.array_equal(np.asarray(state.env_state.mover_positions), start)
+        window = np.asarray(observe(state.env_state, env.params).grid)  # (n, S, S, C)
+        sees = np.asarray(env.core.agent_knowledge(state.env_state).sees_mover)
+        movers = np.asarray(state.env_state.mover_positions)
+        agents = np.asarray(state.env_state.positions)
+        for i, j in zip(*np.nonzero(sees), strict=True):  # a mover in view is in the window
+            dr, dc = movers[j] - agents[i]
+            assert window[i, r + dr, r + dc, 3]  # constants.CH_AGENT
+            sensed += 1
+    assert moved and sensed > 0

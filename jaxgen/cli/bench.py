@@ -30,6 +30,7 @@ BENCHES = (
     "study_floor",
     "observation_cost",
     "train_v2",
+    "movers_throughput",
 )
 
 # The research studies: `python -m studies.NAME` from a source checkout (named here so that
@@ -46,6 +47,7 @@ STUDIES = (
     "heldout_baselines",
     "hint_followers",
     "ippo_jaxmarl",
+    "moving",
     "observation_choice",
     "oracle",
     "paper_encoders",

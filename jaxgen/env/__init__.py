@@ -14,7 +14,8 @@ from jaxgen.env.maps import (
     make_generator,
     to_ascii,
 )
-from jaxgen.env.registry import EnvSpec, make, registered_environments, spec
+from jaxgen.env.movers import MoverLayout, parse_moving_map
+from jaxgen.env.registry import EnvSpec, make, moving_map_env, registered_environments, spec
 from jaxgen.env.types import (
     EnvParams,
     EnvState,
@@ -44,6 +45,7 @@ __all__ = [
     "GridMap",
     "Knowledge",
     "Maze",
+    "MoverLayout",
     "Observation",
     "RandomObstacles",
     "ResetPool",
@@ -54,6 +56,8 @@ __all__ = [
     "from_ascii",
     "make",
     "make_generator",
+    "moving_map_env",
+    "parse_moving_map",
     "registered_environments",
     "spec",
     "to_ascii",

@@ -86,6 +86,21 @@ class GridCoverage:
     Inside jit, an action outside 0..3 is a blocked move (the agent stays, a collision is counted);
     the non-jitted ``step`` raises ``ValueError`` for it.
 
+    Moving obstacles (``moving_obstacles=k``, 0 by default: then the env is exactly the static
+    one): k movers start on distinct free cells no agent starts on and move once per step, before
+    the agents' moves are resolved, by ``mover_rule`` (``jaxgen.env.movers``): ``"random"``, a
+    seeded random walk (stay or one of the 4 moves, uniformly among the free ones), or
+    ``"patrol"``, a closed walk drawn at reset (out ``patrol_reach`` cells and back), reversing
+    where it is blocked. A mover never enters a static obstacle, an agent's cell, the cell an
+    agent proposes to enter or another mover's cell; the agents then treat the movers' new cells
+    as obstacles (rule 1), so agents and movers never share a cell and never swap. Movers draw
+    from ``state.mover_key`` (split once per step), so the step stays deterministic given the
+    state. Coverage counts the static coverable cells (a cell under a mover stays coverable and
+    is covered once an agent stands on it); the static map never changes, so every free cell
+    stays reachable. Agents sense the movers in view now, in the same current-only channel as
+    other agents (the window's and the paper state's agent channel, the action mask,
+    ``Knowledge.sees_mover``); a mover is never remembered and never a known obstacle.
+
     Observation (per agent, built from that agent's knowledge only; see ``Observation``):
       ``grid``: bool[S, S, 5], S = 2 * obs_radius + 1, egocentric window: known obstacle (off-grid
       counts as obstacle), known covered, unknown, other agent in view, known unreached waypoint.
@@ -125,6 +140,7 @@ class GridCoverage:
         moving_obstacles: int = 0,
         mover_rule: str = "random",
         patrol_reach: int = 4,
+        mover_layout: movers.MoverLayout | None = None,
     ):
         self.height = _int_at_least("height", height, 2)
         self.width = _int_at_least("width", width, 2)
@@ -141,6 +157,11 @@ class GridCoverage:
         if start not in constants.START_MODES:
             raise ValueError(f"start must be one of {constants.START_MODES}, got {start!r}")
         self.knowledge, self.start = knowledge, start
+        if mover_layout is not None:
+            moving_obstacles, mover_rule = self._check_layout(
+                mover_layout, moving_obstacles, mover_rule, map_generator
+            )
+        self.mover_layout = mover_layout
         self.num_movers = movers.check_mover_count(moving_obstacles, cells, self.num_agents)
         if mover_rule not in movers.MOVER_RULES:
             raise ValueError(f"mover_rule must be one of {movers.MOVER_RULES}, got {mover_rule!r}")
@@ -165,11 +186,34 @@ class GridCoverage:
             movers.check_mover_count(self.num_movers, min_open, self.num_agents)
         self.map_generator = map_generator
 
+    @staticmethod
+    def _check_layout(layout, moving_obstacles, mover_rule, map_generator) -> tuple[int, str]:
+        """(count, rule) of a hand-placed ``mover_layout`` after checks: it needs fixed maps
+        (``FixedMaps``: a generator's random obstacles could land on a mover) and every map must
+        accept it (``MoverLayout.check``); a count or rule given beside it must agree."""
+        if not isinstance(layout, movers.MoverLayout):
+            raise ValueError(f"mover_layout must be a MoverLayout, got {type(layout).__name__}")
+        count = len(layout.cells)
+        if moving_obstacles not in (0, count):
+            raise ValueError(f"moving_obstacles={moving_obstacles!r}, but mover_layout has {count}")
+        if mover_rule == "patrol" and layout.rule == "random":
+            raise ValueError("mover_rule='patrol' needs patrol cycles in mover_layout")
+        maps = getattr(map_generator, "maps", None)
+        if maps is None:
+            raise ValueError(
+                "mover_layout needs fixed maps (map_generator=FixedMaps(...)), got"
+                f" {type(map_generator).__name__}"
+            )
+        for obstacles, starts in zip(np.asarray(maps.obstacles), np.asarray(maps.starts),
+                                     strict=True):  # fmt: skip
+            layout.check(obstacles, starts)
+        return count, layout.rule
+
     def _key(self) -> tuple:
         return (
             self.height, self.width, self.num_agents, self.num_waypoints, self.view_radius,
             self.max_steps, self.knowledge, self.start, self.obs_radius, self.map_generator,
-            self.num_movers, self.mover_rule, self.patrol_reach,
+            self.num_movers, self.mover_rule, self.patrol_reach, self.mover_layout,
         )  # fmt: skip
 
     def __eq__(self, other: object) -> bool:
@@ -506,6 +550,9 @@ class GridCoverage:
         free = ~grid_map.obstacles
         marked = grid_map.starts & free
         candidates = jnp.where(jnp.any(marked), marked, free).reshape(-1)
+        if self.mover_layout is not None:  # agents never start on a hand-placed mover's cell
+            cells = jnp.asarray(self.mover_layout.arrays()[0])
+            candidates &= ~movers.cell_mask(cells, h, w).reshape(-1)
         if self.start == "corner":
             dist = grid.distance_field(free, corner_mask(h, w)).reshape(-1)
             # A stable sort over row-major cells breaks distance ties row-major, as the protocol says.
@@ -554,14 +601,18 @@ class GridCoverage:
     def _initial_movers(self, key: jax.Array, free: jax.Array, positions: jax.Array) -> dict:
         """The ``mover_*`` fields at reset: ``num_movers`` distinct free cells no agent starts
         on (``movers.place_movers``), patrols drawn from them (``movers.draw_patrols``), keys
-        folded from the reset key (so an env without movers draws exactly what it did)."""
+        folded from the reset key (so an env without movers draws exactly what it did); or the
+        hand-placed ``mover_layout``'s cells and cycles."""
         m = self.num_movers
         k_place, k_patrol, walk_key = movers.episode_keys(key)
-        cells = movers.place_movers(k_place, free, positions, m)
-        if self.mover_rule == "patrol" and m:
-            cycles, lengths = movers.draw_patrols(k_patrol, free, cells, self.patrol_reach)
+        if self.mover_layout is not None:
+            cells, cycles, lengths = map(jnp.asarray, self.mover_layout.arrays())
         else:
-            cycles, lengths = cells[:, None, :], jnp.ones((m,), jnp.int32)
+            cells = movers.place_movers(k_place, free, positions, m)
+            if self.mover_rule == "patrol" and m:
+                cycles, lengths = movers.draw_patrols(k_patrol, free, cells, self.patrol_reach)
+            else:
+                cycles, lengths = cells[:, None, :], jnp.ones((m,), jnp.int32)
         return {
             "mover_positions": cells,
             "mover_phase": jnp.zeros((m,), jnp.int32),

@@ -32,6 +32,8 @@ Everything here is for one environment (``vmap`` for a batch); m = number of mov
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -316,3 +318,99 @@ def draw_patrols(
 
     keys = jax.random.split(key, starts.shape[0])
     return jax.vmap(one)(keys, jnp.asarray(starts, jnp.int32))
+
+
+# ---------------------------------------------------------------------- fixed layouts (map files)
+
+
+@dataclasses.dataclass(frozen=True)
+class MoverLayout:
+    """Movers placed by hand (a map file's ``M`` cells and ``patrol`` lines), hashable so an env
+    that holds one stays a static jit argument.
+
+    Attributes:
+      cells: each mover's start cell (row, col).
+      cycles: None for random walkers, else one patrol cycle per mover (its first cell is the
+        mover's start; ``check_cycle`` rules).
+    """
+
+    cells: tuple[tuple[int, int], ...]
+    cycles: tuple[tuple[tuple[int, int], ...], ...] | None = None
+
+    @property
+    def rule(self) -> str:
+        return "random" if self.cycles is None else "patrol"
+
+    def check(self, obstacles: np.ndarray, starts: np.ndarray | None = None) -> None:
+        """Raises ``ValueError`` naming the cell: a mover off the grid, on an obstacle, on a
+        marked start cell ``S`` or on another mover's cell; a bad cycle (``check_cycle``) or one
+        that does not begin at its mover's cell."""
+        obstacles = np.asarray(obstacles, bool)
+        h, w = obstacles.shape
+        for i, (r, c) in enumerate(self.cells):
+            if not (0 <= r < h and 0 <= c < w):
+                raise ValueError(f"mover {i} starts off the {h}x{w} grid at cell ({r}, {c})")
+            if obstacles[r, c]:
+                raise ValueError(f"mover {i} starts on an obstacle at cell ({r}, {c})")
+            if starts is not None and np.asarray(starts, bool)[r, c]:
+                raise ValueError(f"mover {i} starts on a start cell 'S' at ({r}, {c})")
+        if len(set(self.cells)) != len(self.cells):
+            raise ValueError(f"two movers start on the same cell: {list(self.cells)}")
+        for i, cycle in enumerate(self.cycles or ()):
+            check_cycle(np.asarray(cycle), obstacles, f"patrol {i}")
+            if tuple(cycle[0]) != tuple(self.cells[i]):
+                raise ValueError(
+                    f"patrol {i} begins at {tuple(cycle[0])}, not at its mover's cell"
+                    f" {tuple(self.cells[i])}"
+                )
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(cells int32[m, 2], cycles int32[m, L, 2], lengths int32[m]) for ``EnvState``."""
+        cells = np.asarray(self.cells, np.int32).reshape(-1, 2)
+        if self.cycles is None:
+            return cells, cells[:, None, :], np.ones((len(cells),), np.int32)
+        cycles, lengths = pack_cycles([np.asarray(c, np.int32) for c in self.cycles])
+        return cells, cycles, lengths
+
+
+def parse_moving_map(text: str) -> tuple[np.ndarray, np.ndarray, MoverLayout]:
+    """A map with movers: the ASCII grid (``#`` obstacle, ``.`` free, ``S`` start, ``M`` a free
+    cell where a mover starts), then optionally one ``patrol: r,c r,c ...`` line per mover (in
+    the row-major order of the ``M`` cells; each cycle begins at its mover's cell). Without
+    patrol lines the movers are random walkers.
+
+    Returns:
+      (obstacles bool[H, W], starts bool[H, W], layout); ``jaxgen.env.from_ascii`` rules for
+      the grid (``M`` cells are free).
+
+    Raises:
+      ValueError: a malformed grid, a malformed patrol line, a patrol count other than the
+        ``M`` count, or a layout ``MoverLayout.check`` refuses (naming the cell).
+    """
+    from jaxgen.env.maps import from_ascii  # here: maps imports types, which imports movers
+
+    lines = [line.strip() for line in text.strip().splitlines()]
+    grid_lines = [line for line in lines if not line.lower().startswith("patrol")]
+    patrol_lines = [line for line in lines if line.lower().startswith("patrol")]
+    chars = [list(line) for line in grid_lines]
+    movers = [(r, c) for r, row in enumerate(chars) for c, ch in enumerate(row) if ch == "M"]
+    grid_map = from_ascii("\n".join(line.replace("M", ".") for line in grid_lines))
+    cycles = None
+    if patrol_lines:
+        cycles = []
+        for line in patrol_lines:
+            try:
+                cells = [tuple(int(v) for v in cell.split(",")) for cell in
+                         line.split(":", 1)[1].split()]  # fmt: skip
+            except (IndexError, ValueError):
+                raise ValueError(f"patrol line {line!r}: expected 'patrol: r,c r,c ...'") from None
+            if any(len(cell) != 2 for cell in cells):
+                raise ValueError(f"patrol line {line!r}: each cell is 'row,col'")
+            cycles.append(tuple(cells))
+        if len(cycles) != len(movers):
+            raise ValueError(f"{len(cycles)} patrol lines for {len(movers)} mover cells 'M'")
+        cycles = tuple(cycles)
+    layout = MoverLayout(tuple(movers), cycles)
+    obstacles, starts = np.asarray(grid_map.obstacles), np.asarray(grid_map.starts)
+    layout.check(obstacles, starts)
+    return obstacles, starts, layout

@@ -50,10 +50,13 @@ import dataclasses
 import difflib
 from typing import Any
 
+import jax.numpy as jnp
+
 from jaxgen._checks import check_int
 from jaxgen.env.env import GridCoverage
-from jaxgen.env.maps import MapGenerator, RandomObstacles, make_generator
-from jaxgen.env.types import EnvParams
+from jaxgen.env.maps import FixedMaps, MapGenerator, RandomObstacles, make_generator
+from jaxgen.env.movers import parse_moving_map
+from jaxgen.env.types import EnvParams, GridMap
 
 DEFAULT_NUM_AGENTS = 3
 
@@ -189,3 +192,22 @@ def make(name: str, **overrides: Any) -> tuple[GridCoverage, EnvParams]:
     params = env.default_params.replace(**param_kwargs)
     env.validate_params(params)
     return env, params
+
+
+def moving_map_env(text: str, num_agents: int = 1, **kwargs: Any) -> GridCoverage:
+    """The env of one map with hand-placed movers (``jaxgen.env.movers.parse_moving_map``:
+    the ASCII grid with ``M`` mover cells, then optional ``patrol: r,c r,c ...`` lines)::
+
+        env = moving_map_env(open("corridor.txt").read(), num_agents=2)
+
+    ``kwargs``: further ``GridCoverage`` arguments (``view_radius``, ``max_steps``, ...).
+
+    Raises:
+      ValueError: a malformed map or patrol, a mover off the free cells or on a start cell.
+    """
+    obstacles, starts, layout = parse_moving_map(text)
+    grid_map = GridMap(obstacles=jnp.asarray(obstacles), starts=jnp.asarray(starts))
+    h, w = obstacles.shape
+    return GridCoverage(
+        h, w, num_agents, map_generator=FixedMaps(grid_map), mover_layout=layout, **kwargs
+    )
