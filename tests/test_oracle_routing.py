@@ -28,6 +28,7 @@ from jaxgen.baselines.routing import (  # noqa: E402
     route_lengths,
     routes_to_ranks,
     routing_oracle,
+    simple_path_routes,
     solve_budget_routes,
     solve_routes,
 )
@@ -310,3 +311,56 @@ def test_oracle_study_refuses_a_time_limit_other_than_its_plans_and_a_foreign_fi
     with pytest.raises(SystemExit) as exit_info:
         oracle_study.main(["--quick", "--v2", str(other)])
     assert exit_info.value.code == 2 and "not a RoutePlans file" in capsys.readouterr().err
+
+
+def _walk_ok(dist, start, route, taken=()):
+    cells = [start, *route]
+    return (
+        all(dist[a, b] == 1 for a, b in zip(cells, cells[1:], strict=False))
+        and len(set(cells)) == len(cells)
+        and not set(route) & set(taken)
+    )
+
+
+def test_simple_path_routes_find_the_longest_simple_walks_within_the_budget():
+    """On an open 4 x 4 grid from a corner, 15 moves: a Hamiltonian walk (16 cells, the most);
+    two agents: disjoint simple walks of the budget each; a spent search still returns a simple
+    walk; on the 3 x 4 map with a wall, the enumerated most cells at n = 1."""
+    open_grid = np.ones((4, 4), bool)
+    dist = np.asarray(jax.jit(distance_matrix)(open_grid))
+    valid = open_grid.reshape(-1)
+    (route,) = simple_path_routes(dist, [0], valid, 15)
+    assert len(route) == 15 and _walk_ok(dist, 0, route)
+    first, second = simple_path_routes(dist, [0, 15], valid, 7)
+    assert len(first) == len(second) == 7
+    assert _walk_ok(dist, 0, first) and _walk_ok(dist, 15, second, taken=first + [0])
+    (short,) = simple_path_routes(dist, [0], valid, 15, max_expansions=3)
+    assert 1 <= len(short) <= 3 and _walk_ok(dist, 0, short)
+    passable = ~np.asarray(from_ascii(MAP).obstacles)
+    dist = np.asarray(jax.jit(distance_matrix)(passable))
+    for budget in (4, 7):
+        (route,) = simple_path_routes(dist, [8], passable.reshape(-1), budget)
+        assert len(route) + 1 == enumerated_budget_optimum(passable, [8], budget)
+
+
+def test_a_loaded_budget_plan_is_upgraded_to_better_simple_walks_once():
+    """A budget plan of a file from before the simple-walk start that visits fewer cells than
+    the simple walks is replaced by them (counted in ``upgrades``; the stats follow); solving
+    again changes nothing."""
+    passable = ~np.asarray(from_ascii(MAP).obstacles)
+    dist = np.asarray(jax.jit(distance_matrix)(passable))
+    valid = passable.reshape(-1).copy()
+    starts = [8]
+    cells = [c for c in np.flatnonzero(valid) if c not in starts]
+    rank = routes_to_ranks([cells], starts, dist.shape[0])
+    plans = RoutePlans(time_limit_s=0.2)
+    plans.solve(dist, rank, np.array(starts), valid, passable, budget=4)
+    (key,) = [k for k in plans.plans if k.endswith("-T4")]
+    plans.plans[key] = routes_to_ranks([[9]], starts, dist.shape[0])  # a poor plan: 2 cells
+    plans.stats[key] = {**plans.stats[key], "planned_cells": 2.0, "makespan": 1.0}
+    got = plans.solve(dist, rank, np.array(starts), valid, passable, budget=4)
+    assert plans.upgrades == 1 and plans.stats[key]["planned_cells"] == 5
+    route = [int(c) for c in np.argsort(got[0], kind="stable") if 0 < got[0, c] < INF]
+    assert len(route) == 4 and _walk_ok(dist, 8, route)
+    plans.solve(dist, rank, np.array(starts), valid, passable, budget=4)
+    assert plans.upgrades == 1

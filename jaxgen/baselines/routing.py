@@ -194,6 +194,72 @@ def nearest_routes(
     return routes
 
 
+SIMPLE_PATH_EXPANSIONS = 20_000  # cells the depth-first search may step into, per agent
+
+
+def simple_path_routes(
+    dist: np.ndarray,
+    starts: list[int],
+    valid: np.ndarray,
+    budget: int,
+    max_expansions: int = SIMPLE_PATH_EXPANSIONS,
+) -> list[list[int]]:
+    """Routes that are simple walks (each move to a 4-neighbour never visited before), agent
+    by agent over the cells no earlier route takes: per agent the longest found by a
+    depth-first search in Warnsdorff order (the neighbour with the fewest onward moves first,
+    the lowest index on ties), stopped at ``budget`` moves (then the route visits budget + 1
+    cells, the most any route can) or after ``max_expansions`` steps into a cell.
+
+    The third warm start of the budget plan: at short budgets the longest simple walk is the
+    best route and a local search from a prize-collecting start may not find it (at n = 1,
+    T = 25 the budget plans visited 24.76 of at most 26 cells on held-out maps). Deterministic:
+    no clock, no randomness. Hand-written (a bounded DFS; OR-Tools' routing model is what is
+    improved from it)."""
+    valid = np.asarray(valid, bool)
+    taken = np.zeros(valid.shape, bool)
+    taken[list(starts)] = True
+    neighbours = {int(c): [int(v) for v in np.flatnonzero((dist[c] == 1) & valid)]
+                  for c in np.flatnonzero(valid)}  # fmt: skip
+    routes = []
+    for start in starts:
+        best = _longest_simple_walk(int(start), neighbours, taken, budget, max_expansions)
+        taken[best] = True
+        routes.append(best)
+    return routes
+
+
+def _longest_simple_walk(start, neighbours, taken, budget, max_expansions) -> list[int]:
+    """``simple_path_routes``' search for one agent (``taken``: cells it may not enter; left
+    as it was found). Iterative (a stack of the cells still to try at each depth), so long
+    budgets do not meet Python's recursion limit."""
+
+    def options(c: int) -> list[int]:  # to try, the best last (popped first)
+        free = [v for v in neighbours.get(c, ()) if not taken[v]]
+        onward = {v: sum(not taken[u] for u in neighbours[v]) for v in free}
+        return sorted(free, key=lambda v: (onward[v], v), reverse=True)
+
+    best: list[int] = []
+    path: list[int] = []
+    stack = [options(start)]
+    count = 0
+    while stack and len(path) < budget and count < max_expansions:
+        if not stack[-1]:  # every option of this depth tried: step back
+            stack.pop()
+            if path:
+                taken[path.pop()] = False
+            continue
+        v = stack[-1].pop()
+        count += 1
+        taken[v] = True
+        path.append(v)
+        if len(path) > len(best):
+            best = list(path)
+        stack.append(options(v))
+    for c in path:  # leave ``taken`` as it was found
+        taken[c] = False
+    return best
+
+
 def lower_bound(dist: np.ndarray, starts: list[int], valid: np.ndarray) -> int:
     """The protocol's makespan lower bound from the plan's inputs (as
     ``jaxgen.evaluate.makespan_lower_bound``): max(ceil((F - n) / n), the farthest cell's distance
@@ -221,13 +287,18 @@ def solve_budget_routes(
 ) -> list[list[int]]:
     """Open routes from ``starts`` of at most ``budget`` moves each that visit as many ``valid``
     cells as they can (then the shortest; OR-Tools, guided local search for ``time_limit_s``
-    seconds from the better of ``initial`` cut at the budget and ``nearest_routes``); the better
-    of it and that start."""
-    cut, nearest = (
+    seconds from the best of ``initial`` cut at the budget, ``nearest_routes`` and
+    ``simple_path_routes``); the better of it and that start. A start that visits the most
+    cells any routes can (budget new cells per agent, or every cell) is returned as it is."""
+    candidates = (
         cut_routes(dist, initial, starts, budget),
         nearest_routes(dist, starts, valid, budget),
+        simple_path_routes(dist, starts, valid, budget),
     )
-    initial = nearest if sum(map(len, nearest)) > sum(map(len, cut)) else cut
+    initial = max(candidates, key=lambda routes: sum(map(len, routes)))  # the first on ties
+    most = min(len(starts) * int(budget), int(np.asarray(valid, bool).sum()) - len(set(starts)))
+    if sum(map(len, initial)) >= most:
+        return initial
     problem = _OpenRoutes(dist, starts, valid, capacity=budget)  # each route <= budget moves
     penalty = len(starts) * int(budget) + 1  # one more cell outweighs any total length
     for k in range(len(starts), len(problem.nodes)):
@@ -254,6 +325,7 @@ class RoutePlans:
     plans: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
     stats: dict[str, dict[str, float]] = dataclasses.field(default_factory=dict)
     solves: int = 0  # plans solved by this object (not loaded)
+    upgrades: int = 0  # loaded budget plans replaced by a better simple-walk start
 
     @staticmethod
     def key(passable: np.ndarray, starts: np.ndarray) -> str:
@@ -299,7 +371,22 @@ class RoutePlans:
                 + len(starts),
             }
             self.solves += 1
+        else:
+            self._upgrade(budget_key, dist, starts, valid, moves)
         return self.plans[budget_key]
+
+    def _upgrade(self, budget_key, dist, starts, valid, moves) -> None:
+        """A budget plan from a file of before ``simple_path_routes`` (a warm start of the budget
+        solve since): replaced by the simple walks where they visit more cells (deterministic,
+        so a file upgraded once replays the same bits)."""
+        routes = simple_path_routes(dist, starts, valid, moves)
+        cells = sum(map(len, routes)) + len(starts)
+        if cells > self.stats[budget_key].get("planned_cells", np.inf):
+            self.plans[budget_key] = routes_to_ranks(routes, starts, dist.shape[0])
+            self.stats[budget_key].update(
+                makespan=max(route_lengths(dist, routes, starts)), planned_cells=cells
+            )
+            self.upgrades += 1
 
     def save(self, path: str | os.PathLike) -> None:
         keys = sorted(self.plans)
