@@ -152,26 +152,33 @@ def paired_v2(n: int, results: dict[str, EvalResult]) -> list[dict[str, Any]]:
 MERGE_SAME = ("benchmark", "mode", "budgets", "stream", "map_set_sha256", "oracle_v2_time_limit_s")
 
 
-def merge(paths: list[str], out: str, plans_out: str | None) -> None:
+def merge(paths: list[str], out: str, plans_out: str | None, replace: bool = False) -> None:
     """One results file from runs of this study that differ only in their agent counts (the
     same maps, budgets and solver time limit; each n in one run only): their rows in order of n,
     the first run's fields, and per run its file, command, provenance and wall time. With
     ``plans_out`` the runs' plans files are joined into it (a map's plan is the same in every
-    file that has it, or the merge is refused)."""
+    file that has it, or the merge is refused). ``replace``: a later run's rows and plans
+    replace an earlier run's of the same n and map (a rerun of some n with newer code; each
+    run's ``agents`` in ``merged_from`` says which rows it gave)."""
     docs = [json.loads(Path(p).read_text()) for p in paths]
     for key in MERGE_SAME:
         values = {json.dumps(d.get(key)) for d in docs}
         if len(values) > 1:
             raise ValueError(f"the runs differ in {key}: {sorted(values)}")
     agents = [r["num_agents"] for d in docs for r in d["rows"]]
-    if len(set(agents)) != len(agents):
+    if len(set(agents)) != len(agents) and not replace:
         raise ValueError(f"an agent count is in more than one run: {sorted(agents)}")
+    rows = {}  # n -> (run index, row): the last run that has n
+    for i, d in enumerate(docs):
+        for r in d["rows"]:
+            rows[r["num_agents"]] = (i, r)
     doc = dict(docs[0])
-    doc["rows"] = sorted((r for d in docs for r in d["rows"]), key=lambda r: r["num_agents"])
+    doc["rows"] = [rows[n][1] for n in sorted(rows)]
     doc["wall_s"] = max(d["wall_s"] for d in docs)
     doc["merged_from"] = [{"file": p, "wall_s": d["wall_s"], "metadata": d["metadata"],
-                           "agents": [r["num_agents"] for r in d["rows"]]}
-                          for p, d in zip(paths, docs, strict=True)]  # fmt: skip
+                           "agents": [r["num_agents"] for r in d["rows"]
+                                      if rows[r["num_agents"]][0] == i]}
+                          for i, (p, d) in enumerate(zip(paths, docs, strict=True))]  # fmt: skip
     if plans_out is not None:
         from jaxgen.baselines import RoutePlans
 
@@ -179,7 +186,8 @@ def merge(paths: list[str], out: str, plans_out: str | None) -> None:
         for d in docs[1:]:
             more = RoutePlans.load(d["oracle_v2_plans_file"])
             for key, plan in more.plans.items():
-                if key in joined.plans and not np.array_equal(joined.plans[key], plan):
+                same = key not in joined.plans or np.array_equal(joined.plans[key], plan)
+                if not same and not replace:
                     raise ValueError(f"the runs' plans files differ on map {key}")
                 joined.plans[key], joined.stats[key] = plan, more.stats[key]
         joined.save(plans_out)
@@ -206,10 +214,12 @@ def main(argv: list[str] | None = None) -> int:
         help="join runs of the same maps made for different --agents (two processes: one CPU"
         " core each) into --out, their plans files into --v2",
     )  # fmt: skip
+    parser.add_argument("--replace", action="store_true",
+                        help="--merge: a later run's n and plans replace an earlier run's")  # fmt: skip
     args = parser.parse_args(argv)
     if args.merge:
         try:
-            merge(args.merge, args.out, args.v2)
+            merge(args.merge, args.out, args.v2, args.replace)
         except (OSError, ValueError, KeyError) as error:
             parser.exit(2, f"{parser.prog}: error: --merge: {error}\n")
         return 0

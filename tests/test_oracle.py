@@ -255,6 +255,17 @@ def test_oracle_study_merges_runs_of_different_agent_counts(tmp_path):
     clash = run("e", [4], {"m1": plan + 2})
     with pytest.raises(SystemExit):
         study.main(["--merge", a, clash, "--out", str(out), "--v2", str(plans_out)])
+    # --replace: a rerun of n = 1 with newer plans replaces a's n = 1 row and its plan
+    rerun = run("f", [1], {"m1": plan + 3})
+    with pytest.raises(SystemExit):  # without --replace: n = 1 is in two runs
+        study.main(["--merge", a, b, rerun, "--out", str(out), "--v2", str(plans_out)])
+    assert study.main(["--merge", a, b, rerun, "--out", str(out), "--v2", str(plans_out),
+                       "--replace"]) == 0  # fmt: skip
+    doc = json.loads(out.read_text())
+    assert [r["num_agents"] for r in doc["rows"]] == [1, 2, 3]
+    assert [m["agents"] for m in doc["merged_from"]] == [[3], [2], [1]]
+    assert [m["metadata"]["git_commit"] for m in doc["merged_from"]] == ["a", "b", "f"]
+    assert np.array_equal(RoutePlans.load(plans_out).plans["m1"], plan + 3)
 
 
 def _gap_closed_over_committed_files():
