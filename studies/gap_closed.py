@@ -119,7 +119,11 @@ def main(argv: list[str] | None = None) -> None:
     )  # fmt: skip
     run.finish(args.out, {**found, "study_file": STUDY, "oracle_file": ORACLE,
                           "study_commit": study["meta"]["git_commit"],
-                          "oracle_commit": oracle["metadata"].get("git_commit")})  # fmt: skip
+                          "oracle_commit": oracle["metadata"].get("git_commit"),
+                          # a merged oracle file: the commit of each run and the n it gave
+                          "oracle_runs": [{"agents": m["agents"],
+                                           "git_commit": m["metadata"].get("git_commit")}
+                                          for m in oracle.get("merged_from", [])]})  # fmt: skip
 
 
 if __name__ == "__main__":

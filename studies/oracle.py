@@ -193,7 +193,7 @@ def merge(paths: list[str], out: str, plans_out: str | None, replace: bool = Fal
         joined.save(plans_out)
         doc["oracle_v2_plans_file"] = plans_out
     write_json_atomic(out, doc)
-    print(f"merged {len(paths)} runs (n = {sorted(agents)}) into {out}")
+    print(f"merged {len(paths)} runs (n = {sorted(set(agents))}) into {out}")
 
 
 def main(argv: list[str] | None = None) -> int:

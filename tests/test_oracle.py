@@ -309,14 +309,10 @@ def test_committed_oracle_v2_is_at_least_every_row_of_the_full_study_on_the_stud
         study.gap_closed(full, other, "ga_ddqn+")
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="not met (stop 46): at n = 1, T = 25 oracle v2 covers 31.42% and the paper-state"
-    " ddqn 31.99%: its budget plans visit 24.8 of at most 26 cells (67% of maps below 26)",
-)
 def test_committed_oracle_v2_is_at_least_every_row_of_the_full_study_on_every_budget():
     """The issue's acceptance as stated: oracle v2 >= every online row at every n and budget
-    (T = 25 and 50 included)."""
+    (T = 25 and 50 included). (At n = 1, T = 25 it was below the paper-state ddqn, 31.42 vs
+    31.99%, until its budget plans started from the longest simple walks: 32.99%.)"""
     *_, found = _gap_closed_over_committed_files()
     short = [(r["num_agents"], r["budget"], r["best_online_row"]) for r in found["rows"]
              if not r["oracle_v2_at_least_every_online_row"]]  # fmt: skip
