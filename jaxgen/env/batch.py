@@ -249,69 +249,88 @@ def _resolve_moves(spec: CoreSpec, obstacle_bits, rows, cols, actions, mover_row
     return jnp.where(moving, tr, rows), jnp.where(moving, tc, cols), moving
 
 
-def _on_any(rows, cols, other_rows, other_cols) -> jax.Array:
-    """bool[...]: (rows, cols) (any leading shape, batch last) equals one of the (k, B) cells."""
-    r, c = rows[..., None, :], cols[..., None, :]
-    lead = (1,) * (rows.ndim - 1)
-    o_r, o_c = (
-        other_rows.reshape(*lead, *other_rows.shape),
-        other_cols.reshape(*lead, *other_cols.shape),
-    )
-    return jnp.any((r == o_r) & (c == o_c), axis=-2)
+def _option_free(spec: CoreSpec, blocked, mr, mc) -> jax.Array:
+    """bool[m, 5, B]: per mover, whether each of ``movers.MOVER_MOVES`` (stay, up, down, left,
+    right) leads to a cell on the grid that is not set in ``blocked`` (R, B); staying always.
+    On one-word rows (W <= 32) the three rows around the mover are read once and the five
+    options are bits of them; wider rows read each option's word."""
+    h, w = spec.height, spec.width
+    if spec.words == 1:
+        up_r, dn_r = jnp.maximum(mr - 1, 0), jnp.minimum(mr + 1, h - 1)
+        rows = _read_words(spec, blocked, jnp.concatenate([up_r, mr, dn_r]))  # (3m, B)
+        up, mid, down = jnp.split(rows, 3)
+        c = mc.astype(U32)
+        bit = lambda word, col: ((word >> col) & 1) == 0  # noqa: E731 - free there
+        left = (mc > 0) & bit(mid, jnp.maximum(mc - 1, 0).astype(U32))
+        right = (mc < w - 1) & bit(mid, jnp.minimum(mc + 1, w - 1).astype(U32))
+        options = [jnp.ones_like(left), (mr > 0) & bit(up, c), (mr < h - 1) & bit(down, c)]
+        return jnp.stack([*options, left, right], axis=1)
+    moves = jnp.asarray(movers.MOVER_MOVES)  # (5, 2)
+    opt_r = mr[:, None] + moves[None, :, 0, None]  # (m, 5, B)
+    opt_c = mc[:, None] + moves[None, :, 1, None]
+    inside = (opt_r >= 0) & (opt_r < h) & (opt_c >= 0) & (opt_c < w)
+    safe_r, safe_c = jnp.clip(opt_r, 0, h - 1), jnp.clip(opt_c, 0, w - 1)
+    m, b = mr.shape
+    hit = _read(spec, blocked, safe_r.reshape(-1, b), safe_c.reshape(-1, b)).reshape(m, 5, b)
+    return (inside & ~hit).at[:, 0].set(True)
 
 
-def _mover_targets(spec: CoreSpec, state: BatchState, words, taken):
+def _read_words(spec: CoreSpec, bits: jax.Array, rows: jax.Array) -> jax.Array:
+    """uint32[k, B]: word 0 of row rows[i, b] of each env's packed grid (one-word rows)."""
+    at = jnp.arange(bits.shape[0], dtype=jnp.int32)[None, :, None]
+    picked = jnp.where(at == rows[:, None, :], bits[None], U32(0))
+    return jax.lax.reduce(picked, U32(0), jax.lax.bitwise_or, (1,))
+
+
+def _mover_targets(spec: CoreSpec, state: BatchState, words, blocked):
     """(rows, cols) (m, B): each mover's target, ``movers.random_targets`` /
-    ``movers.patrol_targets`` in this layout; ``taken(rows, cols)``: bool, cells no mover may
-    enter (static obstacles, the agents' cells and targets)."""
+    ``movers.patrol_targets`` in this layout; ``blocked`` (R, B): the packed cells no mover may
+    enter (static obstacles, the agents' cells and targets, the movers' cells)."""
     mr, mc = state.mover_rows, state.mover_cols
     if spec.mover_rule == "patrol":
         nxt = jnp.mod(state.mover_phase + state.mover_heading, state.mover_lengths)  # (m, B)
         length = state.mover_cycles.shape[1]
         at = jnp.arange(length, dtype=jnp.int32)[None, :, None] == nxt[:, None]  # (m, L, B)
         cycles = state.mover_cycles
-        pick = jnp.where(at, cycles[:, :, 0], 0).sum(1), jnp.where(at, cycles[:, :, 1], 0).sum(1)
-        return pick
-    moves = jnp.asarray(movers.MOVER_MOVES)  # (5, 2)
-    opt_r = mr[:, None] + moves[None, :, 0, None]  # (m, 5, B)
-    opt_c = mc[:, None] + moves[None, :, 1, None]
-    inside = (opt_r >= 0) & (opt_r < spec.height) & (opt_c >= 0) & (opt_c < spec.width)
-    safe_r = jnp.clip(opt_r, 0, spec.height - 1)
-    safe_c = jnp.clip(opt_c, 0, spec.width - 1)
-    free = inside & ~taken(safe_r, safe_c) & ~_on_any(opt_r, opt_c, mr, mc)
-    free = free.at[:, 0].set(True)  # staying is always an option
-    choice = movers.choose_allowed(words, free)  # (m, B)
-    at = jnp.arange(5, dtype=jnp.int32)[None, :, None] == choice[:, None]  # (m, 5, B)
-    return jnp.where(at, opt_r, 0).sum(1), jnp.where(at, opt_c, 0).sum(1)
+        return jnp.where(at, cycles[:, :, 0], 0).sum(1), jnp.where(at, cycles[:, :, 1], 0).sum(1)
+    choice = movers.choose_allowed(words, _option_free(spec, blocked, mr, mc))  # (m, B)
+    # ``movers.MOVER_MOVES`` (stay, up, down, left, right) as selects (a lookup is a gather).
+    dr = jnp.where(choice == 1, -1, jnp.where(choice == 2, 1, 0))
+    dc = jnp.where(choice == 3, -1, jnp.where(choice == 4, 1, 0))
+    return mr + dr, mc + dc
 
 
 def _step_movers(spec: CoreSpec, state: BatchState, actions) -> BatchState:
-    """``GridCoverage._step_movers`` for a batch (the same words per lane, the same rules)."""
+    """``GridCoverage._step_movers`` for a batch (the same words per lane, the same rules).
+
+    Every cell a mover may not enter (static obstacles, the agents' cells and the cells they
+    propose, the movers' own cells) is one packed grid per lane, built once: the options and
+    the targets are then reads of it (``movers.resolve_movers``' "held by another mover" is the
+    movers' cells in it: a moving mover's target is never its own cell)."""
     m = spec.num_movers
 
     def draw(key_data):  # one lane: ``movers.split_mover_key``, then the walkers' words
         nxt, key = movers.split_mover_key(key_data)
         return nxt, jax.random.bits(key, (m,), jnp.uint32)
 
-    key_data, words = jax.vmap(draw, in_axes=-1, out_axes=-1)(state.mover_key)  # (2, B), (m, B)
+    if spec.mover_rule == "patrol":  # patrols draw nothing (as GridCoverage._step_movers)
+        key_data, words = state.mover_key, None
+    else:
+        key_data, words = jax.vmap(draw, in_axes=-1, out_axes=-1)(state.mover_key)
     valid, tr, tc = _targets(actions, state.rows, state.cols)
-    tr, tc = jnp.where(valid, tr, state.rows), jnp.where(valid, tc, state.cols)
-
-    def taken(r, c):  # r, c: (m, K, B) or (m, B), on the grid
-        shape = r.shape
-        flat_r, flat_c = r.reshape(-1, shape[-1]), c.reshape(-1, shape[-1])
-        static = _read(spec, state.obstacle_bits, flat_r, flat_c).reshape(shape)
-        agents = _on_any(r, c, state.rows, state.cols) | _on_any(r, c, tr, tc)
-        return static | agents
-
+    on_grid = valid & (tr >= 0) & (tr < spec.height) & (tc >= 0) & (tc < spec.width)
+    tr, tc = jnp.where(on_grid, tr, state.rows), jnp.where(on_grid, tc, state.cols)
     mr, mc = state.mover_rows, state.mover_cols
-    gr, gc = _mover_targets(spec, state, words, taken)
+    occupants_r = jnp.concatenate([state.rows, tr, mr])
+    occupants_c = jnp.concatenate([state.cols, tc, mc])
+    blocked = state.obstacle_bits | any_bits(cell_bits(spec, occupants_r, occupants_c))
+    gr, gc = _mover_targets(spec, state, words, blocked)
     # ``movers.resolve_movers``: a move into a taken cell, a cell another mover holds, or the
     # target of a lower-index mover that enters it, is not made.
     inside = (gr >= 0) & (gr < spec.height) & (gc >= 0) & (gc < spec.width)
     safe_r, safe_c = jnp.clip(gr, 0, spec.height - 1), jnp.clip(gc, 0, spec.width - 1)
     moves = (gr != mr) | (gc != mc)
-    proposes = moves & inside & ~taken(safe_r, safe_c) & ~_on_any(gr, gc, mr, mc)
+    proposes = moves & inside & ~_read(spec, blocked, safe_r, safe_c)
     same = (gr[:, None] == gr[None]) & (gc[:, None] == gc[None])  # (m, m, B)
     lower = jnp.tril(jnp.ones((m, m), bool), k=-1)[..., None]
     moved = proposes & ~jnp.any(same & lower & proposes[None], axis=1)

@@ -455,7 +455,10 @@ class GridCoverage:
         if self.num_movers == 0:
             empty = jnp.zeros((0,), jnp.int32)
             return state, empty, empty
-        key_data, key = movers.split_mover_key(state.mover_key)
+        if self.mover_rule == "random":
+            key_data, key = movers.split_mover_key(state.mover_key)
+        else:  # patrols draw nothing: their key stays as it is
+            key_data, key = state.mover_key, None
         targets = self._proposed_targets(state.positions, actions)
         moved_state, _ = movers.step_movers(
             key, state.movers, self.mover_rule, state.obstacles, state.positions, targets,

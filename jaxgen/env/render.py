@@ -224,15 +224,7 @@ class _Picture:
         self.waypoints = [
             ax.add_patch(Circle((0.0, 0.0), 0.17, lw=1.2, zorder=3)) for _ in range(num_waypoints)
         ]
-        cell_points = self._cell_points(height, width)
-        (self.blocked_waypoints,) = ax.plot(
-            [], [], linestyle="none", marker="X", markersize=float(np.clip(0.5 * cell_points, 4, 14)),
-            markerfacecolor=WAYPOINT_COLOUR, markeredgecolor="white", markeredgewidth=0.8, zorder=3,
-        )  # fmt: skip
-        (self.movers,) = ax.plot(
-            [], [], linestyle="none", marker="s", markersize=float(np.clip(0.6 * cell_points, 4, 20)),
-            markerfacecolor=MOVER_COLOUR, markeredgecolor="black", markeredgewidth=0.8, zorder=4,
-        )  # fmt: skip
+        self.blocked_waypoints, self.movers = self._markers(self._cell_points(height, width))
         colours = agent_colours(num_agents)
         self.agents = [
             ax.add_patch(
@@ -256,6 +248,18 @@ class _Picture:
             for i in range(num_agents)
         ]
         self.title = ax.set_title("", loc=title_loc)
+
+    def _markers(self, cell_points: float) -> tuple[Any, Any]:
+        """The two marker lines: waypoints on obstacles (crosses) and movers (grey squares)."""
+        (blocked_waypoints,) = self.ax.plot(
+            [], [], linestyle="none", marker="X", markersize=float(np.clip(0.5 * cell_points, 4, 14)),
+            markerfacecolor=WAYPOINT_COLOUR, markeredgecolor="white", markeredgewidth=0.8, zorder=3,
+        )  # fmt: skip
+        (movers,) = self.ax.plot(
+            [], [], linestyle="none", marker="s", markersize=float(np.clip(0.6 * cell_points, 4, 20)),
+            markerfacecolor=MOVER_COLOUR, markeredgecolor="black", markeredgewidth=0.8, zorder=4,
+        )  # fmt: skip
+        return blocked_waypoints, movers
 
     def _cell_points(self, height: int, width: int) -> float:
         """Side of one drawn cell, in points."""
