@@ -179,3 +179,48 @@ def test_ga_fitness_study_quick_pairs_every_fitness_with_the_frontier_one(tmp_pa
         other = rows[d["num_agents"], d["fitness"], d["row"]][d["budget"]]
         assert d["mean"] == pytest.approx(other - base, abs=1e-4)
     assert set(doc["choice"]) == set(ga_fitness.ROWS)
+
+
+@pytest.mark.slow  # four tiny study runs at n = 1 (~2 min each), then the comparison
+def test_moving_study_pairs_every_run_with_k0(tmp_path):
+    """``studies.moving`` over four tiny ``jaxgen reproduce --moving`` runs: every config,
+    method and budget has a row, the planners re-evaluated here are the runs' own episodes (it
+    checks their means), every change from k0 is paired (planners by map, the learned row by
+    seed), and greedy's own change relative to greedy's is absent."""
+    from jaxgen.cli import main
+    from studies import moving
+
+    for name, extra in (("k0", []), ("k2", ["--moving", "2"]), ("k4", ["--moving", "4"]),
+                        ("patrol4", ["--moving", "4", "--mover-rule", "patrol"])):  # fmt: skip
+        args = ["reproduce", "--preset", "tiny", "--no-progress", "--no-figures",
+                "--only", "greedy", "greedy_split", "ga_ddqn+", *extra,
+                "--out", str(tmp_path / name)]  # fmt: skip
+        assert main(args) == 0
+        env = json.loads((tmp_path / name / "results.json").read_text())["meta"]["config"]["env"]
+        assert env["moving_obstacles"] == (int(extra[1]) if extra else 0)
+    out = tmp_path / "moving.json"
+    assert moving.main(["--runs", str(tmp_path), "--out", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    keys = {(r["config"], r["method"], r["budget"]) for r in doc["rows"]}
+    assert keys == {(c, m, b) for c in moving.CONFIGS for m in ("greedy", "greedy_split",
+                    "ga_ddqn+") for b in moving.BUDGETS}  # fmt: skip
+    for r in doc["rows"]:
+        assert ("minus_k0" in r) == (r["config"] != "k0")
+        if r["config"] == "k0":
+            continue
+        kind = "student_t_over_seeds" if r["method"] == "ga_ddqn+" else "bootstrap_over_maps"
+        assert r["minus_k0"]["interval"] == kind
+        low, high = r["minus_k0"]["ci"]
+        assert low <= r["minus_k0"]["mean"] <= high
+        assert (r["change_minus_greedys"] is None) == (r["method"] == "greedy")
+    assert {(d["config"], d["budget"]) for d in doc["least_degraded"]} == {
+        (c, b) for c in moving.CONFIGS[1:] for b in moving.BUDGETS
+    }
+    assert out.with_suffix(".md").read_text().startswith("# Coverage with moving obstacles")
+    # Runs of other maps are refused (exit 2, one line).
+    doc_k2 = json.loads((tmp_path / "k2" / "results.json").read_text())
+    doc_k2["meta"]["seeds"] = [7]
+    (tmp_path / "k2" / "results.json").write_text(json.dumps(doc_k2))
+    with pytest.raises(SystemExit) as exit_info:
+        moving.main(["--runs", str(tmp_path), "--out", str(tmp_path / "x.json")])
+    assert exit_info.value.code == 2

@@ -300,6 +300,37 @@ def _mover_targets(spec: CoreSpec, state: BatchState, words, blocked):
     return mr + dr, mc + dc
 
 
+def _walker_words(key_data: jax.Array, m: int) -> tuple[jax.Array, jax.Array]:
+    """(next key data uint32[2, B], words uint32[m, B]): per lane ``movers.split_mover_key``
+    and then ``jax.random.bits(key, (m,))``, as ``GridCoverage._step_movers`` draws them.
+
+    Under ``vmap`` over the trailing batch axis these two threefry draws were a third of the
+    random walkers' step; here they are the same threefry hash (``jax.extend.random``'s
+    ``threefry2x32_p``, with the counters of jax's partitionable threefry: a split's keys are
+    the hash of counters (0, i), ``bits`` XORs the two halves of the hash of (0, i)) applied
+    to the batch-last arrays directly. The same bits (``tests/test_env_batch.py`` checks them
+    against the single-env step); with ``jax_threefry_partitionable`` off (other counters) it
+    falls back to ``vmap``."""
+    if not jax.config.jax_threefry_partitionable:
+
+        def draw(lane):
+            nxt, key = movers.split_mover_key(lane)
+            return nxt, jax.random.bits(key, (m,), jnp.uint32)
+
+        return jax.vmap(draw, in_axes=-1, out_axes=-1)(key_data)
+    from jax.extend.random import threefry2x32_p
+
+    def hash_(k1, k2, count: int):  # (B,) keys -> the two halves of the hash of (0, i), (count, B)
+        shape = (count, k1.shape[-1])
+        ones = lambda x: jnp.broadcast_to(x[None], shape)  # noqa: E731
+        index = jnp.broadcast_to(jnp.arange(count, dtype=U32)[:, None], shape)
+        return threefry2x32_p.bind(ones(k1), ones(k2), jnp.zeros(shape, U32), index)
+
+    s1, s2 = hash_(key_data[0], key_data[1], 2)  # the split: key i = (s1[i], s2[i])
+    w1, w2 = hash_(s1[1], s2[1], m)
+    return jnp.stack([s1[0], s2[0]]), w1 ^ w2
+
+
 def _step_movers(spec: CoreSpec, state: BatchState, actions) -> BatchState:
     """``GridCoverage._step_movers`` for a batch (the same words per lane, the same rules).
 
@@ -308,15 +339,10 @@ def _step_movers(spec: CoreSpec, state: BatchState, actions) -> BatchState:
     the targets are then reads of it (``movers.resolve_movers``' "held by another mover" is the
     movers' cells in it: a moving mover's target is never its own cell)."""
     m = spec.num_movers
-
-    def draw(key_data):  # one lane: ``movers.split_mover_key``, then the walkers' words
-        nxt, key = movers.split_mover_key(key_data)
-        return nxt, jax.random.bits(key, (m,), jnp.uint32)
-
     if spec.mover_rule == "patrol":  # patrols draw nothing (as GridCoverage._step_movers)
         key_data, words = state.mover_key, None
     else:
-        key_data, words = jax.vmap(draw, in_axes=-1, out_axes=-1)(state.mover_key)
+        key_data, words = _walker_words(state.mover_key, m)
     valid, tr, tc = _targets(actions, state.rows, state.cols)
     on_grid = valid & (tr >= 0) & (tr < spec.height) & (tc >= 0) & (tc < spec.width)
     tr, tc = jnp.where(on_grid, tr, state.rows), jnp.where(on_grid, tc, state.cols)
