@@ -49,9 +49,9 @@ BUDGETS = ("T100", "tight")
 RUNS = Path("bench/results/moving")
 
 
-def load_runs(folder: Path) -> dict[str, dict[str, Any]]:
+def load_runs(folder: Path, configs=CONFIGS) -> dict[str, dict[str, Any]]:
     """config -> results.json of its run; checks they share maps, seeds and evaluation seed."""
-    docs = {c: json.loads((folder / c / "results.json").read_text()) for c in CONFIGS}
+    docs = {c: json.loads((folder / c / "results.json").read_text()) for c in configs}
     first = docs["k0"]["meta"]
     for name, doc in docs.items():
         for key in ("map_set_sha256", "seeds", "eval_seed"):
@@ -103,7 +103,7 @@ def changes(docs, planners, n) -> list[dict[str, Any]]:
     greedy's change (the learned rows the runs have: a smaller run may leave one out)."""
     rows, key = [], jax.random.key(0)
     present = {r["method"] for r in docs["k0"]["rows"]}
-    for config in CONFIGS:
+    for config in docs:
         for method in PLANNERS + tuple(m for m in LEARNED if m in present):
             for budget in BUDGETS:
                 row = {"config": config, "num_agents": n, "method": method, "budget": budget,
@@ -167,16 +167,19 @@ def _show(d: dict | None) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = study_parser(__doc__, "moving", quick="the same (reads committed runs)")
     parser.add_argument("--runs", type=Path, default=RUNS, help="folder with k0/ k2/ k4/ patrol4/")
+    parser.add_argument("--configs", nargs="+", choices=CONFIGS, default=list(CONFIGS),
+                        help="the runs to compare (k0 always; default: all four)")  # fmt: skip
     args = parser.parse_args(argv)
+    configs = tuple(c for c in CONFIGS if c in args.configs or c == "k0")
     run = BenchRun("moving", args.quick)
     try:
-        docs = load_runs(args.runs)
+        docs = load_runs(args.runs, configs)
     except (OSError, ValueError, KeyError) as error:
         parser.exit(2, f"python -m studies.moving: error: {error}\n")
     agents = sorted({r["num_agents"] for r in docs["k0"]["rows"]})
     rows: list[dict[str, Any]] = []
     for n in run.track(agents, lambda n: f"n={n}: planners on every config"):
-        planners = {c: planner_results(docs[c], n) for c in CONFIGS}
+        planners = {c: planner_results(docs[c], n) for c in configs}
         rows += changes(docs, planners, n)
     columns = ["n", "config", "method", "budget", "coverage %", "- k0", "- greedy's change"]
     table = [[r["num_agents"], r["config"], r["method"], r["budget"], f"{r['coverage']:.2f}",
@@ -186,18 +189,18 @@ def main(argv: list[str] | None = None) -> int:
     least = least_degraded(rows)
     runs = {c: {"file": str(args.runs / c / "results.json"),
                 "git_commit": docs[c]["meta"]["git_commit"],
-                "env": docs[c]["meta"]["config"]["env"]} for c in CONFIGS}  # fmt: skip
+                "env": docs[c]["meta"]["config"]["env"]} for c in configs}  # fmt: skip
     md = args.out.with_suffix(".md")
     atomic_write_text(
         md,
         "# Coverage with moving obstacles\n\n"
-        f"`python -m studies.moving` over {', '.join(CONFIGS)} "
+        f"`python -m studies.moving` over {', '.join(configs)} "
         f"({docs['k0']['meta']['num_maps']} held-out maps, seeds {docs['k0']['meta']['seeds']}).\n\n"
         + md_table(columns, table)
         + "\n",
     )
     run.finish(args.out, {"runs": runs, "rows": rows, "least_degraded": least,
-                          "configs": list(CONFIGS), "budgets": list(BUDGETS)})  # fmt: skip
+                          "configs": list(configs), "budgets": list(BUDGETS)})  # fmt: skip
     return 0
 
 
