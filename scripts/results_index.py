@@ -157,6 +157,20 @@ BENCH_ENTRIES: tuple[tuple[str, str, str], ...] = (
         "python -m bench.suite --out bench/results",
     ),
     (
+        "moving",
+        "the study with moving obstacles: `jaxgen reproduce` runs with k = 0, 2, 4 random walkers"
+        " and 4 patrols (greedy, greedy_split, ga_ddqn, ga_ddqn+; n = 1, 3, 5; 5 seeds; 1000"
+        " held-out maps), one folder each",
+        "jaxgen reproduce --moving K [--mover-rule patrol] --only greedy greedy_split ga_ddqn"
+        " ga_ddqn+ --agents 1 3 5 --out bench/results/moving/<config>",
+    ),
+    (
+        "movers_throughput",
+        "the env step with k = 0 and k = 4 movers (random, patrol): env v2's core and auto-reset"
+        " paths and the v1 core, 10x10, n = 3, B = 4096, interleaved rounds",
+        "python -m bench.movers_throughput",
+    ),
+    (
         "core_ceiling_v2",
         "env v2 core step vs jumanji's Cleaner (10x10, n = 3, B = 4096), interleaved rounds",
         "python -m bench.core_ceiling",
@@ -276,6 +290,12 @@ STUDY_ENTRIES: tuple[tuple[str, str, str], ...] = (
         " oracle_v2_heldout, reread by a rerun",
         "python -m studies.oracle --stream heldout --v2"
         " studies/results/oracle_v2_plans_heldout1000.npz --time-limit 0.5 --maps 1000",
+    ),
+    (
+        "moving_obstacles",
+        "which method degrades least as moving obstacles are added (the four runs of"
+        " bench/results/moving/ paired with k = 0: planners by map, learned rows by seed)",
+        "python -m studies.moving",
     ),
     (
         "gap_closed",

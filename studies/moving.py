@@ -21,7 +21,7 @@ its change from k0 and how that change compares with greedy's:
     over the same maps (Student t over seeds); for greedy_split, per map (bootstrap).
     A method degrades less than greedy where this interval is above 0.
 
-    python -m studies.moving [--runs DIR] [--out FILE.json]
+    python -m studies.moving [--runs DIR] [--out FILE.json]   (default studies/results/moving_obstacles.json)
 
 (``--runs``: the folder holding k0/ k2/ k4/ patrol4/, default ``bench/results/moving``.)
 """
@@ -40,7 +40,7 @@ from jaxgen._io import atomic_write_text
 from jaxgen.evaluate import bootstrap_ci, paired_comparison, student_t_ci
 from jaxgen.experiments import MapFamily, methods
 from jaxgen.experiments.outputs import pair_runs
-from studies._common import BenchRun, md_table, print_table, study_parser
+from studies._common import RESULTS_DIR, BenchRun, md_table, print_table, study_parser
 
 CONFIGS = ("k0", "k2", "k4", "patrol4")
 PLANNERS = ("greedy", "greedy_split")
@@ -165,7 +165,8 @@ def _show(d: dict | None) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = study_parser(__doc__, "moving", quick="the same (reads committed runs)")
+    parser = study_parser(__doc__, "moving", quick="the same (reads committed runs)",
+                          out=RESULTS_DIR / "moving_obstacles.json")  # fmt: skip
     parser.add_argument("--runs", type=Path, default=RUNS, help="folder with k0/ k2/ k4/ patrol4/")
     parser.add_argument("--configs", nargs="+", choices=CONFIGS, default=list(CONFIGS),
                         help="the runs to compare (k0 always; default: all four)")  # fmt: skip
