@@ -215,3 +215,16 @@ def test_trainer_on_the_batch_path_trains_the_same_bits_as_on_v1():
     for field in ("loss", "episode_coverage", "episodes", "q_mean"):
         np.testing.assert_array_equal(getattr(new_metrics, field), getattr(old_metrics, field))
     assert int(old_metrics.episodes.sum()) > 0  # episodes ended (resets from the pool happened)
+
+
+def test_unrolled_threefry_is_jax_threefry_bit_for_bit():
+    """``batch.threefry2x32`` (the walkers' hash, unrolled) equals jax's ``threefry2x32_p``."""
+    from jax.extend.random import threefry2x32_p
+
+    rng = np.random.default_rng(1)
+    args = [jnp.asarray(rng.integers(0, 2**32, 4096, dtype=np.uint64).astype(np.uint32))
+            for _ in range(4)]  # fmt: skip
+    want = threefry2x32_p.bind(*args)
+    got = jax.jit(core.threefry2x32)(*args)
+    for a, b in zip(got, want, strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))

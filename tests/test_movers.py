@@ -208,3 +208,26 @@ def test_mover_count_is_checked_naming_the_value():
                        (True, "an int >= 0"), (1.5, "an int >= 0")):  # fmt: skip
         with pytest.raises(ValueError, match=match):
             check_mover_count(bad, 10, 2)
+
+
+def test_division_free_remainders_equal_the_remainders():
+    """``small_mod`` (digit sums for 3 and 5, masks for 2 and 4) and ``next_phase`` (one wrap)
+    are ``%`` and ``jnp.mod`` on every case they are used for: edge words, every residue's
+    neighbours, random words; counts 1..5; phases of cycles of 1..12 cells, both headings."""
+    from jaxgen.env.movers import next_phase, small_mod
+
+    rng = np.random.default_rng(0)
+    edges = [0, 1, 2, 3, 4, 5, 0x55555555, 0xAAAAAAAA, 0x0F0F0F0F, 0xF0F0F0F0, 2**31 - 1, 2**31]
+    tail = 2**32 - 1 - np.arange(64, dtype=np.uint64)
+    words = np.concatenate([
+        np.asarray(edges, np.uint64), np.arange(4096, dtype=np.uint64), tail,
+        rng.integers(0, 2**32, 200_000, dtype=np.uint64),
+    ]).astype(np.uint32)  # fmt: skip
+    for count in range(1, 6):
+        got = jax.jit(small_mod)(words, jnp.full(words.shape, count, jnp.uint32))
+        np.testing.assert_array_equal(np.asarray(got), words % np.uint32(count))
+    lengths = np.repeat(np.arange(1, 13), np.arange(1, 13))
+    phase = np.concatenate([np.arange(n) for n in range(1, 13)])
+    for heading in (1, -1):
+        got = next_phase(jnp.asarray(phase), jnp.full(phase.shape, heading), jnp.asarray(lengths))
+        np.testing.assert_array_equal(np.asarray(got), np.mod(phase + heading, lengths))

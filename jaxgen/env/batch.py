@@ -282,22 +282,101 @@ def _read_words(spec: CoreSpec, bits: jax.Array, rows: jax.Array) -> jax.Array:
     return jax.lax.reduce(picked, U32(0), jax.lax.bitwise_or, (1,))
 
 
-def _mover_targets(spec: CoreSpec, state: BatchState, words, blocked):
-    """(rows, cols) (m, B): each mover's target, ``movers.random_targets`` /
-    ``movers.patrol_targets`` in this layout; ``blocked`` (R, B): the packed cells no mover may
-    enter (static obstacles, the agents' cells and targets, the movers' cells)."""
+def _patrol_targets(spec: CoreSpec, state: BatchState, occupants_r, occupants_c):
+    """(rows, cols, proposes) (m, B): each patrol's next cell on its cycle
+    (``movers.patrol_targets``) and whether it proposes to enter it.
+
+    A cycle's cells are free cells of the static map, each next to the one before
+    (``movers.check_cycle``, ``movers.draw_patrols``), so the next cell is on the grid, not a
+    static obstacle and not the mover's own: it proposes unless an occupant (an agent's cell
+    or target, a mover's cell) is there, found by comparing cells instead of reading a packed
+    grid (per lane, a read of a row is a select over every row)."""
+    nxt = movers.next_phase(state.mover_phase, state.mover_heading, state.mover_lengths)
+    length = state.mover_cycles.shape[1]
+    at = jnp.arange(length, dtype=jnp.int32)[None, :, None] == nxt[:, None]  # (m, L, B)
+    cycles = state.mover_cycles
+    gr = jnp.where(at, cycles[:, :, 0], 0).sum(1)
+    gc = jnp.where(at, cycles[:, :, 1], 0).sum(1)
+    cell = lambda r, c: r * spec.width + c  # noqa: E731 - one comparison per pair, not two
+    held = cell(gr, gc)[:, None] == cell(occupants_r, occupants_c)[None]  # (m, o, B)
+    return gr, gc, ~jnp.any(held, axis=1)
+
+
+# Grids of at most this many cells are read as a few flat words by the random walkers.
+FLAT_WORDS = 4
+
+
+def _flat_free(spec: CoreSpec, obstacle_bits, occupants_r, occupants_c, mr, mc) -> jax.Array:
+    """bool[m, 5, B]: ``_option_free`` of the walkers, for grids of at most ``FLAT_WORDS`` * 32
+    cells: the static map and the occupants' cells as the few words of the row-major cell
+    index, so that a cell's read is a select among them, not among every row."""
+    h, w = spec.height, spec.width
+    count = -(-h * w // WORD)
+    flat = [jnp.zeros_like(obstacle_bits[0]) for _ in range(count)]
+    for r in range(h):  # the rows' bits at their offsets (static shifts)
+        start = r * w
+        j, off = divmod(start, WORD)
+        flat[j] = flat[j] | (obstacle_bits[r] << U32(off))
+        if off + w > WORD:
+            flat[j + 1] = flat[j + 1] | (obstacle_bits[r] >> U32(WORD - off))
+    index = occupants_r * w + occupants_c  # (o, B)
+    bit, word = U32(1) << (index % WORD).astype(U32), index // WORD
+    for j in range(count):
+        flat[j] = flat[j] | any_bits(jnp.where(word == j, bit, U32(0)))
+
+    def taken(cell):  # (m, B) cell indices on the grid -> bool
+        part = flat[count - 1]
+        for j in range(count - 2, -1, -1):
+            part = jnp.where(cell // WORD == j, flat[j], part)
+        return ((part >> (cell % WORD).astype(U32)) & 1) == 1
+
+    cell = mr * w + mc
+    up = (mr > 0) & ~taken(jnp.maximum(cell - w, 0))
+    down = (mr < h - 1) & ~taken(jnp.minimum(cell + w, h * w - 1))
+    left = (mc > 0) & ~taken(jnp.maximum(cell - 1, 0))
+    right = (mc < w - 1) & ~taken(jnp.minimum(cell + 1, h * w - 1))
+    return jnp.stack([jnp.ones_like(up), up, down, left, right], axis=1)
+
+
+def _walker_targets(spec: CoreSpec, state: BatchState, words, occupants_r, occupants_c):
+    """(rows, cols, proposes) (m, B): each random walker's choice (``movers.random_targets``)
+    among staying and the moves into cells on the grid that are not static obstacles nor an
+    occupant's (an agent's cell or target, a mover's cell), and whether it moves."""
     mr, mc = state.mover_rows, state.mover_cols
-    if spec.mover_rule == "patrol":
-        nxt = jnp.mod(state.mover_phase + state.mover_heading, state.mover_lengths)  # (m, B)
-        length = state.mover_cycles.shape[1]
-        at = jnp.arange(length, dtype=jnp.int32)[None, :, None] == nxt[:, None]  # (m, L, B)
-        cycles = state.mover_cycles
-        return jnp.where(at, cycles[:, :, 0], 0).sum(1), jnp.where(at, cycles[:, :, 1], 0).sum(1)
-    choice = movers.choose_allowed(words, _option_free(spec, blocked, mr, mc))  # (m, B)
+    if spec.words == 1 and spec.height * spec.width <= FLAT_WORDS * WORD:
+        free = _flat_free(spec, state.obstacle_bits, occupants_r, occupants_c, mr, mc)
+    else:
+        blocked = state.obstacle_bits | any_bits(cell_bits(spec, occupants_r, occupants_c))
+        free = _option_free(spec, blocked, mr, mc)
+    choice = movers.choose_allowed(words, free)  # (m, B)
     # ``movers.MOVER_MOVES`` (stay, up, down, left, right) as selects (a lookup is a gather).
     dr = jnp.where(choice == 1, -1, jnp.where(choice == 2, 1, 0))
     dc = jnp.where(choice == 3, -1, jnp.where(choice == 4, 1, 0))
-    return mr + dr, mc + dc
+    # Every option but staying was checked free: a walker proposes its move.
+    return mr + dr, mc + dc, choice != 0
+
+
+# Threefry-2x32's rotations, four rounds per injection (Salmon et al. 2011; jax's threefry2x32).
+_ROTATIONS = ((13, 15, 26, 6), (17, 29, 16, 24))
+
+
+def threefry2x32(k1, k2, x1, x2) -> tuple[jax.Array, jax.Array]:
+    """The Threefry-2x32 hash of the counters (``x1``, ``x2``) under the key (``k1``, ``k2``),
+    uint32 arrays that broadcast: the same bits as ``jax.extend.random.threefry2x32_p``
+    (``tests/test_env_batch.py``), written out here because its CPU lowering rolls the 20
+    rounds into a loop of 5, whose state goes through memory between iterations; unrolled,
+    XLA fuses the whole hash into one pass over the batch lanes."""
+    k3 = k1 ^ k2 ^ U32(0x1BD11BDA)
+    keys = (k1, k2, k3)
+    x1, x2 = x1 + k1, x2 + k2
+    for i in range(5):
+        for r in _ROTATIONS[i % 2]:
+            x1 = x1 + x2
+            x2 = (x2 << U32(r)) | (x2 >> U32(32 - r))
+            x2 = x1 ^ x2
+        x1 = x1 + keys[(i + 1) % 3]
+        x2 = x2 + keys[(i + 2) % 3] + U32(i + 1)
+    return x1, x2
 
 
 def _walker_words(key_data: jax.Array, m: int) -> tuple[jax.Array, jax.Array]:
@@ -305,10 +384,10 @@ def _walker_words(key_data: jax.Array, m: int) -> tuple[jax.Array, jax.Array]:
     and then ``jax.random.bits(key, (m,))``, as ``GridCoverage._step_movers`` draws them.
 
     Under ``vmap`` over the trailing batch axis these two threefry draws were a third of the
-    random walkers' step; here they are the same threefry hash (``jax.extend.random``'s
-    ``threefry2x32_p``, with the counters of jax's partitionable threefry: a split's keys are
-    the hash of counters (0, i), ``bits`` XORs the two halves of the hash of (0, i)) applied
-    to the batch-last arrays directly. The same bits (``tests/test_env_batch.py`` checks them
+    random walkers' step; here they are the same threefry hash (``threefry2x32``, with the
+    counters of jax's partitionable threefry: a split's keys are the hash of counters (0, i),
+    ``bits`` XORs the two halves of the hash of (0, i)) applied to the batch-last arrays
+    directly. The same bits (``tests/test_env_batch.py`` checks them
     against the single-env step); with ``jax_threefry_partitionable`` off (other counters) it
     falls back to ``vmap``."""
     if not jax.config.jax_threefry_partitionable:
@@ -318,13 +397,10 @@ def _walker_words(key_data: jax.Array, m: int) -> tuple[jax.Array, jax.Array]:
             return nxt, jax.random.bits(key, (m,), jnp.uint32)
 
         return jax.vmap(draw, in_axes=-1, out_axes=-1)(key_data)
-    from jax.extend.random import threefry2x32_p
 
     def hash_(k1, k2, count: int):  # (B,) keys -> the two halves of the hash of (0, i), (count, B)
-        shape = (count, k1.shape[-1])
-        ones = lambda x: jnp.broadcast_to(x[None], shape)  # noqa: E731
-        index = jnp.broadcast_to(jnp.arange(count, dtype=U32)[:, None], shape)
-        return threefry2x32_p.bind(ones(k1), ones(k2), jnp.zeros(shape, U32), index)
+        index = jnp.arange(count, dtype=U32)[:, None]
+        return threefry2x32(k1[None], k2[None], jnp.zeros_like(index), index)
 
     s1, s2 = hash_(key_data[0], key_data[1], 2)  # the split: key i = (s1[i], s2[i])
     w1, w2 = hash_(s1[1], s2[1], m)
@@ -334,10 +410,11 @@ def _walker_words(key_data: jax.Array, m: int) -> tuple[jax.Array, jax.Array]:
 def _step_movers(spec: CoreSpec, state: BatchState, actions) -> BatchState:
     """``GridCoverage._step_movers`` for a batch (the same words per lane, the same rules).
 
-    Every cell a mover may not enter (static obstacles, the agents' cells and the cells they
-    propose, the movers' own cells) is one packed grid per lane, built once: the options and
-    the targets are then reads of it (``movers.resolve_movers``' "held by another mover" is the
-    movers' cells in it: a moving mover's target is never its own cell)."""
+    The cells a mover may not enter (static obstacles, the agents' cells and the cells they
+    propose, the movers' own cells): for random walkers one packed grid per lane, built once,
+    whose reads are the options (``movers.resolve_movers``' "held by another mover" is the
+    movers' cells in it: a moving walker's target is never its own cell); for patrols, whose
+    next cell is known, comparisons with the occupants' cells (``_patrol_targets``)."""
     m = spec.num_movers
     if spec.mover_rule == "patrol":  # patrols draw nothing (as GridCoverage._step_movers)
         key_data, words = state.mover_key, None
@@ -349,14 +426,12 @@ def _step_movers(spec: CoreSpec, state: BatchState, actions) -> BatchState:
     mr, mc = state.mover_rows, state.mover_cols
     occupants_r = jnp.concatenate([state.rows, tr, mr])
     occupants_c = jnp.concatenate([state.cols, tc, mc])
-    blocked = state.obstacle_bits | any_bits(cell_bits(spec, occupants_r, occupants_c))
-    gr, gc = _mover_targets(spec, state, words, blocked)
     # ``movers.resolve_movers``: a move into a taken cell, a cell another mover holds, or the
     # target of a lower-index mover that enters it, is not made.
-    inside = (gr >= 0) & (gr < spec.height) & (gc >= 0) & (gc < spec.width)
-    safe_r, safe_c = jnp.clip(gr, 0, spec.height - 1), jnp.clip(gc, 0, spec.width - 1)
-    moves = (gr != mr) | (gc != mc)
-    proposes = moves & inside & ~_read(spec, blocked, safe_r, safe_c)
+    if spec.mover_rule == "patrol":
+        gr, gc, proposes = _patrol_targets(spec, state, occupants_r, occupants_c)
+    else:
+        gr, gc, proposes = _walker_targets(spec, state, words, occupants_r, occupants_c)
     same = (gr[:, None] == gr[None]) & (gc[:, None] == gc[None])  # (m, m, B)
     lower = jnp.tril(jnp.ones((m, m), bool), k=-1)[..., None]
     moved = proposes & ~jnp.any(same & lower & proposes[None], axis=1)
@@ -364,7 +439,7 @@ def _step_movers(spec: CoreSpec, state: BatchState, actions) -> BatchState:
         mover_rows=jnp.where(moved, gr, mr), mover_cols=jnp.where(moved, gc, mc), mover_key=key_data
     )
     if spec.mover_rule == "patrol":
-        nxt = jnp.mod(state.mover_phase + state.mover_heading, state.mover_lengths)
+        nxt = movers.next_phase(state.mover_phase, state.mover_heading, state.mover_lengths)
         state = state.replace(
             mover_phase=jnp.where(moved, nxt, state.mover_phase),
             mover_heading=jnp.where(moved, state.mover_heading, -state.mover_heading),

@@ -41,6 +41,8 @@ import numpy as np
 from jaxgen._pytree import pytree_dataclass
 from jaxgen.env import constants
 
+U32 = jnp.uint32
+
 MOVER_RULES = ("random", "patrol")
 # Stay, then the agents' four moves (``constants.MOVES``): a random walker's options.
 MOVER_MOVES = np.concatenate([np.zeros((1, 2), np.int32), constants.MOVES])
@@ -89,6 +91,43 @@ def _taken(obstacles, agent_positions, agent_targets) -> jax.Array:
     return obstacles | cell_mask(agent_positions, h, w) | cell_mask(agent_targets, h, w)
 
 
+def _mod3(w: jax.Array) -> jax.Array:
+    """uint32 ``w % 3`` by digit sums (4 = 1 mod 3: the base-4 digits' sum, at most 48)."""
+    x = jax.lax.population_count(w & U32(0x55555555)) + 2 * jax.lax.population_count(
+        w & U32(0xAAAAAAAA)
+    )
+    return x - U32(3) * ((x * U32(43)) >> U32(7))  # x // 3 for x < 128
+
+
+def _mod5(w: jax.Array) -> jax.Array:
+    """uint32 ``w % 5`` by digit sums (16 = 1 mod 5: the base-16 digits' sum, at most 120)."""
+    t = (w & U32(0x0F0F0F0F)) + ((w >> U32(4)) & U32(0x0F0F0F0F))  # four byte sums <= 30
+    x = (t * U32(0x01010101)) >> U32(24)  # their sum (no carries: every partial sum < 256)
+    return x - U32(5) * ((x * U32(205)) >> U32(10))  # x // 5 for x < 1024
+
+
+def small_mod(words: jax.Array, count: jax.Array) -> jax.Array:
+    """uint32: ``words % count`` for ``count`` in 1..5 (every other count gives ``words % 5``).
+
+    The same bits as ``%``, without a division: CPUs have no vector integer division, and
+    XLA:CPU makes each remainder its own pass over the batch (with the random words' whole
+    hash copied into each); shifts, masks, popcounts and small multiplies fuse into one.
+    Nested ``where``s, not ``jnp.select`` (a (value, index) reduction that XLA:CPU does not
+    vectorise across the batch lanes)."""
+    out = jnp.where(count == 4, words & U32(3), _mod5(words))
+    out = jnp.where(count == 3, _mod3(words), out)
+    out = jnp.where(count == 2, words & U32(1), out)
+    return jnp.where(count == 1, U32(0), out)
+
+
+def next_phase(phase: jax.Array, heading: jax.Array, lengths: jax.Array) -> jax.Array:
+    """int32: ``(phase + heading) mod lengths`` for ``phase`` in [0, lengths) and ``heading``
+    +1 or -1 (what patrols hold: phase 0 and heading +1 at reset, one step at a time), by
+    wrapping once instead of an integer division (see ``small_mod``)."""
+    nxt = phase + heading
+    return jnp.where(nxt >= lengths, nxt - lengths, jnp.where(nxt < 0, nxt + lengths, nxt))
+
+
 def choose_allowed(words: jax.Array, allowed: jax.Array) -> jax.Array:
     """int32[m, ...]: per mover, the index of the ``words % count``-th allowed option
     (``allowed``: bool[m, 5, ...], option 0 always allowed; ``words``: uint32[m, ...]).
@@ -97,10 +136,16 @@ def choose_allowed(words: jax.Array, allowed: jax.Array) -> jax.Array:
     uniform up to a bias below 2**-29 (5 does not divide 2**32), and env v2's batch step draws
     the same words per lane (``jaxgen.env.batch``), so both steps choose the same moves.
     """
-    count = jnp.sum(allowed, axis=1).astype(jnp.uint32)  # (m, ...) >= 1
-    pick = (words % count).astype(jnp.int32)
-    rank = jnp.cumsum(allowed, axis=1).astype(jnp.int32) - 1  # (m, 5, ...)
-    return jnp.argmax(allowed & (rank == pick[:, None]), axis=1).astype(jnp.int32)
+    count = jnp.sum(allowed, axis=1, dtype=jnp.uint32)  # (m, ...), 1..5
+    pick = small_mod(words, count).astype(jnp.int32)
+    rank = jnp.cumsum(allowed, axis=1, dtype=jnp.int32) - 1  # (m, 5, ...)
+    hit = allowed & (rank == pick[:, None])  # exactly one option per mover
+    # The hit's index as a sum, not ``argmax`` (a (value, index) reduction, which XLA:CPU does
+    # not vectorise across the batch lanes). The sum is also where XLA:CPU stores the choice:
+    # written as elementwise selects, the whole chain (the random words' hash included) was
+    # copied into each of its consumers, and the step ran 8x slower.
+    index = jnp.arange(allowed.shape[1], dtype=jnp.int32).reshape((1, -1) + (1,) * (hit.ndim - 2))
+    return jnp.sum(jnp.where(hit, index, 0), axis=1, dtype=jnp.int32)
 
 
 def random_targets(key: jax.Array, movers: MoverState, taken: jax.Array) -> jax.Array:
@@ -139,7 +184,7 @@ def split_mover_key(key_data: jax.Array) -> tuple[jax.Array, jax.Array]:
 def patrol_targets(movers: MoverState, cycles: jax.Array, lengths: jax.Array) -> jax.Array:
     """int32[m, 2]: each patrol mover's next cell on its cycle (``cycles``: int32[m, L, 2], the
     first ``lengths[i]`` cells of row i; ``lengths``: int32[m])."""
-    nxt = jnp.mod(movers.phase + movers.heading, lengths)
+    nxt = next_phase(movers.phase, movers.heading, lengths)
     return jnp.take_along_axis(cycles, nxt[:, None, None], axis=1)[:, 0]
 
 
@@ -196,7 +241,7 @@ def step_movers(
     positions, moved = resolve_movers(movers.positions, targets, taken)
     if rule == "random":
         return movers.replace(positions=positions), moved
-    nxt = jnp.mod(movers.phase + movers.heading, lengths)
+    nxt = next_phase(movers.phase, movers.heading, lengths)
     return (
         MoverState(
             positions=positions,
