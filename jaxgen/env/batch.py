@@ -230,7 +230,8 @@ def _resolve_moves(spec: CoreSpec, obstacle_bits, rows, cols, actions, mover_row
     safe_c = jnp.clip(tc, 0, spec.width - 1)
     proposes = valid & inside & ~_read(spec, obstacle_bits, safe_r, safe_c)  # rule 1
     if spec.num_movers:  # a mover's new cell blocks as an obstacle does
-        on_mover = (tr[:, None] == mover_rows[None]) & (tc[:, None] == mover_cols[None])
+        cell = lambda r, c: r * spec.width + c  # noqa: E731 - one comparison per pair, not two
+        on_mover = cell(safe_r, safe_c)[:, None] == cell(mover_rows, mover_cols)[None]  # (n, m, B)
         proposes &= ~jnp.any(on_mover, axis=1)
     same = (tr[:, None] == tr[None]) & (tc[:, None] == tc[None])  # (n, n, B)
     lower = jnp.tril(jnp.ones((n, n), bool), k=-1)[..., None]  # [i, j]: j < i
