@@ -448,6 +448,7 @@ def test_the_console_script_turns_on_the_compile_cache_unless_told_off(tmp_path,
     from jaxgen import cli
 
     before = jax.config.jax_compilation_cache_dir
+    before_min = jax.config.jax_persistent_cache_min_compile_time_secs
     try:
         monkeypatch.setenv(cli.COMPILE_CACHE_VARIABLE, "off")
         assert cli.enable_compile_cache() is None
@@ -456,8 +457,11 @@ def test_the_console_script_turns_on_the_compile_cache_unless_told_off(tmp_path,
         monkeypatch.setenv(cli.COMPILE_CACHE_VARIABLE, str(folder))
         assert cli.enable_compile_cache() == str(folder) and folder.is_dir()
         assert jax.config.jax_compilation_cache_dir == str(folder)
+        # every program is kept, also the many that compile in under JAX's default second
+        assert jax.config.jax_persistent_cache_min_compile_time_secs == 0.0
     finally:
         jax.config.update("jax_compilation_cache_dir", before)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", before_min)
 
 
 def test_train_defaults_to_the_plus_rows_configuration(tmp_path):

@@ -79,6 +79,10 @@ def enable_compile_cache() -> str | None:
     except OSError:
         return None
     jax.config.update("jax_compilation_cache_dir", str(folder))
+    # Every program, not only those that took JAX's default 1 s to compile: the quick study
+    # compiles ~70 small ones (bootstrap draws of each shape, evaluation steps) of 0.1-0.5 s,
+    # which a warm run compiled again (13 s of it); a hit loads them in a few milliseconds.
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     return str(folder)
 
 
