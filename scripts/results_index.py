@@ -37,6 +37,13 @@ BENCH_ENTRIES: tuple[tuple[str, str, str], ...] = (
         "scripts/reproduce",
     ),
     (
+        "reproduce_quick_compile",
+        "where a warm quick study's compile time goes: tracing, lowering, loading cached"
+        " programs, compiling (before and after the cache kept small programs)",
+        "JAX_LOG_COMPILES=1 jaxgen reproduce --quick --no-progress > run.log 2>&1;"
+        " python3 scripts/compile_log.py run.log",
+    ),
+    (
         "reproduce_plus",
         "a partial study re-run of the `ddqn+` row (hints)",
         "jaxgen reproduce --only ddqn+ --out DIR",
