@@ -101,6 +101,13 @@ BENCH_ENTRIES: tuple[tuple[str, str, str], ...] = (
         "git clone ...; scripts/test --durations=15; scripts/reproduce; scripts/reproduce",
     ),
     (
+        "fresh_clone_92de858",
+        "the README's two commands on a fresh clone: tests 564 s (629 s with the install), the"
+        " oracle extra's tests, the quick study cold (rows equal; not timed: other runs beside it)",
+        "git clone ...; scripts/test; pip install -e .[oracle]; scripts/test -m oracle;"
+        " scripts/reproduce",
+    ),
+    (
         "fresh_clone_ffbc315",
         "the README's two commands on a fresh clone: tests 628 s (728 s with the install), the"
         " oracle extra's tests, the quick study cold (635 s)",
