@@ -64,6 +64,16 @@ BENCH_ENTRIES: tuple[tuple[str, str, str], ...] = (
         " --out bench/results/reproduce_ablations_obs; scripts/pair_runs.py A ddqn+ B ddqn",
     ),
     (
+        "reproduce_ablations_ga",
+        "the GA+ ablations at full size: plain DQN (`ga_dqn`) and the egocentric window"
+        " (`ga_ddqn_window`) with the GA's waypoints, n = 1..5, 5 seeds, 1000 held-out maps;"
+        " `paired_*.json`: the full study's `ga_ddqn` minus each, paired by seed"
+        " (scripts/pair_runs.py)",
+        "jaxgen reproduce --ablations --only ga_dqn --out DIR; jaxgen reproduce --ablations"
+        " --only ga_ddqn_window --out DIR; scripts/pair_runs.py"
+        " bench/results/reproduce_full/results.json ga_ddqn DIR/results.json ROW",
+    ),
+    (
         "reproduce_fig34",
         "the paper's Figures 3/4 with the DRL stage: `random_waypoints_ddqn` (each seed's k"
         " cells uniform over the grid in place of W*, trained and evaluated as `ga_ddqn`), n ="
