@@ -161,6 +161,11 @@ def _word_index(spec: CoreSpec, rows: jax.Array, cols: jax.Array) -> jax.Array:
     return rows * spec.words + cols // WORD if spec.words > 1 else rows
 
 
+def _cell_index(spec: CoreSpec, rows: jax.Array, cols: jax.Array) -> jax.Array:
+    """int32: the row-major index of each cell, so that two cells compare in one test."""
+    return rows * spec.width + cols
+
+
 def _read(spec: CoreSpec, bits: jax.Array, rows: jax.Array, cols: jax.Array) -> jax.Array:
     """bool[m, B]: cell (rows[i, b], cols[i, b]) of each env's packed grid ``bits`` (R, B)."""
     at = jnp.arange(bits.shape[0], dtype=jnp.int32)[None, :, None]
@@ -230,8 +235,8 @@ def _resolve_moves(spec: CoreSpec, obstacle_bits, rows, cols, actions, mover_row
     safe_c = jnp.clip(tc, 0, spec.width - 1)
     proposes = valid & inside & ~_read(spec, obstacle_bits, safe_r, safe_c)  # rule 1
     if spec.num_movers:  # a mover's new cell blocks as an obstacle does
-        cell = lambda r, c: r * spec.width + c  # noqa: E731 - one comparison per pair, not two
-        on_mover = cell(safe_r, safe_c)[:, None] == cell(mover_rows, mover_cols)[None]  # (n, m, B)
+        target = _cell_index(spec, safe_r, safe_c)
+        on_mover = target[:, None] == _cell_index(spec, mover_rows, mover_cols)[None]  # (n, m, B)
         proposes &= ~jnp.any(on_mover, axis=1)
     same = (tr[:, None] == tr[None]) & (tc[:, None] == tc[None])  # (n, n, B)
     lower = jnp.tril(jnp.ones((n, n), bool), k=-1)[..., None]  # [i, j]: j < i
@@ -298,8 +303,8 @@ def _patrol_targets(spec: CoreSpec, state: BatchState, occupants_r, occupants_c)
     cycles = state.mover_cycles
     gr = jnp.where(at, cycles[:, :, 0], 0).sum(1)
     gc = jnp.where(at, cycles[:, :, 1], 0).sum(1)
-    cell = lambda r, c: r * spec.width + c  # noqa: E731 - one comparison per pair, not two
-    held = cell(gr, gc)[:, None] == cell(occupants_r, occupants_c)[None]  # (m, o, B)
+    target = _cell_index(spec, gr, gc)
+    held = target[:, None] == _cell_index(spec, occupants_r, occupants_c)[None]  # (m, o, B)
     return gr, gc, ~jnp.any(held, axis=1)
 
 
@@ -320,7 +325,7 @@ def _flat_free(spec: CoreSpec, obstacle_bits, occupants_r, occupants_c, mr, mc) 
         flat[j] = flat[j] | (obstacle_bits[r] << U32(off))
         if off + w > WORD:
             flat[j + 1] = flat[j + 1] | (obstacle_bits[r] >> U32(WORD - off))
-    index = occupants_r * w + occupants_c  # (o, B)
+    index = _cell_index(spec, occupants_r, occupants_c)  # (o, B)
     bit, word = U32(1) << (index % WORD).astype(U32), index // WORD
     for j in range(count):
         flat[j] = flat[j] | any_bits(jnp.where(word == j, bit, U32(0)))
@@ -331,7 +336,7 @@ def _flat_free(spec: CoreSpec, obstacle_bits, occupants_r, occupants_c, mr, mc) 
             part = jnp.where(cell // WORD == j, flat[j], part)
         return ((part >> (cell % WORD).astype(U32)) & 1) == 1
 
-    cell = mr * w + mc
+    cell = _cell_index(spec, mr, mc)
     up = (mr > 0) & ~taken(jnp.maximum(cell - w, 0))
     down = (mr < h - 1) & ~taken(jnp.minimum(cell + w, h * w - 1))
     left = (mc > 0) & ~taken(jnp.maximum(cell - 1, 0))
@@ -388,8 +393,8 @@ def _walker_words(key_data: jax.Array, m: int) -> tuple[jax.Array, jax.Array]:
     random walkers' step; here they are the same threefry hash (``threefry2x32``, with the
     counters of jax's partitionable threefry: a split's keys are the hash of counters (0, i),
     ``bits`` XORs the two halves of the hash of (0, i)) applied to the batch-last arrays
-    directly. The same bits (``tests/test_env_batch.py`` checks them
-    against the single-env step); with ``jax_threefry_partitionable`` off (other counters) it
+    directly. The same bits (``tests/test_env_batch.py`` checks them against the single-env
+    step); with ``jax_threefry_partitionable`` off (other counters) it
     falls back to ``vmap``."""
     if not jax.config.jax_threefry_partitionable:
 
@@ -412,10 +417,11 @@ def _step_movers(spec: CoreSpec, state: BatchState, actions) -> BatchState:
     """``GridCoverage._step_movers`` for a batch (the same words per lane, the same rules).
 
     The cells a mover may not enter (static obstacles, the agents' cells and the cells they
-    propose, the movers' own cells): for random walkers one packed grid per lane, built once,
-    whose reads are the options (``movers.resolve_movers``' "held by another mover" is the
-    movers' cells in it: a moving walker's target is never its own cell); for patrols, whose
-    next cell is known, comparisons with the occupants' cells (``_patrol_targets``)."""
+    propose, the movers' own cells): for random walkers one grid per lane, built once, whose
+    reads are the options (a few flat words on small grids, ``_flat_free``, else the packed
+    rows; ``movers.resolve_movers``' "held by another mover" is the movers' cells in it: a
+    moving walker's target is never its own cell); for patrols, whose next cell is known,
+    comparisons with the occupants' cells (``_patrol_targets``)."""
     m = spec.num_movers
     if spec.mover_rule == "patrol":  # patrols draw nothing (as GridCoverage._step_movers)
         key_data, words = state.mover_key, None
