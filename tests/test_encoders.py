@@ -63,6 +63,49 @@ def test_multiscale_fine_scale_is_the_centred_map_crop():
     np.testing.assert_array_equal(fine, centred[3:8, 6:11][..., list(MULTISCALE_PLANES)])
 
 
+def _multiscale_reference(m: np.ndarray, size: int, scales: int) -> np.ndarray:
+    """numpy, one cell at a time: the agent-centred frame (off-grid cells obstacles) pooled."""
+    from jaxgen.dqn.network import MULTISCALE_PLANES, SCALE_FACTOR
+
+    h, w, _ = m.shape
+    (r0,), (c0,) = np.nonzero(m[..., constants.MAP_SELF])
+    frame = size * SCALE_FACTOR ** (scales - 1)
+    pad = (frame - 1) // 2
+    planes = np.zeros((frame, frame, len(MULTISCALE_PLANES)))
+    for i in range(frame):
+        for j in range(frame):
+            r, c = r0 + i - pad, c0 + j - pad
+            if 0 <= r < h and 0 <= c < w:
+                planes[i, j] = m[r, c, list(MULTISCALE_PLANES)]
+            else:
+                planes[i, j, MULTISCALE_PLANES.index(constants.MAP_OBSTACLE)] = 1
+    out = []
+    for level in range(scales):
+        block = SCALE_FACTOR**level
+        start = (frame - size * block) // 2
+        crop = planes[start : start + size * block, start : start + size * block]
+        out.append(crop.reshape(size, block, size, block, -1).mean(axis=(1, 3)))
+    return np.stack(out)
+
+
+@pytest.mark.parametrize("size, scales", [(3, 3), (5, 2), (1, 1)])
+def test_multiscale_batch_matches_a_cell_by_cell_reference(size, scales):
+    # (3, 3) reaches 9 x 9 blocks, whose counts do not fit a 4-bit field: the unpacked path.
+    from jaxgen.dqn.network import multiscale_batch, multiscale_maps
+
+    rng = np.random.default_rng(size + scales)
+    maps = rng.random((4, 6, 9, len(constants.MAP_CHANNELS))) < 0.4
+    maps[..., constants.MAP_SELF] = False
+    for k, (r, c) in enumerate([(0, 0), (5, 8), (2, 4), (5, 0)]):
+        maps[k, r, c, constants.MAP_SELF] = True
+    got = np.asarray(jax.jit(multiscale_batch, static_argnums=(1, 2))(maps, size, scales))
+    want = np.stack([_multiscale_reference(m, size, scales) for m in maps])
+    assert got.dtype == np.float32 and got.shape == want.shape
+    np.testing.assert_allclose(got, want, rtol=1e-6)
+    one = np.asarray(multiscale_maps(jnp.asarray(maps[1]), size, scales))
+    np.testing.assert_array_equal(one, got[1])
+
+
 def test_multiscale_network_runs_on_grid_sizes_it_was_not_built_on():
     from jaxgen.dqn import DQNConfig, q_network
     from jaxgen.env import GridCoverage

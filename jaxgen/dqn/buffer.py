@@ -4,36 +4,94 @@ Written here rather than taken from flashbax because the trainer needs only add-
 uniform sampling of filled slots: a preallocated pytree, one scatter per add and one gather per
 sample. (flashbax's item buffer does the same with more bookkeeping, and would be a dependency
 for ~40 lines.)
+
+Boolean leaves (the knowledge map, the window, the action mask) are stored bit-packed, 32 per
+``uint32`` word, and unpacked by ``sample``: the same values, 8x less memory than a byte per
+bool, and the add's scatter and the sample's gather move 32x fewer elements (XLA's CPU backend
+emits both element by element). The paper-state rows' buffer of 100k transitions of a
+10 x 10 x 7 map twice (observation and next observation) is 18 MB per seed instead of 140 MB.
 """
 
 from __future__ import annotations
+
+import math
 
 import jax
 import jax.numpy as jnp
 from flax import struct
 
+_WORD = 32
+_SHIFTS = jnp.arange(_WORD, dtype=jnp.uint32)
+
 
 @struct.dataclass
 class BufferState:
-    """Storage pytree with leading axis ``capacity``; ``size`` filled slots; ``insert`` next slot."""
+    """Storage pytree with leading axis ``capacity``; ``size`` filled slots; ``insert`` next slot.
+
+    ``layout`` (static) has one entry per storage leaf, in leaf order: the item's shape for a
+    boolean leaf stored bit-packed (``uint32[capacity, words]``), None for a leaf stored as is.
+    """
 
     storage: object  # pytree, every leaf (capacity, ...)
     size: jax.Array  # () int32
     insert: jax.Array  # () int32
+    layout: tuple = struct.field(pytree_node=False, default=())
 
     @property
     def capacity(self) -> int:
         return jax.tree.leaves(self.storage)[0].shape[0]
 
 
+def _packed(shape: tuple[int, ...], dtype) -> bool:
+    return jnp.dtype(dtype) == jnp.bool_ and math.prod(shape) > 0
+
+
+def pack_bits(x: jax.Array, lead: int = 1) -> jax.Array:
+    """bool[*L, *shape] (``lead`` leading axes L) -> uint32[*L, ceil(F / 32)], F = prod(shape):
+    bit j of word w is element 32 w + j of the flattened item (``unpack_bits`` inverts it)."""
+    batch = x.shape[:lead]
+    flat = x.reshape((*batch, -1))
+    size = flat.shape[-1]
+    words = -(-size // _WORD)
+    flat = jnp.pad(flat, [(0, 0)] * lead + [(0, words * _WORD - size)])
+    bits = flat.reshape((*batch, words, _WORD))
+    weights = jnp.left_shift(jnp.uint32(1), _SHIFTS).reshape((1,) * (lead + 1) + (_WORD,))
+    return jnp.sum(
+        jnp.where(bits, weights, jnp.uint32(0)),
+        axis=-1,
+        dtype=jnp.uint32,
+    )
+
+
+def unpack_bits(words: jax.Array, shape: tuple[int, ...]) -> jax.Array:
+    """uint32[*L, words] -> bool[*L, *shape]: ``pack_bits``' items back."""
+    batch = words.shape[:-1]
+    shifts = _SHIFTS.reshape((1,) * words.ndim + (_WORD,))
+    bits = (words[..., None] >> shifts) & jnp.uint32(1)  # (*L, words, 32)
+    flat = bits.reshape((*batch, -1))[..., : math.prod(shape)]
+    return flat.reshape((*batch, *shape)) != 0
+
+
 def init(example: object, capacity: int) -> BufferState:
     """An empty buffer for items shaped like ``example`` (one unbatched item)."""
     if isinstance(capacity, bool) or not isinstance(capacity, int) or capacity < 1:
         raise ValueError(f"capacity must be an integer >= 1, got {capacity!r}")
-    storage = jax.tree.map(
-        lambda x: jnp.zeros((capacity, *jnp.shape(x)), jnp.asarray(x).dtype), example
+    leaves, treedef = jax.tree.flatten(example)
+    layout, storage = [], []
+    for x in leaves:
+        shape, dtype = tuple(jnp.shape(x)), jnp.asarray(x).dtype
+        if _packed(shape, dtype):
+            layout.append(shape)
+            storage.append(jnp.zeros((capacity, -(-math.prod(shape) // _WORD)), jnp.uint32))
+        else:
+            layout.append(None)
+            storage.append(jnp.zeros((capacity, *shape), dtype))
+    return BufferState(
+        storage=jax.tree.unflatten(treedef, storage),
+        size=jnp.int32(0),
+        insert=jnp.int32(0),
+        layout=tuple(layout),
     )
-    return BufferState(storage=storage, size=jnp.int32(0), insert=jnp.int32(0))
 
 
 def add(state: BufferState, items: object) -> BufferState:
@@ -43,9 +101,14 @@ def add(state: BufferState, items: object) -> BufferState:
     if m > capacity:
         raise ValueError(f"cannot add {m} items to a buffer of capacity {capacity}")
     index = (state.insert + jnp.arange(m)) % capacity
-    storage = jax.tree.map(lambda s, x: s.at[index].set(x), state.storage, items)
-    return BufferState(
-        storage=storage,
+    leaves, treedef = jax.tree.flatten(state.storage)
+    new = jax.tree.leaves(items)
+    stored = [
+        s.at[index].set(x if shape is None else pack_bits(x))
+        for s, x, shape in zip(leaves, new, state.layout or (None,) * len(leaves), strict=True)
+    ]
+    return state.replace(
+        storage=jax.tree.unflatten(treedef, stored),
         size=jnp.minimum(state.size + m, capacity).astype(jnp.int32),
         insert=((state.insert + m) % capacity).astype(jnp.int32),
     )
@@ -54,4 +117,9 @@ def add(state: BufferState, items: object) -> BufferState:
 def sample(state: BufferState, key: jax.Array, batch_size: int) -> object:
     """``batch_size`` items drawn uniformly, with replacement, from the filled slots."""
     index = jax.random.randint(key, (batch_size,), 0, jnp.maximum(state.size, 1))
-    return jax.tree.map(lambda s: s[index], state.storage)
+    leaves, treedef = jax.tree.flatten(state.storage)
+    drawn = [
+        s[index] if shape is None else unpack_bits(s[index], shape)
+        for s, shape in zip(leaves, state.layout or (None,) * len(leaves), strict=True)
+    ]
+    return jax.tree.unflatten(treedef, drawn)

@@ -97,9 +97,7 @@ class QNetwork(nn.Module):
                 continue
             g = value.reshape((-1, *value.shape[-3:]))  # (M, H', W', C)
             if part == "grid" and self.encoder == "multiscale":
-                g = jax.vmap(multiscale_maps, in_axes=(0, None, None))(
-                    g, self.scale_size, self.num_scales
-                )  # (M, scales, size, size, 5)
+                g = multiscale_batch(g, self.scale_size, self.num_scales)  # (M, L, S, S, 5)
             elif part == "grid" and self.centre_grid:  # centre_on_agent's floats
                 g = code_floats(jax.vmap(centred_codes)(g), g.shape[-1])
             else:
@@ -206,24 +204,58 @@ def multiscale_maps(knowledge_map: jax.Array, size: int = 7, scales: int = 2) ->
     """bool[H, W, 7] -> float32[scales, size, size, 5]: the agent-centred knowledge map at
     ``scales`` resolutions (module docstring, ``"multiscale"``); entry [l, i, j, p] is the share
     of the 3**l x 3**l cells of block (i, j) of scale l that have plane ``MULTISCALE_PLANES[p]``
-    set (off-grid cells count as obstacles)."""
+    set (off-grid cells count as obstacles). One map of ``multiscale_batch``."""
+    return multiscale_batch(knowledge_map[None], size, scales)[0]
+
+
+# Bits per plane in a cell's packed word: 5 planes x 4 bits, so the counts of up to 15 cells
+# sum in one uint32 add per cell (the 3 x 3 blocks of scale 1 count at most 9).
+_FIELD = 4
+
+
+def multiscale_batch(maps: jax.Array, size: int = 7, scales: int = 2) -> jax.Array:
+    """bool[M, H, W, 7] -> float32[M, scales, size, size, 5]: ``multiscale_maps`` of M maps.
+
+    Written for the batch rather than vmapped, and as one uint32 word per cell holding the five
+    planes in 4-bit fields: a block's counts of all five planes are then one sum of words, not
+    five sums of bits, and the agent-centred crop moves one word per cell. The agent's cell is
+    read as the sum of the ``self`` plane's cell indices (the map has exactly one; a map with
+    none reads as cell 0, as ``argmax`` does), which XLA's CPU backend vectorises and an
+    ``argmax`` (a variadic reduction) it does not. Together: the paper rows' encoder in a
+    training chunk about 2x faster than the vmapped per-map form (the same floats: the counts
+    are the same integers, converted and scaled as before)."""
     if size < 1 or size % 2 == 0 or scales < 1:
         raise ValueError(f"multiscale needs an odd size >= 1 and scales >= 1, got {size}, {scales}")
+    m, h, w, _ = maps.shape
     frame = size * SCALE_FACTOR ** (scales - 1)
-    codes = centred_codes(knowledge_map, frame)  # (frame, frame)
-    bits = code_bits_of(codes, MULTISCALE_PLANES)  # uint8 (frame, frame, 5)
+    words = jnp.zeros((m, h, w), jnp.uint32)
+    for p, plane in enumerate(MULTISCALE_PLANES):  # a static loop over the 5 planes
+        words = words | (maps[..., plane].astype(jnp.uint32) << (_FIELD * p))
+    own = maps[..., constants.MAP_SELF].reshape(m, h * w)
+    flat = jnp.sum(jnp.where(own, jnp.arange(h * w, dtype=jnp.int32), 0), axis=1)
+    row, col = flat // w, flat % w
+    off_grid = jnp.uint32(1 << (_FIELD * MULTISCALE_PLANES.index(constants.MAP_OBSTACLE)))
+    pad = (frame - 1) // 2
+    padded = jnp.pad(words, ((0, 0), (pad, pad), (pad, pad)), constant_values=off_grid)
+    framed = jax.vmap(lambda x, r, c: jax.lax.dynamic_slice(x, (r, c), (frame, frame)))(
+        padded, row, col
+    )  # (M, frame, frame), the agent at the centre
+    fields = jnp.arange(len(MULTISCALE_PLANES), dtype=jnp.uint32).reshape(1, 1, 1, -1) * _FIELD
     levels = []
     for level in range(scales):  # a static loop over the few scales, each a crop and a pool
         block = SCALE_FACTOR**level
         start = (frame - size * block) // 2
-        crop = bits[start : start + size * block, start : start + size * block]
-        # Counts summed one axis at a time in integers: on this CPU a 2-axis float mean of the
-        # reshaped crop took ~5x longer than the whole dense encoder's centring.
-        count = jnp.uint8 if block * block < 256 else jnp.int32
-        rows = crop.reshape(size, block, size * block, -1).sum(axis=1, dtype=count)
-        cells = rows.reshape(size, size, block, -1).sum(axis=2, dtype=count)
-        levels.append(cells.astype(jnp.float32) * (1.0 / (block * block)))
-    return jnp.stack(levels)
+        crop = framed[:, start : start + size * block, start : start + size * block]
+        if block * block < 1 << _FIELD:  # every plane's count fits its field: sum the words
+            rows = crop.reshape(m, size, block, size * block).sum(axis=2, dtype=jnp.uint32)
+            cells = rows.reshape(m, size, size, block).sum(axis=3, dtype=jnp.uint32)
+            counts = (cells[..., None] >> fields) & jnp.uint32((1 << _FIELD) - 1)
+        else:  # scale 2 and beyond: unpack the planes first, then sum each
+            bits = (crop[..., None] >> fields) & jnp.uint32(1)
+            rows = bits.reshape(m, size, block, size * block, -1).sum(axis=2, dtype=jnp.int32)
+            counts = rows.reshape(m, size, size, block, -1).sum(axis=3, dtype=jnp.int32)
+        levels.append(counts.astype(jnp.float32) * (1.0 / (block * block)))
+    return jnp.stack(levels, axis=1)
 
 
 def code_floats(codes: jax.Array, channels: int) -> jax.Array:
