@@ -62,3 +62,13 @@ def test_bench_documents_record_the_commit_they_started_from(monkeypatch):
     monkeypatch.setattr(_common, "git_provenance", lambda: {"git_commit": "a" * 40,
                                                             "git_dirty": False})  # fmt: skip
     assert "git_at_end" not in run.document({})["metadata"]
+
+
+def test_train_ab_names_a_revision_that_is_not_a_commit(tmp_path, capsys):
+    from bench import train_ab
+
+    code = train_ab.main(["--base", "no-such-revision", "--out", str(tmp_path / "ab.json")])
+    assert code == 2 and not (tmp_path / "ab.json").exists()
+    assert capsys.readouterr().err.strip() == (
+        "--base: 'no-such-revision' is not a commit of this repository"
+    )

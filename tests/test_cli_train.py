@@ -51,15 +51,16 @@ def test_bench_writes_into_the_folder_it_is_given(tmp_path: Path) -> None:
 
 
 def test_jaxgen_bench_knows_every_bench_script():
-    """Every script of bench/ is runnable as `jaxgen bench NAME`, except the two that read
-    another result (study_time) or are a library (numpy_grid_env); every script of studies/ is
+    """Every script of bench/ is runnable as `jaxgen bench NAME`, except those that read
+    another result (study_time), compare two commits (train_ab) or are a library
+    (numpy_grid_env); every script of studies/ is
     named as a study (`python -m studies.NAME`), none as a benchmark."""
     from jaxgen.cli.bench import BENCHES, STUDIES
 
     def scripts(folder: str) -> set[str]:
         return {p.stem for p in (ROOT / folder).glob("[!_]*.py")}
 
-    assert set(BENCHES) == scripts("bench") - {"study_time", "numpy_grid_env"}
+    assert set(BENCHES) == scripts("bench") - {"study_time", "train_ab", "numpy_grid_env"}
     assert set(STUDIES) == scripts("studies")
     assert not set(BENCHES) & set(STUDIES)
 

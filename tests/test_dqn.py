@@ -123,15 +123,18 @@ def test_buffer_wraps_around_and_samples_only_filled_slots():
 
 def test_buffer_stores_bool_leaves_bit_packed_and_samples_them_back():
     rng = np.random.default_rng(0)
-    items = {"map": jnp.asarray(rng.random((6, 5, 7, 3)) < 0.5), "r": jnp.arange(6.0)}
+    items = {"map": jnp.asarray(rng.random((6, 5, 7, 3)) < 0.5), "r": jnp.arange(6.0),
+             "mask": jnp.asarray(rng.random((6, 2, 4)) < 0.5)}  # fmt: skip
     state = buffer.init(jax.tree.map(lambda x: x[0], items), capacity=8)
     assert state.storage["map"].shape == (8, 4) and state.storage["map"].dtype == jnp.uint32
     assert state.storage["r"].shape == (8,)  # non-bool leaves as they are
+    assert state.storage["mask"].dtype == jnp.bool_  # 8 bits: not worth a word
     state = buffer.add(state, items)
     drawn = buffer.sample(state, jax.random.key(0), 64)
     assert drawn["map"].dtype == jnp.bool_ and drawn["map"].shape == (64, 5, 7, 3)
     index = np.asarray(drawn["r"]).astype(int)  # r is each item's own index
     np.testing.assert_array_equal(np.asarray(drawn["map"]), np.asarray(items["map"])[index])
+    np.testing.assert_array_equal(np.asarray(drawn["mask"]), np.asarray(items["mask"])[index])
     words = buffer.pack_bits(items["map"])
     np.testing.assert_array_equal(
         np.asarray(buffer.unpack_bits(words, (5, 7, 3))), np.asarray(items["map"])

@@ -5,10 +5,10 @@ uniform sampling of filled slots: a preallocated pytree, one scatter per add and
 sample. (flashbax's item buffer does the same with more bookkeeping, and would be a dependency
 for ~40 lines.)
 
-Boolean leaves (the knowledge map, the window, the action mask) are stored bit-packed, 32 per
-``uint32`` word, and unpacked by ``sample``: the same values, 8x less memory than a byte per
-bool, and the add's scatter and the sample's gather move 32x fewer elements (XLA's CPU backend
-emits both element by element). The paper-state rows' buffer of 100k transitions of a
+Boolean leaves of more than 32 values (the knowledge map, the window) are stored bit-packed,
+32 per ``uint32`` word, and unpacked by ``sample``: the same values, 8x less memory than a byte
+per bool, and the add's scatter and the sample's gather move 32x fewer elements (XLA's CPU
+backend emits both element by element). The paper-state rows' buffer of 100k transitions of a
 10 x 10 x 7 map twice (observation and next observation) is 18 MB per seed instead of 140 MB.
 """
 
@@ -20,8 +20,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-_WORD = 32
-_SHIFTS = jnp.arange(_WORD, dtype=jnp.uint32)
+from jaxgen.env import grid
 
 
 @struct.dataclass
@@ -43,33 +42,22 @@ class BufferState:
 
 
 def _packed(shape: tuple[int, ...], dtype) -> bool:
-    return jnp.dtype(dtype) == jnp.bool_ and math.prod(shape) > 0
+    """Whether a leaf is stored packed: a boolean item of more than one word's bits (a smaller
+    one, the action mask of a few agents, would save no memory for the pack and unpack)."""
+    return jnp.dtype(dtype) == jnp.bool_ and math.prod(shape) > grid.WORD
 
 
 def pack_bits(x: jax.Array, lead: int = 1) -> jax.Array:
     """bool[*L, *shape] (``lead`` leading axes L) -> uint32[*L, ceil(F / 32)], F = prod(shape):
-    bit j of word w is element 32 w + j of the flattened item (``unpack_bits`` inverts it)."""
-    batch = x.shape[:lead]
-    flat = x.reshape((*batch, -1))
-    size = flat.shape[-1]
-    words = -(-size // _WORD)
-    flat = jnp.pad(flat, [(0, 0)] * lead + [(0, words * _WORD - size)])
-    bits = flat.reshape((*batch, words, _WORD))
-    weights = jnp.left_shift(jnp.uint32(1), _SHIFTS).reshape((1,) * (lead + 1) + (_WORD,))
-    return jnp.sum(
-        jnp.where(bits, weights, jnp.uint32(0)),
-        axis=-1,
-        dtype=jnp.uint32,
-    )
+    the flattened item as one packed row (``jaxgen.env.grid.pack_bits``: bit j of word w is
+    element 32 w + j); ``unpack_bits`` inverts it."""
+    return grid.pack_bits(x.reshape((*x.shape[:lead], -1)))
 
 
 def unpack_bits(words: jax.Array, shape: tuple[int, ...]) -> jax.Array:
     """uint32[*L, words] -> bool[*L, *shape]: ``pack_bits``' items back."""
-    batch = words.shape[:-1]
-    shifts = _SHIFTS.reshape((1,) * words.ndim + (_WORD,))
-    bits = (words[..., None] >> shifts) & jnp.uint32(1)  # (*L, words, 32)
-    flat = bits.reshape((*batch, -1))[..., : math.prod(shape)]
-    return flat.reshape((*batch, *shape)) != 0
+    flat = grid.unpack_bits(words, math.prod(shape))
+    return flat.reshape((*words.shape[:-1], *shape))
 
 
 def init(example: object, capacity: int) -> BufferState:
@@ -82,7 +70,7 @@ def init(example: object, capacity: int) -> BufferState:
         shape, dtype = tuple(jnp.shape(x)), jnp.asarray(x).dtype
         if _packed(shape, dtype):
             layout.append(shape)
-            storage.append(jnp.zeros((capacity, -(-math.prod(shape) // _WORD)), jnp.uint32))
+            storage.append(jnp.zeros((capacity, grid.num_words(math.prod(shape))), jnp.uint32))
         else:
             layout.append(None)
             storage.append(jnp.zeros((capacity, *shape), dtype))
