@@ -210,6 +210,16 @@ BENCH_ENTRIES: tuple[tuple[str, str, str], ...] = (
         "python -m bench.grid_peers (twice)",
     ),
     (
+        "train_ab_ddqn_n1",
+        "the full study's `ddqn` training chunk (n = 1, 5 seeds) at 0683e41 and 2724104, alternating processes",
+        "python -m bench.train_ab --base 0683e41 --head 2724104 --method ddqn",
+    ),
+    (
+        "train_ab_ddqnplus_n1",
+        "the same for `ddqn+` (hints+split), whose program is the same at both commits: the bench's noise",
+        "python -m bench.train_ab --base 0683e41 --head 2724104 --method ddqn+",
+    ),
+    (
         "train_v2",
         "training env-steps/s with env v2 vs v1 at the study's configs",
         "python -m bench.train_v2 --agents 1 3 --repeats 3 --min-time 1.0",

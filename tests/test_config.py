@@ -81,9 +81,11 @@ def test_presets_are_the_full_quick_and_tiny_studies():
 def test_a_results_file_from_before_the_env_node_still_loads():
     doc = json.loads((ROOT / "bench/results/reproduce_full/results.json").read_text())
     assert ReproduceConfig.from_dict(doc["meta"]["config"]) == ReproduceConfig()  # the full run
-    # Files written before the env node (e.g. the full run at d1027c3) held its fields at the top.
+    # Files written before the env node (e.g. the full run at d1027c3) held its fields at the top
+    # (the five it had then; the movers' fields came later, inside the node).
     flat = {k: v for k, v in doc["meta"]["config"].items() if k != "env"}
-    flat.update(doc["meta"]["config"]["env"])
+    legacy = ("family", "height", "width", "density", "knowledge")
+    flat.update({k: doc["meta"]["config"]["env"][k] for k in legacy})
     assert "height" in flat and "env" not in flat
     config = ReproduceConfig.from_dict(flat)
     assert config.env == EnvConfig(flat["family"], flat["height"], flat["width"],
