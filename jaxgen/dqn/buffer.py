@@ -34,7 +34,7 @@ class BufferState:
     storage: object  # pytree, every leaf (capacity, ...)
     size: jax.Array  # () int32
     insert: jax.Array  # () int32
-    layout: tuple = struct.field(pytree_node=False, default=())
+    layout: tuple = struct.field(pytree_node=False)
 
     @property
     def capacity(self) -> int:
@@ -47,15 +47,15 @@ def _packed(shape: tuple[int, ...], dtype) -> bool:
     return jnp.dtype(dtype) == jnp.bool_ and math.prod(shape) > grid.WORD
 
 
-def pack_bits(x: jax.Array, lead: int = 1) -> jax.Array:
-    """bool[*L, *shape] (``lead`` leading axes L) -> uint32[*L, ceil(F / 32)], F = prod(shape):
-    the flattened item as one packed row (``jaxgen.env.grid.pack_bits``: bit j of word w is
-    element 32 w + j); ``unpack_bits`` inverts it."""
-    return grid.pack_bits(x.reshape((*x.shape[:lead], -1)))
+def pack_bits(x: jax.Array) -> jax.Array:
+    """bool[m, *shape] -> uint32[m, ceil(F / 32)], F = prod(shape): each flattened item as one
+    packed row (``jaxgen.env.grid.pack_bits``: bit j of word w is element 32 w + j);
+    ``unpack_bits`` inverts it."""
+    return grid.pack_bits(x.reshape((x.shape[0], -1)))
 
 
 def unpack_bits(words: jax.Array, shape: tuple[int, ...]) -> jax.Array:
-    """uint32[*L, words] -> bool[*L, *shape]: ``pack_bits``' items back."""
+    """uint32[m, words] -> bool[m, *shape]: ``pack_bits``' items back."""
     flat = grid.unpack_bits(words, math.prod(shape))
     return flat.reshape((*words.shape[:-1], *shape))
 
@@ -93,7 +93,7 @@ def add(state: BufferState, items: object) -> BufferState:
     new = jax.tree.leaves(items)
     stored = [
         s.at[index].set(x if shape is None else pack_bits(x))
-        for s, x, shape in zip(leaves, new, state.layout or (None,) * len(leaves), strict=True)
+        for s, x, shape in zip(leaves, new, state.layout, strict=True)
     ]
     return state.replace(
         storage=jax.tree.unflatten(treedef, stored),
@@ -108,6 +108,6 @@ def sample(state: BufferState, key: jax.Array, batch_size: int) -> object:
     leaves, treedef = jax.tree.flatten(state.storage)
     drawn = [
         s[index] if shape is None else unpack_bits(s[index], shape)
-        for s, shape in zip(leaves, state.layout or (None,) * len(leaves), strict=True)
+        for s, shape in zip(leaves, state.layout, strict=True)
     ]
     return jax.tree.unflatten(treedef, drawn)

@@ -221,9 +221,10 @@ def multiscale_batch(maps: jax.Array, size: int = 7, scales: int = 2) -> jax.Arr
     five sums of bits, and the agent-centred crop moves one word per cell. The agent's cell is
     read as the sum of the ``self`` plane's cell indices (the map has exactly one; a map with
     none reads as cell 0, as ``argmax`` does), which XLA's CPU backend vectorises and an
-    ``argmax`` (a variadic reduction) it does not. Together: the paper rows' encoder in a
-    training chunk about 2x faster than the vmapped per-map form (the same floats: the counts
-    are the same integers, converted and scaled as before)."""
+    ``argmax`` (a variadic reduction) it does not. The same floats as the vmapped per-map form
+    it replaced (the counts are the same integers, converted and scaled as before); with the
+    bit-packed replay buffer, the paper rows' training chunk ran 1.25x faster
+    (``bench/results/train_ab_ddqn_n1.json``)."""
     if size < 1 or size % 2 == 0 or scales < 1:
         raise ValueError(f"multiscale needs an odd size >= 1 and scales >= 1, got {size}, {scales}")
     m, h, w, _ = maps.shape
